@@ -1,0 +1,28 @@
+# Set-up commands of the contract (../shared/docs/contract.md): venv, test, demo.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test demo clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+test: venv
+	$(PY) -m pytest -q
+
+demo: venv
+	mkdir -p out
+	$(VENV)/bin/follow sim --plot out/demo.png --json > out/demo.json
+	@echo "summary: out/demo.json"
+	@echo "plot:    out/demo.png"
+	@tail -n 1 out/demo.json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,1 @@
+"""Reproductions of the thesis's experiments, each a `follow experiment` subcommand."""

@@ -1,0 +1,1 @@
+"""The `follow` command line: thin dispatch to services, experiments and tools."""

@@ -1,0 +1,3 @@
+from follow.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""One module per `follow` subcommand (see follow/cli.py)."""

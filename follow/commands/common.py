@@ -1,0 +1,52 @@
+"""What every subcommand shares: the one error type, JSON output, progress bars."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, Iterable
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def not_implemented(name: str) -> int:
+    print(f"follow {name}: not implemented yet", file=sys.stderr)
+    return 2
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> null)."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def emit_json(obj: dict) -> None:
+    """Print exactly one JSON object as the last line of stdout."""
+    sys.stdout.write(json.dumps(_jsonable(obj), allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+def existing_file(path: str | os.PathLike, what: str = "file") -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise CliError(f"{what} not found: {p}")
+    return p
+
+
+def progress(iterable: Iterable | None = None, total: int | None = None, desc: str = "", **kw):
+    """A tqdm progress bar on stderr (silent when stderr is not a terminal and FOLLOW_PROGRESS=0)."""
+    from tqdm import tqdm
+
+    disable = os.environ.get("FOLLOW_PROGRESS", "1") == "0"
+    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False, **kw)

@@ -1,0 +1,1 @@
+"""Services of the pipeline, one OS process each."""
