@@ -1,0 +1,1 @@
+"""Code that two or more services share: the bus, message schemas, key expressions, config."""

@@ -1,0 +1,450 @@
+"""Message schemas of the bus: typed dataclasses with strict msgpack encode/decode.
+
+Conventions (ROS REP-103):
+- SI units: metres, radians, seconds, m/s, rad/s.
+- Camera optical frame: z forward, x right, y down. A pose measurement's
+  ``tx, ty, tz`` are the template plane's origin in that frame; ``yaw`` is the
+  rotation about the camera's y axis (thesis eq. 3.3.12, phi = atan(r13/r33)).
+- Robot base frame: x forward, y left, z up; ``theta`` counter-clockwise.
+- PTU: ``pan`` positive to the left (counter-clockwise seen from above),
+  ``tilt`` positive up, both radians, zero looking straight ahead.
+
+Every message carries a header: ``seq`` (per publisher), ``stamp`` (wall-clock
+seconds, ``time.time()``, when the message was made) and ``capture_stamp``
+(the capture time of the camera frame it descends from, for latency accounting
+end to end; equal to ``stamp`` for messages that descend from no frame).
+
+Decoding is strict: anything that is not exactly a message of the expected type
+and schema version, with every field present, of the right type and finite,
+raises :class:`MessageError`. Services catch it, count it and drop the payload.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import typing
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Optional
+
+import msgpack
+
+SCHEMA_VERSION = 1
+
+#: Largest payload accepted for any message (a 1280x960 BGR frame fits).
+MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
+#: Largest payload accepted for messages that are not frames.
+MAX_SMALL_PAYLOAD_BYTES = 64 * 1024
+
+FRAME_ENCODINGS = {"bgr8": 3, "mono8": 1}
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected type."""
+
+
+@dataclass
+class Header:
+    seq: int = 0
+    stamp: float = 0.0
+    capture_stamp: float = 0.0
+
+
+def now() -> float:
+    return time.time()
+
+
+@dataclass
+class Message:
+    """Base of all messages. Subclasses set ``TYPE`` and add fields after ``header``."""
+
+    TYPE: ClassVar[str] = "message"
+    MAX_BYTES: ClassVar[int] = MAX_SMALL_PAYLOAD_BYTES
+
+    header: Header = field(default_factory=Header)
+
+    def validate(self) -> None:
+        """Extra semantic checks beyond field types; raise MessageError."""
+
+    # -- encoding ---------------------------------------------------------
+    def to_dict(self) -> dict:
+        out: dict[str, Any] = {"v": SCHEMA_VERSION, "t": self.TYPE}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "header":
+                value = [value.seq, value.stamp, value.capture_stamp]
+            out[f.name] = value
+        return out
+
+    def encode(self) -> bytes:
+        self.validate()
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    # -- decoding ---------------------------------------------------------
+    @classmethod
+    def decode(cls, payload: bytes | bytearray | memoryview):
+        """Strictly decode ``payload`` as a ``cls`` message, or raise MessageError."""
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise MessageError(f"payload is {type(payload).__name__}, not bytes")
+        if len(payload) > cls.MAX_BYTES:
+            raise MessageError(f"{cls.TYPE}: payload of {len(payload)} bytes exceeds {cls.MAX_BYTES}")
+        try:
+            raw = msgpack.unpackb(
+                bytes(payload),
+                raw=False,
+                strict_map_key=True,
+                max_bin_len=cls.MAX_BYTES,
+                max_str_len=4096,
+                max_array_len=4096,
+                max_map_len=256,
+                max_ext_len=0,
+            )
+        except Exception as error:  # msgpack raises several unrelated types
+            raise MessageError(f"{cls.TYPE}: not msgpack: {type(error).__name__}: {error}") from None
+        return cls.from_dict(raw)
+
+    @classmethod
+    def from_dict(cls, raw: Any):
+        if not isinstance(raw, dict):
+            raise MessageError(f"{cls.TYPE}: payload is a {type(raw).__name__}, not a map")
+        if raw.get("v") != SCHEMA_VERSION:
+            raise MessageError(f"{cls.TYPE}: schema version {raw.get('v')!r}, expected {SCHEMA_VERSION}")
+        if raw.get("t") != cls.TYPE:
+            raise MessageError(f"expected a {cls.TYPE} message, got {raw.get('t')!r}")
+        hints = _hints(cls)
+        names = {f.name for f in dataclasses.fields(cls)}
+        extra = set(raw) - names - {"v", "t"}
+        if extra:
+            raise MessageError(f"{cls.TYPE}: unknown fields {sorted(map(str, extra))}")
+        values = {}
+        for name in names:
+            if name not in raw:
+                raise MessageError(f"{cls.TYPE}: missing field {name!r}")
+            values[name] = _check(cls.TYPE, name, hints[name], raw[name])
+        msg = cls(**values)
+        msg.validate()
+        return msg
+
+
+_HINT_CACHE: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINT_CACHE:
+        _HINT_CACHE[cls] = typing.get_type_hints(cls)
+    return _HINT_CACHE[cls]
+
+
+def _check(mtype: str, name: str, hint: Any, value: Any) -> Any:
+    """Check ``value`` against the annotation ``hint``; return it converted (header, floats)."""
+    where = f"{mtype}.{name}"
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if hint is Header:
+        if not (isinstance(value, (list, tuple)) and len(value) == 3):
+            raise MessageError(f"{where}: header must be [seq, stamp, capture_stamp]")
+        seq = _check(mtype, "header.seq", int, value[0])
+        stamp = _check(mtype, "header.stamp", float, value[1])
+        capture = _check(mtype, "header.capture_stamp", float, value[2])
+        return Header(seq, stamp, capture)
+    if origin is typing.Union:  # Optional[X]
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _check(mtype, name, inner[0], value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise MessageError(f"{where}: expected bool, got {type(value).__name__}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MessageError(f"{where}: expected int, got {type(value).__name__}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise MessageError(f"{where}: expected float, got {type(value).__name__}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise MessageError(f"{where}: not finite ({value})")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise MessageError(f"{where}: expected str, got {type(value).__name__}")
+        return value
+    if hint is bytes:
+        if not isinstance(value, (bytes, bytearray)):
+            raise MessageError(f"{where}: expected bytes, got {type(value).__name__}")
+        return bytes(value)
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise MessageError(f"{where}: expected a list, got {type(value).__name__}")
+        return [_check(mtype, f"{name}[]", args[0], v) for v in value]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise MessageError(f"{where}: expected a map, got {type(value).__name__}")
+        return {
+            _check(mtype, f"{name}.key", args[0], k): _check(mtype, f"{name}[{k!r}]", args[1], v)
+            for k, v in value.items()
+        }
+    raise TypeError(f"{where}: unsupported annotation {hint!r}")  # a bug in a schema, not bad input
+
+
+def _require(condition: bool, text: str) -> None:
+    if not condition:
+        raise MessageError(text)
+
+
+# -----------------------------------------------------------------------------
+# The messages
+# -----------------------------------------------------------------------------
+
+
+@dataclass
+class Frame(Message):
+    """A camera image, raw pixels, row-major. ``pan``/``tilt`` are the PTU angles at capture."""
+
+    TYPE: ClassVar[str] = "frame"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES
+
+    width: int = 0
+    height: int = 0
+    encoding: str = "bgr8"
+    data: bytes = b""
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+    source: str = ""
+
+    def validate(self) -> None:
+        _require(self.encoding in FRAME_ENCODINGS, f"frame: unknown encoding {self.encoding!r}")
+        _require(0 < self.width <= 4096 and 0 < self.height <= 4096, f"frame: bad size {self.width}x{self.height}")
+        expected = self.width * self.height * FRAME_ENCODINGS[self.encoding]
+        _require(len(self.data) == expected, f"frame: {len(self.data)} bytes for {self.width}x{self.height} {self.encoding}")
+
+    def image(self):
+        """The pixels as a numpy array (H, W, 3) or (H, W); a read-only view of ``data``."""
+        import numpy as np
+
+        channels = FRAME_ENCODINGS[self.encoding]
+        shape = (self.height, self.width, channels) if channels > 1 else (self.height, self.width)
+        return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
+
+    @classmethod
+    def from_image(cls, image, header: Header, pan_rad: float = 0.0, tilt_rad: float = 0.0, source: str = "") -> "Frame":
+        import numpy as np
+
+        image = np.ascontiguousarray(image, dtype=np.uint8)
+        encoding = "bgr8" if image.ndim == 3 else "mono8"
+        return cls(header, int(image.shape[1]), int(image.shape[0]), encoding, image.tobytes(), pan_rad, tilt_rad, source)
+
+
+@dataclass
+class PoseMeasurement(Message):
+    """One perception result (thesis 3.2-3.3). Pose fields are meaningful only when ``detected``.
+
+    ``certainty`` = inliers / ideal feature count (thesis 4.2); ``weight`` is the
+    inlier-ratio weight w = 1 - n_i / n_t that scales the tracker's R_k (3.5).
+    ``roi`` is [x, y, w, h] in pixels of the searched window; ``centroid`` the
+    reprojected template centroid [u, v] in pixels; ``pan_error_rad`` and
+    ``tilt_error_rad`` the angles from the optical axis to that centroid
+    (3.6: alpha = atan(s (cx - xc) / f)), pan positive left, tilt positive up.
+    """
+
+    TYPE: ClassVar[str] = "pose"
+
+    detected: bool = False
+    tx: float = 0.0
+    ty: float = 0.0
+    tz: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    certainty: float = 0.0
+    weight: float = 1.0
+    inliers: int = 0
+    matches: int = 0
+    roi: list[int] = field(default_factory=lambda: [0, 0, 0, 0])
+    centroid: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    pan_error_rad: float = 0.0
+    tilt_error_rad: float = 0.0
+    frame_pan_rad: float = 0.0
+    frame_tilt_rad: float = 0.0
+    frame_seq: int = 0
+    matcher: str = ""
+    processing_ms: float = 0.0
+
+    def validate(self) -> None:
+        _require(len(self.roi) == 4, "pose: roi must be [x, y, w, h]")
+        _require(len(self.centroid) == 2, "pose: centroid must be [u, v]")
+        _require(0.0 <= self.weight <= 1.0, f"pose: weight {self.weight} outside [0, 1]")
+        _require(self.inliers >= 0 and self.matches >= 0, "pose: negative counts")
+        if self.detected:
+            _require(self.tz > 0.0, f"pose: detected target must be in front of the camera (tz={self.tz})")
+
+
+@dataclass
+class TrackerState(Message):
+    """The filtered target state p = [tx, tz, phi] (thesis 3.5) in the camera frame at the
+    time ``header.stamp``, and its covariance (row-major 3x3).
+
+    ``status``: ``tracking`` (fresh measurement fused), ``predicting`` (coasting through
+    a short gap), ``lost`` (no measurement for longer than the loss timeout).
+    ``bearing_rad`` is the target's bearing in the robot base frame (PTU pan plus the
+    in-image angle), the quantity the controllers steer on. ``vx``/``vz`` are the
+    target's estimated velocity in the same frame as tx/tz when the model has one.
+    """
+
+    TYPE: ClassVar[str] = "state"
+
+    status: str = "lost"
+    tx: float = 0.0
+    tz: float = 0.0
+    phi: float = 0.0
+    covariance: list[float] = field(default_factory=lambda: [0.0] * 9)
+    bearing_rad: float = 0.0
+    vx: float = 0.0
+    vz: float = 0.0
+    since_measurement_s: float = 0.0
+    pan_error_rad: float = 0.0
+    tilt_error_rad: float = 0.0
+    model: str = ""
+    gated: int = 0
+
+    STATUSES: ClassVar[tuple[str, ...]] = ("tracking", "predicting", "lost")
+
+    def validate(self) -> None:
+        _require(self.status in self.STATUSES, f"state: unknown status {self.status!r}")
+        _require(len(self.covariance) == 9, "state: covariance must have 9 entries")
+
+
+@dataclass
+class VelocityCommand(Message):
+    """Platform velocity command (unicycle): forward ``v_m_s``, yaw rate ``omega_rad_s``."""
+
+    TYPE: ClassVar[str] = "cmd_vel"
+
+    v_m_s: float = 0.0
+    omega_rad_s: float = 0.0
+    reason: str = ""
+    law: str = ""
+
+
+@dataclass
+class PtuCommand(Message):
+    """Absolute PTU set-point in radians (pan positive left, tilt positive up)."""
+
+    TYPE: ClassVar[str] = "ptu_cmd"
+
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+    pan_speed_rad_s: float = 0.0  # 0: leave the unit's speed as it is
+
+
+@dataclass
+class Odometry(Message):
+    """Platform odometry from the Pioneer's SIPs, base frame (REP-103)."""
+
+    TYPE: ClassVar[str] = "odom"
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    theta_rad: float = 0.0
+    v_m_s: float = 0.0
+    omega_rad_s: float = 0.0
+    left_m_s: float = 0.0
+    right_m_s: float = 0.0
+
+
+@dataclass
+class PlatformStatus(Message):
+    """Platform health from the Pioneer's SIPs and the driver."""
+
+    TYPE: ClassVar[str] = "status"
+
+    connected: bool = False
+    battery_v: float = 0.0
+    motors_enabled: bool = False
+    estop: bool = False
+    stall_left: bool = False
+    stall_right: bool = False
+    bumpers: int = 0
+    watchdog_stopped: bool = False
+    rejected_packets: int = 0
+
+
+@dataclass
+class PtuState(Message):
+    """Measured PTU position in radians."""
+
+    TYPE: ClassVar[str] = "ptu_state"
+
+    connected: bool = False
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+
+
+@dataclass
+class SimTruth(Message):
+    """Ground truth of the simulated world, world frame (x east, y north, z up)."""
+
+    TYPE: ClassVar[str] = "truth"
+
+    t_s: float = 0.0
+    person_x_m: float = 0.0
+    person_y_m: float = 0.0
+    person_heading_rad: float = 0.0
+    robot_x_m: float = 0.0
+    robot_y_m: float = 0.0
+    robot_theta_rad: float = 0.0
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+
+
+@dataclass
+class ServiceStatus(Message):
+    """Heartbeat of a service, published about once a second by the runner.
+
+    ``counters`` are cumulative (e.g. ``frames_in``, ``poses_out``); ``rejected``
+    counts malformed bus payloads dropped since start.
+    """
+
+    TYPE: ClassVar[str] = "service_status"
+
+    service: str = ""
+    pid: int = 0
+    uptime_s: float = 0.0
+    rejected: int = 0
+    counters: dict[str, float] = field(default_factory=dict)
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    Frame,
+    PoseMeasurement,
+    TrackerState,
+    VelocityCommand,
+    PtuCommand,
+    Odometry,
+    PlatformStatus,
+    PtuState,
+    SimTruth,
+    ServiceStatus,
+)
+BY_TYPE: dict[str, type[Message]] = {m.TYPE: m for m in ALL_MESSAGES}
+
+
+def decode_any(payload: bytes) -> Message:
+    """Decode a payload of any known type (for monitoring and recording tools)."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_ext_len=0)
+    except Exception as error:
+        raise MessageError(f"not msgpack: {type(error).__name__}: {error}") from None
+    if not isinstance(raw, dict) or raw.get("t") not in BY_TYPE:
+        raise MessageError("not a known message type")
+    return BY_TYPE[raw["t"]].from_dict(raw)
+
+
+def header(seq: int, capture_stamp: Optional[float] = None) -> Header:
+    """A header stamped now; ``capture_stamp`` defaults to now (no ancestor frame)."""
+    stamp = now()
+    return Header(seq, stamp, stamp if capture_stamp is None else capture_stamp)
