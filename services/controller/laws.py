@@ -1,0 +1,284 @@
+"""Control laws of thesis section 3.6, vectorised over numpy arrays (scalars work too).
+
+Thesis constants
+----------------
+Tables 3.2 and 3.3 as printed, the design sample rate (12 Hz, eq. 3.6.5), the
+linearisation point (eq. 3.6.4) and the platform limits. The printed signs
+belong to the thesis's own feedback convention (plant eq. 3.6.3, figures 3.24,
+3.26, 3.29, where the controller sits in a negative-feedback loop); the laws
+below apply the same magnitudes with REP-103 signs (v forward positive,
+omega counter-clockwise positive, pan positive left), so that every loop is the
+negative-feedback loop the root-locus designs intended.
+
+Inputs: the target state in the *base-aligned camera frame*
+------------------------------------------------------------
+``tx`` (m, to the right), ``tz`` (m, forward along the robot's x axis) and
+``phi`` (rad) = robot heading minus target heading, i.e. the yaw
+(eq. 3.3.12, positive when the target faces to the right) that a camera on the
+pan axis looking along the robot's forward axis would measure.
+:func:`geometry` derives from it the thesis's quantities for a PTU that keeps
+the target centred (section 3.6.1):
+
+- range ``rho = sqrt(tx^2 + tz^2)``, range error ``e = rho - d*``
+  (d* the following distance at which the template was enrolled);
+- pan angle ``alpha = atan2(-tx, tz)`` (eq. 3.6.1 with the camera centred);
+- platform heading relative to the target's facing direction
+  ``theta = phi`` (the thesis's ``theta = phi_c + alpha``, eq. 3.6.3, with
+  phi_c the yaw the centred camera measures);
+- centred-camera yaw ``phi_c = phi + alpha`` (what perception measures, and
+  what the feature-count model and the hybrid weighting use);
+- cross-track error ``cross_track`` = signed distance of the robot from the line
+  through the target along its facing direction, positive when the robot is to
+  the left of that line (the thesis's ``tx`` of eq. 3.6.11, section 3.6.4).
+
+Laws (REP-103 signs, gains from tables 3.2/3.3)
+-----------------------------------------------
+- forward PI, eq. 3.6.7 in the parallel form of figure 3.24
+  (C(z) = K1 + tau_i Ts / (z - 1), zero at z = 0.9958)::
+
+      v(k) = -K1 e(k) - tau_i * Ts * sum_{m<k} e(m)   (= 1.5 e + 0.075 * integral of e dt)
+
+- point-to-point rotation, eq. 3.6.9: ``omega1 = K2 alpha``
+- direction-based, eq. 3.6.11: ``omega2 = -K3 theta + K4 cross_track``
+  (= -3 theta - 10 cross_track: turn back towards the target's line and heading)
+- hybrid gain scheduling, eq. 3.6.14 with w = min(|phi_c| / phi_max, 1)::
+
+      printed: omega = w omega1 + (1 - w) omega2
+      prose:   omega = (1 - w) omega1 + w omega2   (sharp turns favour omega2)
+
+  ``hybrid`` is the weighting chosen from the Monte Carlo (docs/tracking-control.md);
+  both are available by name.
+- ``fov``: this project's controller (added with the Monte Carlo, see docs/tracking-control.md).
+
+Limits: :func:`limit` clips speeds to the platform (|v| <= 2 m/s,
+|omega| <= pi/2 rad/s) and rates to the acceleration limits.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+# -- thesis constants (tables 3.2, 3.3; section 3.6) ---------------------------------------
+#: Table 3.2: forward proportional gain (thesis sign convention).
+THESIS_K1 = -1.5
+#: Table 3.2: forward integral "time constant" (thesis sign convention; enters as tau_i * Ts).
+THESIS_TAU_I = -0.075
+#: Table 3.2: rotation gain on the pan angle alpha (eq. 3.6.9).
+THESIS_K2 = 2.5
+#: Table 3.3: gain on the relative orientation phi + alpha (eq. 3.6.11).
+THESIS_K3 = 3.0
+#: Table 3.3: gain on the cross-track error tx (eq. 3.6.11, thesis sign convention).
+THESIS_K4 = -10.0
+#: Eq. 3.6.14: largest detectable orientation (Table 4.1: yaw +-60 deg).
+THESIS_PHI_MAX_RAD = math.radians(60.0)
+#: Eq. 3.6.5: the z-domain design sample rate (the vision frame rate).
+DESIGN_RATE_HZ = 12.0
+DESIGN_DT_S = 1.0 / DESIGN_RATE_HZ
+#: Eq. 3.6.4: linearisation point.
+LINEARISATION_POINT = {"tx_m": 0.0, "tz_m": 1.0, "theta_rad": 0.0, "v_m_s": 0.75, "omega_rad_s": 0.0}
+#: Section 3.6.3: platform limits.
+V_MAX_M_S = 2.0
+OMEGA_MAX_RAD_S = math.pi / 2
+#: Desired following distance (the template's enrolment distance; eq. 3.6.4's tz = 1 m).
+DESIRED_RANGE_M = 1.0
+
+#: Thesis design figures (section 3.6.3-3.6.4), for comparison by experiments/controller_design.py.
+THESIS_DESIGN_FIGURES = {
+    "forward": {"bandwidth_rad_s": 1.4, "phase_margin_deg": 91.7, "closed_loop_poles": [[0.893, 0.0]],
+                "controller_zero": 0.9958},
+    "rotation_p2p": {"bandwidth_rad_s": 2.87, "phase_margin_deg": 79.1,
+                     "closed_loop_poles": [[0.0908, 0.0488], [0.0908, -0.0488]], "damping": 0.87},
+    "orientation_inner": {"bandwidth_rad_s": 0.25, "phase_margin_deg": 89.4, "closed_loop_poles": [[0.9792, 0.0]]},
+    "crosstrack_outer": {"bandwidth_rad_s": 1.75, "phase_margin_deg": 52.3,
+                         "closed_loop_poles": [[0.80, 0.27], [0.80, -0.27]], "damping": 0.468},
+}
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains, thesis sign convention (tables 3.2, 3.3), plus this project's ``fov`` gains."""
+
+    k1: float = THESIS_K1
+    tau_i: float = THESIS_TAU_I
+    k2: float = THESIS_K2
+    k3: float = THESIS_K3
+    k4: float = THESIS_K4
+    phi_max_rad: float = THESIS_PHI_MAX_RAD
+    desired_range_m: float = DESIRED_RANGE_M
+    # fov law (ours): gains on the centred-camera yaw and on the lateral offset, see omega_fov
+    fov_yaw_gain: float = 2.0
+    fov_feedforward: float = 1.0
+
+    @classmethod
+    def from_config(cls, section: dict | None) -> "Gains":
+        return _from_config(cls(), section or {})
+
+
+#: Table 3.2 (point-to-point) and 3.3 (direction-based) as one default set.
+TABLE_3_2 = {"k1": THESIS_K1, "tau_i": THESIS_TAU_I, "k2": THESIS_K2}
+TABLE_3_3 = {"k3": THESIS_K3, "k4": THESIS_K4}
+DEFAULT_GAINS = Gains()
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Platform speed limits (section 3.6.3) and this project's acceleration limits."""
+
+    v_max_m_s: float = V_MAX_M_S
+    v_reverse_max_m_s: float = 0.5  # backing away from a too-close target, slowly
+    omega_max_rad_s: float = OMEGA_MAX_RAD_S
+    accel_m_s2: float = 2.0
+    decel_m_s2: float = 3.0
+    angular_accel_rad_s2: float = 6.0
+
+    @classmethod
+    def from_config(cls, section: dict | None) -> "Limits":
+        return _from_config(cls(), section or {})
+
+
+DEFAULT_LIMITS = Limits()
+
+
+def _from_config(default, section: dict):
+    known = {f for f in default.__dataclass_fields__}
+    values = {}
+    for key, value in section.items():
+        if key not in known:
+            continue  # other keys of the [controller] section
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{key} = {value!r}: expected a finite number")
+        values[key] = float(value)
+    return replace(default, **values)
+
+
+class Geometry(NamedTuple):
+    """Thesis quantities derived from a base-aligned state (see the module docstring)."""
+
+    range_m: np.ndarray
+    range_error_m: np.ndarray
+    alpha_rad: np.ndarray  # pan that centres the target, positive left
+    theta_rad: np.ndarray  # robot heading minus target heading
+    yaw_rad: np.ndarray  # phi_c: yaw measured by the centred camera
+    cross_track_m: np.ndarray  # robot left of the target's line: positive
+    along_m: np.ndarray  # distance of the robot behind the target along its facing direction
+
+
+def wrap(angle):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def geometry(tx, tz, phi, desired_range_m: float = DESIRED_RANGE_M) -> Geometry:
+    """Derive range, alpha, theta, phi_c and cross-track error from the base-aligned state.
+
+    With the target at base position (x, y) = (tz, -tx) and facing psi = -phi in the base
+    frame, the robot (origin) in the target's frame is at along = x cos psi + y sin psi behind
+    it and cross_track = x sin psi - y cos psi to its left.
+    """
+    tx = np.asarray(tx, dtype=float)
+    tz = np.asarray(tz, dtype=float)
+    phi = np.asarray(phi, dtype=float)
+    rng = np.hypot(tx, tz)
+    alpha = np.arctan2(-tx, tz)
+    x, y, psi = tz, -tx, -phi
+    along = x * np.cos(psi) + y * np.sin(psi)
+    cross = x * np.sin(psi) - y * np.cos(psi)
+    return Geometry(rng, rng - desired_range_m, alpha, wrap(phi), wrap(phi + alpha), cross, along)
+
+
+# -- the laws --------------------------------------------------------------------------------
+def v_pi(geo: Geometry, integral_m_s, gains: Gains = DEFAULT_GAINS):
+    """Eq. 3.6.7 (parallel PI of figure 3.24): v = -K1 e - tau_i * integral(e dt).
+
+    ``integral_m_s`` is the running integral of the range error (m s), accumulated by the
+    caller from the errors of *previous* samples (sum_{m<k} e(m) Ts), see :func:`integrate`.
+    """
+    return -gains.k1 * geo.range_error_m - gains.tau_i * np.asarray(integral_m_s, dtype=float)
+
+
+def omega_p2p(geo: Geometry, gains: Gains = DEFAULT_GAINS):
+    """Eq. 3.6.9: omega1 = K2 alpha (turn towards the target the PTU is looking at)."""
+    return gains.k2 * geo.alpha_rad
+
+
+def omega_direction(geo: Geometry, gains: Gains = DEFAULT_GAINS):
+    """Eq. 3.6.11: omega2 = -K3 theta + K4 cross_track (REP-103 signs; = -3 theta - 10 tx)."""
+    return -gains.k3 * geo.theta_rad + gains.k4 * geo.cross_track_m
+
+
+def hybrid_weight(geo: Geometry, gains: Gains = DEFAULT_GAINS):
+    """w = min(|phi_c| / phi_max, 1) of eq. 3.6.14 (phi_c: the yaw the camera measures)."""
+    return np.clip(np.abs(geo.yaw_rad) / gains.phi_max_rad, 0.0, 1.0)
+
+
+def omega_hybrid_printed(geo: Geometry, gains: Gains = DEFAULT_GAINS):
+    """Eq. 3.6.14 as printed: omega = w omega1 + (1 - w) omega2."""
+    w = hybrid_weight(geo, gains)
+    return w * omega_p2p(geo, gains) + (1 - w) * omega_direction(geo, gains)
+
+
+def omega_hybrid_prose(geo: Geometry, gains: Gains = DEFAULT_GAINS):
+    """Eq. 3.6.14 as the prose describes it: omega = (1 - w) omega1 + w omega2."""
+    w = hybrid_weight(geo, gains)
+    return (1 - w) * omega_p2p(geo, gains) + w * omega_direction(geo, gains)
+
+
+class Law(NamedTuple):
+    v: Callable
+    omega: Callable
+    equation: str
+
+
+LAWS: dict[str, Law] = {
+    "p2p": Law(v_pi, omega_p2p, "3.6.7 + 3.6.9"),
+    "direction": Law(v_pi, omega_direction, "3.6.7 + 3.6.11"),
+    "hybrid-printed": Law(v_pi, omega_hybrid_printed, "3.6.7 + 3.6.14 as printed"),
+    "hybrid-prose": Law(v_pi, omega_hybrid_prose, "3.6.7 + 3.6.14 as described in the prose"),
+}
+# The Monte Carlo decides which weighting `hybrid` means (docs/tracking-control.md).
+LAWS["hybrid"] = LAWS["hybrid-prose"]
+
+
+def integrate(integral_m_s, range_error_m, dt_s, v_unclipped, limits: Limits = DEFAULT_LIMITS):
+    """Accumulate the PI integral (eq. 3.6.7's sum_{m<k} e(m) Ts) with conditional anti-windup.
+
+    The thesis has no anti-windup; here the integral does not grow while the command is
+    saturated in the direction the error pushes (otherwise a long saturation would wind
+    it up and overshoot). Returns the new integral.
+    """
+    integral = np.asarray(integral_m_s, dtype=float)
+    error = np.asarray(range_error_m, dtype=float)
+    v_unclipped = np.asarray(v_unclipped, dtype=float)
+    saturated = ((v_unclipped >= limits.v_max_m_s) & (error > 0)) | (
+        (v_unclipped <= -limits.v_reverse_max_m_s) & (error < 0)
+    )
+    return np.where(saturated, integral, integral + error * dt_s)
+
+
+def limit(v, omega, v_prev, omega_prev, dt_s, limits: Limits = DEFAULT_LIMITS):
+    """Clip to the platform speed limits, then to the acceleration limits over ``dt_s``.
+
+    Non-finite inputs become zero demand. Deceleration towards zero may use ``decel_m_s2``;
+    speeding up uses ``accel_m_s2``. The result is always finite and within both limits
+    relative to (v_prev, omega_prev), provided those were within the speed limits.
+    """
+    v = np.nan_to_num(np.asarray(v, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    omega = np.nan_to_num(np.asarray(omega, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    dt = max(float(dt_s), 0.0)
+    v = np.clip(v, -limits.v_reverse_max_m_s, limits.v_max_m_s)
+    omega = np.clip(omega, -limits.omega_max_rad_s, limits.omega_max_rad_s)
+    v_prev = np.asarray(v_prev, dtype=float)
+    omega_prev = np.asarray(omega_prev, dtype=float)
+    # slowing down (towards zero, same sign) may use the stronger deceleration
+    slowing = (np.abs(v) < np.abs(v_prev)) & (v * v_prev >= 0)
+    step = np.where(slowing, limits.decel_m_s2, limits.accel_m_s2) * dt
+    v = np.clip(v, v_prev - step, v_prev + step)
+    w_step = limits.angular_accel_rad_s2 * dt
+    omega = np.clip(omega, omega_prev - w_step, omega_prev + w_step)
+    # a previous command outside the speed limits (a reconfiguration) must not leak through
+    v = np.clip(v, -limits.v_reverse_max_m_s, limits.v_max_m_s)
+    omega = np.clip(omega, -limits.omega_max_rad_s, limits.omega_max_rad_s)
+    return v, omega
