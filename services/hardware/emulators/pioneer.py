@@ -1,0 +1,291 @@
+"""An emulated Pioneer P3-AT running ARCOS: protocol, kinematics, firmware watchdog. No I/O.
+
+The core is driven from outside: ``feed(bytes)`` with what the client sent,
+``advance(dt_s)`` to move emulated time, ``poll_output()`` for the bytes the robot
+sends back (handshake replies and the SIPs that came due). ``PtyEndpoint`` and
+``TcpEndpoint`` (emulators/host.py) pump these over a pseudo-terminal or TCP.
+
+Model:
+- Handshake: SYNC0, SYNC1, SYNC2 each echoed (the SYNC2 reply carries name, class,
+  subclass); a wrong packet in the sequence resets to SYNC0. OPEN starts the SIP
+  stream every ``sip_period_s``; CLOSE stops it, disables the motors, resets the
+  handshake. While open the robot ignores SYNC0 (it is PULSE then) and keeps sending
+  SIPs: that is the "still open" state a new client must CLOSE first.
+- Commands: ENABLE, VEL (mm/s), RVEL (deg/s), VEL2, STOP (decelerate, motors stay
+  enabled), E_STOP (halt at once), PULSE, SONAR, CONFIG, HOSTBAUD (accepted).
+- Kinematics: unicycle, x forward, theta counter-clockwise (REP-103), forward and yaw
+  accelerations limited to ``trans_accel_m_s2`` / ``rot_accel_rad_s2``, speeds to the
+  firmware maxima. The motors move only when enabled and the e-stop is not pressed.
+- Firmware watchdog: while open, no valid command for ``watchdog_s`` zeroes both
+  set-points (``watchdog_tripped`` becomes True); the next command clears the flag.
+- Odometry in the SIPs is the true pose, quantised to the subclass's units.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from services.hardware import arcos
+
+
+@dataclass
+class ReceivedCommand:
+    t_s: float
+    number: int
+    name: str
+    arg: int | bytes | None
+
+
+class PioneerEmulator:
+    """A P3-AT on the ARCOS protocol. See the module docstring for the model."""
+
+    def __init__(
+        self,
+        subclass: str = "p3at",
+        watchdog_s: float = 2.0,
+        sip_period_s: float = 0.1,
+        *,
+        name: str = "follow-emulator",
+        robot_class: str = "Pioneer",
+        trans_accel_m_s2: float = 1.0,
+        rot_accel_rad_s2: float = 3.0,
+        max_v_m_s: float = 2.0,
+        max_omega_rad_s: float = math.radians(300.0),
+        battery_v: float = 12.8,
+        sip_extras: bool = True,
+    ) -> None:
+        self.params = arcos.params_for(subclass)
+        self.name, self.robot_class, self.subclass = name, robot_class, subclass
+        self.watchdog_s = float(watchdog_s)
+        self.sip_period_s = float(sip_period_s)
+        self.trans_accel_m_s2 = float(trans_accel_m_s2)
+        self.rot_accel_rad_s2 = float(rot_accel_rad_s2)
+        self.max_v_m_s = float(max_v_m_s)
+        self.max_omega_rad_s = float(max_omega_rad_s)
+        self.sip_extras = sip_extras
+
+        # true state (SI units, REP-103)
+        self.t_s = 0.0
+        self.x_m = 0.0
+        self.y_m = 0.0
+        self.theta_rad = 0.0
+        self.v_m_s = 0.0
+        self.omega_rad_s = 0.0
+        self.target_v_m_s = 0.0
+        self.target_omega_rad_s = 0.0
+
+        # flags and sensors; tests and the simulator may set these directly (fault injection)
+        self.motors_enabled = False
+        self.estop_pressed = False  # the physical e-stop button
+        self.stall_left = False
+        self.stall_right = False
+        self.front_bumpers = 0  # 7-bit masks
+        self.rear_bumpers = 0
+        self.battery_v = float(battery_v)
+        self.sonar_ranges_mm: list[int] = []
+
+        # protocol state
+        self.is_open = False
+        self.sync_state = 0  # next expected SYNCn while closed; 3 = synced, waiting for OPEN
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self.sips_sent = 0
+        self.unknown_commands = 0
+        self.bad_commands = 0
+        self.received: deque[ReceivedCommand] = deque(maxlen=2000)
+
+        self._reader = arcos.PacketReader()
+        self._out = bytearray()
+        self._last_command_t = 0.0
+        self._next_sip_t = 0.0
+
+    # -- I/O-free interface -------------------------------------------------------
+    def feed(self, data: bytes) -> None:
+        """Bytes from the client (noise included; bad packets are counted and ignored)."""
+        for body in self._reader.feed(bytes(data)):
+            self._handle(body)
+
+    def poll_output(self) -> bytes:
+        """Everything the robot has sent since the last call."""
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    def advance(self, dt_s: float) -> None:
+        """Move emulated time by ``dt_s``: watchdog, kinematics, SIPs that come due."""
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            return
+        end = self.t_s + dt_s
+        while self.t_s < end - 1e-12:
+            step = min(0.01, end - self.t_s)
+            if self.is_open and self._next_sip_t <= self.t_s + step and self._next_sip_t > self.t_s:
+                step = max(self._next_sip_t - self.t_s, 1e-9)  # land exactly on the SIP time
+            self._check_watchdog()
+            self._integrate(step)
+            self.t_s += step
+            if self.is_open and self.t_s >= self._next_sip_t - 1e-9:
+                self._out += self._sip()
+                self._next_sip_t += self.sip_period_s
+                if self._next_sip_t <= self.t_s:
+                    self._next_sip_t = self.t_s + self.sip_period_s
+
+    def set_pose(self, x_m: float, y_m: float, theta_rad: float) -> None:
+        """Teleport the robot (odometry in later SIPs follows, like a real encoder reset)."""
+        self.x_m, self.y_m, self.theta_rad = float(x_m), float(y_m), arcos.wrap_angle(float(theta_rad))
+
+    @property
+    def rejected_packets(self) -> int:
+        return self._reader.rejected
+
+    @property
+    def left_m_s(self) -> float:
+        return self.v_m_s - self.omega_rad_s / (self.params.diff_conv * 1000.0)
+
+    @property
+    def right_m_s(self) -> float:
+        return self.v_m_s + self.omega_rad_s / (self.params.diff_conv * 1000.0)
+
+    def commands_named(self, name: str) -> list[ReceivedCommand]:
+        return [c for c in self.received if c.name == name]
+
+    # -- protocol -------------------------------------------------------------------
+    def _handle(self, body: bytes) -> None:
+        try:
+            number, arg = arcos.decode_command(body)
+        except arcos.PacketError:
+            self.bad_commands += 1
+            return
+        if not self.is_open:
+            self._handshake(number, body)
+            return
+        self.received.append(ReceivedCommand(self.t_s, number, arcos.COMMAND_NAMES.get(number, f"#{number}"), arg))
+        self._last_command_t = self.t_s
+        self.watchdog_tripped = False
+        self._command(number, arg)
+
+    def _handshake(self, number: int, body: bytes) -> None:
+        if len(body) == 1 and number in (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2) and self.sync_state < 3:
+            if number == arcos.SYNC0:
+                self._out += arcos.frame(b"\x00")
+                self.sync_state = 1
+            elif number == self.sync_state == arcos.SYNC1:
+                self._out += arcos.frame(b"\x01")
+                self.sync_state = 2
+            elif number == self.sync_state == arcos.SYNC2:
+                self._out += arcos.sync2_reply(self.name, self.robot_class, self.subclass)
+                self.sync_state = 3
+            else:
+                self.sync_state = 0
+            return
+        if self.sync_state == 3 and number == arcos.OPEN:
+            self.received.append(ReceivedCommand(self.t_s, number, "OPEN", None))
+            self.is_open = True
+            self._last_command_t = self.t_s
+            self._next_sip_t = self.t_s + self.sip_period_s
+            self.watchdog_tripped = False
+            return
+        if number == arcos.SYNC0 and len(body) == 1:
+            self._out += arcos.frame(b"\x00")
+            self.sync_state = 1
+            return
+        self.sync_state = 0
+
+    def _command(self, number: int, arg) -> None:
+        p = self.params
+        if number == arcos.PULSE:
+            return
+        if number == arcos.CLOSE:
+            self.is_open = False
+            self.sync_state = 0
+            self.motors_enabled = False
+            self.target_v_m_s = self.target_omega_rad_s = 0.0
+            return
+        if number in (arcos.VEL, arcos.RVEL, arcos.ENABLE, arcos.VEL2) and not isinstance(arg, int):
+            self.bad_commands += 1
+            return
+        if number == arcos.ENABLE:
+            self.motors_enabled = bool(arg)
+        elif number == arcos.VEL:
+            self.target_v_m_s = _clip(arg / 1000.0, self.max_v_m_s)
+        elif number == arcos.RVEL:
+            self.target_omega_rad_s = _clip(math.radians(arg), self.max_omega_rad_s)
+        elif number == arcos.VEL2:
+            left_u, right_u = arcos.split_vel2(arg)
+            left, right = left_u * p.vel2_divisor, right_u * p.vel2_divisor  # mm/s
+            self.target_v_m_s = _clip((left + right) / 2000.0, self.max_v_m_s)
+            self.target_omega_rad_s = _clip((right - left) / 2.0 * p.diff_conv, self.max_omega_rad_s)
+        elif number == arcos.STOP:
+            self.target_v_m_s = self.target_omega_rad_s = 0.0
+        elif number == arcos.E_STOP:
+            self.target_v_m_s = self.target_omega_rad_s = 0.0
+            self.v_m_s = self.omega_rad_s = 0.0
+        elif number in (arcos.SONAR, arcos.CONFIG, arcos.HOSTBAUD, arcos.OPEN):
+            pass
+        else:
+            self.unknown_commands += 1
+
+    def _check_watchdog(self) -> None:
+        if self.is_open and not self.watchdog_tripped and self.t_s - self._last_command_t > self.watchdog_s:
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+            self.target_v_m_s = self.target_omega_rad_s = 0.0
+
+    # -- kinematics ---------------------------------------------------------------
+    def _integrate(self, dt: float) -> None:
+        if self.estop_pressed:
+            self.v_m_s = self.omega_rad_s = 0.0
+            return
+        drive = self.motors_enabled
+        target_v = self.target_v_m_s if drive else 0.0
+        target_w = self.target_omega_rad_s if drive else 0.0
+        v0, w0 = self.v_m_s, self.omega_rad_s
+        self.v_m_s = _approach(v0, target_v, self.trans_accel_m_s2 * dt)
+        self.omega_rad_s = _approach(w0, target_w, self.rot_accel_rad_s2 * dt)
+        v = 0.5 * (v0 + self.v_m_s)
+        w = 0.5 * (w0 + self.omega_rad_s)
+        heading = self.theta_rad + 0.5 * w * dt  # midpoint rule
+        self.x_m += v * math.cos(heading) * dt
+        self.y_m += v * math.sin(heading) * dt
+        self.theta_rad = arcos.wrap_angle(self.theta_rad + w * dt)
+
+    def _sip(self) -> bytes:
+        p = self.params
+        moving = abs(self.v_m_s) > 1e-6 or abs(self.omega_rad_s) > 1e-6
+        stall = (
+            (0x0001 if self.stall_left else 0)
+            | ((self.rear_bumpers & 0x7F) << 1)
+            | (0x0100 if self.stall_right else 0)
+            | ((self.front_bumpers & 0x7F) << 9)
+        )
+        thpos = round(self.theta_rad / p.angle_conv) % 4096
+        raw = arcos.RawSip(
+            moving=moving,
+            xpos=round(self.x_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            ypos=round(self.y_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            thpos=thpos,
+            left_vel=round(self.left_m_s * 1000.0 / p.vel_conv),
+            right_vel=round(self.right_m_s * 1000.0 / p.vel_conv),
+            battery_decivolts=round(self.battery_v * 10.0),
+            stall_bumpers=stall,
+            control=thpos,
+            flags=(0x0001 if self.motors_enabled else 0) | (0x0020 if self.estop_pressed else 0),
+            compass=0,
+            sonars=[(i, round(r / p.range_conv)) for i, r in enumerate(self.sonar_ranges_mm)],
+        )
+        if self.sip_extras:
+            raw.battery_x10 = round(self.battery_v * 10.0)
+            raw.rotvel_deci_deg_s = round(math.degrees(self.omega_rad_s) * 10.0)
+            raw.fault_flags = 0
+        self.sips_sent += 1
+        return arcos.build_sip(raw)
+
+
+def _clip(value: float, limit: float) -> float:
+    return max(-limit, min(limit, value))
+
+
+def _approach(current: float, target: float, max_step: float) -> float:
+    if target > current:
+        return min(target, current + max_step)
+    return max(target, current - max_step)
