@@ -1,0 +1,109 @@
+"""The walking-person scenarios: speeds, headings, continuity, determinism."""
+import math
+
+import numpy as np
+import pytest
+
+from services.sim.scenarios import SCENARIOS, Scenario, ScenarioError
+
+
+def track(scenario: Scenario, duration: float = 40.0, dt: float = 0.02):
+    states = [scenario.state(t) for t in np.arange(0.0, duration, dt)]
+    return states, np.array([[s.path_x_m, s.path_y_m, s.path_heading_rad, s.speed_m_s, s.yaw_rate_rad_s,
+                              s.x_m, s.y_m, s.heading_rad, s.vx_m_s, s.vy_m_s] for s in states])
+
+
+@pytest.fixture(scope="module", params=SCENARIOS)
+def walked(request):
+    scenario = Scenario(request.param, speed_m_s=0.9, seed=5, horizon_s=60.0)
+    return scenario, *track(scenario)
+
+
+def test_starts_from_standing_at_the_start_pose_and_reaches_the_speed(walked):
+    scenario, states, a = walked
+    assert states[0].speed_m_s == 0.0 and (states[0].path_x_m, states[0].path_y_m) == (0.0, 0.0)
+    assert a[:, 3].max() == pytest.approx(0.9, abs=1e-6)
+    assert np.all(a[:, 3] >= 0.0) and np.all(a[:, 3] <= 0.9 + 1e-9)
+
+
+def test_path_is_continuous_and_moves_at_the_stated_speed(walked):
+    scenario, states, a = walked
+    dt = 0.02
+    step = np.hypot(np.diff(a[:, 0]), np.diff(a[:, 1]))
+    np.testing.assert_allclose(step / dt, 0.5 * (a[1:, 3] + a[:-1, 3]), atol=0.02)
+    assert np.all(np.abs(np.diff(a[:, 2])) < 2.0 * dt + 1e-9)  # heading never jumps (|yaw rate| < 2 rad/s)
+    integrated = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:, 4] + a[:-1, 4]) * dt)])
+    np.testing.assert_allclose(a[:, 2] - a[0, 2], integrated, atol=0.02)  # yaw rate is the heading's rate
+
+
+def test_velocity_points_along_the_heading(walked):
+    scenario, states, a = walked
+    np.testing.assert_allclose(a[:, 8], a[:, 3] * np.cos(a[:, 2]), atol=1e-9)
+    np.testing.assert_allclose(a[:, 9], a[:, 3] * np.sin(a[:, 2]), atol=1e-9)
+
+
+def test_torso_sways_a_little_about_the_path(walked):
+    scenario, states, a = walked
+    offset = np.hypot(a[:, 5] - a[:, 0], a[:, 6] - a[:, 1])
+    yaw = np.abs(a[:, 7] - a[:, 2])
+    assert 0.015 < offset.max() <= 0.025 + 1e-9
+    assert math.radians(2.0) < yaw.max() <= math.radians(3.0) + 1e-9
+    still = a[:, 3] == 0.0
+    assert np.all(offset[still] < 1e-9)
+
+
+def test_deterministic_given_seed_and_seed_matters():
+    a = track(Scenario("zigzag", 1.0, seed=1), 30)[1]
+    b = track(Scenario("zigzag", 1.0, seed=1), 30)[1]
+    c = track(Scenario("zigzag", 1.0, seed=2), 30)[1]
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+
+
+def test_shapes():
+    # straight: along the start heading.
+    s = Scenario("straight", 1.0, start=(1.0, 2.0, math.pi / 2)).state(20.0)
+    assert s.path_x_m == pytest.approx(1.0, abs=1e-9) and s.path_y_m == pytest.approx(2.0 + 19.5, abs=0.01)
+    # circle: 3 m radius about (0, 3), heading advances by speed / radius.
+    _, a = track(Scenario("circle", 0.8), 60)
+    np.testing.assert_allclose(np.hypot(a[:, 0], a[:, 1] - 3.0), 3.0, atol=0.01)
+    np.testing.assert_allclose(a[100:, 4], 0.8 / 3.0, atol=1e-9)
+    # turn: after a few segments the heading is always 0 or +90 deg.
+    _, a = track(Scenario("turn", 1.0), 60)
+    headings = np.degrees(a[:, 2])
+    assert headings.max() == pytest.approx(90.0, abs=0.5) and headings.min() == pytest.approx(0.0, abs=0.5)
+    assert a[-1, 0] > 15 and a[-1, 1] > 10  # a staircase to the north-east
+    # figure8: comes back near the start and turns both ways; heading stays bounded.
+    sc = Scenario("figure8", 1.0)
+    _, a = track(sc, 2 * 2 * math.pi * 2.5 / 1.0 + 0.5)
+    assert a[:, 4].max() > 0.35 and a[:, 4].min() < -0.35
+    assert np.hypot(a[-1, 0], a[-1, 1]) < 1.0
+    # zigzag: swings +-35 deg about the start heading.
+    _, a = track(Scenario("zigzag", 1.0), 60)
+    assert np.degrees(a[:, 2]).max() == pytest.approx(35.0, abs=0.5)
+    assert np.degrees(a[:, 2]).min() == pytest.approx(-35.0, abs=0.5)
+    # stop-go: stands still for at least a second several times.
+    _, a = track(Scenario("stop-go", 1.0), 60)
+    still = a[:, 3] < 1e-9
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], still[50:].astype(int), [0]]))))[::2]
+    assert len(runs) >= 4 and runs.min() * 0.02 >= 1.0
+
+
+def test_speed_scales_the_path_not_its_shape():
+    slow, fast = Scenario("circle", 0.5), Scenario("circle", 1.0)
+    for d in (5.0, 10.0):
+        a, b = slow.state(0.5 + d / 0.5 + 0.5), fast.state(0.5 + d / 1.0 + 0.5)
+        assert (a.path_x_m, a.path_y_m) == pytest.approx((b.path_x_m, b.path_y_m), abs=0.02)
+
+
+def test_after_the_horizon_the_person_stands():
+    sc = Scenario("straight", 1.0, horizon_s=10.0)
+    s = sc.state(50.0)
+    assert s.speed_m_s == 0.0 and s.path_x_m == pytest.approx(sc.state(10.0).path_x_m)
+
+
+@pytest.mark.parametrize("kwargs", [dict(name="moonwalk"), dict(speed_m_s=0.0), dict(speed_m_s=-1.0), dict(speed_m_s=9.0),
+                                    dict(speed_m_s=float("nan")), dict(start=(0.0, float("inf"), 0.0)), dict(horizon_s=-1.0)])
+def test_bad_parameters_are_refused(kwargs):
+    with pytest.raises(ScenarioError):
+        Scenario(**kwargs)
