@@ -77,8 +77,16 @@ class Message:
         return out
 
     def encode(self) -> bytes:
+        raw = self.to_dict()
+        hints = _hints(type(self))
+        for name, value in raw.items():  # the sender obeys the same rules as the receiver
+            if name not in ("v", "t"):
+                _check(self.TYPE, name, hints[name], value)
         self.validate()
-        return msgpack.packb(self.to_dict(), use_bin_type=True)
+        try:
+            return msgpack.packb(raw, use_bin_type=True)
+        except (OverflowError, TypeError, ValueError) as error:
+            raise MessageError(f"{self.TYPE}: cannot encode: {error}") from None
 
     # -- decoding ---------------------------------------------------------
     @classmethod

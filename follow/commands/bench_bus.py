@@ -1,11 +1,176 @@
-"""`follow bench bus`: placeholder until its issue lands."""
-from follow.commands.common import not_implemented
+"""`follow bench bus`: latency and throughput of 640x480x3 frames between two OS processes.
+
+The bench process listens on a free loopback port (the hub) and spawns a child
+process (this module with ``--child``) that connects to it and publishes frames.
+Latency is measured where a service would see the message: in the asyncio loop
+after strict decoding, as ``time.time() - header.stamp`` (both processes read
+the same system clock). Two phases: a paced phase at ``--rate`` Hz (latency), and
+a back-to-back phase (throughput).
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from follow.commands.common import CliError, emit_json, progress
+from follow.supervisor import free_port
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("rest", nargs="*", help="(not implemented yet)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frames", type=int, default=600, help="frames per phase (default 600)")
+    parser.add_argument("--rate", type=float, default=30.0, help="paced phase rate in Hz (default 30)")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--no-shm", action="store_true", help="plain TCP, no Zenoh shared memory")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--child", help=argparse.SUPPRESS)
 
 
-def run(args) -> int:
-    return not_implemented("bench bus")
+async def _child(endpoint: str, frames: int, rate: float, width: int, height: int, shm: bool) -> None:
+    from shared.bus import Bus, BusConfig
+    from shared.messages import Frame, Header
+
+    bus = Bus.open(BusConfig(robot="bench", connect=[endpoint], listen=["tcp/127.0.0.1:0"], shared_memory=shm))
+    try:
+        pub = bus.publisher(bus.keys.frame, shared_memory=shm)
+        go = asyncio.Event()
+        bus.subscribe_raw(bus.keys.root + "/bench/go", lambda key, payload: go.set())
+        # Announce until the parent says go, so that no frame is lost to discovery.
+        ready = bus.publisher(bus.keys.root + "/bench/ready")
+        while not go.is_set():
+            ready.put_raw(b"ready")
+            await asyncio.sleep(0.05)
+        image = np.random.default_rng(0).integers(0, 255, (height, width, 3), dtype=np.uint8)
+        for phase, period in (("paced", 1.0 / rate), ("burst", 0.0)):
+            start = time.perf_counter()
+            for i in range(frames):
+                if period:
+                    delay = start + i * period - time.perf_counter()
+                    if delay > 0:
+                        await asyncio.sleep(delay)
+                stamp = time.time()
+                pub.put(Frame(Header(0, stamp, stamp), width, height, "bgr8", image.tobytes(), source=phase))
+                if not period and i % 8 == 0:
+                    await asyncio.sleep(0)  # let zenoh's threads breathe, as a real service would
+            await asyncio.sleep(0.3)
+        bus.publisher(bus.keys.root + "/bench/end").put_raw(b"end")
+        await asyncio.sleep(0.3)
+    finally:
+        bus.close()
+
+
+async def _parent(args: argparse.Namespace) -> dict:
+    from shared.bus import Bus, BusConfig
+    from shared.messages import Frame
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    bus = Bus.open(BusConfig(robot="bench", connect=[], listen=[endpoint], shared_memory=not args.no_shm))
+    child = None
+    try:
+        latencies: dict[str, list[float]] = {"paced": [], "burst": []}
+        arrivals: dict[str, list[float]] = {"paced": [], "burst": []}
+        done = asyncio.Event()
+        bar = progress(total=2 * args.frames, desc="bench bus", unit="frame")
+
+        def on_frame(msg: Frame) -> None:
+            now = time.time()
+            latencies[msg.source].append(now - msg.header.stamp)
+            arrivals[msg.source].append(now)
+            bar.update(1)
+
+        bus.subscribe(bus.keys.frame, Frame, on_frame)
+        bus.subscribe_raw(bus.keys.root + "/bench/end", lambda k, p: done.set())
+        ready = asyncio.Event()
+        bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
+        child = subprocess.Popen(
+            [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
+             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height)]
+            + (["--no-shm"] if args.no_shm else []),
+            stdin=subprocess.DEVNULL,
+        )
+        try:
+            await asyncio.wait_for(ready.wait(), 20)
+        except asyncio.TimeoutError:
+            raise CliError("the publishing process never connected") from None
+        go = bus.publisher(bus.keys.root + "/bench/go")
+        while not arrivals["paced"] and child.poll() is None:
+            go.put_raw(b"go")  # repeated until the first frame: the child may not be subscribed yet
+            await asyncio.sleep(0.05)
+        timeout = args.frames / args.rate + 30 + args.frames * 0.05
+        try:
+            await asyncio.wait_for(done.wait(), timeout)
+        except asyncio.TimeoutError:
+            pass
+        bar.close()
+    finally:
+        bus.close()
+        if child is not None:
+            try:
+                child.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    paced = np.array(latencies["paced"]) * 1e3
+    burst_t = np.array(arrivals["burst"])
+    frame_bytes = args.width * args.height * 3
+    if paced.size == 0 or burst_t.size < 2:
+        raise CliError("no frames arrived")
+    span = burst_t[-1] - burst_t[0]
+    fps = (burst_t.size - 1) / span if span > 0 else float("nan")
+    return {
+        "transport": "tcp" if args.no_shm else "shared-memory",
+        "frame_size": [args.width, args.height, 3],
+        "frame_bytes": frame_bytes,
+        "frames_sent": args.frames,
+        "latency_ms": {
+            "rate_hz": args.rate,
+            "received": int(paced.size),
+            "p50": float(np.percentile(paced, 50)),
+            "p95": float(np.percentile(paced, 95)),
+            "p99": float(np.percentile(paced, 99)),
+            "max": float(paced.max()),
+        },
+        "throughput": {
+            "received": int(burst_t.size),
+            "fps": float(fps),
+            "mb_s": float(fps * frame_bytes / 1e6),
+            "burst_latency_p50_ms": float(np.percentile(np.array(latencies["burst"]) * 1e3, 50)),
+        },
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.frames < 10:
+        raise CliError("--frames must be at least 10")
+    if args.rate <= 0:
+        raise CliError("--rate must be positive")
+    result = _run(args)
+    if args.json:
+        emit_json(result)
+    else:
+        lat, thr = result["latency_ms"], result["throughput"]
+        print(f"frame {args.width}x{args.height}x3 ({result['frame_bytes']} bytes) between two processes over Zenoh ({result['transport']})")
+        print(f"latency at {lat['rate_hz']:.0f} Hz: p50 {lat['p50']:.3f} ms, p95 {lat['p95']:.3f} ms, max {lat['max']:.3f} ms ({lat['received']}/{args.frames} received)")
+        print(f"throughput: {thr['fps']:.0f} frames/s, {thr['mb_s']:.0f} MB/s ({thr['received']}/{args.frames} received)")
+    return 0
+
+
+def _run(args):
+    return asyncio.run(_parent(args))
+
+
+def _child_main(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    asyncio.run(_child(args.child, args.frames, args.rate, args.width, args.height, not args.no_shm))
+
+
+if __name__ == "__main__":
+    _child_main(sys.argv[1:])

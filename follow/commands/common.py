@@ -45,8 +45,10 @@ def existing_file(path: str | os.PathLike, what: str = "file") -> Path:
 
 
 def progress(iterable: Iterable | None = None, total: int | None = None, desc: str = "", **kw):
-    """A tqdm progress bar on stderr (silent when stderr is not a terminal and FOLLOW_PROGRESS=0)."""
+    """A tqdm progress bar on stderr (off with FOLLOW_PROGRESS=0)."""
     from tqdm import tqdm
 
     disable = os.environ.get("FOLLOW_PROGRESS", "1") == "0"
+    if not sys.stderr.isatty():
+        kw.setdefault("mininterval", 5.0)  # a log file gets a line every few seconds, not a flood
     return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False, **kw)

@@ -1,0 +1,150 @@
+"""Start, watch and stop the services, each as its own OS process.
+
+Used by ``follow sim``, ``follow run`` and ``follow replay --only``. Every service is
+started with ``python -m services.<name>`` (a fresh interpreter: no Zenoh session
+is ever inherited through fork), with the bus given through ``FOLLOW_*``
+environment variables. A service that exits unexpectedly is restarted with
+exponential backoff; every start and exit is logged, and each service's stderr
+goes to ``<log_dir>/<name>.log``.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+log = logging.getLogger("follow.supervisor")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class ServiceSpec:
+    name: str
+    argv: list[str]  # arguments after `python -m services.<module>`
+    module: str = ""  # defaults to services.<name>
+    env: dict[str, str] = field(default_factory=dict)
+    restart: bool = True
+
+    def command(self) -> list[str]:
+        return [sys.executable, "-m", self.module or f"services.{self.name}", *self.argv]
+
+
+@dataclass
+class _Running:
+    spec: ServiceSpec
+    process: Optional[asyncio.subprocess.Process] = None
+    starts: int = 0
+    exits: list[int] = field(default_factory=list)
+    backoff_s: float = 0.5
+    started_at: float = 0.0
+    log_file: Optional[object] = None
+
+
+class Supervisor:
+    """Runs a set of services; ``restart`` crashed ones with backoff (0.5 s doubling to 8 s,
+    reset after 10 s of healthy running)."""
+
+    def __init__(self, specs: list[ServiceSpec], env: dict[str, str], log_dir: Path, restart: bool = True) -> None:
+        self.services = {spec.name: _Running(spec) for spec in specs}
+        self.env = {**os.environ, **env}
+        self.log_dir = Path(log_dir)
+        self.restart = restart
+        self._stopping = False
+        self._watchers: list[asyncio.Task] = []
+        self.events: list[tuple[float, str, str]] = []  # (time, service, what)
+
+    async def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for running in self.services.values():
+            await self._spawn(running)
+            self._watchers.append(asyncio.create_task(self._watch(running)))
+
+    async def _spawn(self, running: _Running) -> None:
+        spec = running.spec
+        if running.log_file is None:
+            running.log_file = open(self.log_dir / f"{spec.name}.log", "ab")
+        running.process = await asyncio.create_subprocess_exec(
+            *spec.command(),
+            env={**self.env, **spec.env},
+            stdin=asyncio.subprocess.DEVNULL,
+            stdout=running.log_file,
+            stderr=running.log_file,
+            start_new_session=True,  # a terminal's Ctrl-C goes to us; we stop the children in order
+        )
+        running.starts += 1
+        running.started_at = time.monotonic()
+        self.events.append((time.time(), spec.name, f"started pid {running.process.pid}"))
+        log.info("started %s pid %d", spec.name, running.process.pid)
+
+    async def _watch(self, running: _Running) -> None:
+        while True:
+            assert running.process is not None
+            code = await running.process.wait()
+            running.exits.append(code)
+            if self._stopping:
+                return
+            self.events.append((time.time(), running.spec.name, f"exited {code}"))
+            log.warning("%s exited with %d (log: %s)", running.spec.name, code, self.log_dir / f"{running.spec.name}.log")
+            if not (self.restart and running.spec.restart):
+                return
+            if time.monotonic() - running.started_at > 10.0:
+                running.backoff_s = 0.5
+            await asyncio.sleep(running.backoff_s)
+            running.backoff_s = min(running.backoff_s * 2, 8.0)
+            if self._stopping:
+                return
+            await self._spawn(running)
+
+    def pids(self) -> dict[str, int]:
+        return {name: r.process.pid for name, r in self.services.items() if r.process is not None}
+
+    def restarts(self) -> dict[str, int]:
+        return {name: max(0, r.starts - 1) for name, r in self.services.items()}
+
+    def alive(self, name: str) -> bool:
+        r = self.services[name]
+        return r.process is not None and r.process.returncode is None
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        r = self.services[name]
+        if r.process is not None and r.process.returncode is None:
+            self.events.append((time.time(), name, f"signal {sig}"))
+            r.process.send_signal(sig)
+
+    async def stop(self, timeout_s: float = 5.0) -> None:
+        """SIGTERM every service (reverse start order), wait, SIGKILL stragglers."""
+        self._stopping = True
+        for running in reversed(list(self.services.values())):
+            p = running.process
+            if p is not None and p.returncode is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        for running in self.services.values():
+            p = running.process
+            if p is None:
+                continue
+            try:
+                await asyncio.wait_for(p.wait(), max(0.1, deadline - time.monotonic()))
+            except asyncio.TimeoutError:
+                log.warning("%s did not stop in %.1f s: killed", running.spec.name, timeout_s)
+                p.kill()
+                await p.wait()
+        for task in self._watchers:
+            task.cancel()
+        for running in self.services.values():
+            if running.log_file is not None:
+                running.log_file.close()
+                running.log_file = None

@@ -1,0 +1,31 @@
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+GRAF = (REPO / ".." / "shared" / "data" / "graf").resolve()
+
+# Child processes of the tests (services) must find the repo's packages and not draw progress bars.
+os.environ.setdefault("FOLLOW_PROGRESS", "0")
+
+
+@pytest.fixture
+def graf_dir() -> Path:
+    if not (GRAF / "img1.png").is_file():
+        pytest.skip(f"the graf dataset is not at {GRAF}")
+    return GRAF
+
+
+@pytest.fixture
+def hub_endpoint():
+    """A fresh loopback endpoint for one test's bus (tests never share a port)."""
+    from follow.supervisor import free_port
+
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def python() -> str:
+    return sys.executable
