@@ -92,14 +92,14 @@ def test_shapes():
 def test_speed_scales_the_path_not_its_shape():
     slow, fast = Scenario("circle", 0.5), Scenario("circle", 1.0)
     for d in (5.0, 10.0):
-        a, b = slow.state(0.5 + d / 0.5 + 0.5), fast.state(0.5 + d / 1.0 + 0.5)
+        a, b = slow.state(0.5 + d / 0.5), fast.state(0.5 + d / 1.0)  # the 1 s ramp covers v/2
         assert (a.path_x_m, a.path_y_m) == pytest.approx((b.path_x_m, b.path_y_m), abs=0.02)
 
 
 def test_after_the_horizon_the_person_stands():
     sc = Scenario("straight", 1.0, horizon_s=10.0)
     s = sc.state(50.0)
-    assert s.speed_m_s == 0.0 and s.path_x_m == pytest.approx(sc.state(10.0).path_x_m)
+    assert sc.horizon_s >= 10.0 and s.speed_m_s == 0.0 and s.path_x_m == pytest.approx(sc.state(sc.horizon_s).path_x_m)
 
 
 @pytest.mark.parametrize("kwargs", [dict(name="moonwalk"), dict(speed_m_s=0.0), dict(speed_m_s=-1.0), dict(speed_m_s=9.0),
