@@ -1,0 +1,417 @@
+"""Async driver of a Pioneer P3-AT over ARCOS (pyserial-asyncio): handshake, commands,
+SIPs, host-side watchdog, keep-alive, reconnection.
+
+The port is a device path or any pyserial URL, e.g. ``socket://127.0.0.1:8101`` for a
+simulator; it is opened with ``serial_asyncio.open_serial_connection(url=...)``.
+
+Life cycle:
+
+1. open the port, flush stale input;
+2. handshake: SYNC0, SYNC1, SYNC2, each answered by its echo within ``sync_timeout_s``
+   (the SYNC2 reply names the robot, its class and subclass; the subclass picks the
+   conversion factors, e.g. DistConv 0.465 for ``p3at``, 1.0 for ``p3at-sh``). An
+   out-of-order or missing reply restarts from SYNC0; a SIP (or any other server
+   packet) during the handshake means the robot is still open from an earlier client:
+   send CLOSE and start again. Up to ``sync_attempts`` rounds;
+3. OPEN, PULSE, ENABLE 1; wait for the first SIP;
+4. session: every ``command_period_s`` send VEL (mm/s) and RVEL (deg/s) when the wanted
+   velocity changed or ``resend_s`` passed, else PULSE when nothing was sent for
+   ``pulse_s``. Commands are clamped to ``limits``. **Host watchdog**: when no fresh
+   velocity arrived through :meth:`set_velocity` within ``watchdog_s`` the wanted
+   velocity becomes zero (``watchdog_stopped``), independently of the firmware's own
+   watchdog (about 2 s);
+5. any link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session;
+   :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
+   ``reconnect_max_s``) until :meth:`close`.
+
+The reader resynchronises through noise, truncated and bad-checksum packets
+(:class:`arcos.PacketReader`); every rejected packet is counted in
+``rejected_packets`` and logged. Nothing the device sends can raise out of the driver.
+"""
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import serial
+import serial_asyncio
+
+from services.hardware import arcos
+
+log = logging.getLogger("follow.hardware.pioneer")
+
+
+class PioneerError(Exception):
+    """The robot could not be reached or did not complete the handshake."""
+
+
+class LinkLost(Exception):
+    """The serial link failed during a session."""
+
+
+@dataclass(frozen=True)
+class PioneerConfig:
+    """Driver settings (seconds, SI units). Defaults follow AriaCoda where it has one."""
+
+    baud: int = 9600
+    watchdog_s: float = 0.5
+    command_period_s: float = 0.05
+    resend_s: float = 1.0
+    pulse_s: float = 0.5
+    sync_timeout_s: float = 1.0
+    sync_attempts: int = 6
+    sip_timeout_s: float = 2.0
+    reconnect_min_s: float = 0.1
+    reconnect_max_s: float = 2.0
+    enable_motors: bool = True
+    limits: arcos.Limits = arcos.Limits()
+
+
+class PioneerDriver:
+    """One Pioneer on one port. ``await start()`` connects once (raising PioneerError) and
+    then keeps the link alive in the background; ``await close()`` stops and closes."""
+
+    def __init__(self, port: str, config: PioneerConfig = PioneerConfig(), on_sip: Callable[[arcos.SipState], None] | None = None) -> None:
+        self.port = port
+        self.config = config
+        self._on_sip = on_sip
+        self.identity: tuple[str, str, str] | None = None
+        self.params: arcos.RobotParams | None = None
+        self.state: arcos.SipState | None = None
+        self.connected = False
+        self.watchdog_stopped = True  # nothing commanded yet
+        # counters
+        self.sips = 0
+        self.parse_rejected = 0
+        self.ignored_packets = 0
+        self.connects = 0
+        self.reconnects = 0
+        self.watchdog_stops = 0
+        self.clamped_commands = 0
+        self.packets_sent = 0
+        self.sent_log: list[bytes] = []  # the last packets written (tests read it)
+
+        self._reader_bytes = arcos.PacketReader()
+        self._odometer: arcos.Odometer | None = None
+        self._wanted = (0.0, 0.0)
+        self._wanted_stamp: float | None = None  # monotonic time of the last fresh set_velocity
+        self._sent_velocity: tuple[float, float] | None = None
+        self._last_velocity_t = 0.0
+        self._last_send_t = 0.0
+        self._last_sip_t = 0.0
+        self._sync_queue: asyncio.Queue[bytes] | None = None
+        self._stream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+        self._pump_task: asyncio.Task | None = None
+        self._run_task: asyncio.Task | None = None
+        self._link_error: BaseException | None = None
+        self._link_down = asyncio.Event()
+        self._sip_waiters: list[asyncio.Future] = []
+        self._closing = False
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def rejected_packets(self) -> int:
+        return self._reader_bytes.rejected + self.parse_rejected
+
+    def set_velocity(self, v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
+        """A fresh velocity command (forward m/s, yaw rate rad/s); returns it after clamping."""
+        v, w, clamped = self.config.limits.clamp(float(v_m_s), float(omega_rad_s))
+        if clamped:
+            self.clamped_commands += 1
+        self._wanted = (v, w)
+        self._wanted_stamp = time.monotonic()
+        return v, w
+
+    def command_zero(self) -> None:
+        """Zero velocity now, without counting as a fresh command (stale input)."""
+        self._wanted = (0.0, 0.0)
+        self._wanted_stamp = None
+
+    async def start(self) -> None:
+        """Connect once (PioneerError on failure), then keep the link up in the background."""
+        await self._connect()
+        self._run_task = asyncio.get_running_loop().create_task(self._supervise(connected=True))
+
+    async def run(self) -> None:
+        """Connect, drive, reconnect with backoff, until :meth:`close`. Never raises on link errors."""
+        await self._supervise(connected=False)
+
+    async def wait_sip(self, timeout: float | None = None) -> arcos.SipState:
+        """The next SIP (asyncio.TimeoutError after ``timeout``)."""
+        future = asyncio.get_running_loop().create_future()
+        self._sip_waiters.append(future)
+        try:
+            return await asyncio.wait_for(future, timeout)
+        finally:
+            if future in self._sip_waiters:
+                self._sip_waiters.remove(future)
+
+    async def wait_connected(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while not self.connected:
+            if time.monotonic() > deadline:
+                raise asyncio.TimeoutError("not connected")
+            await asyncio.sleep(0.02)
+
+    async def stop(self) -> None:
+        """STOP (decelerate to zero, motors stay enabled) and forget the wanted velocity."""
+        self.command_zero()
+        self.watchdog_stopped = True  # stopped on purpose: no watchdog warning follows
+        self._send(arcos.command(arcos.STOP))
+        self._sent_velocity = (0.0, 0.0)
+
+    async def e_stop(self) -> None:
+        """E_STOP: halt at once, overriding deceleration."""
+        self.command_zero()
+        self.watchdog_stopped = True
+        self._send(arcos.command(arcos.E_STOP))
+        self._sent_velocity = (0.0, 0.0)
+
+    async def close(self) -> None:
+        """Stop the robot, disable the motors, CLOSE the server connection, close the port."""
+        self._closing = True
+        if self._run_task:
+            self._run_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._run_task
+            self._run_task = None
+        if self._stream and self.connected:
+            self._send(arcos.command(arcos.STOP) + arcos.command(arcos.ENABLE, 0) + arcos.command(arcos.CLOSE))
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._stream[1].drain(), 1.0)
+            await asyncio.sleep(0.05)  # let the bytes leave before the port closes
+        await self._disconnect()
+
+    # ---------------------------------------------------------------- supervision
+    async def _supervise(self, connected: bool) -> None:
+        delay = self.config.reconnect_min_s
+        while not self._closing:
+            if not connected:
+                try:
+                    await self._connect()
+                except PioneerError as error:
+                    log.warning("pioneer %s: %s; retrying in %.1f s", self.port, error, delay)
+                    await asyncio.sleep(delay)
+                    delay = min(delay * 2.0, self.config.reconnect_max_s)
+                    continue
+            delay = self.config.reconnect_min_s
+            try:
+                await self._session()
+            except LinkLost as error:
+                log.warning("pioneer %s: link lost: %s", self.port, error)
+            await self._disconnect()
+            self.reconnects += 1
+            connected = False
+
+    async def _connect(self) -> None:
+        await self._disconnect()
+        try:
+            reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=self.config.baud)
+        except (serial.SerialException, OSError, ValueError) as error:
+            raise PioneerError(f"cannot open {self.port}: {error}") from None
+        self._stream = (reader, writer)
+        with contextlib.suppress(Exception):
+            writer.transport.serial.reset_input_buffer()
+        self._reader_bytes.clear()
+        self._link_error = None
+        self._link_down.clear()
+        self._sync_queue = asyncio.Queue()
+        self._pump_task = asyncio.get_running_loop().create_task(self._pump(reader))
+        try:
+            await self._handshake()
+            self._sync_queue = None
+            self._send(arcos.command(arcos.OPEN))
+            await asyncio.sleep(0.05)
+            self._send(arcos.command(arcos.PULSE))
+            if self.config.enable_motors:
+                self._send(arcos.command(arcos.ENABLE, 1))
+            self._last_sip_t = time.monotonic()
+            try:
+                await self.wait_sip(self.config.sip_timeout_s)
+            except asyncio.TimeoutError:
+                raise PioneerError("no SIP after OPEN") from None
+        except PioneerError:
+            await self._disconnect()
+            raise
+        except LinkLost as error:
+            await self._disconnect()
+            raise PioneerError(f"link lost during connection: {error}") from None
+        self.connected = True
+        self.connects += 1
+        name, klass, subclass = self.identity
+        log.info("pioneer %s: connected to %s (%s %s)", self.port, name, klass, subclass)
+
+    async def _handshake(self) -> None:
+        syncs = (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2)
+        for attempt in range(self.config.sync_attempts):
+            self._drain_sync_queue()
+            step = 0
+            while step < 3:
+                self._send(arcos.command(syncs[step]))
+                body = await self._next_sync_packet(self.config.sync_timeout_s)
+                if body is None:
+                    log.info("pioneer %s: no reply to SYNC%d (attempt %d)", self.port, step, attempt + 1)
+                    break
+                if body[0] == step and (len(body) == 1 or step == 2):
+                    if step == 2:
+                        try:
+                            self.identity = arcos.parse_sync2(body)
+                            params = arcos.params_for(self.identity[2])
+                        except (arcos.PacketError, KeyError) as error:
+                            raise PioneerError(f"bad SYNC2 reply: {error}") from None
+                        if self.params is not None and params != self.params:
+                            self._odometer = None  # a different robot: start odometry afresh
+                        self.params = params
+                        if self._odometer is None:
+                            self._odometer = arcos.Odometer(params)
+                    step += 1
+                    continue
+                if body[0] in arcos.SIP_TYPES or len(body) > 1:
+                    log.info("pioneer %s: robot still open from an earlier client: CLOSE and retry", self.port)
+                    self._send(arcos.command(arcos.CLOSE))
+                    await asyncio.sleep(0.2)
+                else:
+                    log.info("pioneer %s: out-of-order reply %d to SYNC%d: restart", self.port, body[0], step)
+                break
+            else:
+                return
+        raise PioneerError(f"no handshake after {self.config.sync_attempts} attempts")
+
+    def _drain_sync_queue(self) -> None:
+        while self._sync_queue is not None and not self._sync_queue.empty():
+            self._sync_queue.get_nowait()
+
+    async def _next_sync_packet(self, timeout: float) -> bytes | None:
+        get = asyncio.ensure_future(self._sync_queue.get())
+        down = asyncio.ensure_future(self._link_down.wait())
+        done, pending = await asyncio.wait({get, down}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+        for task in pending:
+            task.cancel()
+        if get in done:
+            return get.result()
+        if down in done:
+            raise LinkLost(str(self._link_error))
+        return None
+
+    async def _disconnect(self) -> None:
+        was = self.connected
+        self.connected = False
+        if self._pump_task:
+            self._pump_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._pump_task
+            self._pump_task = None
+        if self._stream:
+            writer = self._stream[1]
+            with contextlib.suppress(Exception):
+                writer.close()
+            self._stream = None
+        self._sent_velocity = None
+        if was:
+            log.info("pioneer %s: disconnected", self.port)
+
+    # --------------------------------------------------------------------- session
+    async def _session(self) -> None:
+        cfg = self.config
+        while not self._closing:
+            if self._link_down.is_set():
+                raise LinkLost(str(self._link_error))
+            now = time.monotonic()
+            if now - self._last_sip_t > cfg.sip_timeout_s:
+                raise LinkLost(f"no SIP for {now - self._last_sip_t:.1f} s")
+            self._tick(now)
+            try:
+                await asyncio.wait_for(self._link_down.wait(), cfg.command_period_s)
+            except asyncio.TimeoutError:
+                pass
+
+    def _tick(self, now: float) -> None:
+        """One writer step: host watchdog, then VEL/RVEL or PULSE."""
+        cfg = self.config
+        fresh = self._wanted_stamp is not None and now - self._wanted_stamp <= cfg.watchdog_s
+        if fresh:
+            wanted = self._wanted
+            self.watchdog_stopped = False
+        else:
+            wanted = (0.0, 0.0)
+            if not self.watchdog_stopped:
+                self.watchdog_stopped = True
+                self.watchdog_stops += 1
+                log.warning("pioneer %s: no fresh velocity command for %.2f s: stopping", self.port, cfg.watchdog_s)
+        if wanted != self._sent_velocity or now - self._last_velocity_t > cfg.resend_s:
+            self._send(arcos.velocity_commands(*wanted))
+            self._sent_velocity = wanted
+            self._last_velocity_t = now
+        elif now - self._last_send_t > cfg.pulse_s:
+            self._send(arcos.command(arcos.PULSE))
+
+    def _send(self, data: bytes) -> None:
+        if not self._stream:
+            return
+        writer = self._stream[1]
+        if writer.transport.is_closing():
+            return
+        try:
+            writer.write(data)
+        except (serial.SerialException, OSError) as error:
+            self._lose_link(error)
+            return
+        self.packets_sent += 1
+        self._last_send_t = time.monotonic()
+        self.sent_log.append(data)
+        del self.sent_log[:-200]
+
+    # ---------------------------------------------------------------------- reader
+    async def _pump(self, reader: asyncio.StreamReader) -> None:
+        try:
+            while True:
+                chunk = await reader.read(512)
+                if not chunk:
+                    self._lose_link(EOFError("port closed"))
+                    return
+                for body in self._reader_bytes.feed(chunk):
+                    self._on_packet(body)
+                if self._reader_bytes.rejected and self._reader_bytes.last_error:
+                    log.warning("pioneer %s: rejected packet (%d so far): %s", self.port, self.rejected_packets, self._reader_bytes.last_error)
+                    self._reader_bytes.last_error = ""
+        except asyncio.CancelledError:
+            raise
+        except Exception as error:  # serial errors surface here when the port vanishes
+            self._lose_link(error)
+
+    def _lose_link(self, error: BaseException) -> None:
+        if not self._link_down.is_set():
+            self._link_error = error
+            self._link_down.set()
+
+    def _on_packet(self, body: bytes) -> None:
+        if self._sync_queue is not None:
+            self._sync_queue.put_nowait(body)
+            return
+        kind = body[0]
+        if kind not in arcos.SIP_TYPES:
+            self.ignored_packets += 1
+            log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
+            return
+        try:
+            state = arcos.sip_state(arcos.parse_sip(body), self._odometer)
+        except arcos.PacketError as error:
+            self.parse_rejected += 1
+            log.warning("pioneer %s: rejected SIP (%d rejected so far): %s", self.port, self.rejected_packets, error)
+            return
+        self.state = state
+        self.sips += 1
+        self._last_sip_t = time.monotonic()
+        for future in self._sip_waiters:
+            if not future.done():
+                future.set_result(state)
+        if self._on_sip is not None:
+            try:
+                self._on_sip(state)
+            except Exception:  # a consumer's bug must not kill the reader
+                log.exception("pioneer %s: on_sip callback failed", self.port)
+

@@ -1,0 +1,208 @@
+"""The hardware service: bus in (velocity, PTU set-points), drivers, bus out (odometry, status, PTU state).
+
+Subscribes ``controller/cmd_vel`` (VelocityCommand) and ``controller/ptu`` (PtuCommand);
+publishes ``hardware/odom`` (Odometry) and ``hardware/status`` (PlatformStatus) on
+every SIP (and once a second while the robot is unreachable), ``hardware/ptu_state``
+(PtuState) at ``ptu_rate_hz``.
+
+Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
+``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
+device), ``baud``, ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
+``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
+``pan_sign``/``tilt_sign``.
+
+A velocity command whose stamp is older than ``watchdog_s`` (or more than 1 s in the
+future) is stale: counted, and the driver commands zero. No fresh command within
+``watchdog_s`` -> the driver's own watchdog commands zero (``watchdog_stopped``).
+"""
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from dataclasses import dataclass, field
+
+from services.hardware import arcos
+from services.hardware.pioneer import PioneerConfig, PioneerDriver
+from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
+from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
+
+FUTURE_TOLERANCE_S = 1.0
+
+
+@dataclass
+class LimitsConfig:
+    max_v_m_s: float = 2.0
+    max_reverse_m_s: float = 2.0
+    max_omega_rad_s: float = math.pi / 2.0
+
+    def validate(self) -> None:
+        if min(self.max_v_m_s, self.max_reverse_m_s, self.max_omega_rad_s) < 0:
+            raise ValueError("limits must not be negative")
+
+
+@dataclass
+class HardwareConfig:
+    pioneer_port: str = "none"
+    ptu_port: str = "none"
+    baud: int = 9600
+    ptu_baud: int = 9600
+    watchdog_s: float = 0.5
+    ptu_rate_hz: float = 10.0
+    pan_sign: int = 1
+    tilt_sign: int = 1
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+
+    def validate(self) -> None:
+        if not 0.05 <= self.watchdog_s <= 10.0:
+            raise ValueError(f"watchdog_s {self.watchdog_s} outside 0.05..10 s")
+        if not 0.5 <= self.ptu_rate_hz <= 50.0:
+            raise ValueError(f"ptu_rate_hz {self.ptu_rate_hz} outside 0.5..50")
+        if self.pan_sign not in (-1, 1) or self.tilt_sign not in (-1, 1):
+            raise ValueError("pan_sign and tilt_sign must be 1 or -1")
+
+    @staticmethod
+    def present(port: str) -> bool:
+        return bool(port) and port.strip().lower() != "none"
+
+
+def is_stale(stamp: float, at: float, watchdog_s: float) -> bool:
+    """A command stamped ``stamp`` is stale at wall time ``at`` when older than the watchdog
+    (or implausibly far in the future: a broken clock must not keep the robot moving)."""
+    age = at - stamp
+    return age > watchdog_s or age < -FUTURE_TOLERANCE_S
+
+
+async def main(ctx) -> None:
+    cfg: HardwareConfig = ctx.section(HardwareConfig, "hardware")
+    tasks = []
+    closers = []
+    if HardwareConfig.present(cfg.pioneer_port):
+        driver, publish_status = _pioneer(ctx, cfg)
+        tasks.append(asyncio.create_task(driver.run()))
+        tasks.append(asyncio.create_task(_status_while_down(driver, publish_status)))
+        closers.append(driver.close)
+    else:
+        ctx.log.info("no pioneer_port: running without the robot base")
+    if HardwareConfig.present(cfg.ptu_port):
+        ptu = PtuD46(cfg.ptu_port, cfg.ptu_baud, pan_sign=cfg.pan_sign, tilt_sign=cfg.tilt_sign)
+        tasks.append(asyncio.create_task(_ptu_loop(ctx, cfg, ptu)))
+        closers.append(ptu.close)
+    else:
+        ctx.log.info("no ptu_port: running without the pan-tilt unit")
+    try:
+        await ctx.stop.wait()
+    finally:
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        for close in closers:
+            with contextlib.suppress(Exception):
+                await close()
+
+
+def _pioneer(ctx, cfg: HardwareConfig):
+    """The driver, wired to the bus, and the function that publishes its PlatformStatus."""
+    limits = arcos.Limits(cfg.limits.max_v_m_s, cfg.limits.max_reverse_m_s, cfg.limits.max_omega_rad_s)
+    odom_pub = ctx.bus.publisher(ctx.keys.odom)
+    status_pub = ctx.bus.publisher(ctx.keys.status)
+    driver: PioneerDriver
+
+    def publish_status(state: arcos.SipState | None) -> None:
+        status = PlatformStatus(header(0), connected=driver.connected, watchdog_stopped=driver.watchdog_stopped, rejected_packets=driver.rejected_packets)
+        if state is not None:
+            status.battery_v = state.battery_v
+            status.motors_enabled = state.motors_enabled
+            status.estop = state.estop
+            status.stall_left = state.stall_left
+            status.stall_right = state.stall_right
+            status.bumpers = state.bumpers
+        status_pub.put(status)
+
+    def on_sip(state: arcos.SipState) -> None:
+        odom_pub.put(
+            Odometry(
+                header(0),
+                x_m=state.x_m,
+                y_m=state.y_m,
+                theta_rad=state.theta_rad,
+                v_m_s=state.v_m_s,
+                omega_rad_s=state.omega_rad_s,
+                left_m_s=state.left_m_s,
+                right_m_s=state.right_m_s,
+            )
+        )
+        publish_status(state)
+        ctx.counters.update(
+            sips=driver.sips,
+            rejected_packets=driver.rejected_packets,
+            watchdog_stops=driver.watchdog_stops,
+            reconnects=driver.reconnects,
+            clamped_commands=driver.clamped_commands,
+        )
+
+    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, watchdog_s=cfg.watchdog_s, limits=limits), on_sip=on_sip)
+
+    def on_cmd_vel(msg: VelocityCommand) -> None:
+        ctx.count("cmd_vel_in")
+        if is_stale(msg.header.stamp, now(), cfg.watchdog_s):
+            ctx.count("cmd_vel_stale")
+            driver.command_zero()
+            return
+        driver.set_velocity(msg.v_m_s, msg.omega_rad_s)
+
+    ctx.bus.subscribe(ctx.keys.cmd_vel, VelocityCommand, on_cmd_vel)
+    return driver, publish_status
+
+
+async def _status_while_down(driver: PioneerDriver, publish_status) -> None:
+    """While no SIPs arrive, still say so once a second (connected=False)."""
+    while True:
+        await asyncio.sleep(1.0)
+        if not driver.connected:
+            publish_status(driver.state)
+
+
+async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
+    state_pub = ctx.bus.publisher(ctx.keys.ptu_state)
+    commands = ctx.bus.latest(ctx.keys.ptu_cmd, PtuCommand)
+    period = 1.0 / cfg.ptu_rate_hz
+    delay = 0.1
+    last_speed = None
+    while True:
+        if not ptu.connected or ptu.pan is None:
+            try:
+                await ptu.open()
+                delay, last_speed = 0.1, None
+                ctx.count("ptu_connects")
+            except (PtuLinkError, PtuError) as error:
+                ctx.log.warning("ptu %s: %s; retrying in %.1f s", cfg.ptu_port, error, delay)
+                state_pub.put(PtuState(header(0), connected=False))
+                await ptu.close()
+                await asyncio.sleep(delay)
+                delay = min(2 * delay, 2.0)
+                continue
+        try:
+            command = commands.take()
+            if command is not None:
+                ctx.count("ptu_cmd_in")
+                if command.pan_speed_rad_s > 0 and command.pan_speed_rad_s != last_speed:
+                    await ptu.set_speed(command.pan_speed_rad_s, command.pan_speed_rad_s)
+                    last_speed = command.pan_speed_rad_s
+                pan, tilt = await ptu.set_position(command.pan_rad, command.tilt_rad, clamp=True)
+                if abs(pan - command.pan_rad) > ptu.pan.rad_per_count or abs(tilt - command.tilt_rad) > ptu.tilt.rad_per_count:
+                    ctx.count("ptu_clamped")
+            pan, tilt = await ptu.get_position()
+            state_pub.put(PtuState(header(0), connected=True, pan_rad=pan, tilt_rad=tilt))
+        except PtuError as error:  # the unit refused: say so, carry on
+            ctx.count("ptu_errors")
+            ctx.log.warning("ptu: %s", error)
+        except PtuLinkError as error:
+            ctx.count("ptu_link_errors")
+            ctx.log.warning("ptu link: %s", error)
+            state_pub.put(PtuState(header(0), connected=False))
+            await ptu.close()
+        ctx.counters["ptu_rejected_lines"] = ptu.rejected_lines
+        await asyncio.sleep(period)
