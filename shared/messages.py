@@ -405,6 +405,25 @@ class SimTruth(Message):
     robot_theta_rad: float = 0.0
     pan_rad: float = 0.0
     tilt_rad: float = 0.0
+    #: The velocity set-point the emulated platform is executing (what its firmware was last
+    #: commanded over the serial link, zero after its watchdog fired): "stopped at the platform".
+    cmd_v_m_s: float = 0.0
+    cmd_omega_rad_s: float = 0.0
+    robot_v_m_s: float = 0.0
+    robot_omega_rad_s: float = 0.0
+    person_speed_m_s: float = 0.0
+
+
+@dataclass
+class SimFault(Message):
+    """A fault for the simulated world to inject (``follow sim --inject``): ``serial-noise``
+    (corrupt bytes on the Pioneer link) or ``unplug:pioneer`` (the link vanishes for
+    ``duration_s``)."""
+
+    TYPE: ClassVar[str] = "sim_fault"
+
+    fault: str = ""
+    duration_s: float = 0.0
 
 
 @dataclass
@@ -434,6 +453,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     PlatformStatus,
     PtuState,
     SimTruth,
+    SimFault,
     ServiceStatus,
 )
 BY_TYPE: dict[str, type[Message]] = {m.TYPE: m for m in ALL_MESSAGES}
