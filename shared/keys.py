@@ -10,7 +10,7 @@ Topics (publisher -> subscribers):
 - ``hardware/status``    hardware -> monitor                  (PlatformStatus)
 - ``hardware/ptu_state`` hardware -> capture, controller      (PtuState)
 - ``sim/truth``          sim world -> sim supervisor, capture (SimTruth)
-- ``sim/fault``          sim supervisor -> sim world          (SimFault)
+- ``sim/control``        sim supervisor -> sim world          (SimControl)
 - ``diag/<service>``     every service's runner               (ServiceStatus)
 - ``alive/<service>``    liveliness tokens
 """
@@ -33,7 +33,7 @@ TOPICS = {
     "status": "hardware/status",
     "ptu_state": "hardware/ptu_state",
     "truth": "sim/truth",
-    "sim_fault": "sim/fault",
+    "sim_control": "sim/control",
 }
 
 
@@ -66,7 +66,7 @@ class Keys:
     status = property(lambda self: self.topic("status"))
     ptu_state = property(lambda self: self.topic("ptu_state"))
     truth = property(lambda self: self.topic("truth"))
-    sim_fault = property(lambda self: self.topic("sim_fault"))
+    sim_control = property(lambda self: self.topic("sim_control"))
 
     def diag(self, service: str = "*") -> str:
         return f"{self.root}/diag/{service}"

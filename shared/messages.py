@@ -415,15 +415,21 @@ class SimTruth(Message):
 
 
 @dataclass
-class SimFault(Message):
-    """A fault for the simulated world to inject (``follow sim --inject``): ``serial-noise``
-    (corrupt bytes on the Pioneer link) or ``unplug:pioneer`` (the link vanishes for
-    ``duration_s``)."""
+class SimControl(Message):
+    """A command from ``follow sim`` to the simulated world: ``start`` (the person starts
+    walking the scenario; until then they stand at the start pose so the pipeline can lock
+    on), ``serial-noise`` (corrupt bytes on the Pioneer link for ``duration_s``) or
+    ``unplug:pioneer`` (the link vanishes for ``duration_s``)."""
 
-    TYPE: ClassVar[str] = "sim_fault"
+    TYPE: ClassVar[str] = "sim_control"
+    COMMANDS: ClassVar[tuple[str, ...]] = ("start", "serial-noise", "unplug:pioneer")
 
-    fault: str = ""
+    command: str = ""
     duration_s: float = 0.0
+
+    def validate(self) -> None:
+        _require(self.command in self.COMMANDS, f"sim_control: unknown command {self.command!r}")
+        _require(0.0 <= self.duration_s <= 600.0, f"sim_control: duration {self.duration_s} s out of range")
 
 
 @dataclass
@@ -453,7 +459,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     PlatformStatus,
     PtuState,
     SimTruth,
-    SimFault,
+    SimControl,
     ServiceStatus,
 )
 BY_TYPE: dict[str, type[Message]] = {m.TYPE: m for m in ALL_MESSAGES}
