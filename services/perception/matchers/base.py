@@ -1,0 +1,48 @@
+"""The matcher interface: template + image in, point correspondences out."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from services.perception.template import Template, TemplateError
+
+#: Fewest features a template must yield for a matcher to accept it.
+MIN_TEMPLATE_FEATURES = 12
+
+
+@dataclass
+class Correspondences:
+    """``template_pts[i]`` (template pixels) matches ``image_pts[i]`` (pixels of the searched image)."""
+
+    template_pts: np.ndarray
+    image_pts: np.ndarray
+    image_features: int = 0
+
+    def __len__(self) -> int:
+        return len(self.template_pts)
+
+    @classmethod
+    def empty(cls, image_features: int = 0) -> "Correspondences":
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), image_features)
+
+    def mapped(self, scale: float, offset: tuple[float, float]) -> "Correspondences":
+        """Image points from a (cropped, downsampled by ``scale``) window back to full-frame pixels."""
+        return Correspondences(self.template_pts, self.image_pts / scale + np.asarray(offset, dtype=np.float64), self.image_features)
+
+
+class Matcher(Protocol):
+    name: str
+
+    def prepare(self, template: Template) -> int:
+        """Extract/train what matching needs (cached on the template); return the number of
+        features of the fronto-parallel template (the ideal feature count). Raises TemplateError."""
+
+    def match(self, template: Template, image: np.ndarray) -> Correspondences:
+        """Correspondences between ``template`` and the gray ``image``."""
+
+
+def require_features(count: int, name: str) -> None:
+    if count < MIN_TEMPLATE_FEATURES:
+        raise TemplateError(f"template has {count} {name} features, fewer than {MIN_TEMPLATE_FEATURES}: too little texture")

@@ -1,0 +1,112 @@
+"""Descriptor matchers: SIFT (the substitute for the thesis's SURF, 3.2.2) and ORB (fast).
+
+Template features are pooled over the enrolled views (template.py) and stored in
+template pixels. Matching is nearest neighbour with Lowe's ratio test, where the
+second neighbour is the nearest one that is a *different* template point (more than
+``distinct_px`` away from the first): with several views the two nearest neighbours are
+often the same physical point seen in two views, which a plain ratio test would reject.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.perception.matchers.base import Correspondences, require_features
+from services.perception.template import Template
+
+
+@dataclass
+class FeatureSet:
+    pts: np.ndarray          # (N, 2) template pixels
+    descriptors: np.ndarray  # (N, D)
+    base_count: int          # features of the fronto-parallel view alone
+
+
+class DescriptorMatcher:
+    """SIFT or ORB detection + brute-force kNN matching with a distinct-point ratio test."""
+
+    def __init__(self, kind: str = "sift", max_features: int = 1000, ratio: float | None = None, distinct_px: float = 4.0):
+        if kind not in ("sift", "orb"):
+            raise ValueError(f"unknown descriptor {kind!r}")
+        self.name = kind
+        self.kind = kind
+        self.max_features = max_features
+        self.ratio = ratio if ratio is not None else (0.8 if kind == "sift" else 0.85)
+        self.distinct_px = distinct_px
+        self._detector = self._make_detector(max_features)
+        self._norm = cv2.NORM_L2 if kind == "sift" else cv2.NORM_HAMMING
+        self._bf = cv2.BFMatcher(self._norm)
+        self._flann = None  # built per template when its pooled SIFT set is large
+
+    def _make_detector(self, n: int):
+        if self.kind == "sift":
+            return cv2.SIFT_create(nfeatures=n)
+        return cv2.ORB_create(nfeatures=n, scaleFactor=1.2, nlevels=8, edgeThreshold=15, patchSize=15, fastThreshold=10)
+
+    def detect(self, image: np.ndarray, mask: np.ndarray | None = None, detector=None):
+        """Keypoint pixel positions (N, 2) and descriptors of a gray image."""
+        keypoints, descriptors = (detector or self._detector).detectAndCompute(image, mask)
+        if descriptors is None or not keypoints:
+            return np.zeros((0, 2)), None
+        return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
+
+    def prepare(self, template: Template) -> int:
+        key = ("descriptors", self.kind)
+        if key not in template.cache:
+            # The template gets a larger budget than a frame: its features are extracted once.
+            detector = self._make_detector(max(2 * self.max_features, 2000))
+            pts_all, desc_all, base = [], [], 0
+            for index, view in enumerate(template.views):
+                pts, desc = self.detect(view.image, view.mask, detector)
+                if desc is None:
+                    continue
+                if index == 0:
+                    base = len(pts)
+                pts_all.append(view.to_template(pts))
+                desc_all.append(desc)
+            pts = np.concatenate(pts_all) if pts_all else np.zeros((0, 2))
+            desc = np.concatenate(desc_all) if desc_all else None
+            template.cache[key] = FeatureSet(pts, desc, base)
+        features = template.cache[key]
+        require_features(features.base_count if len(template.views) == 1 else len(features.pts), self.kind)
+        return features.base_count
+
+    def _knn(self, features: FeatureSet, desc: np.ndarray, k: int):
+        """Brute force for small template sets; a FLANN k-d forest for large pooled SIFT sets
+        (tens of thousands of descriptors from the ASIFT lattice), where brute force costs seconds."""
+        if self.kind == "sift" and len(features.pts) > 6000:
+            if self._flann is None or self._flann[0] is not features:
+                flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+                flann.add([features.descriptors.astype(np.float32)])
+                flann.train()
+                self._flann = (features, flann)
+            return self._flann[1].knnMatch(desc.astype(np.float32), k=k)
+        return self._bf.knnMatch(desc, features.descriptors, k=k)
+
+    def match(self, template: Template, image: np.ndarray) -> Correspondences:
+        self.prepare(template)
+        features: FeatureSet = template.cache[("descriptors", self.kind)]
+        pts, desc = self.detect(image)
+        if desc is None or len(pts) < 2:
+            return Correspondences.empty(len(pts))
+        k = min(2 if len(template.views) == 1 else 8, len(features.pts))
+        knn = self._knn(features, desc, k)
+        t_idx, i_idx = [], []
+        for neighbours in knn:
+            if not neighbours:
+                continue
+            best = neighbours[0]
+            best_pt = features.pts[best.trainIdx]
+            second = None
+            for candidate in neighbours[1:]:
+                if np.hypot(*(features.pts[candidate.trainIdx] - best_pt)) > self.distinct_px:
+                    second = candidate
+                    break
+            if second is None or best.distance < self.ratio * second.distance:
+                t_idx.append(best.trainIdx)
+                i_idx.append(best.queryIdx)
+        if not t_idx:
+            return Correspondences.empty(len(pts))
+        return Correspondences(features.pts[t_idx], pts[i_idx], len(pts))

@@ -1,0 +1,80 @@
+"""KLT: pyramidal Lucas-Kanade tracking of template-anchored points between frames
+(thesis 3.2.4; Bouguet's pyramidal implementation, cv2.calcOpticalFlowPyrLK).
+
+Each track carries the template pixel it belongs to, so the tracked points are
+correspondences for the homography exactly like descriptor matches. Tracks are
+seeded from a homography (Shi-Tomasi corners inside the projected template, mapped
+back to template pixels by H^-1) and pruned by a forward-backward check (Kalal et al.
+2010) and by the homography's inlier mask. The pipeline re-initialises them from a
+descriptor matcher when too few survive or the inlier ratio drops (pipeline.py).
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from services.perception.homography import project
+from services.perception.matchers.base import Correspondences
+from services.perception.template import Template
+
+
+class KltTracker:
+    name = "klt"
+
+    def __init__(self, max_tracks: int = 300, window: int = 21, levels: int = 3, fb_max_px: float = 1.0):
+        self.max_tracks, self.window, self.levels, self.fb_max_px = max_tracks, window, levels, fb_max_px
+        self.prev: np.ndarray | None = None
+        self.points = np.zeros((0, 2), np.float32)
+        self.template_pts = np.zeros((0, 2))
+        self.seeded = 0
+
+    @property
+    def active(self) -> bool:
+        return self.prev is not None and len(self.points) > 0
+
+    def reset(self) -> None:
+        self.prev, self.points, self.template_pts, self.seeded = None, np.zeros((0, 2), np.float32), np.zeros((0, 2)), 0
+
+    def seed(self, template: Template, image: np.ndarray, H: np.ndarray) -> int:
+        """Start tracks on ``image`` (gray, full frame) where H (template -> image) puts the template."""
+        mask = np.zeros(image.shape[:2], np.uint8)
+        quad = project(H, template.corners)
+        if not np.all(np.isfinite(quad)):
+            self.reset()
+            return 0
+        cv2.fillConvexPoly(mask, np.rint(quad).astype(np.int32), 255)
+        mask = cv2.erode(mask, np.ones((7, 7), np.uint8))
+        pts = cv2.goodFeaturesToTrack(image, maxCorners=self.max_tracks, qualityLevel=0.01, minDistance=6, mask=mask)
+        if pts is None:
+            self.reset()
+            return 0
+        pts = pts.reshape(-1, 2).astype(np.float32)
+        tpl = project(np.linalg.inv(H), pts)
+        w, h = template.size
+        inside = np.all(np.isfinite(tpl), axis=1) & (tpl[:, 0] >= 0) & (tpl[:, 0] < w) & (tpl[:, 1] >= 0) & (tpl[:, 1] < h)
+        self.prev, self.points, self.template_pts = image, pts[inside], tpl[inside]
+        self.seeded = int(inside.sum())
+        return self.seeded
+
+    def start_from_template(self, template: Template) -> int:
+        """Tracks on the template itself (a cold start for an image pair: the template is the previous frame)."""
+        return self.seed(template, template.image, np.eye(3))
+
+    def track(self, image: np.ndarray) -> Correspondences:
+        """Move the tracks into ``image``; returns the surviving correspondences."""
+        if not self.active or self.prev.shape != image.shape:
+            self.reset()
+            return Correspondences.empty(0)
+        params = dict(winSize=(self.window, self.window), maxLevel=self.levels,
+                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        nxt, status, _ = cv2.calcOpticalFlowPyrLK(self.prev, image, self.points.reshape(-1, 1, 2), None, **params)
+        back, status_b, _ = cv2.calcOpticalFlowPyrLK(image, self.prev, nxt, None, **params)
+        nxt, back = nxt.reshape(-1, 2), back.reshape(-1, 2)
+        fb = np.linalg.norm(back - self.points, axis=1)
+        good = (status.ravel() == 1) & (status_b.ravel() == 1) & (fb < self.fb_max_px) & np.all(np.isfinite(nxt), axis=1)
+        self.prev, self.points, self.template_pts = image, nxt[good].astype(np.float32), self.template_pts[good]
+        return Correspondences(self.template_pts.copy(), self.points.astype(np.float64), len(self.points))
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Drop the tracks the homography rejected."""
+        self.points, self.template_pts = self.points[mask], self.template_pts[mask]
