@@ -1,0 +1,174 @@
+"""The simulated world's core: the walking person, the emulated P3-AT and PTU, the truth.
+
+Pure (no bus, no asyncio, no I/O). The world owns simulated time; ``step(dt)`` moves the
+person along the scenario and advances the emulators (through ``devices``, callables
+``step(dt_s)``: the emulator cores' ``advance`` by default, or the pty endpoints'
+``step`` in the service so that their output is flushed to the drivers at once).
+
+World frame = the robot's odometry frame at start: x east, y north, z up; the robot
+starts at the origin facing +x and the person starts ahead of it, placed so that the
+camera is ``follow_distance_m`` behind the torso plane (the enrolled template's distance),
+with the PTU tilted to centre the torso. Geometry of the camera and torso:
+services/capture/render.py (its docstring documents the frames).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+
+from services.capture.render import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose
+from services.hardware.emulators import PioneerEmulator, PtuEmulator
+from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
+from shared.messages import Header, SimTruth
+
+DEFAULT_FOLLOW_DISTANCE_M = 1.5
+
+
+@dataclass
+class SimConfig:
+    """Config section ``[sim]``; the world's command-line options override it."""
+
+    scenario: str = "straight"
+    speed_m_s: float = DEFAULT_SPEED_M_S
+    seed: int = 0
+    follow_distance_m: float = DEFAULT_FOLLOW_DISTANCE_M
+    duration_s: float = 0.0  # 0: until stopped
+    truth_hz: float = 50.0
+    step_hz: float = 100.0  # emulator stepping (and pty flushing) rate
+    pioneer_link: str = ""  # symlink path of the P3-AT's pty ("" : no robot emulator)
+    ptu_link: str = ""
+    camera_height_m: float = 1.20
+    pioneer_watchdog_s: float = 2.0
+    faults: list[str] = field(default_factory=list)  # see parse_fault
+
+    def validate(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+        if not 0.0 < self.speed_m_s <= 2.5:
+            raise ValueError(f"speed_m_s must be in (0, 2.5], not {self.speed_m_s}")
+        if not 0.3 <= self.follow_distance_m <= 6.0:
+            raise ValueError(f"follow_distance_m must be in [0.3, 6], not {self.follow_distance_m}")
+        if self.duration_s < 0:
+            raise ValueError(f"duration_s must be >= 0, not {self.duration_s}")
+        if not (1.0 <= self.truth_hz <= 1000.0 and 1.0 <= self.step_hz <= 1000.0):
+            raise ValueError("truth_hz and step_hz must be in [1, 1000]")
+        if not 0.2 <= self.camera_height_m <= 2.5:
+            raise ValueError(f"camera_height_m must be in [0.2, 2.5], not {self.camera_height_m}")
+        for fault in self.faults:
+            parse_fault(fault)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A link fault the world applies to an emulator's pty at ``at_s`` of simulated time.
+
+    ``kind``: ``serial-noise`` (``amount`` random bytes toward the driver) or ``unplug`` (the
+    link vanishes for ``amount`` seconds); ``device``: ``pioneer`` or ``ptu``.
+    """
+
+    kind: str
+    device: str
+    at_s: float
+    amount: float
+    text: str
+
+
+def parse_fault(text: str) -> Fault:
+    """``serial-noise@T[:NBYTES]`` (pioneer link, 64 bytes by default),
+    ``serial-noise:DEVICE@T[:NBYTES]``, ``unplug:DEVICE@T[:SECONDS]`` (2 s by default)."""
+    try:
+        what, when = text.split("@", 1)
+        kind, _, device = what.partition(":")
+        at, _, amount = when.partition(":")
+        device = device or "pioneer"
+        at_s = float(at)
+        if kind == "serial-noise":
+            value = float(amount) if amount else 64.0
+        elif kind == "unplug":
+            value = float(amount) if amount else 2.0
+        else:
+            raise ValueError
+        if device not in ("pioneer", "ptu") or not (math.isfinite(at_s) and at_s >= 0) or not (math.isfinite(value) and value > 0):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"fault {text!r}: expected serial-noise[:pioneer|ptu]@T[:NBYTES] or unplug:pioneer|ptu@T[:SECONDS]") from None
+    return Fault(kind, device, at_s, value, text)
+
+
+@dataclass(frozen=True)
+class TargetTruth:
+    """The torso plane as the camera truly sees it (what perception and the tracker estimate).
+
+    ``tx_m, ty_m, tz_m``: plane centre in the camera optical frame; ``yaw_rad`` = atan2(r13, r33)
+    (thesis eq. 3.3.12, the ``PoseMeasurement.yaw`` convention: positive when the person has
+    turned to the camera's right); ``range_m`` = horizontal distance camera to plane centre;
+    ``bearing_rad``: direction of the plane centre in the robot base frame (positive left),
+    the quantity ``TrackerState.bearing_rad`` estimates.
+    """
+
+    tx_m: float
+    ty_m: float
+    tz_m: float
+    yaw_rad: float
+    range_m: float
+    bearing_rad: float
+
+
+def target_truth(truth: SimTruth, mount: CameraMount = CameraMount()) -> TargetTruth:
+    """The camera-frame truth of the torso for a ``SimTruth`` sample."""
+    T_cam = camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, mount)
+    R, t = plane_in_camera(T_cam, torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
+    dx, dy = truth.person_x_m - T_cam[0, 3], truth.person_y_m - T_cam[1, 3]
+    bearing = math.atan2(dy, dx) - truth.robot_theta_rad
+    return TargetTruth(float(t[0]), float(t[1]), float(t[2]), math.atan2(R[0, 2], R[2, 2]), math.hypot(dx, dy),
+                       math.atan2(math.sin(bearing), math.cos(bearing)))
+
+
+class World:
+    """The person, the robot and the PTU, stepped together in simulated time.
+
+    ``devices``: callables ``step(dt_s)`` advancing the emulators; by default the cores'
+    ``advance``. The caller provides both emulator cores (they are the robot's truth).
+    """
+
+    def __init__(self, config: SimConfig, pioneer: PioneerEmulator, ptu: PtuEmulator,
+                 devices: Optional[Iterable[Callable[[float], None]]] = None):
+        config.validate()
+        self.config = config
+        self.mount = CameraMount(height_m=config.camera_height_m)
+        self.pioneer = pioneer
+        self.ptu = ptu
+        self.devices = list(devices) if devices is not None else [pioneer.advance, ptu.advance]
+        ahead = config.follow_distance_m + self.mount.pan_forward_m + self.mount.optical_forward_m
+        start = (pioneer.x_m + ahead * math.cos(pioneer.theta_rad), pioneer.y_m + ahead * math.sin(pioneer.theta_rad), pioneer.theta_rad)
+        self.scenario = Scenario(config.scenario, config.speed_m_s, config.seed, start=start,
+                                 horizon_s=max(60.0, config.duration_s + 30.0) if config.duration_s else 3600.0)
+        ptu.set_angles(0.0, math.atan2(TORSO_CENTRE_HEIGHT_M - self.mount.height_m, config.follow_distance_m))
+        self.t_s = 0.0
+        self.steps = 0
+        self.person: PersonState = self.scenario.state(0.0)
+
+    def step(self, dt_s: float) -> None:
+        """Advance everything by ``dt_s`` seconds (ignored unless positive and finite)."""
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            return
+        for device in self.devices:
+            device(dt_s)
+        self.t_s += dt_s
+        self.person = self.scenario.state(self.t_s)
+        self.steps += 1
+
+    def step_to(self, t_s: float) -> None:
+        self.step(t_s - self.t_s)
+
+    def truth(self, header: Header) -> SimTruth:
+        p = self.person
+        return SimTruth(header, t_s=self.t_s, person_x_m=p.x_m, person_y_m=p.y_m, person_heading_rad=p.heading_rad,
+                        robot_x_m=self.pioneer.x_m, robot_y_m=self.pioneer.y_m, robot_theta_rad=self.pioneer.theta_rad,
+                        pan_rad=self.ptu.pan_rad, tilt_rad=self.ptu.tilt_rad)
+
+    def camera_pose(self) -> np.ndarray:
+        return camera_pose(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, self.ptu.pan_rad, self.ptu.tilt_rad, self.mount)

@@ -1,0 +1,105 @@
+"""The world core stepping the real emulator cores, and the truth it reports."""
+import math
+
+import pytest
+
+from services.hardware import arcos
+from services.hardware.emulators import PioneerEmulator, PtuEmulator
+from services.sim.world import SimConfig, World, parse_fault, target_truth
+from shared.messages import Header, SimTruth
+
+
+def make_world(**overrides) -> World:
+    return World(SimConfig(**overrides), PioneerEmulator(), PtuEmulator())
+
+
+def open_and_drive(robot: PioneerEmulator, v_mm_s: int, rvel_deg_s: int) -> None:
+    """What a driver sends: the SYNC handshake, OPEN, ENABLE, VEL, RVEL."""
+    for number in (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2):
+        robot.feed(arcos.command(number))
+    robot.poll_output()
+    for number, arg in ((arcos.OPEN, None), (arcos.ENABLE, 1), (arcos.VEL, v_mm_s), (arcos.RVEL, rvel_deg_s)):
+        robot.feed(arcos.command(number, arg))
+
+
+def test_start_places_the_camera_behind_the_torso_at_the_follow_distance():
+    world = make_world(follow_distance_m=1.8)
+    truth = world.truth(Header())
+    assert (truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad) == (0.0, 0.0, 0.0, 0.0)
+    target = target_truth(truth)
+    # The PTU was tilted to centre the torso (1.3 m) from the camera (1.2 m): within a PTU count.
+    assert target.tx_m == pytest.approx(0.0, abs=1e-9)
+    assert abs(target.ty_m) < 1.8 * 185.1428 / 206265 + 1e-6
+    assert target.tz_m == pytest.approx(math.hypot(1.8, 0.1), abs=1e-3)
+    assert target.range_m == pytest.approx(1.8) and target.bearing_rad == pytest.approx(0.0)
+    assert target.yaw_rad == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_person_walks_away_from_a_robot_that_stays():
+    world = make_world(scenario="straight", speed_m_s=1.0)
+    for _ in range(300):
+        world.step(0.01)
+    target = target_truth(world.truth(Header()))
+    assert world.t_s == pytest.approx(3.0)
+    assert target.range_m == pytest.approx(1.5 + 2.5, abs=0.05)  # 1 s ramp (0.5 m) + 2 s at 1 m/s
+    truth = world.truth(Header())
+    assert (truth.robot_x_m, truth.robot_y_m) == (0.0, 0.0)
+
+
+def test_robot_driven_through_the_emulator_moves_in_the_truth():
+    world = make_world(scenario="circle", speed_m_s=0.5)
+    open_and_drive(world.pioneer, 400, 20)
+    for _ in range(200):
+        world.step(0.01)
+        world.pioneer.feed(arcos.command(arcos.PULSE))  # keep the firmware watchdog fed
+    truth = world.truth(Header())
+    assert truth.robot_theta_rad == pytest.approx(math.radians(20) * 2.0, abs=0.1)  # accel limits eat a little
+    assert truth.robot_x_m > 0.5 and truth.robot_y_m > 0.05
+    assert world.pioneer.sips_sent >= 19  # SIPs every 100 ms while open
+
+
+def test_ptu_commands_turn_the_camera_and_the_bearing_is_measured_from_the_base():
+    world = make_world(scenario="circle", speed_m_s=1.0)
+    for _ in range(400):
+        world.step(0.01)
+    truth = world.truth(Header())
+    before = target_truth(truth)
+    assert before.bearing_rad > 0.3  # the person walked off to the left
+    world.ptu.feed(b"PP%d " % round(before.bearing_rad / world.ptu.pan.rad_per_count))
+    for _ in range(200):
+        world.devices[1](0.01)  # only the PTU moves
+    after = target_truth(world.truth(Header()))
+    assert after.bearing_rad == pytest.approx(before.bearing_rad)  # the base did not turn
+    assert abs(after.tx_m) < 0.02 < abs(before.tx_m)  # the camera now points at the torso
+
+
+def test_yaw_sign_follows_the_pose_message_convention():
+    truth = SimTruth(Header(), person_x_m=2.0, person_heading_rad=math.radians(20.0))
+    assert target_truth(truth).yaw_rad == pytest.approx(-math.radians(20.0))  # turned left: negative
+
+
+def test_devices_are_what_advances_time():
+    calls = []
+    world = World(SimConfig(), PioneerEmulator(), PtuEmulator(), devices=[calls.append])
+    world.step(0.02)
+    world.step(0.0)
+    world.step(float("nan"))
+    world.step_to(0.05)
+    assert calls == [0.02, pytest.approx(0.03)] and world.steps == 2
+
+
+def test_faults_parse_and_bad_ones_are_refused():
+    f = parse_fault("serial-noise@12.5")
+    assert (f.kind, f.device, f.at_s, f.amount) == ("serial-noise", "pioneer", 12.5, 64.0)
+    f = parse_fault("unplug:ptu@3:1.5")
+    assert (f.kind, f.device, f.at_s, f.amount) == ("unplug", "ptu", 3.0, 1.5)
+    for bad in ("unplug:pioneer", "explode@3", "unplug:arm@2", "unplug:pioneer@-1", "serial-noise@x", "unplug:pioneer@1:0"):
+        with pytest.raises(ValueError):
+            parse_fault(bad)
+
+
+@pytest.mark.parametrize("overrides", [dict(scenario="moonwalk"), dict(speed_m_s=0.0), dict(follow_distance_m=0.1),
+                                       dict(duration_s=-1.0), dict(faults=["explode@1"])])
+def test_bad_config_is_refused(overrides):
+    with pytest.raises(ValueError):
+        make_world(**overrides)
