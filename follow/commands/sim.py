@@ -1,11 +1,91 @@
-"""`follow sim`: placeholder until its issue lands."""
-from follow.commands.common import not_implemented
+"""`follow sim`: the closed loop against the simulated world (see follow/simulation.py)."""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from pathlib import Path
+
+from follow.commands.common import CliError, emit_json
+
+SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
+CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
+MATCHERS = ("sift", "orb", "klt", "ferns")
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("rest", nargs="*", help="(not implemented yet)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default="straight", choices=SCENARIOS)
+    parser.add_argument("--speed", type=float, default=1.0, metavar="M_S", help="walking speed (default 1.0 m/s)")
+    parser.add_argument("--duration", type=float, default=30.0, metavar="S", help="scenario length (default 30 s)")
+    parser.add_argument("--controller", default="hybrid", choices=CONTROLLERS)
+    parser.add_argument("--matcher", default="sift", choices=MATCHERS)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--inject", action="append", default=[], metavar="FAULT",
+                        help="kill:SERVICE@T, garbage@T, serial-noise@T, unplug:pioneer@T (repeatable)")
+    parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the bus to MCAP")
+    parser.add_argument("--plot", type=Path, metavar="FILE.png", help="paths and errors over time")
+    parser.add_argument("--run-dir", type=Path, help="keep the run's files and service logs here")
+    parser.add_argument("--fps", type=float, default=20.0, help="camera frame rate (default 20)")
     parser.add_argument("--json", action="store_true")
 
 
-def run(args) -> int:
-    return not_implemented("sim")
+def run(args: argparse.Namespace) -> int:
+    from follow.simulation import Fault, SimError, SimOptions, simulate
+
+    if not 0.0 < args.speed <= 2.5:
+        raise CliError("--speed must be in (0, 2.5] m/s")
+    if not 1.0 <= args.duration <= 7200:
+        raise CliError("--duration must be between 1 and 7200 s")
+    if not 1.0 <= args.fps <= 60:
+        raise CliError("--fps must be between 1 and 60")
+    try:
+        faults = [Fault.parse(text) for text in args.inject]
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    if args.plot is not None and not args.plot.parent.exists():
+        raise CliError(f"--plot: folder {args.plot.parent} does not exist")
+    if args.record is not None and not args.record.parent.exists():
+        raise CliError(f"--record: folder {args.record.parent} does not exist")
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
+    opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
+                      matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
+                      run_dir=args.run_dir, fps=args.fps)
+    try:
+        summary = asyncio.run(simulate(opts))
+    except SimError as error:
+        raise CliError(str(error)) from None
+    if args.json:
+        emit_json(summary)
+    else:
+        _print_table(summary)
+    if args.plot:
+        print(f"plot: {args.plot}", file=sys.stderr)
+    return 1 if summary.get("aborted") else 0
+
+
+def _print_table(s: dict) -> None:
+    def fmt(v, unit=""):
+        return "-" if v is None else (f"{v:.3f}{unit}" if isinstance(v, float) else f"{v}{unit}")
+
+    lat = s.get("latency_ms", {})
+    rows = [
+        ("scenario", f"{s['scenario']} at {s['speed_m_s']} m/s, {s['controller']} controller, {s['matcher']} matcher"),
+        ("frames", f"{s['frames']} ({s['frames_with_detection']} with detection)"),
+        ("lost", f"{s['lost']} (longest loss {fmt(s['longest_loss_s'], ' s')})"),
+        ("range error rms", fmt(s.get("range_error_rms_m"), " m")),
+        ("bearing error rms", fmt(s.get("bearing_error_rms_deg"), " deg")),
+        ("orientation error rms", fmt(s.get("orientation_error_rms_deg"), " deg")),
+        ("following error rms", fmt(s.get("following_error_rms_m"), " m")),
+        ("perception", fmt(s.get("perception_fps"), " fps")),
+        ("latency p50/p95/max", f"{fmt(lat.get('p50'))} / {fmt(lat.get('p95'))} / {fmt(lat.get('max'))} ms"),
+        ("distance robot/target", f"{fmt(s.get('robot_distance_m'))} / {fmt(s.get('target_distance_m'))} m"),
+        ("rejected messages", str(s.get("rejected_messages"))),
+    ]
+    for fault in s.get("faults", []):
+        rows.append((f"fault {fault['fault']}", f"stop latency {fmt(fault['stop_latency_s'], ' s')}, recovered {fault['recovered']}"))
+    if s.get("aborted"):
+        rows.append(("ABORTED", s["aborted"]))
+    width = max(len(r[0]) for r in rows)
+    for name, value in rows:
+        print(f"{name:<{width}}  {value}")

@@ -1,0 +1,385 @@
+"""``follow sim``: the whole closed loop against the simulated world, every service its own
+OS process over Zenoh on loopback.
+
+The supervisor (this process) hosts the bus hub on a free loopback port, writes the run's
+files (camera calibration, enrolled template, config), starts the world (person, emulated
+P3-AT and PTU on pseudo-terminals), the hardware service (the real drivers, talking to the
+emulators over those ptys), capture (rendering), perception, tracker and controller. It
+waits until the pipeline has locked on to the standing person, tells the world to start
+the scenario, records what crosses the bus, injects the requested faults, and at the end
+stops everything and computes the summary (follow/sim_metrics.py).
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from follow import sim_metrics
+from follow.supervisor import ServiceSpec, Supervisor, free_port
+from shared.bus import Bus, BusConfig
+from shared.messages import (
+    Frame,
+    Odometry,
+    PoseMeasurement,
+    ServiceStatus,
+    SimControl,
+    SimTruth,
+    TrackerState,
+    VelocityCommand,
+    header,
+)
+
+log = logging.getLogger("follow.sim")
+
+SERVICES = ("sim", "hardware", "capture", "perception", "tracker", "controller")
+FAULT_KINDS = ("kill", "garbage", "serial-noise", "unplug")
+STARTUP_TIMEOUT_S = 60.0
+LOCK_TIMEOUT_S = 30.0
+
+
+class SimError(RuntimeError):
+    """The simulation could not run (a service failed to start, bad option...)."""
+
+
+@dataclass
+class Fault:
+    """One ``--inject`` item: ``kill:SERVICE@T``, ``garbage@T``, ``serial-noise@T``,
+    ``unplug:pioneer@T``."""
+
+    text: str
+    kind: str
+    target: str
+    at_s: float
+    duration_s: float = 2.0
+
+    @classmethod
+    def parse(cls, text: str) -> "Fault":
+        spec, sep, at = text.partition("@")
+        if not sep:
+            raise ValueError(f"--inject {text!r}: expected FAULT@SECONDS, e.g. kill:perception@10")
+        try:
+            at_s = float(at)
+        except ValueError:
+            raise ValueError(f"--inject {text!r}: {at!r} is not a time in seconds") from None
+        if not (math.isfinite(at_s) and at_s >= 0):
+            raise ValueError(f"--inject {text!r}: the time must be a non-negative number")
+        kind, _, target = spec.partition(":")
+        if kind == "kill":
+            if target not in SERVICES:
+                raise ValueError(f"--inject {text!r}: kill needs one of {', '.join(SERVICES)}")
+        elif kind == "unplug":
+            if target != "pioneer":
+                raise ValueError(f"--inject {text!r}: only unplug:pioneer is supported")
+        elif kind in ("garbage", "serial-noise"):
+            if target:
+                raise ValueError(f"--inject {text!r}: {kind} takes no target")
+        else:
+            raise ValueError(f"--inject {text!r}: unknown fault {kind!r}; known: kill:SERVICE, garbage, serial-noise, unplug:pioneer")
+        return cls(text, kind, target, at_s)
+
+
+@dataclass
+class SimOptions:
+    scenario: str = "straight"
+    speed_m_s: float = 1.0
+    duration_s: float = 30.0
+    controller: str = "hybrid"
+    matcher: str = "sift"
+    seed: int = 0
+    faults: list[Fault] = field(default_factory=list)
+    record: Optional[Path] = None
+    plot: Optional[Path] = None
+    run_dir: Optional[Path] = None
+    desired_range_m: float = 1.5
+    fps: float = 20.0
+    keep_run_dir: bool = False
+    progress: bool = True
+
+
+class Recorder:
+    """Everything the summary needs, gathered from the bus in the supervisor's loop."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.truth: list[tuple] = []
+        self.poses: list[tuple] = []
+        self.states: list[tuple] = []
+        self.commands: list[tuple] = []
+        self.frames = 0
+        self.frame_times: list[float] = []
+        self.status: dict[str, ServiceStatus] = {}
+        k = bus.keys
+        bus.subscribe(k.truth, SimTruth, self._on_truth)
+        bus.subscribe(k.pose, PoseMeasurement, self._on_pose)
+        bus.subscribe(k.state, TrackerState, self._on_state)
+        bus.subscribe(k.cmd_vel, VelocityCommand, self._on_cmd)
+        bus.subscribe(k.diag("*"), ServiceStatus, self._on_status)
+        # Frames are only counted: no decode of 1 MB payloads in the supervisor.
+        bus.subscribe_raw(k.frame, self._on_frame)
+
+    def _on_truth(self, m: SimTruth) -> None:
+        self.truth.append((m.header.stamp, m.person_x_m, m.person_y_m, m.person_heading_rad, m.robot_x_m, m.robot_y_m,
+                           m.robot_theta_rad, m.pan_rad, m.tilt_rad, m.cmd_v_m_s, m.cmd_omega_rad_s, m.t_s))
+
+    def _on_pose(self, m: PoseMeasurement) -> None:
+        self.poses.append((m.header.capture_stamp, m.header.stamp, m.detected, m.tx, m.tz, m.yaw, m.inliers))
+
+    def _on_state(self, m: TrackerState) -> None:
+        self.states.append((m.header.stamp, m.header.capture_stamp, m.status, m.tx, m.tz, m.phi, m.bearing_rad))
+
+    def _on_cmd(self, m: VelocityCommand) -> None:
+        self.commands.append((m.header.stamp, m.header.capture_stamp, m.v_m_s, m.omega_rad_s, m.reason))
+
+    def _on_status(self, m: ServiceStatus) -> None:
+        self.status[m.service] = m
+
+    def _on_frame(self, key: str, payload: bytes) -> None:
+        self.frames += 1
+        self.frame_times.append(time.time())
+
+    def rejected_total(self) -> int:
+        return int(sum(s.rejected for s in self.status.values()) + self.bus.rejected)
+
+
+def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
+    """Camera file, enrolled template and the TOML config every service reads."""
+    import cv2
+
+    from services.capture import render
+    from shared.camera import sim_camera
+
+    camera = sim_camera()
+    camera.save(run_dir / "camera.json")
+    template = render.fronto_parallel_template(opts.desired_range_m)
+    cv2.imwrite(str(run_dir / "template.png"), template.image)
+    links = {"pioneer": str(run_dir / "pioneer.pty"), "ptu": str(run_dir / "ptu.pty")}
+    config = {
+        "sim": {"scenario": opts.scenario, "speed_m_s": opts.speed_m_s, "seed": opts.seed,
+                "pioneer_link": links["pioneer"], "ptu_link": links["ptu"],
+                "start_distance_m": opts.desired_range_m},
+        "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"]},
+        "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
+        "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
+                       "template_width_m": template.size_m[0], "camera_file": str(run_dir / "camera.json")},
+        "tracker": {},
+        "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m},
+    }
+    path = run_dir / "config.toml"
+    path.write_text(_to_toml(config))
+    return path
+
+
+def _to_toml(config: dict) -> str:
+    lines = []
+    for section, values in config.items():
+        lines.append(f"[{section}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {json.dumps(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise SimError(f"timed out after {timeout_s:.0f} s waiting for {what} (logs: {supervisor.log_dir})")
+        await asyncio.sleep(0.1)
+
+
+async def simulate(opts: SimOptions) -> dict:
+    run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix="follow-sim-"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    robot = "sim"
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    config_path = _write_run_files(opts, run_dir)
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub]))
+    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
+    env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
+    threads = {"perception": 2, "capture": 1}
+    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
+             for name in SERVICES]
+    supervisor = Supervisor(specs, env, run_dir / "logs")
+    recorder = Recorder(bus)
+    control = bus.publisher(bus.keys.sim_control)
+    aborted: Optional[str] = None
+    fault_reports: list[dict] = []
+    started_wall = 0.0
+    try:
+        await supervisor.start()
+        await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
+        await _wait_for(lambda: any(p[2] for p in recorder.poses[-5:]), LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
+        started_wall = time.time()
+        for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
+            control.put(SimControl(header(0), command="start"))
+            await asyncio.sleep(0.05)
+        faults = sorted(opts.faults, key=lambda f: f.at_s)
+        injector = asyncio.create_task(_inject(faults, started_wall, supervisor, bus, control, fault_reports))
+        last_print = 0.0
+        while (now := time.time()) - started_wall < opts.duration_s:
+            await asyncio.sleep(0.2)
+            if opts.progress and now - last_print >= 1.0:
+                last_print = now
+                _progress_line(recorder, now - started_wall, opts.duration_s)
+            crashed = [n for n in SERVICES if not supervisor.alive(n) and not any(f.kind == "kill" for f in faults)]
+            if crashed and all(supervisor.services[n].starts > 5 for n in crashed):
+                aborted = f"{', '.join(crashed)} keep crashing"
+                break
+        injector.cancel()
+        if opts.progress:
+            print(file=sys.stderr)
+    except SimError as error:
+        aborted = str(error)
+    finally:
+        ended_wall = time.time()
+        pids = supervisor.pids()
+        restarts = supervisor.restarts()
+        await supervisor.stop()
+        bus.close()
+    summary = summarise(opts, recorder, started_wall or ended_wall, ended_wall, aborted)
+    summary["processes"] = pids
+    summary["restarts"] = restarts
+    summary["run_dir"] = str(run_dir)
+    if opts.faults:
+        summary["faults"] = _fault_outcomes(opts.faults, fault_reports, recorder, started_wall)
+    if opts.plot:
+        from follow.sim_plot import plot_run
+
+        plot_run(opts, recorder, started_wall, summary, Path(opts.plot))
+    if aborted is None and not opts.keep_run_dir and opts.run_dir is None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        summary["run_dir"] = None
+    return summary
+
+
+def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:
+    detected = sum(1 for p in recorder.poses if p[2])
+    state = recorder.states[-1][2] if recorder.states else "-"
+    cmd = recorder.commands[-1] if recorder.commands else None
+    cmd_text = f"v {cmd[2]:+.2f} m/s w {cmd[3]:+.2f} rad/s" if cmd else "no command"
+    print(f"\rsim {elapsed:5.1f}/{total:.0f} s  frames {recorder.frames}  detections {detected}  "
+          f"tracker {state:<10} {cmd_text}   ", end="", file=sys.stderr, flush=True)
+
+
+async def _inject(faults, started_wall, supervisor, bus, control, reports) -> None:
+    for fault in faults:
+        delay = started_wall + fault.at_s - time.time()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        reports.append({"fault": fault.text, "wall": time.time()})
+        log.info("injecting %s", fault.text)
+        if fault.kind == "kill":
+            supervisor.kill(fault.target, signal.SIGKILL)
+        elif fault.kind == "garbage":
+            asyncio.create_task(_garbage(bus, fault.duration_s))
+        elif fault.kind == "serial-noise":
+            control.put(SimControl(header(0), command="serial-noise", duration_s=fault.duration_s))
+        elif fault.kind == "unplug":
+            control.put(SimControl(header(0), command="unplug:pioneer", duration_s=fault.duration_s))
+
+
+GARBAGE_PAYLOADS = (b"", b"\xc1", b"\x00" * 64, b"\xff" * 300, b"{not msgpack}", b"\x81\xa1v\x02")
+
+
+async def _garbage(bus: Bus, duration_s: float) -> None:
+    """Malformed payloads on every key the pipeline uses, for ``duration_s``."""
+    keys = [bus.keys.topic(name) for name in ("frame", "pose", "state", "cmd_vel", "ptu_cmd", "odom", "status", "ptu_state", "truth", "sim_control")]
+    pubs = [bus.publisher(k) for k in keys]
+    end = time.monotonic() + duration_s
+    i = 0
+    while time.monotonic() < end:
+        for pub in pubs:
+            pub.put_raw(GARBAGE_PAYLOADS[i % len(GARBAGE_PAYLOADS)])
+        i += 1
+        await asyncio.sleep(0.02)
+
+
+def _fault_outcomes(faults, reports, recorder: Recorder, started_wall: float) -> list[dict]:
+    truth = np.array([t[:11] for t in recorder.truth]) if recorder.truth else np.zeros((0, 11))
+    poses = np.array([(p[0], p[2]) for p in recorder.poses], dtype=float) if recorder.poses else np.zeros((0, 2))
+    out = []
+    for fault, report in zip(sorted(faults, key=lambda f: f.at_s), reports):
+        t0 = report["wall"]
+        after = truth[truth[:, 0] >= t0] if truth.size else truth
+        stopped = after[(np.abs(after[:, 9]) < 1e-3) & (np.abs(after[:, 10]) < 1e-3)] if after.size else after
+        stop_latency = float(stopped[0, 0] - t0) if stopped.size else None
+        # Recovered: detections again after the fault's effect, and the platform moving again.
+        resume_after = t0 + fault.duration_s if fault.kind != "kill" else t0
+        detected_after = poses[(poses[:, 0] > resume_after) & (poses[:, 1] > 0)] if poses.size else poses
+        moving_after = after[(np.abs(after[:, 9]) > 1e-3) & (after[:, 0] > resume_after)] if after.size else after
+        out.append({
+            "fault": fault.text,
+            "at_s": fault.at_s,
+            "stop_latency_s": stop_latency,
+            "recovered": bool(detected_after.size and moving_after.size),
+        })
+    return out
+
+
+def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted: Optional[str]) -> dict:
+    from services.capture import render
+
+    in_run = lambda t: start <= t <= end  # noqa: E731
+    poses = [p for p in rec.poses if in_run(p[0])]
+    detections = [p[0] for p in poses if p[2]]
+    longest = sim_metrics.longest_gap(detections, start, end)
+    truth_rows = [t for t in rec.truth if in_run(t[0])]
+    result: dict = {
+        "scenario": opts.scenario,
+        "controller": opts.controller,
+        "matcher": opts.matcher,
+        "speed_m_s": opts.speed_m_s,
+        "duration_s": round(end - start, 3),
+        "frames": sum(1 for t in rec.frame_times if in_run(t)),
+        "frames_with_detection": len(detections),
+        "longest_loss_s": round(longest, 3),
+        "lost": bool(aborted) or longest > sim_metrics.LOSS_LIMIT_S,
+        "perception_fps": len(poses) / (end - start) if end > start else 0.0,
+    }
+    errors = {"range_error_rms_m": None, "bearing_error_rms_deg": None, "orientation_error_rms_deg": None}
+    following = None
+    if len(truth_rows) >= 2:
+        arr = np.array(truth_rows)
+        cams = np.array([render.camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in arr])
+        truth = sim_metrics.Truth(t=arr[:, 0], person_x=arr[:, 1], person_y=arr[:, 2], person_heading=arr[:, 3],
+                                  camera_x=cams[:, 0], camera_y=cams[:, 1], robot_theta=arr[:, 6], pan=arr[:, 7])
+        states = [s for s in rec.states if in_run(s[0]) and s[2] != "lost"]
+        if states:
+            s = np.array([(x[0], x[3], x[4], x[5], x[6]) for x in states], dtype=float)
+            est_range = np.hypot(s[:, 1], s[:, 2])
+            errors = sim_metrics.estimation_errors(truth, s[:, 0], est_range, s[:, 4], _orientation_estimate(s, truth))
+            errors.pop("series", None)
+        following = sim_metrics.following_error_rms(truth, opts.desired_range_m, start, end)
+        result["robot_distance_m"] = sim_metrics.path_length(arr[:, 4], arr[:, 5])
+        result["target_distance_m"] = sim_metrics.path_length(arr[:, 1], arr[:, 2])
+    else:
+        result["robot_distance_m"] = 0.0
+        result["target_distance_m"] = 0.0
+    result.update(errors)
+    result["following_error_rms_m"] = following
+    tracked = [c for c in rec.commands if in_run(c[0]) and c[4] == "track"]
+    result["latency_ms"] = sim_metrics.percentiles_ms([c[0] - c[1] for c in tracked])
+    result["rejected_messages"] = rec.rejected_total()
+    if aborted:
+        result["aborted"] = aborted
+    return result
+
+
+def _orientation_estimate(states: np.ndarray, truth: "sim_metrics.Truth") -> np.ndarray:
+    """The tracker's phi is the torso's heading relative to the camera's optical axis
+    (eq. 3.3.12); relative to the robot it adds the PTU pan at that time."""
+    pan = truth.at(states[:, 0])["pan"]
+    return sim_metrics.wrap(states[:, 3] + pan)
