@@ -125,15 +125,19 @@ class _Endpoint:
         """Send ``nbytes`` random bytes now; returns them. ``direction``: to_host or to_device."""
         noise = bytes(self._rng.randrange(256) for _ in range(int(nbytes)))
         self.noise_bytes += len(noise)
+        self.inject(noise, direction)
+        return noise
+
+    def inject(self, data: bytes, direction: str = "to_host") -> None:
+        """Put exactly these bytes on the link now (crafted bad packets, for instance)."""
         if direction == "to_device":
-            self.emulator.feed(noise)
+            self.emulator.feed(bytes(data))
             self._flush()
         elif direction == "to_host":
             if self.plugged:
-                self._write(noise)
+                self._write(bytes(data))
         else:
             raise ValueError(f"direction {direction!r}: use to_host or to_device")
-        return noise
 
     def drop_next(self, nbytes: int, direction: str = "to_host") -> None:
         """Lose the next ``nbytes`` bytes going ``direction`` (to_host or to_device)."""

@@ -1,0 +1,204 @@
+"""ARCOS framing, checksum, commands and SIPs: byte-exact against the worked examples."""
+import math
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from services.hardware import arcos
+
+
+def test_worked_examples_byte_exact():
+    assert arcos.command(arcos.ENABLE, 1) == bytes.fromhex("FA FB 06 04 3B 01 00 05 3B")
+    assert arcos.command(arcos.VEL, 300) == bytes.fromhex("FA FB 06 0B 3B 2C 01 37 3C")
+    assert arcos.command(arcos.SYNC0) == bytes.fromhex("FA FB 03 00 00 00")
+
+
+def test_checksum_even_and_odd_bodies():
+    # even: 0x0B3B + 0x2C01 = 0x373C ; odd: pairs then XOR of the last byte
+    assert arcos.checksum(bytes([0x0B, 0x3B, 0x2C, 0x01])) == 0x373C
+    assert arcos.checksum(bytes([0x04, 0x3B, 0x01])) == 0x043B ^ 0x01
+    # the sum is masked to 16 bits
+    assert arcos.checksum(b"\xff\xff\xff\xff") == 0xFFFE
+
+
+def test_argument_types():
+    assert arcos.command(arcos.VEL, -300)[3:7] == bytes([0x0B, 0x1B, 0x2C, 0x01])
+    assert arcos.command(arcos.RVEL, 0)[4] == 0x3B
+    packet = arcos.command(0x10, "hi")
+    assert packet[3:8] == bytes([0x10, 0x2B, 2]) + b"hi"
+    assert arcos.decode_command(packet[3:-2]) == (0x10, b"hi")
+    assert arcos.decode_command(arcos.command(arcos.VEL, -1234)[3:-2]) == (arcos.VEL, -1234)
+    assert arcos.decode_command(arcos.command(arcos.PULSE)[3:-2]) == (arcos.PULSE, None)
+    with pytest.raises(ValueError):
+        arcos.command(arcos.VEL, 70000)
+    with pytest.raises(arcos.PacketError):
+        arcos.decode_command(bytes([arcos.VEL, 0x3B, 0x01]))  # truncated integer
+    with pytest.raises(arcos.PacketError):
+        arcos.decode_command(bytes([arcos.VEL, 0x99, 0, 0]))  # unknown argument type
+
+
+def test_vel2_packs_left_high_right_low():
+    packet = arcos.vel2_command(10, -5)
+    assert packet[3:5] == bytes([arcos.VEL2, 0x3B])
+    number, packed = arcos.decode_command(packet[3:-2])
+    assert packed == (10 << 8) | (0xFB)
+    assert arcos.split_vel2(packed) == (10, -5)
+
+
+def test_velocity_commands_convert_si_to_mm_s_and_deg_s():
+    data = arcos.velocity_commands(0.3, math.radians(-15.0))
+    assert data == arcos.command(arcos.VEL, 300) + arcos.command(arcos.RVEL, -15)
+
+
+def test_limits_clamp_and_refuse_non_finite():
+    limits = arcos.Limits(max_v_m_s=1.0, max_reverse_m_s=0.5, max_omega_rad_s=1.0)
+    assert limits.clamp(2.0, -3.0) == (1.0, -1.0, True)
+    assert limits.clamp(-2.0, 0.5) == (-0.5, 0.5, True)
+    assert limits.clamp(0.2, 0.1) == (0.2, 0.1, False)
+    assert limits.clamp(float("nan"), 0.1) == (0.0, 0.0, True)
+
+
+def _sip(**kw) -> arcos.RawSip:
+    base = dict(moving=True, xpos=1234, ypos=0x7FF0, thpos=1024, left_vel=-250, right_vel=310, battery_decivolts=127,
+                stall_bumpers=0x0100 | (0b10101 << 9) | 0x0001 | (0b11 << 1), control=1000, flags=0x0021, compass=45,
+                sonars=[(0, 500), (7, 4000)])
+    base.update(kw)
+    return arcos.RawSip(**base)
+
+
+def test_sip_round_trip_every_field():
+    raw = _sip(battery_x10=128, rotvel_deci_deg_s=-123, fault_flags=0x0004)
+    packet = arcos.build_sip(raw)
+    [body] = arcos.PacketReader().feed(packet)
+    # offsets from the packet start, as protocols.md gives them
+    assert packet[3] == arcos.SIP_MOVING
+    assert int.from_bytes(packet[4:6], "little") == 1234
+    assert int.from_bytes(packet[14:15], "little") == 127
+    assert int.from_bytes(packet[19:21], "little") == 0x0021
+    assert packet[22] == 2
+    parsed = arcos.parse_sip(body)
+    assert parsed == raw
+    assert parsed.left_stall and parsed.right_stall
+    assert parsed.rear_bumpers == 0b11 and parsed.front_bumpers == 0b10101
+    assert parsed.motors_enabled and parsed.estop
+
+    state = arcos.sip_state(parsed, arcos.Odometer(arcos.params_for("p3at")))
+    assert state.x_m == pytest.approx(1234 * 0.465 / 1000)
+    assert state.y_m == pytest.approx((0x7FF0 - 0x8000) * 0.465 / 1000)  # first reading is signed
+    assert state.theta_rad == pytest.approx(-math.pi / 2 + math.pi)  # 1024 units = 90 deg
+    assert state.left_m_s == pytest.approx(-0.25) and state.right_m_s == pytest.approx(0.31)
+    assert state.v_m_s == pytest.approx(0.03)
+    assert state.omega_rad_s == pytest.approx(math.radians(-12.3))  # optional rotvel field wins
+    assert state.battery_v == pytest.approx(12.8)  # optional battery x10 wins
+    assert state.stalled and state.estop and state.motors_enabled and state.moving
+    assert state.bumpers == (0b10101 << 8) | 0b11
+
+
+def test_sip_without_optional_fields_uses_diffconv_and_u8_battery():
+    raw = _sip(moving=False, sonars=[])
+    parsed = arcos.parse_sip(arcos.PacketReader().feed(arcos.build_sip(raw))[0])
+    assert parsed.rotvel_deci_deg_s is None and not parsed.moving
+    state = arcos.sip_state(parsed, arcos.Odometer(arcos.params_for("p3at")))
+    assert state.omega_rad_s == pytest.approx((310 - -250) / 2 * 0.0034)
+    assert state.battery_v == pytest.approx(12.7)
+
+
+def test_malformed_sips_are_refused():
+    good = arcos.PacketReader().feed(arcos.build_sip(_sip()))[0]
+    with pytest.raises(arcos.PacketError):
+        arcos.parse_sip(good[:15])  # too short
+    with pytest.raises(arcos.PacketError):
+        arcos.parse_sip(good[:-3])  # sonar count larger than the data
+    with pytest.raises(arcos.PacketError):
+        arcos.parse_sip(b"\x20" + good[1:])  # not a SIP type
+
+
+def test_distconv_follows_the_subclass():
+    assert arcos.params_for("p3at").dist_conv == 0.465
+    assert arcos.params_for("P3AT-SH").dist_conv == 1.0
+    with pytest.raises(KeyError):
+        arcos.params_for("p3dx")
+
+
+def test_odometer_unwraps_across_0x8000():
+    odo = arcos.Odometer(arcos.params_for("p3at-sh"))
+    xs = []
+    for raw in (16000, 20000, 30000, 32700, 200, 5000):  # forward through the wrap
+        x, _, _ = odo.update(_sip(xpos=raw, ypos=0))
+        xs.append(x)
+    assert xs == pytest.approx([16.0, 20.0, 30.0, 32.7, 32.968, 37.768])
+    x, _, _ = odo.update(_sip(xpos=32000, ypos=0))  # and backward again
+    assert x == pytest.approx(32.0)
+
+
+def test_sync2_strings():
+    body = arcos.PacketReader().feed(arcos.sync2_reply("bob", "Pioneer", "p3at"))[0]
+    assert arcos.parse_sync2(body) == ("bob", "Pioneer", "p3at")
+    with pytest.raises(arcos.PacketError):
+        arcos.parse_sync2(b"\x02bob\x00Pioneer")
+
+
+def test_reader_counts_bad_checksum_and_bad_length():
+    reader = arcos.PacketReader()
+    bad = bytearray(arcos.command(arcos.VEL, 300))
+    bad[-1] ^= 0xFF
+    good = arcos.command(arcos.RVEL, 5)
+    out = reader.feed(bytes(bad) + b"\xFA\xFB\x01" + b"\xFA\xFB\xF0" + good)
+    assert out == [good[3:-2]]
+    assert reader.rejected_by_reason == {"checksum": 1, "length": 2}
+    assert reader.rejected == 3
+
+
+def test_reader_truncated_packet_does_not_hide_the_next():
+    reader = arcos.PacketReader()
+    sip = arcos.build_sip(_sip())
+    good = arcos.command(arcos.VEL, 300)
+    # The truncated SIP's LEN claims bytes that belong to the packets after it: the reader
+    # holds them until the claim is complete (more SIPs arrive), sees the checksum fail,
+    # and finds the packets inside the claimed span.
+    out = reader.feed(sip[:12] + good + arcos.command(arcos.PULSE))
+    out += reader.feed(sip + sip)
+    assert out[:2] == [good[3:-2], b"\x00"]
+    assert out[2:] == [sip[3:-2]] * 2
+    assert reader.rejected_by_reason == {"checksum": 1}
+
+
+def test_reader_byte_by_byte():
+    reader = arcos.PacketReader()
+    stream = arcos.command(arcos.VEL, 300) + arcos.build_sip(_sip()) + arcos.command(arcos.SYNC0)
+    out = []
+    for b in stream:
+        out += reader.feed(bytes([b]))
+    assert len(out) == 3 and reader.rejected == 0
+
+
+_valid_packets = st.lists(
+    st.one_of(
+        st.builds(lambda n, v: arcos.command(n, v), st.integers(0, 255), st.integers(-65535, 65535)),
+        st.builds(lambda raw: arcos.build_sip(_sip(xpos=raw, sonars=[])), st.integers(0, 0x7FFF)),
+        st.builds(lambda n: arcos.command(n), st.integers(0, 255)),
+    ),
+    min_size=1,
+    max_size=8,
+)
+_noise = st.binary(max_size=60) | st.lists(st.sampled_from([0xFA, 0xFB, 0x03, 0x00, 0xC8, 0x33]), max_size=40).map(bytes)
+
+
+@settings(max_examples=300, deadline=None)
+@given(packets=_valid_packets, noises=st.lists(_noise, min_size=9, max_size=9), chunk=st.integers(1, 64))
+def test_noise_between_valid_packets_loses_no_valid_packet(packets, noises, chunk):
+    """Hypothesis puts noise (random bytes, and header-like byte soup) before, between and
+    after valid packets and feeds the stream in arbitrary chunk sizes: every valid packet
+    comes out, in order. Noise can itself form a checksum-valid packet only with a
+    16-bit coincidence; such extra packets may appear, but no valid one is lost."""
+    stream = bytearray(noises[0])
+    for i, packet in enumerate(packets):
+        stream += packet + noises[i + 1]
+    reader = arcos.PacketReader()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += reader.feed(bytes(stream[i : i + chunk]))
+    out += reader.feed(b"\xFA\xFB" + bytes([arcos.MAX_LEN]) + bytes(arcos.MAX_LEN))  # flush a dangling claim
+    wanted = [p[3:-2] for p in packets]
+    it = iter(out)
+    assert all(any(got == w for got in it) for w in wanted), (wanted, out)

@@ -1,0 +1,281 @@
+"""The Pioneer driver against the emulated P3-AT over real pseudo-terminals (and TCP)."""
+import asyncio
+import math
+import time
+
+import pytest
+import serial_asyncio
+
+from services.hardware import arcos
+from services.hardware.emulators import PioneerEmulator, PtyEndpoint, TcpEndpoint
+from services.hardware.pioneer import PioneerConfig, PioneerDriver, PioneerError
+
+FAST = PioneerConfig(sync_timeout_s=0.5, reconnect_min_s=0.05, reconnect_max_s=0.4)
+
+
+class Recording:
+    """Wraps an emulator core and keeps every byte the host sent to it."""
+
+    def __init__(self, core):
+        self.core = core
+        self.raw = bytearray()
+
+    def feed(self, data):
+        self.raw += data
+        self.core.feed(data)
+
+    def advance(self, dt):
+        self.core.advance(dt)
+
+    def poll_output(self):
+        return self.core.poll_output()
+
+
+async def until(predicate, timeout=5.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
+@pytest.fixture
+def link(tmp_path):
+    return str(tmp_path / "p3at")
+
+
+async def test_handshake_and_commands_byte_exact(link):
+    robot = Recording(PioneerEmulator())
+    async with PtyEndpoint(robot, link):
+        driver = PioneerDriver(link, FAST)
+        await driver.start()
+        try:
+            assert driver.identity == ("follow-emulator", "Pioneer", "p3at")
+            opening = b"".join(
+                [
+                    bytes.fromhex("FA FB 03 00 00 00"),  # SYNC0
+                    arcos.command(arcos.SYNC1),
+                    arcos.command(arcos.SYNC2),
+                    arcos.command(arcos.OPEN),
+                    arcos.command(arcos.PULSE),
+                    bytes.fromhex("FA FB 06 04 3B 01 00 05 3B"),  # ENABLE 1
+                ]
+            )
+            assert bytes(robot.raw[: len(opening)]) == opening
+            mark = len(robot.raw)
+            driver.set_velocity(0.3, 0.0)
+            await until(lambda: robot.core.target_v_m_s == pytest.approx(0.3), what="VEL to arrive")
+            vel_300 = bytes.fromhex("FA FB 06 0B 3B 2C 01 37 3C")
+            assert vel_300 + arcos.command(arcos.RVEL, 0) in bytes(robot.raw[mark:])
+            driver.set_velocity(-0.25, math.radians(-20))
+            await until(lambda: robot.core.target_omega_rad_s == pytest.approx(math.radians(-20)), what="RVEL")
+            assert arcos.command(arcos.VEL, -250) + bytes.fromhex("FA FB 06 15 1B 14 00 29 1B")  # RVEL -20 in bytes(robot.raw)
+            mark = len(robot.raw)
+            await driver.stop()
+            await until(lambda: len(robot.raw) > mark)
+            assert bytes(robot.raw[mark : mark + 6]) == arcos.command(arcos.STOP)
+            mark = len(robot.raw)
+            await driver.e_stop()
+            await until(lambda: len(robot.raw) > mark)
+            assert bytes(robot.raw[mark : mark + 6]) == arcos.command(arcos.E_STOP)
+        finally:
+            mark = len(robot.raw)
+            await driver.close()
+        await until(lambda: not robot.core.is_open, what="CLOSE")
+        assert bytes(robot.raw[mark:]).endswith(arcos.command(arcos.STOP) + arcos.command(arcos.ENABLE, 0) + arcos.command(arcos.CLOSE))
+        assert not robot.core.motors_enabled
+
+
+@pytest.mark.parametrize("subclass", ["p3at", "p3at-sh"])
+async def test_every_sip_field_reaches_the_driver(link, subclass):
+    robot = PioneerEmulator(subclass=subclass)
+    robot.set_pose(2.5, -1.25, math.radians(-60))
+    async with PtyEndpoint(robot, link):
+        driver = PioneerDriver(link, FAST)
+        await driver.start()
+        try:
+            assert driver.params.dist_conv == (0.465 if subclass == "p3at" else 1.0)
+            await driver.wait_sip(2.0)
+            s = driver.state
+            assert s.x_m == pytest.approx(2.5, abs=0.001) and s.y_m == pytest.approx(-1.25, abs=0.001)
+            assert s.theta_rad == pytest.approx(math.radians(-60), abs=0.002)
+            assert s.motors_enabled and not s.estop and not s.stalled and s.bumpers == 0
+            assert s.battery_v == pytest.approx(12.8)
+            robot.battery_v = 11.4
+            robot.stall_left = True
+            robot.rear_bumpers = 0b1
+            robot.front_bumpers = 0b11000
+            robot.estop_pressed = True
+            await driver.wait_sip(2.0)
+            s = await driver.wait_sip(2.0)
+            assert s.battery_v == pytest.approx(11.4)
+            assert s.stall_left and not s.stall_right and s.stalled
+            assert s.rear_bumpers == 0b1 and s.front_bumpers == 0b11000
+            assert s.estop
+            robot.estop_pressed = False
+            robot.stall_left = False
+            driver.set_velocity(0.4, 0.3)
+            await until(lambda: driver.state.v_m_s == pytest.approx(0.4, abs=0.01) and driver.state.omega_rad_s == pytest.approx(0.3, abs=0.01), what="speed")
+            s = driver.state
+            assert s.right_m_s > s.left_m_s and s.moving
+            assert (s.left_m_s + s.right_m_s) / 2 == pytest.approx(0.4, abs=0.01)
+            await driver.stop()
+            await until(lambda: not driver.state.moving, what="stopped")
+            await driver.wait_sip(2.0)
+            s = driver.state
+            assert s.x_m == pytest.approx(robot.x_m, abs=0.002) and s.y_m == pytest.approx(robot.y_m, abs=0.002)
+            assert s.theta_rad == pytest.approx(robot.theta_rad, abs=0.002)
+            assert driver.rejected_packets == 0
+        finally:
+            await driver.close()
+
+
+async def test_commands_are_clamped_to_limits(link):
+    robot = PioneerEmulator()
+    limits = arcos.Limits(max_v_m_s=0.8, max_reverse_m_s=0.3, max_omega_rad_s=1.0)
+    async with PtyEndpoint(robot, link):
+        driver = PioneerDriver(link, PioneerConfig(limits=limits))
+        await driver.start()
+        try:
+            assert driver.set_velocity(5.0, -9.0) == (0.8, -1.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.8), what="clamped VEL")
+            assert robot.target_omega_rad_s == pytest.approx(math.radians(round(math.degrees(-1.0))))
+            driver.set_velocity(-2.0, float("nan"))
+            await until(lambda: robot.target_v_m_s == 0.0, what="non-finite -> zero")
+            assert driver.clamped_commands == 2
+        finally:
+            await driver.close()
+
+
+async def test_host_watchdog_stops_before_the_firmware_one_and_pulse_keeps_alive(link):
+    robot = PioneerEmulator(watchdog_s=2.0, trans_accel_m_s2=3.0)
+    async with PtyEndpoint(robot, link):
+        driver = PioneerDriver(link, PioneerConfig(watchdog_s=0.5))
+        await driver.start()
+        try:
+            driver.set_velocity(0.5, 0.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.5), what="VEL")
+            assert not driver.watchdog_stopped
+            # no fresh command: the host watchdog commands zero
+            await until(lambda: robot.target_v_m_s == 0.0, timeout=3.0, what="host watchdog")
+            assert driver.watchdog_stopped and driver.watchdog_stops == 1
+            assert not robot.watchdog_tripped  # the driver got there first
+            # a fresh command moves it again; a constant command is kept alive by PULSEs
+            pulses_before = len(robot.commands_named("PULSE"))
+            for _ in range(40):
+                driver.set_velocity(0.2, 0.0)
+                await asyncio.sleep(0.05)
+            assert robot.target_v_m_s == pytest.approx(0.2) and not driver.watchdog_stopped
+            assert len(robot.commands_named("PULSE")) > pulses_before
+            assert robot.watchdog_trips == 0
+        finally:
+            await driver.close()
+
+
+async def test_firmware_watchdog_stops_a_silent_client(link):
+    """A client that opens, drives, then falls silent (no driver keep-alive): the emulated
+    firmware stops the robot after about 2 s."""
+    robot = PioneerEmulator(watchdog_s=2.0, trans_accel_m_s2=5.0)
+    async with PtyEndpoint(robot, link):
+        reader, writer = await serial_asyncio.open_serial_connection(url=link, baudrate=9600)
+        for n in (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2, arcos.OPEN):
+            writer.write(arcos.command(n))
+            await asyncio.sleep(0.05)
+        writer.write(arcos.command(arcos.ENABLE, 1) + arcos.command(arcos.VEL, 400))
+        await until(lambda: robot.v_m_s == pytest.approx(0.4), what="moving")
+        started = robot.t_s
+        await until(lambda: robot.watchdog_tripped, timeout=5.0, what="firmware watchdog")
+        assert robot.t_s - started >= 1.9
+        await until(lambda: robot.v_m_s == 0.0, what="robot halted")
+        writer.write(arcos.command(arcos.VEL, 100))  # traffic returns: the robot obeys again
+        await until(lambda: not robot.watchdog_tripped and robot.v_m_s == pytest.approx(0.1), what="resumed")
+        writer.close()
+
+
+async def test_noise_drops_and_bad_packets_are_survived_and_counted(link):
+    robot = PioneerEmulator()
+    async with PtyEndpoint(robot, link, seed=5) as endpoint:
+        driver = PioneerDriver(link, FAST)
+        await driver.start()
+        try:
+            driver.set_velocity(0.3, 0.0)
+            sips_before = driver.sips
+            endpoint.inject(arcos.frame(b"\x32\x01\x02"))  # checksum-valid, far too short for a SIP
+            bad = bytearray(arcos.command(arcos.VEL, 1))
+            bad[-1] ^= 0x55
+            endpoint.inject(bytes(bad))  # bad checksum
+            for _ in range(10):
+                endpoint.inject_noise(64)
+                endpoint.drop_next(9)  # cut into the next SIP
+                driver.set_velocity(0.3, 0.0)
+                await asyncio.sleep(0.12)
+            endpoint.inject_noise(100, direction="to_device")
+            for _ in range(10):
+                driver.set_velocity(0.3, 0.0)
+                await asyncio.sleep(0.1)
+            assert driver.parse_rejected >= 1
+            assert driver.rejected_packets >= 2
+            assert driver.sips > sips_before + 5  # SIPs kept flowing through the noise
+            assert robot.target_v_m_s == pytest.approx(0.3)
+            await until(lambda: driver.state.v_m_s == pytest.approx(0.3, abs=0.01), what="driving through the noise")
+        finally:
+            await driver.close()
+
+
+async def test_vanished_port_reconnects_with_still_open_recovery(link):
+    robot = PioneerEmulator(watchdog_s=2.0, trans_accel_m_s2=3.0)
+    async with PtyEndpoint(robot, link) as endpoint:
+        driver = PioneerDriver(link, FAST)
+        await driver.start()
+        try:
+            driver.set_velocity(0.3, 0.0)
+            await until(lambda: robot.v_m_s == pytest.approx(0.3), what="moving")
+            endpoint.unplug(2.5)
+            await until(lambda: not driver.connected, what="link loss noticed")
+            await asyncio.sleep(2.2)
+            assert robot.watchdog_tripped and robot.v_m_s == 0.0  # the firmware stopped it meanwhile
+            assert robot.is_open  # and a real robot stays open
+            await until(lambda: driver.connected, timeout=8.0, what="reconnection")
+            assert driver.reconnects == 1 and endpoint.plug_count == 2
+            assert robot.commands_named("CLOSE"), "the driver should CLOSE the still-open robot"
+            s = await driver.wait_sip(2.0)
+            assert s.x_m == pytest.approx(robot.x_m, abs=0.002)  # odometry continues across the gap
+            driver.set_velocity(0.2, 0.0)
+            await until(lambda: robot.v_m_s == pytest.approx(0.2), what="driving again")
+        finally:
+            await driver.close()
+
+
+async def test_unopenable_and_silent_ports_fail_cleanly(tmp_path, link):
+    with pytest.raises(PioneerError, match="cannot open"):
+        await PioneerDriver(str(tmp_path / "nothing-here"), FAST).start()
+
+    class Mute:
+        def feed(self, data):
+            pass
+
+        def advance(self, dt):
+            pass
+
+        def poll_output(self):
+            return b""
+
+    async with PtyEndpoint(Mute(), link):
+        driver = PioneerDriver(link, PioneerConfig(sync_timeout_s=0.2, sync_attempts=2))
+        with pytest.raises(PioneerError, match="no handshake"):
+            await driver.start()
+        assert not driver.connected
+
+
+async def test_simulator_url_over_tcp():
+    robot = PioneerEmulator()
+    async with TcpEndpoint(robot, port=0) as endpoint:
+        driver = PioneerDriver(endpoint.url, FAST)
+        await driver.start()
+        try:
+            driver.set_velocity(0.5, 0.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.5), what="VEL over TCP")
+            await driver.wait_sip(2.0)
+        finally:
+            await driver.close()
+        await until(lambda: not robot.is_open, what="CLOSE over TCP")
