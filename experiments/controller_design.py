@@ -36,7 +36,6 @@ import cmath
 import math
 import sys
 import warnings
-from dataclasses import dataclass
 from typing import Callable
 
 import control as ct
@@ -62,6 +61,7 @@ DISCRETISATIONS = ("backward_diff", "zoh")  # eq. 3.6.5 as printed, and the exac
 # Output / input order of the plant (eq. 3.6.6).
 OUTPUTS = ("tx", "tz", "theta", "phi", "alpha")
 INPUTS = ("v", "omega")
+
 
 def linearised_plant() -> ct.StateSpace:
     """Continuous-time linearisation of eq. 3.6.3 about the operating point of eq. 3.6.4.
@@ -106,8 +106,6 @@ def _sampled(G: ct.TransferFunction, dt: float, method: str) -> ct.TransferFunct
 def _cleaned(G: ct.TransferFunction, tol: float = 1e-12) -> ct.TransferFunction:
     """G with round-off coefficients (|c| < tol * max|c|) set to zero."""
     num, den = (np.atleast_1d(np.squeeze(a)).astype(float) for a in ct.tfdata(G))
-    if not np.any(num):
-        return ct.tf([0.0], [1.0], G.dt)
     num[np.abs(num) < tol * np.max(np.abs(num), initial=0.0)] = 0.0
     den[np.abs(den) < tol * np.max(np.abs(den))] = 0.0
     num = np.trim_zeros(num, "f") if np.any(num) else np.array([0.0])
@@ -118,15 +116,9 @@ def _z(dt: float) -> ct.TransferFunction:
     return ct.tf([1.0, 0.0], [1.0], dt)
 
 
-def _integrator(method: str, dt: float) -> ct.TransferFunction:
-    """One sampled integrator in the plant's discretisation: dt z/(z-1) or dt/(z-1)."""
-    z = _z(dt)
-    return dt * z / (z - 1) if method == "backward_diff" else dt / (z - 1)
-
-
 # --- open loops (negative feedback u = -C y); each returns L(z) = C(z) G(z) ----------------
 
-def forward_open_loop(G, method: str, dt: float = SAMPLE_TIME_S, form: str = "figure") -> ct.TransferFunction:
+def forward_open_loop(G, dt: float = SAMPLE_TIME_S, form: str = "figure") -> ct.TransferFunction:
     """Eq. 3.6.7 on G_v = tz/v (eq. 3.6.8).
 
     ``form="figure"`` (figure 3.24): C = K1 + tau_i dt/(z-1), i.e.
@@ -143,27 +135,28 @@ def forward_open_loop(G, method: str, dt: float = SAMPLE_TIME_S, form: str = "fi
     return ct.minreal(controllers[form] * G[("tz", "v")], verbose=False)
 
 
-def rotation_open_loop(G, method: str, dt: float = SAMPLE_TIME_S) -> ct.TransferFunction:
+def rotation_open_loop(G, dt: float = SAMPLE_TIME_S) -> ct.TransferFunction:
     """Eq. 3.6.9 on G_w1 = alpha/omega (eq. 3.6.10): L = K2 G_w1."""
     return ct.minreal(K2 * G[("alpha", "omega")], verbose=False)
 
 
-def inner_open_loop(G, method: str, dt: float = SAMPLE_TIME_S) -> ct.TransferFunction:
+def inner_open_loop(G, dt: float = SAMPLE_TIME_S) -> ct.TransferFunction:
     """Orientation regulation (figure 3.29 inner loop): L = K3 theta/omega."""
     return ct.minreal(K3 * G[("theta", "omega")], verbose=False)
 
 
-def outer_open_loop(G, method: str, dt: float = SAMPLE_TIME_S, form: str = "cascade") -> ct.TransferFunction:
+def outer_open_loop(G, dt: float = SAMPLE_TIME_S, form: str = "cascade") -> ct.TransferFunction:
     """Cross-track regulation (figure 3.29 outer loop, "given the controlled inner loop").
 
-    ``form="cascade"``: L = K4 (tx/theta) K3 G_th / (1 + K3 G_th), tx/theta = -0.75 x
-    one integrator; the law omega = K3 (phi + alpha + K4 tx).
+    ``form="cascade"``: L = K4 (tx/theta) K3 G_th / (1 + K3 G_th), with G_th = theta/omega
+    and tx/theta = -0.75 G_th (one more integrator, eq. 3.6.12); the law
+    omega = K3 (phi + alpha + K4 tx).
     ``form="parallel_law"``: omega = K3 (phi + alpha) + K4 tx, broken at the tx feedback:
     L = K4 (tx/omega) / (1 + K3 theta/omega).
     """
     G_theta = G[("theta", "omega")]
     if form == "cascade":
-        tx_per_theta = -LINEARISATION_SPEED_M_S * _integrator(method, dt)
+        tx_per_theta = -LINEARISATION_SPEED_M_S * G_theta
         inner_closed = ct.feedback(K3 * G_theta, 1)
         loop = K4 * tx_per_theta * inner_closed
     else:
@@ -245,6 +238,22 @@ def _tf_text(L: ct.TransferFunction) -> str:
     return f"num {fmt(num)} / den {fmt(den)} in z, dt={L.dt:.6g} s"
 
 
+def compare_with_thesis(computed: dict, thesis: dict) -> dict:
+    """Computed minus thesis (phase margin, damping), computed / thesis (bandwidth), and the
+    largest distance from a printed thesis pole to the nearest computed pole."""
+    out = {}
+    if "phase_margin_deg" in thesis:
+        out["phase_margin_diff_deg"] = computed["phase_margin_deg"] - thesis["phase_margin_deg"]
+    if "bandwidth_rad_s" in thesis:
+        out["bandwidth_ratio"] = computed["bandwidth_rad_s"] / thesis["bandwidth_rad_s"]
+    if "damping" in thesis:
+        out["damping_diff"] = computed["damping"] - thesis["damping"]
+    if "closed_loop_poles" in thesis:
+        ours = [complex(re, im) for re, im in computed["closed_loop_poles"]]
+        out["pole_distance"] = max(min(abs(complex(re, im) - p) for p in ours) for re, im in thesis["closed_loop_poles"])
+    return out
+
+
 def inner_loop_reconstruction(dt: float = SAMPLE_TIME_S) -> ct.TransferFunction:
     """The open loop whose figures the thesis prints for the inner loop: L = K3 dt^2/(z-1).
 
@@ -259,15 +268,16 @@ def design_report(dt: float = SAMPLE_TIME_S) -> dict:
     plants = {method: discrete_plant(method, dt) for method in DISCRETISATIONS}
     loops = {}
     for name, build in LOOPS.items():
-        entry = analyse_loop(build(plants["backward_diff"], "backward_diff", dt))
-        zoh = analyse_loop(build(plants["zoh"], "zoh", dt))
+        entry = analyse_loop(build(plants["backward_diff"], dt))
+        zoh = analyse_loop(build(plants["zoh"], dt))
         entry["zoh"] = {k: zoh[k] for k in ("closed_loop_poles", "stable", "phase_margin_deg", "bandwidth_rad_s", "damping")}
         entry["thesis"] = THESIS_DESIGN_FIGURES[name]
+        entry["vs_thesis"] = compare_with_thesis(entry, entry["thesis"])
         loops[name] = entry
     variants = {
-        "forward_printed": forward_open_loop(plants["backward_diff"], "backward_diff", dt, form="printed"),
-        "forward_printed_dt": forward_open_loop(plants["backward_diff"], "backward_diff", dt, form="printed_dt"),
-        "crosstrack_parallel_law": outer_open_loop(plants["backward_diff"], "backward_diff", dt, form="parallel_law"),
+        "forward_printed": forward_open_loop(plants["backward_diff"], dt, form="printed"),
+        "forward_printed_dt": forward_open_loop(plants["backward_diff"], dt, form="printed_dt"),
+        "crosstrack_parallel_law": outer_open_loop(plants["backward_diff"], dt, form="parallel_law"),
         "orientation_inner_dt_twice": inner_loop_reconstruction(dt),
     }
     return {
@@ -291,17 +301,17 @@ def _fmt_poles(points: list[list[float]]) -> str:
 
 
 def format_table(report: dict) -> str:
-    rows = [f"{'loop':<26}{'poles (z)':<34}{'PM deg':>8}{'BW rad/s':>10}{'zeta':>7}  thesis"]
+    rows = [f"{'loop':<30}{'poles (z)':<34}{'PM deg':>8}{'BW rad/s':>10}{'zeta':>7}  thesis"]
     for name, entry in {**report["loops"], **{f"[{k}]": v for k, v in report["variants"].items()}}.items():
         thesis = entry.get("thesis")
         thesis_text = ", ".join(f"{k}={v}" for k, v in thesis.items()) if thesis else ""
         rows.append(
-            f"{name:<26}{_fmt_poles(entry['closed_loop_poles']):<34}{entry['phase_margin_deg']:>8.2f}"
+            f"{name:<30}{_fmt_poles(entry['closed_loop_poles']):<34}{entry['phase_margin_deg']:>8.2f}"
             f"{entry['bandwidth_rad_s']:>10.3f}{entry['damping']:>7.3f}  {thesis_text}"
         )
         if "zoh" in entry:
             zoh = entry["zoh"]
-            rows.append(f"{'  zoh':<26}{_fmt_poles(zoh['closed_loop_poles']):<34}{zoh['phase_margin_deg']:>8.2f}"
+            rows.append(f"{'  zoh':<30}{_fmt_poles(zoh['closed_loop_poles']):<34}{zoh['phase_margin_deg']:>8.2f}"
                         f"{zoh['bandwidth_rad_s']:>10.3f}{zoh['damping']:>7.3f}")
     return "\n".join(rows)
 
