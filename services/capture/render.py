@@ -391,11 +391,15 @@ def smear_reach(dx: float, dy: float) -> int:
 def blur_vectors(camera: CameraModel, R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray,
                  yaw_rate_rad_s: float, pitch_rate_rad_s: float, dt: float,
                  exposure_s: float = DEFAULT_EXPOSURE_S) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Smear vectors (pixels over the exposure) from motion: the target's is its centre's image
-    displacement between two plane poses ``dt`` apart, scaled to the exposure (so it grows with
-    the target's angular rate relative to the camera, times fx); the background's is the
-    image motion of a distant point under the camera's yaw/pitch rates, (-fx wz, -fy wy)... in
-    image axes: yawing left moves the scene right, pitching up moves it down."""
+    """Smear vectors (pixels over the exposure) from motion.
+
+    Target: its centre's ideal-image displacement between the plane poses ``(R0, t0)`` and
+    ``(R1, t1)`` taken ``dt`` apart, scaled to the exposure; this is fx times the target's
+    angular rate relative to the camera times the exposure, so it grows with that rate.
+    Background (distant): the image motion under the camera's yaw and pitch rates,
+    (fx wz, fy wy) times the exposure (yawing left moves the scene right, pitching up
+    moves it down).
+    """
     if dt <= 0:
         return (0.0, 0.0), (0.0, 0.0)
     centre = np.zeros((1, 2))

@@ -1,0 +1,219 @@
+"""The capture service: frames from a source onto ``camera/frame``.
+
+Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
+``--path``, ``--device`` override it.
+
+- ``sim``: renders, at ``fps``, the newest ``sim/truth`` from the world process (the
+  person, the robot, the PTU angles); ``header.capture_stamp`` is the stamp of that truth
+  (the instant the depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU
+  angles. No fresh truth (older than ``truth_timeout_s``): no frame.
+- ``camera`` (``device``: index or URL), ``video`` / ``images`` (``path``, paced at
+  ``fps``, ``loop`` to start over), ``replay`` (not available yet, a clear error):
+  ``capture_stamp`` is the read time; pan/tilt come from the newest
+  ``hardware/ptu_state`` when it is fresh, else 0.
+
+Images that are empty or of the wrong size or type are refused (counter
+``frames_refused``, a rate-limited warning) and never published. At the end of a video
+or image folder the service logs it and exits 0.
+"""
+from __future__ import annotations
+
+import asyncio
+import collections
+import concurrent.futures
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import cv2
+
+from services.capture import render
+from services.capture.sources import (SOURCES, CameraSource, ImagesSource, ReplaySource, SimSource, SourceError,
+                                      VideoSource, check_image)
+from shared import config as configlib
+from shared.camera import CameraFileError, CameraModel, sim_camera
+from shared.messages import Frame, Header, PtuState, SimTruth, now
+
+PTU_STATE_FRESH_S = 0.5
+
+
+@dataclass
+class CaptureConfig:
+    source: str = "sim"
+    fps: float = 20.0
+    width: int = 640
+    height: int = 480
+    device: str = "0"  # camera index or URL
+    path: str = ""  # video file, image folder or recording
+    loop: bool = False
+    camera_file: str = ""  # calibration JSON; sim: the lens to render (default: shared.camera.sim_camera)
+    noise_std: float = 2.0  # sim: sensor noise, grey levels
+    exposure_s: float = render.DEFAULT_EXPOSURE_S  # sim: motion blur grows with it
+    distort: bool = True  # sim: apply the lens distortion
+    seed: int = 0
+    truth_timeout_s: float = 0.5
+
+    def validate(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"unknown source {self.source!r}; choose one of {', '.join(SOURCES)}")
+        if not 0.1 <= self.fps <= 240.0:
+            raise ValueError(f"fps must be in [0.1, 240], not {self.fps}")
+        if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
+            raise ValueError(f"bad frame size {self.width}x{self.height}")
+        if self.source in ("video", "images", "replay") and not self.path:
+            raise ValueError(f"source {self.source!r} needs path")
+        if not (0.0 <= self.noise_std <= 50.0 and 0.0 <= self.exposure_s <= 0.2 and self.truth_timeout_s > 0):
+            raise ValueError("noise_std must be in [0, 50], exposure_s in [0, 0.2], truth_timeout_s > 0")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--source", help=", ".join(SOURCES))
+    parser.add_argument("--fps", type=float)
+    parser.add_argument("--path", help="video file, image folder or recording")
+    parser.add_argument("--device", help="camera index or URL")
+
+
+def capture_config(ctx) -> CaptureConfig:
+    cfg = ctx.section(CaptureConfig, "capture")
+    a = ctx.args
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in dict(source=a.source, fps=a.fps, path=a.path, device=a.device).items() if v is not None})
+    try:
+        cfg.validate()
+    except ValueError as error:
+        raise configlib.ConfigError(f"capture: {error}") from None
+    return cfg
+
+
+def camera_model(cfg: CaptureConfig) -> CameraModel:
+    if not cfg.camera_file:
+        return sim_camera(cfg.width, cfg.height)
+    try:
+        model = CameraModel.load(cfg.camera_file)
+    except CameraFileError as error:
+        raise configlib.ConfigError(f"capture.camera_file: {error}") from None
+    return model if (model.width, model.height) == (cfg.width, cfg.height) else model.scaled(cfg.width, cfg.height)
+
+
+class Refusals:
+    """Counts refused frames and logs them at most once a second."""
+
+    def __init__(self, ctx) -> None:
+        self.ctx = ctx
+        self._last_log = 0.0
+
+    def refuse(self, reason: str, name: str = "") -> None:
+        self.ctx.count("frames_refused")
+        if time.monotonic() - self._last_log > 1.0:
+            self._last_log = time.monotonic()
+            self.ctx.log.warning("frame refused%s: %s (refused so far: %d)", f" ({name})" if name else "", reason,
+                                 int(self.ctx.counters["frames_refused"]))
+
+
+async def main(ctx) -> None:
+    if ctx.args.threads is None:
+        cv2.setNumThreads(1)  # one core for rendering/decoding; perception needs the other
+    cfg = capture_config(ctx)
+    publisher = ctx.bus.publisher(ctx.keys.frame, shared_memory=True)
+    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture")
+    try:
+        if cfg.source == "sim":
+            await run_sim(ctx, cfg, publisher, executor)
+        else:
+            await run_reader(ctx, cfg, publisher, executor)
+    finally:
+        executor.shutdown(wait=True)
+
+
+async def _sleep_until(ctx, deadline: float) -> None:
+    delay = deadline - asyncio.get_running_loop().time()
+    if delay > 0:
+        try:
+            await asyncio.wait_for(ctx.stop.wait(), delay)
+        except asyncio.TimeoutError:
+            pass
+
+
+async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
+    from services.sim.world import SimConfig  # the world's camera height, one setting for both
+
+    mount = render.CameraMount(height_m=ctx.section(SimConfig, "sim").camera_height_m)
+    loop = asyncio.get_running_loop()
+    sim = await loop.run_in_executor(executor, lambda: SimSource(camera_model(cfg), mount, noise_std=cfg.noise_std,
+                                                                 exposure_s=cfg.exposure_s, distort=cfg.distort, seed=cfg.seed))
+    truths: collections.deque = collections.deque(maxlen=2)  # (monotonic arrival, SimTruth)
+    ctx.bus.subscribe(ctx.keys.truth, SimTruth, lambda msg: truths.append((time.monotonic(), msg)))
+    refusals = Refusals(ctx)
+    ctx.log.info("sim camera %dx%d at %.1f fps, noise %.1f, exposure %.3f s, distortion %s",
+                 cfg.width, cfg.height, cfg.fps, cfg.noise_std, cfg.exposure_s, "on" if cfg.distort else "off")
+    period = 1.0 / cfg.fps
+    next_t = loop.time()
+    last_seq = None
+    while not ctx.stop.is_set():
+        next_t += period
+        if next_t < loop.time():  # rendering fell behind: skip, do not burst
+            ctx.count("frames_late")
+            next_t = loop.time() + period
+        if not truths or time.monotonic() - truths[-1][0] > cfg.truth_timeout_s:
+            ctx.count("waiting_for_truth")
+            await _sleep_until(ctx, next_t)
+            continue
+        truth = truths[-1][1]
+        previous = truths[0][1] if len(truths) == 2 else None
+        if truth.header.seq == last_seq:
+            ctx.count("truth_repeated")
+        last_seq = truth.header.seq
+        image, blur = await loop.run_in_executor(executor, sim.render, truth, previous)
+        reason = check_image(image, cfg.width, cfg.height)
+        if reason:
+            refusals.refuse(reason)
+        else:
+            publisher.put(Frame.from_image(image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, source="sim"))
+            ctx.count("frames_out")
+            ctx.counters["target_blur_px"] = round(float((blur[0] ** 2 + blur[1] ** 2) ** 0.5), 2)
+        await _sleep_until(ctx, next_t)
+
+
+def open_source(cfg: CaptureConfig):
+    if cfg.source == "camera":
+        return CameraSource(cfg.device, cfg.width, cfg.height, cfg.fps)
+    if cfg.source == "video":
+        return VideoSource(cfg.path, cfg.loop)
+    if cfg.source == "images":
+        return ImagesSource(cfg.path, cfg.loop)
+    return ReplaySource(cfg.path)
+
+
+async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
+    loop = asyncio.get_running_loop()
+    try:
+        source = await loop.run_in_executor(executor, open_source, cfg)
+    except SourceError as error:
+        raise configlib.ConfigError(str(error)) from None
+    ptu = ctx.bus.latest(ctx.keys.ptu_state, PtuState)
+    refusals = Refusals(ctx)
+    paced = cfg.source in ("video", "images")  # a camera delivers at its own rate
+    period = 1.0 / cfg.fps
+    next_t = loop.time()
+    ctx.log.info("source %s %s at %s", cfg.source, cfg.path or cfg.device, f"{cfg.fps:.1f} fps" if paced else "camera rate")
+    try:
+        while not ctx.stop.is_set():
+            captured = await loop.run_in_executor(executor, source.read)
+            if captured is None:
+                ctx.log.info("end of %s %s after %d frames", cfg.source, cfg.path, int(ctx.counters.get("frames_out", 0)))
+                return
+            reason = check_image(captured.image, cfg.width, cfg.height)
+            if reason:
+                refusals.refuse(reason, captured.name)
+            else:
+                state = ptu.value if ptu.age() < PTU_STATE_FRESH_S else None
+                pan, tilt = (state.pan_rad, state.tilt_rad) if state is not None and state.connected else (0.0, 0.0)
+                image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
+                publisher.put(Frame.from_image(image, Header(0, now(), captured.stamp), pan, tilt, source=cfg.source))
+                ctx.count("frames_out")
+            if paced:
+                next_t += period
+                if next_t < loop.time():
+                    next_t = loop.time()
+                await _sleep_until(ctx, next_t)
+    finally:
+        source.close()

@@ -1,0 +1,243 @@
+"""Frame sources of the capture service: ``camera``, ``video``, ``images``, ``replay``, ``sim``.
+
+No bus, no asyncio: each source is a small class with a blocking ``read()`` (the service
+calls it from a worker thread) returning a :class:`Captured` image, or ``None`` at the
+end of the stream, and ``close()``. Decoding and device access are OpenCV's
+(``cv2.VideoCapture``, ``cv2.imread``); the sim source renders with
+services/capture/render.py.
+
+Every image a source yields passes :func:`check_image` in the service before it becomes
+a :class:`~shared.messages.Frame`: the wrong size, type or channel count, or an empty
+image, is refused, counted and logged, never published and never resized silently.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from services.capture import render
+from shared.camera import CameraModel
+from shared.messages import SimTruth
+
+log = logging.getLogger("follow.capture.sources")
+
+SOURCES = ("sim", "camera", "video", "images", "replay")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
+
+
+class SourceError(RuntimeError):
+    """A source that cannot be used (no device, missing file, not implemented): one line."""
+
+
+@dataclass
+class Captured:
+    """One image from a source. ``stamp``: wall-clock capture time (``time.time()``);
+    ``pan_rad``/``tilt_rad``: PTU angles at capture when the source knows them (sim), else None."""
+
+    image: object
+    stamp: float
+    pan_rad: Optional[float] = None
+    tilt_rad: Optional[float] = None
+    name: str = ""
+
+
+def check_image(image, width: int, height: int) -> Optional[str]:
+    """Why ``image`` cannot be a frame of ``width`` x ``height`` (BGR or mono, uint8), or None."""
+    if image is None:
+        return "empty (no image)"
+    if not isinstance(image, np.ndarray):
+        return f"not an image array ({type(image).__name__})"
+    if image.size == 0:
+        return "empty (zero pixels)"
+    if image.dtype != np.uint8:
+        return f"pixel type {image.dtype}, expected uint8"
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        return f"shape {image.shape}, expected (H, W) or (H, W, 3)"
+    if image.shape[:2] != (height, width):
+        return f"size {image.shape[1]}x{image.shape[0]}, expected {width}x{height}"
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# Real sources
+# --------------------------------------------------------------------------------------
+
+
+class CameraSource:
+    """A camera by index (``"0"``) or URL (RTSP/HTTP/GStreamer, anything ``cv2.VideoCapture``
+    opens), asking for ``width`` x ``height`` at ``fps``. Read failures are counted; after
+    ``reopen_after`` failures in a row the device is released and reopened (a camera that
+    was unplugged comes back)."""
+
+    name = "camera"
+
+    def __init__(self, device: str, width: int, height: int, fps: float, reopen_after: int = 30):
+        self.device = device
+        self.width, self.height, self.fps = width, height, fps
+        self.reopen_after = reopen_after
+        self.failures = 0
+        self.reopens = 0
+        self._cap = self._open()
+
+    def _open(self):
+        target = int(self.device) if self.device.strip().isdigit() else self.device
+        cap = cv2.VideoCapture(target)
+        if not cap.isOpened():
+            cap.release()
+            raise SourceError(f"camera {self.device!r}: cannot open (no such device or URL)")
+        cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        cap.set(cv2.CAP_PROP_FPS, self.fps)
+        return cap
+
+    def read(self) -> Optional[Captured]:
+        ok, image = self._cap.read()
+        stamp = time.time()
+        if ok:
+            self.failures = 0
+            return Captured(image, stamp)
+        self.failures += 1
+        if self.failures >= self.reopen_after:
+            log.warning("camera %s: %d failed reads in a row, reopening", self.device, self.failures)
+            self._cap.release()
+            time.sleep(0.5)
+            try:
+                self._cap = self._open()
+                self.reopens += 1
+            except SourceError as error:
+                log.warning("%s", error)
+            self.failures = 0
+        return Captured(None, stamp)  # refused (and counted) by the service
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class VideoSource:
+    """A video file, frame by frame (the service paces it at the configured fps); with
+    ``loop`` it starts over at the end."""
+
+    name = "video"
+
+    def __init__(self, path: str, loop: bool = False):
+        if not Path(path).is_file():
+            raise SourceError(f"video {path!r}: no such file")
+        self.path, self.loop = path, loop
+        self._cap = cv2.VideoCapture(path)
+        if not self._cap.isOpened():
+            raise SourceError(f"video {path!r}: OpenCV cannot decode it")
+        self.index = 0
+
+    def read(self) -> Optional[Captured]:
+        ok, image = self._cap.read()
+        if not ok and self.loop and self.index > 0:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            self.index = 0
+            ok, image = self._cap.read()
+        if not ok:
+            return None
+        self.index += 1
+        return Captured(image, time.time(), name=f"{Path(self.path).name}#{self.index}")
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class ImagesSource:
+    """The images of a folder in name order (``IMAGE_SUFFIXES``); unreadable files come out as
+    empty captures, which the service refuses and counts. ``loop`` starts over at the end."""
+
+    name = "images"
+
+    def __init__(self, folder: str, loop: bool = False):
+        root = Path(folder)
+        if not root.is_dir():
+            raise SourceError(f"images {folder!r}: no such folder")
+        self.files = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        if not self.files:
+            raise SourceError(f"images {folder!r}: no image files ({', '.join(IMAGE_SUFFIXES)})")
+        self.loop = loop
+        self.index = 0
+
+    def read(self) -> Optional[Captured]:
+        if self.index >= len(self.files):
+            if not self.loop:
+                return None
+            self.index = 0
+        path = self.files[self.index]
+        self.index += 1
+        return Captured(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), time.time(), name=path.name)
+
+    def close(self) -> None:
+        pass
+
+
+class ReplaySource:
+    """Frames from an MCAP recording of ``follow record``. Not yet: the recording format and
+    its reader belong to ``follow record``/``follow replay`` (follow/commands/record.py,
+    replay.py), which are still placeholders; this source will read their files through
+    that reader rather than guess the format."""
+
+    name = "replay"
+
+    def __init__(self, path: str):
+        raise SourceError(
+            "capture source 'replay' is not available yet: it needs the MCAP reader of `follow record`/"
+            "`follow replay`, which is not written yet; replay a recording with `follow replay FILE.mcap` once it exists")
+
+
+# --------------------------------------------------------------------------------------
+# The simulated camera
+# --------------------------------------------------------------------------------------
+
+
+class SimSource:
+    """Renders what the robot's camera sees from the world's truth (``SimTruth``): the torso
+    plane at the person's pose, the background from the camera's pose (robot pose plus PTU
+    pan/tilt), smeared by the motion between the two newest truth samples, distorted by the
+    lens and noised. Not a ``read()`` source: the service hands it the newest truths."""
+
+    name = "sim"
+
+    def __init__(self, camera: CameraModel, mount: render.CameraMount = render.CameraMount(), *, noise_std: float = 2.0,
+                 exposure_s: float = render.DEFAULT_EXPOSURE_S, distort: bool = True, seed: int = 0):
+        self.camera = camera
+        self.mount = mount
+        self.noise_std = noise_std
+        self.exposure_s = exposure_s
+        self.distort = distort
+        self.renderer = render.Renderer(camera, seed=seed)
+
+    def view(self, truth: SimTruth):
+        """(T_world_camera, R, t): the camera pose and the torso plane in the camera frame."""
+        T = render.camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
+        R, t = render.plane_in_camera(T, render.torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
+        return T, R, t
+
+    def render(self, truth: SimTruth, previous: Optional[SimTruth] = None) -> tuple[np.ndarray, tuple[float, float]]:
+        """The frame for ``truth`` and the target smear (pixels) used."""
+        T, R, t = self.view(truth)
+        target_blur = background_blur = (0.0, 0.0)
+        if previous is not None and 0.0 < truth.t_s - previous.t_s < 0.5:
+            dt = truth.t_s - previous.t_s
+            _, R0, t0 = self.view(previous)
+            yaw_rate = _angle_diff(truth.robot_theta_rad + truth.pan_rad, previous.robot_theta_rad + previous.pan_rad) / dt
+            pitch_rate = (truth.tilt_rad - previous.tilt_rad) / dt
+            target_blur, background_blur = render.blur_vectors(self.camera, R0, t0, R, t, yaw_rate, pitch_rate, dt, self.exposure_s)
+        image, _ = self.renderer.render(R, t, T, target_blur_px=target_blur, background_blur_px=background_blur,
+                                        noise_std=self.noise_std, distort=self.distort)
+        return image, target_blur
+
+
+def _angle_diff(a: float, b: float) -> float:
+    d = a - b
+    return math.atan2(math.sin(d), math.cos(d))
