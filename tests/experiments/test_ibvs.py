@@ -15,13 +15,15 @@ from follow.cli import main
 
 @pytest.fixture(scope="module")
 def runs():
-    return {case.name: ibvs.simulate(case, duration_s=5.0) for case in ibvs.CASES}
+    # The ideal case settles in < 0.1 s; 1 s keeps its 1 ms-step loop (a matrix exponential
+    # per step) short. The delayed cases hold each command for a frame and run the full 5 s.
+    return {case.name: ibvs.simulate(case, duration_s=1.0 if case.name == "ideal" else 5.0) for case in ibvs.CASES}
 
 
 def test_strapdown_matches_a_closed_form_helix():
     # Constant body twist: forward speed V along body x, yaw rate w about body z, climb Vz.
     # Closed form: R(t) = Rz(w t), p(t) = (V/w sin wt, V/w (1 - cos wt), Vz t).
-    V, Vz, w, dt, steps = 0.7, 0.1, 1.3, 0.01, 500
+    V, Vz, w, dt, steps = 0.7, 0.1, 1.3, 0.05, 100
     pose = np.eye(4)
     for _ in range(steps):
         pose = ibvs.integrate_twist(pose, np.array([V, 0.0, Vz, 0.0, 0.0, w]), dt)
