@@ -1,0 +1,103 @@
+"""Capture sources: refusal of bad images, files and folders, the sim source's blur."""
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from services.capture import render
+from services.capture.sources import (CameraSource, ImagesSource, ReplaySource, SimSource, SourceError, VideoSource,
+                                      check_image)
+from services.capture.service import CaptureConfig
+from shared.camera import sim_camera
+from shared.messages import Header, SimTruth
+
+
+@pytest.mark.parametrize("image,reason", [
+    (None, "empty"),
+    ("a string", "not an image array"),
+    (np.zeros((0, 640, 3), np.uint8), "empty"),
+    (np.zeros((480, 640, 3), np.uint16), "pixel type"),
+    (np.zeros((480, 640, 4), np.uint8), "shape"),
+    (np.zeros((480, 640, 3, 2), np.uint8), "shape"),
+    (np.zeros((240, 320, 3), np.uint8), "size 320x240"),
+    (np.zeros((640, 480), np.uint8), "size 480x640"),
+])
+def test_bad_images_are_refused_with_a_reason(image, reason):
+    assert reason in check_image(image, 640, 480)
+
+
+@pytest.mark.parametrize("image", [np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.uint8), np.zeros((480, 640, 1), np.uint8)])
+def test_good_images_pass(image):
+    assert check_image(image, 640, 480) is None
+
+
+def test_images_folder_in_name_order_with_unreadable_files(tmp_path):
+    cv2.imwrite(str(tmp_path / "b.png"), np.full((480, 640, 3), 7, np.uint8))
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((480, 640, 3), 3, np.uint8))
+    (tmp_path / "c.jpg").write_bytes(b"not a jpeg")
+    (tmp_path / "notes.txt").write_text("ignored")
+    source = ImagesSource(str(tmp_path))
+    got = [source.read() for _ in range(4)]
+    assert [g.name for g in got[:3]] == ["a.png", "b.png", "c.jpg"] and got[3] is None
+    assert got[0].image[0, 0, 0] == 3 and check_image(got[2].image, 640, 480).startswith("empty")
+    looping = ImagesSource(str(tmp_path), loop=True)
+    assert [looping.read().name for _ in range(4)][-1] == "a.png"
+
+
+def test_video_file_frames_then_end(tmp_path):
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (640, 480))
+    assert writer.isOpened()
+    for i in range(5):
+        writer.write(np.full((480, 640, 3), 40 * i, np.uint8))
+    writer.release()
+    source = VideoSource(str(path))
+    frames = [source.read() for _ in range(6)]
+    assert frames[5] is None and all(check_image(f.image, 640, 480) is None for f in frames[:5])
+    assert [int(f.image.mean() / 40 + 0.5) for f in frames[:5]] == [0, 1, 2, 3, 4]
+    source.close()
+
+
+@pytest.mark.parametrize("make", [lambda p: VideoSource(str(p / "missing.mp4")), lambda p: ImagesSource(str(p / "nowhere")),
+                                  lambda p: ImagesSource(str(p)), lambda p: VideoSource(str(p / "junk.mp4")),
+                                  lambda p: CameraSource("/dev/no-such-camera", 640, 480, 20), lambda p: ReplaySource(str(p / "x.mcap"))])
+def test_unusable_sources_raise_one_clear_error(tmp_path, make):
+    (tmp_path / "junk.mp4").write_bytes(b"\x00" * 100)
+    with pytest.raises(SourceError) as info:
+        make(tmp_path)
+    assert "\n" not in str(info.value)
+
+
+def test_replay_says_not_yet():
+    with pytest.raises(SourceError, match="not available yet"):
+        ReplaySource("rec.mcap")
+
+
+@pytest.mark.parametrize("overrides", [dict(source="webcam"), dict(fps=0.0), dict(width=8), dict(source="video"), dict(noise_std=-1.0)])
+def test_bad_capture_config_is_refused(overrides):
+    with pytest.raises(ValueError):
+        CaptureConfig(**overrides).validate()
+
+
+def truth_at(t: float, person_x: float, person_y: float, heading: float = 0.0, pan: float = 0.0) -> SimTruth:
+    return SimTruth(Header(1, 1.0, 1.0), t_s=t, person_x_m=person_x, person_y_m=person_y, person_heading_rad=heading, pan_rad=pan,
+                    tilt_rad=math.atan2(0.1, 1.5))
+
+
+def test_sim_source_agrees_with_the_truth_and_blurs_with_relative_motion():
+    source = SimSource(sim_camera(), noise_std=0.0)
+    still, blur = source.render(truth_at(1.0, 1.5, 0.0), truth_at(0.98, 1.5, 0.0))
+    assert blur == (0.0, 0.0)
+    # The torso centre lands where the truth projects it (the image is mostly the shirt there).
+    _, R, t = source.view(truth_at(1.0, 1.5, 0.0))
+    centre = render.project_plane_points(sim_camera(), R, t, np.zeros((1, 2)))[0]
+    assert np.allclose(centre, [319.5, 239.5], atol=1.0)
+    # The person stepping sideways at 1.5 m/s: smear = fx * (1.5 / 1.5 rad/s) * exposure, to the right
+    # (moving to the robot's right is +x in the image).
+    _, blur = source.render(truth_at(1.0, 1.5, -0.03), truth_at(0.98, 1.5, 0.0))
+    assert blur[0] == pytest.approx(525.0 * 1.0 * render.DEFAULT_EXPOSURE_S, rel=0.05) and abs(blur[1]) < 0.5
+    # The PTU tracking the same motion exactly: the target is sharp again.
+    pan = math.atan2(-0.03, 1.5)
+    _, blur = source.render(truth_at(1.0, 1.5, -0.03, pan=pan), truth_at(0.98, 1.5, 0.0))
+    assert math.hypot(*blur) < 0.5
