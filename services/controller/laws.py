@@ -108,9 +108,13 @@ class Gains:
     k4: float = THESIS_K4
     phi_max_rad: float = THESIS_PHI_MAX_RAD
     desired_range_m: float = DESIRED_RANGE_M
-    # fov law (ours): gains on the centred-camera yaw and on the lateral offset, see omega_fov
-    fov_yaw_gain: float = 2.0
-    fov_feedforward: float = 1.0
+    # fov law (ours), see fov_command
+    fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
+    fov_ky: float = 4.0  # 1/m^2, cross-track (times the reference speed)
+    fov_ktheta: float = 2.0  # 1/m, heading (times the reference speed)
+    fov_k0: float = 2.0  # 1/s, heading when the reference point stands still
+    fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
+    fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
 
     @classmethod
     def from_config(cls, section: dict | None) -> "Gains":
@@ -226,6 +230,49 @@ def omega_hybrid_prose(geo: Geometry, gains: Gains = DEFAULT_GAINS):
     return (1 - w) * omega_p2p(geo, gains) + w * omega_direction(geo, gains)
 
 
+def fov_command(geo: Geometry, tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0,
+                gains: Gains = DEFAULT_GAINS):
+    """``fov`` (this project): keep the target in view by tracking the point behind it.
+
+    The detector fails when the centred-camera yaw phi_c or the range error grow (eq. 4.2.1,
+    Table 4.1), and phi_c is zero exactly when the robot stands on the target's backward
+    axis. So the reference posture is the point G at the following distance d* directly
+    behind the target, heading along G's own velocity (the target's velocity estimated by
+    the tracker, ``target_v*``, base-aligned frame, and turn rate ``target_omega``)::
+
+        T = (tz, -tx), h = (cos psi, sin psi), n = (-sin psi, cos psi), psi = -phi
+        G = T - d* h,      V_G = V_T - d* omega_t n          (base frame, robot at origin)
+        theta_r = atan2(V_G + b h),  v_r = |V_G|,  omega_r = omega_t
+
+    and the robot follows it with Kanayama et al.'s (1990) tracking law on the posture
+    error (e_x, e_y, e_theta) = (G_x, G_y, theta_r)::
+
+        v     = v_r cos e_theta + k_x e_x
+        omega = omega_r + v_r (k_y e_y + k_theta sin e_theta) + k_0 sin e_theta
+
+    The PTU keeps the target centred whatever the robot's heading (for a target turning on
+    the spot the robot circles it sideways). With zero feedforward (no velocity estimate) it
+    still steers towards the reference point. Returns (v, omega) before limits.
+    """
+    tx = np.asarray(tx, float)
+    tz = np.asarray(tz, float)
+    psi = -np.asarray(phi, float)
+    ff = gains.fov_feedforward
+    hx, hy = np.cos(psi), np.sin(psi)
+    nx, ny = -hy, hx
+    om_t = ff * np.asarray(target_omega, float)
+    d = gains.desired_range_m
+    gx, gy = tz - d * hx, -tx - d * hy
+    vgx = ff * np.asarray(target_vz, float) - d * om_t * nx
+    vgy = -ff * np.asarray(target_vx, float) - d * om_t * ny
+    v_r = np.hypot(vgx, vgy)
+    b = gains.fov_heading_blend_m_s
+    e_theta = np.arctan2(vgy + b * hy, vgx + b * hx)
+    v = v_r * np.cos(e_theta) + gains.fov_kx * gx
+    omega = om_t + v_r * (gains.fov_ky * gy + gains.fov_ktheta * np.sin(e_theta)) + gains.fov_k0 * np.sin(e_theta)
+    return v, omega
+
+
 class Law(NamedTuple):
     v: Callable
     omega: Callable
@@ -240,6 +287,48 @@ LAWS: dict[str, Law] = {
 }
 # The Monte Carlo decides which weighting `hybrid` means (docs/tracking-control.md).
 LAWS["hybrid"] = LAWS["hybrid-prose"]
+LAW_NAMES = (*LAWS, "fov")
+
+
+class StatelessLaw:
+    """A law as a callable over arrays:
+    (tx, tz, phi, integral, target_vx, target_vz, target_omega) -> (v, omega) before limits.
+    The PI integral lives with the caller (see :func:`integrate`); the thesis laws ignore
+    the target velocity."""
+
+    uses_target_velocity = False
+
+    def __init__(self, name: str, gains: Gains = DEFAULT_GAINS):
+        self.name = name
+        self.gains = gains
+        self._law = LAWS[name]
+
+    def __call__(self, tx, tz, phi, integral_m_s, target_vx=0.0, target_vz=0.0, target_omega=0.0):
+        geo = geometry(tx, tz, phi, self.gains.desired_range_m)
+        return self._law.v(geo, integral_m_s, self.gains), self._law.omega(geo, self.gains)
+
+
+class FovLaw(StatelessLaw):
+    """``fov``: :func:`fov_command`, fed with the tracker's target velocity."""
+
+    uses_target_velocity = True
+
+    def __init__(self, name: str = "fov", gains: Gains = DEFAULT_GAINS):
+        self.name = name
+        self.gains = gains
+
+    def __call__(self, tx, tz, phi, integral_m_s, target_vx=0.0, target_vz=0.0, target_omega=0.0):
+        geo = geometry(tx, tz, phi, self.gains.desired_range_m)
+        return fov_command(geo, tx, tz, phi, target_vx, target_vz, target_omega, self.gains)
+
+
+def make_law(name: str, gains: Gains = DEFAULT_GAINS):
+    """The law called ``name`` (one of :data:`LAW_NAMES`) as a callable; ValueError otherwise."""
+    if name in LAWS:
+        return StatelessLaw(name, gains)
+    if name == "fov":
+        return FovLaw(name, gains)
+    raise ValueError(f"unknown control law {name!r}; choose from {', '.join(LAW_NAMES)}")
 
 
 def integrate(integral_m_s, range_error_m, dt_s, v_unclipped, limits: Limits = DEFAULT_LIMITS):

@@ -1,0 +1,84 @@
+"""PTU aiming (thesis section 3.6.1): keep the target's centroid in the image centre.
+
+Perception gives the angles from the optical axis to the reprojected template centroid,
+eqs. 3.6.1/3.6.2 (alpha = atan(s (cx - xc) / f), beta = atan(s (cy - yc) / f), here
+``pan_error_rad`` positive left and ``tilt_error_rad`` positive up), measured in a frame
+taken with the PTU at ``frame_pan_rad``/``frame_tilt_rad``. The absolute set-point that
+centres the target is therefore::
+
+    pan  = frame_pan  + pan_error
+    tilt = frame_tilt + tilt_error
+
+clipped to the unit's range. Referring the error to the pan of the *frame* (not to the
+PTU's present position) keeps a delayed measurement from being applied twice. While
+perception is blind (a short gap) the pan follows the tracker's predicted bearing
+``atan2(-tx, tz)`` (base-aligned state) and the tilt holds; when the target is lost the
+PTU holds its last set-point. A deadband keeps measurement noise from jittering the unit
+(motion blur, section 3.6.1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Optional
+
+
+@dataclass(frozen=True)
+class PtuConfig:
+    """PTU-D46 ranges (about +-159 deg pan, +31/-47 deg tilt) and the aiming deadband."""
+
+    pan_min_rad: float = -math.radians(159.0)
+    pan_max_rad: float = math.radians(159.0)
+    tilt_min_rad: float = -math.radians(47.0)
+    tilt_max_rad: float = math.radians(31.0)
+    deadband_rad: float = math.radians(0.3)
+
+    @classmethod
+    def from_config(cls, section: dict | None) -> "PtuConfig":
+        values = {}
+        for key, value in (section or {}).items():
+            if key.startswith("ptu_") and key[4:] in cls.__dataclass_fields__:
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise ValueError(f"[controller] {key} = {value!r}: expected a finite number")
+                values[key[4:]] = float(value)
+        return replace(cls(), **values)
+
+
+@dataclass(frozen=True)
+class PtuSetpoint:
+    pan_rad: float
+    tilt_rad: float
+    source: str  # "centroid" | "tracker" | "hold"
+
+
+class PtuAim:
+    def __init__(self, config: PtuConfig = PtuConfig()):
+        self.config = config
+        self.pan = 0.0
+        self.tilt = 0.0
+
+    def _set(self, pan: float, tilt: float, source: str) -> PtuSetpoint:
+        c = self.config
+        pan = min(max(pan, c.pan_min_rad), c.pan_max_rad)
+        tilt = min(max(tilt, c.tilt_min_rad), c.tilt_max_rad)
+        if abs(pan - self.pan) >= c.deadband_rad:
+            self.pan = pan
+        if abs(tilt - self.tilt) >= c.deadband_rad:
+            self.tilt = tilt
+        return PtuSetpoint(self.pan, self.tilt, source)
+
+    def from_centroid(self, frame_pan: float, frame_tilt: float, pan_error: float, tilt_error: float) -> Optional[PtuSetpoint]:
+        """Set-point from one detection (eqs. 3.6.1, 3.6.2); None for non-finite input."""
+        values = (frame_pan, frame_tilt, pan_error, tilt_error)
+        if not all(math.isfinite(v) for v in values):
+            return None
+        return self._set(frame_pan + pan_error, frame_tilt + tilt_error, "centroid")
+
+    def from_bearing(self, tx: float, tz: float) -> Optional[PtuSetpoint]:
+        """Pan towards a predicted target position (base-aligned frame), tilt held."""
+        if not (math.isfinite(tx) and math.isfinite(tz)) or tz <= 0.0 and tx == 0.0:
+            return None
+        return self._set(math.atan2(-tx, tz), self.tilt, "tracker")
+
+    def hold(self) -> PtuSetpoint:
+        return PtuSetpoint(self.pan, self.tilt, "hold")
