@@ -117,6 +117,11 @@ class PioneerDriver:
     def rejected_packets(self) -> int:
         return self._reader_bytes.rejected + self.parse_rejected
 
+    @property
+    def skipped_bytes(self) -> int:
+        """Bytes outside any packet (line noise) skipped by the reader."""
+        return self._reader_bytes.skipped_bytes
+
     def set_velocity(self, v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
         """A fresh velocity command (forward m/s, yaw rate rad/s); returns it after clamping."""
         v, w, clamped = self.config.limits.clamp(float(v_m_s), float(omega_rad_s))

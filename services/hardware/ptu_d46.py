@@ -23,6 +23,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import re
 from dataclasses import dataclass
 
 import serial
@@ -31,6 +32,7 @@ import serial_asyncio
 log = logging.getLogger("follow.hardware.ptu")
 
 ARCSEC_RAD = math.pi / (180.0 * 3600.0)
+_WELL_FORMED = re.compile(r"^(PP|TP|PS|TS|PR|TR|PN|PX|TN|TX|PU|TU|ED|FT|CI|I|LE|H)-?\d*$")
 
 
 class PtuError(Exception):
@@ -137,7 +139,22 @@ class PtuD46:
 
     # -------------------------------------------------------------------- protocol
     async def command(self, text: str) -> str:
-        """Send one command; return the reply text after ``*`` (stripped). Raises PtuError on ``!``."""
+        """Send one command; return the reply text after ``*`` (stripped). Raises PtuError on ``!``.
+
+        Every command this driver sends is well formed and idempotent (absolute positions,
+        queries, modes), so ``! Illegal command`` can only mean that line noise corrupted it
+        (the unit glued garbage to the front of the token): it is retried once.
+        """
+        try:
+            return await self._exchange(text)
+        except PtuError as error:
+            if error.text != "Illegal command" or not _WELL_FORMED.match(text):
+                raise
+            self.rejected_lines += 1
+            log.warning("ptu %s: %r came back illegal (line noise?): retrying once", self.port, text)
+            return await self._exchange(text)
+
+    async def _exchange(self, text: str) -> str:
         async with self._lock:
             if not self.connected:
                 raise PtuLinkError(f"ptu {self.port} not connected: {self._link_error}")

@@ -138,6 +138,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
         ctx.counters.update(
             sips=driver.sips,
             rejected_packets=driver.rejected_packets,
+            serial_noise_bytes=driver.skipped_bytes,
             watchdog_stops=driver.watchdog_stops,
             reconnects=driver.reconnects,
             clamped_commands=driver.clamped_commands,

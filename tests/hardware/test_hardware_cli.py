@@ -1,0 +1,75 @@
+"""`follow drive` and `follow ptu` as real processes against emulators served by this test."""
+import asyncio
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoint, TcpEndpoint
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+async def follow(*args: str, timeout: float = 40.0) -> tuple[int, str, str]:
+    """Run the CLI as a child process while this event loop keeps the emulators running."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "follow", *args, env=env,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+    )
+    out, err = await asyncio.wait_for(proc.communicate(), timeout)
+    return proc.returncode, out.decode(), err.decode()
+
+
+async def test_drive_over_a_simulator_url_prints_sips_then_a_summary():
+    robot = PioneerEmulator(trans_accel_m_s2=2.0)
+    async with TcpEndpoint(robot, port=0) as endpoint:
+        code, out, err = await follow("drive", "--port", endpoint.url, "--vel", "0.4", "--rvel", "10", "--duration", "1.5", "--json")
+    assert code == 0, err
+    lines = [json.loads(line) for line in out.strip().splitlines()]
+    *sips, summary = lines
+    assert len(sips) >= 10 and summary["sips"] == len(sips)
+    for key in ("x_m", "y_m", "theta_rad", "left_m_s", "right_m_s", "battery_v", "motors_enabled", "stalled"):
+        assert key in sips[0] and key in summary["final"]
+    assert max(s["v_m_s"] for s in sips) == pytest.approx(0.4, abs=0.01)
+    assert summary["stopped"] and summary["final"]["v_m_s"] == 0.0
+    assert summary["robot"]["subclass"] == "p3at"
+    assert summary["final"]["x_m"] == pytest.approx(robot.x_m, abs=0.002)
+    assert summary["final"]["theta_rad"] > 0
+    assert not robot.is_open and not robot.motors_enabled  # stopped, disabled, CLOSEd
+
+
+async def test_drive_over_a_pty_path(tmp_path):
+    robot = PioneerEmulator(subclass="p3at-sh")
+    link = str(tmp_path / "robot")
+    async with PtyEndpoint(robot, link):
+        code, out, err = await follow("drive", "--port", link, "--vel", "-0.2", "--duration", "0.6", "--json")
+    assert code == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["robot"]["subclass"] == "p3at-sh" and summary["final"]["x_m"] < 0
+
+
+async def test_drive_missing_port_exits_2_with_one_line(tmp_path):
+    code, out, err = await follow("drive", "--port", str(tmp_path / "no-such-port"), "--json")
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "cannot open" in err
+    code, _, err = await follow("drive", "--port", "/dev/null", "--duration", "-1")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+async def test_ptu_moves_and_reports(tmp_path):
+    unit = PtuEmulator(pan_resolution_arcsec=92.5714)
+    link = str(tmp_path / "ptu")
+    async with PtyEndpoint(unit, link):
+        code, out, err = await follow("ptu", "--port", link, "--pan", "25", "--tilt", "-5", "--speed", "60", "--json")
+        assert code == 0, err
+        result = json.loads(out.strip().splitlines()[-1])
+        assert result["resolution_deg"]["pan"] == pytest.approx(92.5714 / 3600)
+        assert result["pan_deg"] == pytest.approx(25.0, abs=92.5714 / 3600)
+        assert result["tilt_deg"] == pytest.approx(-5.0, abs=185.1428 / 3600)
+        assert result["limits_deg"]["tilt"][0] == pytest.approx(-907 * 185.1428 / 3600)
+        code, out, err = await follow("ptu", "--port", link, "--pan", "175", "--json")
+        assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "outside" in err
+    assert unit.pan_rad == pytest.approx(0.4363, abs=0.001)  # the refused move did not happen

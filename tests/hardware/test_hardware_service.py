@@ -1,0 +1,110 @@
+"""The hardware service as a real OS process over real Zenoh, driving emulators on real ptys."""
+import asyncio
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoint
+from services.hardware.service import HardwareConfig, is_stale
+from shared.bus import Bus, BusConfig
+from shared.config import ConfigError, section
+from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, VelocityCommand, header, now
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_config_section_and_staleness():
+    cfg = section(HardwareConfig, {"pioneer_port": "/dev/ttyS0", "limits": {"max_v_m_s": 0.7}}, "hardware")
+    assert cfg.limits.max_v_m_s == 0.7 and cfg.watchdog_s == 0.5
+    assert HardwareConfig.present("/dev/ttyS0") and not HardwareConfig.present("none") and not HardwareConfig.present("")
+    with pytest.raises(ConfigError):
+        section(HardwareConfig, {"watchdog_s": 0.0}, "hardware")
+    with pytest.raises(ConfigError):
+        section(HardwareConfig, {"pioneer_prt": "x"}, "hardware")
+    assert not is_stale(100.0, 100.4, 0.5)
+    assert is_stale(100.0, 100.6, 0.5)
+    assert is_stale(100.0, 98.0, 0.5)  # from the future: a broken clock
+
+
+async def until(predicate, timeout=10.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.05)
+
+
+async def test_service_end_to_end(tmp_path, hub_endpoint):
+    robot_name = "hwtest"
+    robot = PioneerEmulator(trans_accel_m_s2=2.0)
+    unit = PtuEmulator()
+    p3at_link, ptu_link = str(tmp_path / "p3at"), str(tmp_path / "ptu")
+    bus = Bus.open(BusConfig(robot=robot_name, connect=[], listen=[hub_endpoint]))
+    odom: list[Odometry] = []
+    status: list[PlatformStatus] = []
+    ptu_state: list[PtuState] = []
+    diag: list[ServiceStatus] = []
+    bus.subscribe(bus.keys.odom, Odometry, odom.append)
+    bus.subscribe(bus.keys.status, PlatformStatus, status.append)
+    bus.subscribe(bus.keys.ptu_state, PtuState, ptu_state.append)
+    bus.subscribe(bus.keys.diag("hardware"), ServiceStatus, diag.append)
+    cmd_vel = bus.publisher(bus.keys.cmd_vel)
+    ptu_cmd = bus.publisher(bus.keys.ptu_cmd)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    async with PtyEndpoint(robot, p3at_link) as pioneer_ep, PtyEndpoint(unit, ptu_link):
+        child = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "services.hardware", "--robot", robot_name,
+            "--connect", hub_endpoint, "--listen", "tcp/127.0.0.1:0",
+            "--set", f'hardware.pioneer_port="{p3at_link}"', "--set", f'hardware.ptu_port="{ptu_link}"',
+            "--set", "hardware.watchdog_s=0.5", "--set", "hardware.limits.max_v_m_s=0.5",
+            env=env, stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+        )
+        try:
+            await until(lambda: odom and status and status[-1].connected, timeout=20, what="odometry from the service")
+            # fresh commands drive the robot (clamped to the configured 0.5 m/s)
+            for _ in range(20):
+                cmd_vel.put(VelocityCommand(header(0), v_m_s=0.8, omega_rad_s=0.0))
+                await asyncio.sleep(0.1)
+            assert robot.target_v_m_s == pytest.approx(0.5)
+            await until(lambda: odom[-1].v_m_s == pytest.approx(0.5, abs=0.01), what="odometry speed")
+            assert odom[-1].x_m == pytest.approx(robot.x_m, abs=0.06)  # SIPs lag by at most one period
+            assert not status[-1].watchdog_stopped and status[-1].motors_enabled
+            # stale commands (stamped 2 s ago) mean zero
+            for _ in range(10):
+                cmd_vel.put(VelocityCommand(Header(0, now() - 2.0, now() - 2.0), v_m_s=0.4))
+                await asyncio.sleep(0.05)
+            await until(lambda: robot.target_v_m_s == 0.0, what="stale -> zero")
+            # garbage on the command keys is refused, the service carries on
+            for junk in (b"\xc1", msgpack.packb({"v": 1, "t": "cmd_vel", "v_m_s": "fast"})):
+                cmd_vel.put_raw(junk)
+                ptu_cmd.put_raw(junk)
+            # noise on the serial line is counted in the platform status
+            corrupt = bytearray(robot._sip())
+            corrupt[8] ^= 0xFF  # a SIP whose checksum no longer matches
+            for _ in range(5):
+                pioneer_ep.inject_noise(64)
+                pioneer_ep.inject(bytes(corrupt))
+                await asyncio.sleep(0.1)
+            await until(lambda: status[-1].rejected_packets > 0, what="rejected packets counted")
+            # nothing fresh: the host watchdog holds the robot stopped
+            await until(lambda: status[-1].watchdog_stopped and odom[-1].v_m_s == 0.0, what="watchdog stop")
+            # the PTU follows its set-point and reports its position
+            ptu_cmd.put(PtuCommand(header(0), pan_rad=0.3, tilt_rad=-0.1, pan_speed_rad_s=1.0))
+            await until(lambda: ptu_state and ptu_state[-1].pan_rad == pytest.approx(0.3, abs=0.002)
+                        and ptu_state[-1].tilt_rad == pytest.approx(-0.1, abs=0.002), what="PTU state")
+            assert unit.pan_rad == pytest.approx(0.3, abs=0.002) and ptu_state[-1].connected
+            await until(lambda: diag and diag[-1].rejected >= 4 and diag[-1].counters.get("cmd_vel_stale", 0) >= 1, what="heartbeat counters")
+            assert diag[-1].counters["rejected_packets"] > 0 and diag[-1].counters["serial_noise_bytes"] > 0
+            assert child.returncode is None, "the service died"
+        finally:
+            bus.close()
+            if child.returncode is None:
+                child.send_signal(signal.SIGTERM)
+            _, err = await asyncio.wait_for(child.communicate(), 20)
+        assert child.returncode == 0, err.decode()[-3000:]
+        await until(lambda: not robot.is_open, what="service CLOSEd the robot on exit")
