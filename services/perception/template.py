@@ -68,20 +68,22 @@ class Template:
     def size(self) -> tuple[int, int]:
         return int(self.image.shape[1]), int(self.image.shape[0])
 
+    # OpenCV pixel coordinates put pixel centres at integers: the image spans
+    # [-0.5, w - 0.5] x [-0.5, h - 0.5] and its centre is ((w - 1) / 2, (h - 1) / 2).
     @property
     def plane(self) -> PlaneFrame:
         w, h = self.size
-        return PlaneFrame(self.width_m / w, (w / 2.0, h / 2.0))
+        return PlaneFrame(self.width_m / w, ((w - 1) / 2.0, (h - 1) / 2.0))
 
     @property
     def corners(self) -> np.ndarray:
         w, h = self.size
-        return np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
+        return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
 
     @property
     def centre(self) -> np.ndarray:
         w, h = self.size
-        return np.array([w / 2.0, h / 2.0])
+        return np.array([(w - 1) / 2.0, (h - 1) / 2.0])
 
 
 def read_image(path: str | Path) -> np.ndarray:

@@ -73,17 +73,40 @@ class DescriptorMatcher:
         require_features(features.base_count if len(template.views) == 1 else len(features.pts), self.kind)
         return features.base_count
 
-    def _knn(self, features: FeatureSet, desc: np.ndarray, k: int):
-        """Brute force for small template sets; a FLANN k-d forest for large pooled SIFT sets
-        (tens of thousands of descriptors from the ASIFT lattice), where brute force costs seconds."""
+    def _knn(self, features: FeatureSet, desc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(train indices, distances), each (Q, k), nearest first.
+
+        SIFT: a FLANN k-d forest for the large pooled sets of the ASIFT lattice (brute force
+        costs seconds there), else exact L2 by one BLAS product (|q|^2 + |t|^2 - 2 q.t), which
+        is several times faster than cv2.BFMatcher at these sizes (measured 2.8 vs 17 ms for
+        300 x 1386 descriptors, one thread). ORB: brute-force Hamming.
+        """
         if self.kind == "sift" and len(features.pts) > 6000:
             if self._flann is None or self._flann[0] is not features:
                 flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
                 flann.add([features.descriptors.astype(np.float32)])
                 flann.train()
                 self._flann = (features, flann)
-            return self._flann[1].knnMatch(desc.astype(np.float32), k=k)
-        return self._bf.knnMatch(desc, features.descriptors, k=k)
+            rows = self._flann[1].knnMatch(desc.astype(np.float32), k=k)
+        elif self.kind == "sift":
+            train = features.descriptors.astype(np.float32)
+            train_sq = np.einsum("ij,ij->i", train, train)
+            query = desc.astype(np.float32)
+            # cv2.gemm, not numpy's matmul: it honours cv2.setNumThreads, where a multi-threaded
+            # BLAS on two shared cores runs ten times slower than one thread.
+            d2 = np.einsum("ij,ij->i", query, query)[:, None] + train_sq[None, :] - 2.0 * cv2.gemm(query, train, 1.0, None, 0.0, flags=cv2.GEMM_2_T)
+            idx = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < d2.shape[1] else np.tile(np.arange(d2.shape[1]), (len(d2), 1))
+            dist = np.take_along_axis(d2, idx, axis=1)
+            order = np.argsort(dist, axis=1)
+            return np.take_along_axis(idx, order, axis=1), np.sqrt(np.maximum(np.take_along_axis(dist, order, axis=1), 0.0))
+        else:
+            rows = self._bf.knnMatch(desc, features.descriptors, k=k)
+        idx = np.full((len(rows), k), -1, dtype=np.int64)
+        dist = np.full((len(rows), k), np.inf)
+        for i, row in enumerate(rows):
+            for j, m in enumerate(row[:k]):
+                idx[i, j], dist[i, j] = m.trainIdx, m.distance
+        return idx, dist
 
     def match(self, template: Template, image: np.ndarray) -> Correspondences:
         self.prepare(template)
@@ -92,21 +115,15 @@ class DescriptorMatcher:
         if desc is None or len(pts) < 2:
             return Correspondences.empty(len(pts))
         k = min(2 if len(template.views) == 1 else 8, len(features.pts))
-        knn = self._knn(features, desc, k)
-        t_idx, i_idx = [], []
-        for neighbours in knn:
-            if not neighbours:
-                continue
-            best = neighbours[0]
-            best_pt = features.pts[best.trainIdx]
-            second = None
-            for candidate in neighbours[1:]:
-                if np.hypot(*(features.pts[candidate.trainIdx] - best_pt)) > self.distinct_px:
-                    second = candidate
-                    break
-            if second is None or best.distance < self.ratio * second.distance:
-                t_idx.append(best.trainIdx)
-                i_idx.append(best.queryIdx)
-        if not t_idx:
+        idx, dist = self._knn(features, desc, k)
+        has_best = idx[:, 0] >= 0
+        # Second neighbour = the nearest one at a different template point (see module docstring).
+        offsets = features.pts[np.maximum(idx, 0)] - features.pts[np.maximum(idx[:, :1], 0)]
+        distinct = (np.hypot(offsets[..., 0], offsets[..., 1]) > self.distinct_px) & (idx >= 0)
+        distinct[:, 0] = False
+        has_second = distinct.any(axis=1)
+        second = np.where(has_second, dist[np.arange(len(idx)), np.argmax(distinct, axis=1)], np.inf)
+        keep = has_best & (~has_second | (dist[:, 0] < self.ratio * second))
+        if not keep.any():
             return Correspondences.empty(len(pts))
-        return Correspondences(features.pts[t_idx], pts[i_idx], len(pts))
+        return Correspondences(features.pts[idx[keep, 0]], pts[keep], len(pts))

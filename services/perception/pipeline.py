@@ -1,0 +1,231 @@
+"""The per-frame perception pipeline (thesis 3.7, figure 3.34): undistort, search the ROI,
+match, robust homography, pose, certainty, next ROI. State across frames lives in
+:class:`Perception` (ROI, KLT tracks, the previous rotation for pose disambiguation).
+
+Windowing (3.2.5): after a detection the next search covers the detected box grown by
+``roi_grow`` (2/3) of its width and height (a third on each side), downsampled when it
+holds more than ``roi_max_pixels``; after a loss, the whole frame at full resolution.
+
+Certainty (4.2) = inliers / ideal feature count, clipped to [0, 1]; the weight of the
+tracker's R_k (3.5) is w = 1 - n_i / n_t (n_i inliers, n_t matches).
+PTU errors (3.6): pan = -atan((u - cx) / fx), tilt = -atan((v - cy) / fy) for the
+reprojected template centroid (u, v): positive left / up, REP-103 like the PTU.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from services.perception.camera import Undistorter
+from services.perception.homography import check_homography, estimate_homography, project
+from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
+from services.perception.matchers.base import Correspondences
+from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
+from services.perception.template import Template, TemplateError, as_gray
+from shared.camera import CameraModel
+
+
+@dataclass
+class PerceptionConfig:
+    """The ``[perception]`` config section's algorithm part (service.py adds the files)."""
+
+    matcher: str = "sift"
+    pose_method: str = "best"
+    homography: str = "magsac"
+    threshold_px: float = 3.0
+    #: the ideal feature count of the certainty (thesis: 400); 0 = the template's own count
+    ideal_features: int = 0
+    #: template warps (template.WARP_PRESETS); empty = the matcher's default
+    warps: str = ""
+    max_features: int = 500
+    min_inliers: int = 10
+    #: views more oblique than this (normal vs line of sight) are refused as implausible
+    max_view_angle_deg: float = 80.0
+    #: windowing on (thesis 3.2.5); off = the whole frame every time (the baseline)
+    use_roi: bool = True
+    roi_grow: float = 2.0 / 3.0
+    roi_max_pixels: int = 240 * 180
+    klt_min_inlier_ratio: float = 0.6
+    klt_min_tracks: int = 20
+    klt_reseed_fraction: float = 0.5
+    max_range_m: float = 30.0
+
+    def validate(self) -> None:
+        if self.matcher not in MATCHERS:
+            raise ValueError(f"matcher {self.matcher!r}: use one of {', '.join(MATCHERS)}")
+        if self.pose_method not in POSE_METHODS:
+            raise ValueError(f"pose_method {self.pose_method!r}: use one of {', '.join(POSE_METHODS)}")
+        if self.ideal_features < 0 or self.max_features < 10 or self.min_inliers < 4:
+            raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
+        if not (0 <= self.roi_grow <= 4 and self.roi_max_pixels >= 64 * 48 and self.threshold_px > 0):
+            raise ValueError("roi_grow in [0, 4], roi_max_pixels >= 3072 and threshold_px > 0 required")
+
+
+@dataclass
+class Detection:
+    detected: bool
+    reason: str = ""
+    H: np.ndarray | None = None
+    pose: Pose | None = None
+    inliers: int = 0
+    matches: int = 0
+    certainty: float = 0.0
+    weight: float = 1.0
+    roi: tuple[int, int, int, int] = (0, 0, 0, 0)
+    centroid: tuple[float, float] = (0.0, 0.0)
+    corners: np.ndarray | None = None
+    pan_error_rad: float = 0.0
+    tilt_error_rad: float = 0.0
+    processing_ms: float = 0.0
+    matcher: str = ""
+    source: str = ""  # which path produced it: "roi", "full", "klt"
+    timestamp: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def grow_box(box: tuple[float, float, float, float], grow: float, width: int, height: int) -> tuple[int, int, int, int]:
+    """Box (x, y, w, h) grown by ``grow`` of its size (half on each side), clipped to the image."""
+    x, y, w, h = box
+    x0, y0 = math.floor(x - grow * w / 2), math.floor(y - grow * h / 2)
+    x1, y1 = math.ceil(x + w + grow * w / 2), math.ceil(y + h + grow * h / 2)
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(width, x1), min(height, y1)
+    return int(x0), int(y0), int(max(0, x1 - x0)), int(max(0, y1 - y0))
+
+
+def check_frame(image) -> np.ndarray:
+    """The frame as uint8 gray, or TemplateError for empty/non-finite/odd arrays."""
+    if not isinstance(image, np.ndarray):
+        raise TemplateError(f"frame is a {type(image).__name__}, not an image")
+    gray = as_gray(image)
+    if min(gray.shape) < 16:
+        raise TemplateError(f"frame of {gray.shape[1]}x{gray.shape[0]} px is too small")
+    return gray
+
+
+class Perception:
+    """Stateful pipeline over frames of one camera for one enrolled template."""
+
+    def __init__(self, template: Template, camera: CameraModel | None = None, config: PerceptionConfig | None = None):
+        self.config = config or PerceptionConfig()
+        self.config.validate()
+        self.template = template
+        self.matcher = make_matcher(self.config.matcher, self.config.max_features)
+        base_count = self.matcher.prepare(template)  # raises TemplateError for a featureless template
+        self.ideal_features = self.config.ideal_features or max(base_count, 1)
+        self.undistort = Undistorter(camera) if camera is not None else None
+        self.klt = KltTracker() if self.config.matcher == "klt" else None
+        self.roi: tuple[int, int, int, int] | None = None
+        self.prior_R: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.roi, self.prior_R = None, None
+        if self.klt:
+            self.klt.reset()
+
+    # -- one frame ---------------------------------------------------------------------
+    def process(self, image: np.ndarray, timestamp: float | None = None) -> Detection:
+        start = time.perf_counter()
+        stamp = time.time() if timestamp is None else timestamp
+        try:
+            gray = check_frame(image)
+        except TemplateError as error:
+            return self._finish(Detection(False, f"bad frame: {error}"), start, stamp)
+        camera = None
+        if self.undistort is not None:
+            gray, camera = self.undistort(gray)
+        height, width = gray.shape
+        detection = None
+        if self.klt is not None and self.klt.active:
+            detection = self._try_klt(gray, camera)
+        if detection is None:
+            detection = self._search(gray, camera, width, height)
+        if detection.detected:
+            quad = detection.corners
+            x0, y0 = quad.min(axis=0)
+            x1, y1 = quad.max(axis=0)
+            self.roi = grow_box((x0, y0, x1 - x0, y1 - y0), self.config.roi_grow, width, height)
+            if self.roi[2] < 16 or self.roi[3] < 16 or not self.config.use_roi:
+                self.roi = None
+            if self.klt is not None and detection.source != "klt":
+                self.klt.seed(self.template, gray, detection.H)
+            if detection.pose is not None:
+                self.prior_R = detection.pose.R
+        else:
+            self.reset()
+        return self._finish(detection, start, stamp)
+
+    def _finish(self, detection: Detection, start: float, stamp: float) -> Detection:
+        detection.processing_ms = (time.perf_counter() - start) * 1000.0
+        detection.matcher = self.config.matcher
+        detection.timestamp = stamp
+        return detection
+
+    def _search(self, gray: np.ndarray, camera, width: int, height: int) -> Detection:
+        roi = self.roi if self.roi is not None else (0, 0, width, height)
+        x, y, w, h = roi
+        crop = gray[y:y + h, x:x + w]
+        scale = 1.0
+        if self.roi is not None and w * h > self.config.roi_max_pixels:
+            scale = math.sqrt(self.config.roi_max_pixels / (w * h))
+            crop = cv2.resize(crop, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+        corr = self.matcher.match(self.template, crop).mapped(scale, (x, y))
+        return self._estimate(corr, camera, roi, "roi" if self.roi is not None else "full")
+
+    def _try_klt(self, gray: np.ndarray, camera) -> Detection | None:
+        """Track; None (fall back to the descriptor matcher) when the tracks are no longer trustworthy."""
+        corr = self.klt.track(gray)
+        if len(corr) < self.config.klt_min_tracks:
+            return None
+        height, width = gray.shape
+        detection = self._estimate(corr, camera, (0, 0, width, height), "klt")
+        if not detection.detected or detection.inliers < self.config.klt_min_tracks or detection.inliers / max(1, detection.matches) < self.config.klt_min_inlier_ratio:
+            return None
+        self.klt.keep(detection.extra.pop("inlier_mask"))
+        if len(self.klt.points) < self.config.klt_reseed_fraction * self.klt.seeded:
+            self.klt.seed(self.template, gray, detection.H)
+        return detection
+
+    def _estimate(self, corr: Correspondences, camera, roi, source: str) -> Detection:
+        cfg = self.config
+        base = dict(matches=len(corr), roi=tuple(int(v) for v in roi), source=source)
+        fit = estimate_homography(corr.template_pts, corr.image_pts, cfg.homography, cfg.threshold_px, min_inliers=cfg.min_inliers) if len(corr) >= cfg.min_inliers else None
+        if fit is None:
+            return Detection(False, f"no homography from {len(corr)} matches", **base)
+        reason = check_homography(fit.H, self.template.size)
+        if reason:
+            return Detection(False, reason, inliers=fit.n_inliers, **base)
+        corners = project(fit.H, self.template.corners)
+        u, v = project(fit.H, self.template.centre[None, :])[0]
+        pose, pan, tilt = None, 0.0, 0.0
+        if camera is not None:
+            try:
+                pose = pose_from_homography(fit.H, camera.K, self.template.plane, cfg.pose_method,
+                                            corr.template_pts[fit.inliers], corr.image_pts[fit.inliers], self.prior_R)
+            except PoseError as error:
+                return Detection(False, f"pose: {error}", inliers=fit.n_inliers, **base)
+            if pose.tz > cfg.max_range_m:
+                return Detection(False, f"implausible range {pose.tz:.1f} m", inliers=fit.n_inliers, **base)
+            normal = pose.R[:, 2] / np.linalg.norm(pose.R[:, 2])
+            view_angle = math.degrees(math.acos(min(1.0, float(normal @ pose.t) / float(np.linalg.norm(pose.t)))))
+            if view_angle > cfg.max_view_angle_deg:
+                return Detection(False, f"implausibly oblique view ({view_angle:.0f} deg)", inliers=fit.n_inliers, **base)
+            pan = -math.atan((u - camera.cx) / camera.fx)
+            tilt = -math.atan((v - camera.cy) / camera.fy)
+        n_i, n_t = fit.n_inliers, max(1, len(corr))
+        return Detection(
+            True, "", fit.H, pose, n_i, len(corr),
+            certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
+            roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
+            pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers},
+        )
+
+
+def build_template(matcher: str, image: np.ndarray, width_m: float, box=None, warps: str = "") -> Template:
+    """Enrol ``image`` with the warps ``matcher`` wants (or ``warps``)."""
+    from services.perception.template import enrol
+
+    return enrol(image, box=box, width_m=width_m, warps=warps or DEFAULT_WARPS.get(matcher, "none"))
