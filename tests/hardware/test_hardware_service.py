@@ -8,6 +8,7 @@ from pathlib import Path
 
 import msgpack
 import pytest
+from hw_helpers import until
 
 from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoint
 from services.hardware.service import HardwareConfig, is_stale
@@ -29,14 +30,6 @@ def test_config_section_and_staleness():
     assert not is_stale(100.0, 100.4, 0.5)
     assert is_stale(100.0, 100.6, 0.5)
     assert is_stale(100.0, 98.0, 0.5)  # from the future: a broken clock
-
-
-async def until(predicate, timeout=10.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.05)
 
 
 async def test_service_end_to_end(tmp_path, hub_endpoint):

@@ -4,6 +4,7 @@ import math
 import time
 
 import pytest
+from hw_helpers import until
 import serial_asyncio
 
 from services.hardware import arcos
@@ -29,14 +30,6 @@ class Recording:
 
     def poll_output(self):
         return self.core.poll_output()
-
-
-async def until(predicate, timeout=5.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.02)
 
 
 @pytest.fixture

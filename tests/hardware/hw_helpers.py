@@ -1,0 +1,28 @@
+"""Helpers shared by the hardware tests."""
+import asyncio
+import contextlib
+import time
+
+
+async def until(predicate, timeout=10.0, what="condition"):
+    """Poll ``predicate`` until it holds (AssertionError after ``timeout`` s): waits, not timings."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
+@contextlib.asynccontextmanager
+async def ptu_on(unit, link, **driver_kw):
+    """A PtyEndpoint serving ``unit`` at ``link`` and an opened PtuD46 on it."""
+    from services.hardware.emulators import PtyEndpoint
+    from services.hardware.ptu_d46 import PtuD46
+
+    async with PtyEndpoint(unit, link) as endpoint:
+        ptu = PtuD46(link, **driver_kw)
+        await ptu.open()
+        try:
+            yield ptu, endpoint
+        finally:
+            await ptu.close()
