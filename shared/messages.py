@@ -291,14 +291,21 @@ class PoseMeasurement(Message):
 
 @dataclass
 class TrackerState(Message):
-    """The filtered target state p = [tx, tz, phi] (thesis 3.5) in the camera frame at the
-    time ``header.stamp``, and its covariance (row-major 3x3).
+    """The filtered target state p = [tx, tz, phi] (thesis 3.5) at the time ``header.stamp``,
+    in the *base-aligned camera frame*: the camera optical frame with the PTU pan and tilt
+    removed (a level camera on the pan axis looking along the robot's forward axis, at the
+    robot pose of ``header.stamp``). ``tz`` is forward (base +x), ``tx`` to the right
+    (base -y), ``phi`` = robot heading - target heading (the yaw of eq. 3.3.12 such a
+    camera would measure). ``covariance`` is that of [tx, tz, phi], row-major 3x3.
+    ``header.capture_stamp`` is the capture stamp of the latest fused measurement's frame.
 
     ``status``: ``tracking`` (fresh measurement fused), ``predicting`` (coasting through
     a short gap), ``lost`` (no measurement for longer than the loss timeout).
-    ``bearing_rad`` is the target's bearing in the robot base frame (PTU pan plus the
-    in-image angle), the quantity the controllers steer on. ``vx``/``vz`` are the
-    target's estimated velocity in the same frame as tx/tz when the model has one.
+    ``bearing_rad`` = atan2(-tx, tz), the target's bearing in the robot base frame
+    (positive left: the pan that centres it). ``vx``/``vz`` are the target's velocity over
+    the ground expressed in the same frame (right, forward) and ``omega_rad_s`` its turn
+    rate (counter-clockwise), when the model has them (``ctrv``), else 0.
+    ``pan_error_rad``/``tilt_error_rad`` are the latest fused measurement's centroid angles.
     """
 
     TYPE: ClassVar[str] = "state"
@@ -311,6 +318,7 @@ class TrackerState(Message):
     bearing_rad: float = 0.0
     vx: float = 0.0
     vz: float = 0.0
+    omega_rad_s: float = 0.0
     since_measurement_s: float = 0.0
     pan_error_rad: float = 0.0
     tilt_error_rad: float = 0.0
