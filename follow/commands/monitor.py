@@ -1,11 +1,262 @@
-"""`follow monitor`: placeholder until its issue lands."""
-from follow.commands.common import not_implemented
+"""`follow monitor`: live rates, latencies, tracker state, commands, battery and service
+liveliness of one robot, from its bus.
+
+Subscribes to ``follow/<robot>/**`` and to the liveliness tokens ``follow/<robot>/alive/*``.
+Every ``--interval`` seconds (1 s) it prints a compact table (stdout; redrawn in place on a
+terminal), or with ``--json`` one JSON object per refresh on its own line; ``--duration S``
+stops after S seconds and ends with a summary object (``"final": true``).
+
+Per key: rate (messages/s over the last interval) and latency ``now - header.capture_stamp``
+(p50 and max over the interval, milliseconds: capture to this monitor, so it includes the
+clock offset between machines when the monitor runs on another one). A payload that is not
+a valid message is counted in ``rejected`` and never shown as data.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+import time
+from collections import defaultdict
+from typing import Callable, Optional
+
+import numpy as np
+
+from follow.commands.common import CliError, emit_json
+from follow.config_schema import add_bus_arguments, tool_bus_config
+from shared.config import ConfigError
+from shared.messages import (
+    MessageError,
+    PlatformStatus,
+    PtuCommand,
+    PtuState,
+    ServiceStatus,
+    TrackerState,
+    VelocityCommand,
+    decode_any,
+)
+
+#: A heartbeat older than this marks the service ``stale`` even while its token lives.
+HEARTBEAT_STALE_S = 3.0
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("rest", nargs="*", help="(not implemented yet)")
-    parser.add_argument("--json", action="store_true")
+class MonitorState:
+    """The monitor's core: fed samples and liveliness changes, produces snapshots (no I/O)."""
+
+    def __init__(self, root: str) -> None:
+        self.root = root.rstrip("/") + "/"
+        self.window_counts: dict[str, int] = defaultdict(int)
+        self.window_latency: dict[str, list[float]] = defaultdict(list)
+        self.total_counts: dict[str, int] = defaultdict(int)
+        self.latest: dict[str, tuple[float, object]] = {}  # topic -> (received at, message)
+        self.diag: dict[str, tuple[float, ServiceStatus]] = {}
+        self.alive: dict[str, bool] = {}
+        self.rejected = 0
+        self.rejected_by_topic: dict[str, int] = defaultdict(int)
+        self.window_start = time.time()
+        self.started = self.window_start
+        self.refreshes = 0
+
+    def topic(self, key: str) -> str:
+        return key[len(self.root):] if key.startswith(self.root) else key
+
+    def on_sample(self, key: str, payload: bytes, now: Optional[float] = None) -> None:
+        now = time.time() if now is None else now
+        topic = self.topic(key)
+        try:
+            msg = decode_any(payload)
+        except MessageError:
+            self.rejected += 1
+            self.rejected_by_topic[topic] += 1
+            return
+        self.window_counts[topic] += 1
+        self.total_counts[topic] += 1
+        self.window_latency[topic].append(now - msg.header.capture_stamp)
+        if isinstance(msg, ServiceStatus):
+            self.diag[msg.service or topic.rsplit("/", 1)[-1]] = (now, msg)
+        elif not hasattr(msg, "data"):  # keep small messages (not frames) for the state columns
+            self.latest[topic] = (now, msg)
+
+    def on_alive(self, service: str, alive: bool) -> None:
+        self.alive[service] = alive
+
+    def _latest(self, cls, now: float) -> tuple[Optional[float], Optional[object]]:
+        for at, msg in self.latest.values():
+            if isinstance(msg, cls):
+                return now - at, msg
+        return None, None
+
+    def snapshot(self, now: Optional[float] = None) -> dict:
+        """The state over the window since the last snapshot (then the window restarts)."""
+        now = time.time() if now is None else now
+        span = max(1e-6, now - self.window_start)
+        rates = {t: self.window_counts.get(t, 0) / span for t in sorted(self.total_counts)}
+        latency = {}
+        for topic, values in sorted(self.window_latency.items()):
+            if values:
+                ms = np.asarray(values) * 1e3
+                latency[topic] = {"p50": float(np.percentile(ms, 50)), "max": float(ms.max()), "n": int(ms.size)}
+        out: dict = {"t": now, "interval_s": span, "rates_hz": rates, "latency_ms": latency}
+        age, state = self._latest(TrackerState, now)
+        out["tracker"] = None if state is None else {
+            "status": state.status, "tx_m": state.tx, "tz_m": state.tz, "phi_rad": state.phi,
+            "bearing_rad": state.bearing_rad, "since_measurement_s": state.since_measurement_s, "age_s": age}
+        age, cmd = self._latest(VelocityCommand, now)
+        out["cmd_vel"] = None if cmd is None else {
+            "v_m_s": cmd.v_m_s, "omega_rad_s": cmd.omega_rad_s, "law": cmd.law, "reason": cmd.reason, "age_s": age}
+        age, ptu = self._latest(PtuCommand, now)
+        out["ptu_cmd"] = None if ptu is None else {"pan_rad": ptu.pan_rad, "tilt_rad": ptu.tilt_rad, "age_s": age}
+        age, ptu_state = self._latest(PtuState, now)
+        out["ptu_state"] = None if ptu_state is None else {
+            "connected": ptu_state.connected, "pan_rad": ptu_state.pan_rad, "tilt_rad": ptu_state.tilt_rad, "age_s": age}
+        age, status = self._latest(PlatformStatus, now)
+        out["battery_v"] = None if status is None else status.battery_v
+        out["platform"] = None if status is None else {
+            "connected": status.connected, "motors_enabled": status.motors_enabled, "estop": status.estop,
+            "stall": status.stall_left or status.stall_right, "watchdog_stopped": status.watchdog_stopped, "age_s": age}
+        services = {}
+        for name in sorted(set(self.alive) | set(self.diag)):
+            entry: dict = {"alive": self.alive.get(name, False)}
+            if name in self.diag:
+                at, beat = self.diag[name]
+                entry.update(heartbeat_age_s=now - at, pid=beat.pid, uptime_s=beat.uptime_s, rejected=beat.rejected,
+                             counters=dict(beat.counters))
+                entry["stale"] = now - at > HEARTBEAT_STALE_S
+            services[name] = entry
+        out["services"] = services
+        out["rejected"] = self.rejected
+        self.window_counts.clear()
+        self.window_latency.clear()
+        self.window_start = now
+        self.refreshes += 1
+        return out
+
+    def summary(self, now: Optional[float] = None) -> dict:
+        """Totals since the start (the final JSON line)."""
+        now = time.time() if now is None else now
+        span = max(1e-6, now - self.started)
+        return {
+            "final": True,
+            "duration_s": span,
+            "refreshes": self.refreshes,
+            "messages": dict(sorted(self.total_counts.items())),
+            "mean_rates_hz": {t: n / span for t, n in sorted(self.total_counts.items())},
+            "services": {name: self.alive.get(name, False) for name in sorted(set(self.alive) | set(self.diag))},
+            "rejected": self.rejected,
+            "rejected_by_key": dict(self.rejected_by_topic),
+        }
 
 
-def run(args) -> int:
-    return not_implemented("monitor")
+def render_table(snap: dict, robot: str) -> str:
+    """The compact terminal view of one snapshot."""
+    lines = [f"follow monitor: robot {robot}   {time.strftime('%H:%M:%S', time.localtime(snap['t']))}"]
+    lines.append(f"{'key':<24}{'rate Hz':>9}{'lat p50 ms':>12}{'lat max ms':>12}")
+    for topic, rate in snap["rates_hz"].items():
+        if topic.startswith("diag/"):
+            continue
+        lat = snap["latency_ms"].get(topic)
+        p50 = f"{lat['p50']:.1f}" if lat else "-"
+        mx = f"{lat['max']:.1f}" if lat else "-"
+        lines.append(f"{topic:<24}{rate:>9.1f}{p50:>12}{mx:>12}")
+    tr = snap["tracker"]
+    lines.append("tracker  " + ("-" if tr is None else
+                 f"{tr['status']:<10} tx {tr['tx_m']:+.2f} m  tz {tr['tz_m']:.2f} m  phi {np.degrees(tr['phi_rad']):+.0f} deg"))
+    cmd = snap["cmd_vel"]
+    lines.append("cmd_vel  " + ("-" if cmd is None else
+                 f"v {cmd['v_m_s']:+.2f} m/s  omega {np.degrees(cmd['omega_rad_s']):+.0f} deg/s  {cmd['law']} {cmd['reason']}"))
+    ptu = snap["ptu_cmd"]
+    lines.append("ptu      " + ("-" if ptu is None else f"pan {np.degrees(ptu['pan_rad']):+.0f} deg  tilt {np.degrees(ptu['tilt_rad']):+.0f} deg"))
+    pl = snap["platform"]
+    lines.append("platform " + ("-" if pl is None else
+                 f"battery {snap['battery_v']:.1f} V  {'connected' if pl['connected'] else 'DISCONNECTED'}"
+                 f"{'  ESTOP' if pl['estop'] else ''}{'  STALL' if pl['stall'] else ''}{'  watchdog-stop' if pl['watchdog_stopped'] else ''}"))
+    cells = []
+    for name, s in snap["services"].items():
+        state = "alive" if s["alive"] and not s.get("stale") else ("stale" if s["alive"] else "DOWN")
+        cells.append(f"{name}:{state}")
+    lines.append("services " + ("  ".join(cells) or "-") + (f"   rejected {snap['rejected']}" if snap["rejected"] else ""))
+    return "\n".join(lines)
+
+
+def watch_alive(bus, key_expr: str, on_change: Callable[[str, bool], None]):
+    """Call ``on_change(service, alive)`` in ``bus``'s loop for every liveliness token under
+    ``key_expr`` (present ones first). Returns the subscriber; undeclare it before closing."""
+    import zenoh
+
+    def on_sample(sample) -> None:
+        service = str(sample.key_expr).rsplit("/", 1)[-1]
+        alive = sample.kind == zenoh.SampleKind.PUT
+        try:
+            bus.loop.call_soon_threadsafe(on_change, service, alive)
+        except RuntimeError:  # loop closed during shutdown
+            pass
+
+    return bus.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--interval", type=float, default=1.0, help="refresh period in seconds (default 1)")
+    parser.add_argument("--duration", type=float, help="stop after S seconds")
+    parser.add_argument("--json", action="store_true", help="one JSON object per refresh; a summary object last")
+    add_bus_arguments(parser)
+
+
+async def _main(args: argparse.Namespace) -> int:
+    from shared.bus import Bus
+
+    cfg = tool_bus_config(args)
+    bus = Bus.open(cfg)
+    state = MonitorState(bus.keys.root)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    tty = sys.stdout.isatty() and not args.json
+    alive_sub = None
+    try:
+        bus.subscribe_raw(bus.keys.everything, state.on_sample)
+        alive_sub = watch_alive(bus, bus.keys.alive("*"), state.on_alive)
+        while not stop.is_set():
+            wait = args.interval if deadline is None else min(args.interval, deadline - time.monotonic())
+            if wait > 0:
+                try:
+                    await asyncio.wait_for(stop.wait(), wait)
+                except asyncio.TimeoutError:
+                    pass
+            if stop.is_set():
+                break
+            snap = state.snapshot()
+            if args.json:
+                emit_json(snap)
+            else:
+                text = render_table(snap, cfg.robot)
+                sys.stdout.write(("\x1b[H\x1b[2J" if tty else "") + text + "\n" + ("" if tty else "\n"))
+                sys.stdout.flush()
+            if deadline is not None and time.monotonic() >= deadline - 1e-3:
+                break
+    finally:
+        if alive_sub is not None:
+            try:
+                alive_sub.undeclare()
+            except Exception:
+                pass
+        bus.close()
+    final = state.summary()
+    if args.json:
+        emit_json(final)
+    else:
+        print(f"monitored {final['duration_s']:.1f} s: " + ", ".join(f"{t} {n}" for t, n in final["messages"].items()))
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.interval > 0:
+        raise CliError("--interval must be positive")
+    if args.duration is not None and not args.duration > 0:
+        raise CliError("--duration must be positive")
+    try:
+        return asyncio.run(_main(args))
+    except ConfigError as error:
+        raise CliError(str(error)) from None
