@@ -7,8 +7,10 @@ person along the scenario and advances the emulators (through ``devices``, calla
 
 World frame = the robot's odometry frame at start: x east, y north, z up; the robot
 starts at the origin facing +x and the person starts ahead of it, placed so that the
-camera is ``follow_distance_m`` behind the torso plane (the enrolled template's distance),
-with the PTU tilted to centre the torso. Geometry of the camera and torso:
+camera is ``start_distance_m`` behind the torso plane (the enrolled template's distance),
+with the PTU tilted to centre the torso. The person stands there until :meth:`World.start`
+(``follow sim`` starts the walk once the pipeline has locked on; ``autostart`` walks at
+once); scenario time counts from that start. Geometry of the camera and torso:
 services/capture/render.py (its docstring documents the frames).
 """
 from __future__ import annotations
@@ -24,7 +26,7 @@ from services.hardware.emulators import PioneerEmulator, PtuEmulator
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
 from shared.messages import Header, SimTruth
 
-DEFAULT_FOLLOW_DISTANCE_M = 1.5
+DEFAULT_START_DISTANCE_M = 1.5
 
 
 @dataclass
@@ -34,8 +36,9 @@ class SimConfig:
     scenario: str = "straight"
     speed_m_s: float = DEFAULT_SPEED_M_S
     seed: int = 0
-    follow_distance_m: float = DEFAULT_FOLLOW_DISTANCE_M
-    duration_s: float = 0.0  # 0: until stopped
+    start_distance_m: float = DEFAULT_START_DISTANCE_M
+    autostart: bool = False  # walk at once instead of waiting for a SimControl "start"
+    duration_s: float = 0.0  # 0: until stopped (counted from the process start)
     truth_hz: float = 50.0
     step_hz: float = 100.0  # emulator stepping (and pty flushing) rate
     pioneer_link: str = ""  # symlink path of the P3-AT's pty ("" : no robot emulator)
@@ -49,8 +52,8 @@ class SimConfig:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}")
         if not 0.0 < self.speed_m_s <= 2.5:
             raise ValueError(f"speed_m_s must be in (0, 2.5], not {self.speed_m_s}")
-        if not 0.3 <= self.follow_distance_m <= 6.0:
-            raise ValueError(f"follow_distance_m must be in [0.3, 6], not {self.follow_distance_m}")
+        if not 0.3 <= self.start_distance_m <= 6.0:
+            raise ValueError(f"start_distance_m must be in [0.3, 6], not {self.start_distance_m}")
         if self.duration_s < 0:
             raise ValueError(f"duration_s must be >= 0, not {self.duration_s}")
         if not (1.0 <= self.truth_hz <= 1000.0 and 1.0 <= self.step_hz <= 1000.0):
@@ -63,39 +66,87 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class Fault:
-    """A link fault the world applies to an emulator's pty at ``at_s`` of simulated time.
-
-    ``kind``: ``serial-noise`` (``amount`` random bytes toward the driver) or ``unplug`` (the
-    link vanishes for ``amount`` seconds); ``device``: ``pioneer`` or ``ptu``.
+    """A link fault the world applies to an emulator's pty ``at_s`` seconds after the walk
+    started, for ``duration_s``: ``serial-noise`` (the line corrupts bytes both ways, see
+    :class:`NoisyLine`, and junk bytes reach the driver every 50 ms) or ``unplug`` (the link
+    vanishes); ``device``: ``pioneer`` or ``ptu``.
     """
 
     kind: str
     device: str
     at_s: float
-    amount: float
+    duration_s: float
     text: str
 
 
 def parse_fault(text: str) -> Fault:
-    """``serial-noise@T[:NBYTES]`` (pioneer link, 64 bytes by default),
-    ``serial-noise:DEVICE@T[:NBYTES]``, ``unplug:DEVICE@T[:SECONDS]`` (2 s by default)."""
+    """``serial-noise[:DEVICE]@T[:SECONDS]`` (DEVICE pioneer by default) or
+    ``unplug:DEVICE@T[:SECONDS]``; SECONDS is 2 by default (the contract's fault length)."""
     try:
         what, when = text.split("@", 1)
         kind, _, device = what.partition(":")
         at, _, amount = when.partition(":")
         device = device or "pioneer"
         at_s = float(at)
-        if kind == "serial-noise":
-            value = float(amount) if amount else 64.0
-        elif kind == "unplug":
-            value = float(amount) if amount else 2.0
-        else:
+        value = float(amount) if amount else 2.0
+        if kind not in ("serial-noise", "unplug"):
             raise ValueError
         if device not in ("pioneer", "ptu") or not (math.isfinite(at_s) and at_s >= 0) or not (math.isfinite(value) and value > 0):
             raise ValueError
     except ValueError:
-        raise ValueError(f"fault {text!r}: expected serial-noise[:pioneer|ptu]@T[:NBYTES] or unplug:pioneer|ptu@T[:SECONDS]") from None
+        raise ValueError(f"fault {text!r}: expected serial-noise[:pioneer|ptu]@T[:SECONDS] or unplug:pioneer|ptu@T[:SECONDS]") from None
     return Fault(kind, device, at_s, value, text)
+
+
+class NoisyLine:
+    """An emulator core seen through a serial line that can turn noisy: while noise is on,
+    every byte in either direction is corrupted (one random bit flipped) with probability
+    ``byte_error_rate``, so packets fail their checksums as on a real noisy RS-232 line.
+    Wraps any core with ``feed``/``advance``/``poll_output`` and is one itself, for the pty
+    endpoint. Time is the core's: ``advance`` moves it. Deterministic given ``seed``.
+    """
+
+    def __init__(self, core, byte_error_rate: float = 0.02, seed: int = 0):
+        self.core = core
+        self.byte_error_rate = byte_error_rate
+        self.rng = np.random.default_rng(seed)
+        self.t_s = 0.0
+        self.noisy_until_s = -1.0
+        self.corrupted_bytes = 0
+        self._output_noisy = False  # the output waiting to be polled was made while noisy
+
+    def add_noise(self, duration_s: float) -> None:
+        self.noisy_until_s = max(self.noisy_until_s, self.t_s + duration_s)
+
+    @property
+    def noisy(self) -> bool:
+        return self.t_s < self.noisy_until_s
+
+    def _corrupt(self, data: bytes, noisy: bool) -> bytes:
+        if not data or not noisy:
+            return data
+        hit = self.rng.random(len(data)) < self.byte_error_rate
+        if not hit.any():
+            return data
+        out = np.frombuffer(data, np.uint8).copy()
+        out[hit] ^= (1 << self.rng.integers(0, 8, int(hit.sum()))).astype(np.uint8)
+        self.corrupted_bytes += int(hit.sum())
+        return out.tobytes()
+
+    def feed(self, data: bytes) -> None:
+        self.core.feed(self._corrupt(data, self.noisy))
+        self._output_noisy |= self.noisy  # replies to it
+
+    def advance(self, dt_s: float) -> None:
+        self._output_noisy |= self.noisy
+        if dt_s > 0 and math.isfinite(dt_s):
+            self.t_s += dt_s
+        self.core.advance(dt_s)
+
+    def poll_output(self) -> bytes:
+        out = self._corrupt(self.core.poll_output(), self._output_noisy or self.noisy)
+        self._output_noisy = False
+        return out
 
 
 @dataclass(frozen=True)
@@ -142,14 +193,31 @@ class World:
         self.pioneer = pioneer
         self.ptu = ptu
         self.devices = list(devices) if devices is not None else [pioneer.advance, ptu.advance]
-        ahead = config.follow_distance_m + self.mount.pan_forward_m + self.mount.optical_forward_m
+        ahead = config.start_distance_m + self.mount.pan_forward_m + self.mount.optical_forward_m
         start = (pioneer.x_m + ahead * math.cos(pioneer.theta_rad), pioneer.y_m + ahead * math.sin(pioneer.theta_rad), pioneer.theta_rad)
         self.scenario = Scenario(config.scenario, config.speed_m_s, config.seed, start=start,
                                  horizon_s=max(60.0, config.duration_s + 30.0) if config.duration_s else 3600.0)
-        ptu.set_angles(0.0, math.atan2(TORSO_CENTRE_HEIGHT_M - self.mount.height_m, config.follow_distance_m))
+        ptu.set_angles(0.0, math.atan2(TORSO_CENTRE_HEIGHT_M - self.mount.height_m, config.start_distance_m))
         self.t_s = 0.0
         self.steps = 0
+        self.started_at_s: Optional[float] = 0.0 if config.autostart else None
         self.person: PersonState = self.scenario.state(0.0)
+
+    @property
+    def started(self) -> bool:
+        return self.started_at_s is not None
+
+    def start(self) -> bool:
+        """The person starts walking the scenario now; False when already walking."""
+        if self.started:
+            return False
+        self.started_at_s = self.t_s
+        return True
+
+    @property
+    def scenario_t_s(self) -> float:
+        """Seconds since the walk started (0 before)."""
+        return self.t_s - self.started_at_s if self.started_at_s is not None else 0.0
 
     def step(self, dt_s: float) -> None:
         """Advance everything by ``dt_s`` seconds (ignored unless positive and finite)."""
@@ -158,17 +226,24 @@ class World:
         for device in self.devices:
             device(dt_s)
         self.t_s += dt_s
-        self.person = self.scenario.state(self.t_s)
+        self.person = self.scenario.state(self.scenario_t_s)
         self.steps += 1
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)
 
     def truth(self, header: Header) -> SimTruth:
-        p = self.person
+        """The ground truth now. ``cmd_*`` is the set-point the platform executes (what its
+        firmware was last commanded; zero with the motors disabled, the e-stop pressed or after
+        its watchdog fired), ``robot_v/omega`` its actual (acceleration-limited) velocity."""
+        p, robot = self.person, self.pioneer
+        driving = robot.motors_enabled and not robot.estop_pressed
         return SimTruth(header, t_s=self.t_s, person_x_m=p.x_m, person_y_m=p.y_m, person_heading_rad=p.heading_rad,
-                        robot_x_m=self.pioneer.x_m, robot_y_m=self.pioneer.y_m, robot_theta_rad=self.pioneer.theta_rad,
-                        pan_rad=self.ptu.pan_rad, tilt_rad=self.ptu.tilt_rad)
+                        robot_x_m=robot.x_m, robot_y_m=robot.y_m, robot_theta_rad=robot.theta_rad,
+                        pan_rad=self.ptu.pan_rad, tilt_rad=self.ptu.tilt_rad,
+                        cmd_v_m_s=robot.target_v_m_s if driving else 0.0,
+                        cmd_omega_rad_s=robot.target_omega_rad_s if driving else 0.0,
+                        robot_v_m_s=robot.v_m_s, robot_omega_rad_s=robot.omega_rad_s, person_speed_m_s=p.speed_m_s)
 
     def camera_pose(self) -> np.ndarray:
         return camera_pose(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, self.ptu.pan_rad, self.ptu.tilt_rad, self.mount)

@@ -16,7 +16,7 @@ from services.hardware.pioneer import PioneerDriver
 from services.hardware.ptu_d46 import PtuD46
 from shared.bus import Bus, BusConfig
 from shared.camera import sim_camera
-from shared.messages import Frame, ServiceStatus, SimTruth
+from shared.messages import Frame, ServiceStatus, SimControl, SimTruth, header
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.e2e
@@ -61,6 +61,12 @@ async def test_world_and_capture_publish_agreeing_truth_and_frames(hub_endpoint,
         bus.subscribe(bus.keys.truth, SimTruth, lambda m: truths.__setitem__(m.header.stamp, m))
         bus.subscribe(bus.keys.frame, Frame, frames.append)
         bus.subscribe(bus.keys.diag("*"), ServiceStatus, lambda m: statuses.__setitem__(m.service, m))
+        await wait_for(lambda: len(frames) >= 3, 40.0, "the first frames")
+        standing = max(truths.values(), key=lambda m: m.t_s)
+        assert standing.person_speed_m_s == 0.0  # the person waits for the start control
+        control = bus.publisher(bus.keys.sim_control)
+        control.put(SimControl(header(0), command="start"))
+        await wait_for(lambda: max(truths.values(), key=lambda m: m.t_s).person_speed_m_s > 0.5, 5.0, "the walk")
         await wait_for(lambda: len(frames) >= 12, 40.0, "12 frames")
 
         # The real drivers open the world's ptys and drive/point the emulators.
@@ -78,6 +84,14 @@ async def test_world_and_capture_publish_agreeing_truth_and_frames(hub_endpoint,
             last = max(truths.values(), key=lambda m: m.t_s)
             assert last.robot_x_m - first.robot_x_m > 0.2  # the truth shows the robot moving
             assert last.pan_rad == pytest.approx(math.radians(10.0), abs=0.01)  # and the PTU turned
+            # Noise on the robot's serial link: the driver rejects the garbage and keeps the link.
+            rejected = driver.rejected_packets
+            control.put(SimControl(header(0), command="serial-noise", duration_s=0.5))
+            for _ in range(20):
+                driver.set_velocity(0.3, 0.0)
+                await asyncio.sleep(0.1)
+            assert driver.rejected_packets > rejected and driver.connected
+            assert max(truths.values(), key=lambda m: m.t_s).cmd_v_m_s == pytest.approx(0.3, abs=0.01)
         finally:
             await driver.close()
             await ptu.close()

@@ -10,7 +10,7 @@ from shared.messages import Header, SimTruth
 
 
 def make_world(**overrides) -> World:
-    return World(SimConfig(**overrides), PioneerEmulator(), PtuEmulator())
+    return World(SimConfig(**{"autostart": True, **overrides}), PioneerEmulator(), PtuEmulator())
 
 
 def open_and_drive(robot: PioneerEmulator, v_mm_s: int, rvel_deg_s: int) -> None:
@@ -22,8 +22,8 @@ def open_and_drive(robot: PioneerEmulator, v_mm_s: int, rvel_deg_s: int) -> None
         robot.feed(arcos.command(number, arg))
 
 
-def test_start_places_the_camera_behind_the_torso_at_the_follow_distance():
-    world = make_world(follow_distance_m=1.8)
+def test_start_places_the_camera_behind_the_torso_at_the_start_distance():
+    world = make_world(start_distance_m=1.8)
     truth = world.truth(Header())
     assert (truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad) == (0.0, 0.0, 0.0, 0.0)
     target = target_truth(truth)
@@ -90,16 +90,70 @@ def test_devices_are_what_advances_time():
 
 def test_faults_parse_and_bad_ones_are_refused():
     f = parse_fault("serial-noise@12.5")
-    assert (f.kind, f.device, f.at_s, f.amount) == ("serial-noise", "pioneer", 12.5, 64.0)
+    assert (f.kind, f.device, f.at_s, f.duration_s) == ("serial-noise", "pioneer", 12.5, 2.0)
     f = parse_fault("unplug:ptu@3:1.5")
-    assert (f.kind, f.device, f.at_s, f.amount) == ("unplug", "ptu", 3.0, 1.5)
+    assert (f.kind, f.device, f.at_s, f.duration_s) == ("unplug", "ptu", 3.0, 1.5)
     for bad in ("unplug:pioneer", "explode@3", "unplug:arm@2", "unplug:pioneer@-1", "serial-noise@x", "unplug:pioneer@1:0"):
         with pytest.raises(ValueError):
             parse_fault(bad)
 
 
-@pytest.mark.parametrize("overrides", [dict(scenario="moonwalk"), dict(speed_m_s=0.0), dict(follow_distance_m=0.1),
+@pytest.mark.parametrize("overrides", [dict(scenario="moonwalk"), dict(speed_m_s=0.0), dict(start_distance_m=0.1),
                                        dict(duration_s=-1.0), dict(faults=["explode@1"])])
 def test_bad_config_is_refused(overrides):
     with pytest.raises(ValueError):
         make_world(**overrides)
+
+
+def test_the_person_stands_until_started_and_the_scenario_counts_from_the_start():
+    world = make_world(autostart=False, scenario="straight", speed_m_s=1.0)
+    start = world.truth(Header())
+    for _ in range(200):
+        world.step(0.01)
+    standing = world.truth(Header())
+    assert (standing.person_x_m, standing.person_y_m, standing.person_speed_m_s) == (start.person_x_m, start.person_y_m, 0.0)
+    assert world.start() and not world.start()
+    for _ in range(300):
+        world.step(0.01)
+    walking = world.truth(Header())
+    assert world.scenario_t_s == pytest.approx(3.0) and world.t_s == pytest.approx(5.0)
+    assert walking.person_x_m - start.person_x_m == pytest.approx(2.5, abs=0.05)
+    assert walking.person_speed_m_s == pytest.approx(1.0)
+
+
+def test_truth_reports_the_executed_set_point_and_the_actual_velocity():
+    world = make_world()
+    assert (world.truth(Header()).cmd_v_m_s, world.truth(Header()).robot_v_m_s) == (0.0, 0.0)
+    open_and_drive(world.pioneer, 500, 0)
+    world.step(0.1)
+    truth = world.truth(Header())
+    assert truth.cmd_v_m_s == pytest.approx(0.5) and 0.0 < truth.robot_v_m_s < 0.5  # accelerating at 1 m/s^2
+    world.step(3.0)  # no command for longer than the firmware watchdog: the set-point is zeroed
+    truth = world.truth(Header())
+    assert truth.cmd_v_m_s == 0.0 and truth.robot_v_m_s == 0.0
+
+
+def test_noisy_line_corrupts_packets_only_while_noise_is_on():
+    from services.sim.world import NoisyLine
+
+    robot = PioneerEmulator()
+    line = NoisyLine(robot, byte_error_rate=0.05, seed=3)
+    open_and_drive(robot, 0, 0)
+    reader = arcos.PacketReader()
+    line.advance(1.0)
+    clean = reader.feed(line.poll_output())
+    assert len(clean) == 10 and reader.rejected == 0  # ten SIPs, all intact
+    line.add_noise(1.0)
+    line.advance(1.0)
+    noisy = reader.feed(line.poll_output())
+    assert reader.rejected > 0 and len(noisy) < 10 and line.corrupted_bytes > 0
+    before = robot.bad_commands + robot._reader.rejected
+    line.add_noise(1.0)
+    for _ in range(50):
+        line.feed(arcos.command(arcos.VEL, 100))
+    assert robot.bad_commands + robot._reader.rejected > before  # the other direction too
+    line.advance(1.0)
+    reader.feed(line.poll_output())  # made while the noise lasted
+    rejected = reader.rejected
+    line.advance(1.0)
+    assert len(reader.feed(line.poll_output())) >= 9 and reader.rejected == rejected  # quiet again
