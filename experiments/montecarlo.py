@@ -174,8 +174,8 @@ class Controller:
     measurement itself, as in section 4.4.1.2.
     """
 
-    def __init__(self, name: str, runs: int, dt: float, gains: Gains, limits: Limits):
-        self.law = laws.make_law(name, gains)
+    def __init__(self, name: str, runs: int, dt: float, gains: Gains, limits: Limits, desired_range_m: float):
+        self.law = laws.make_law(name, gains, desired_range_m)
         self.dt = dt
         self.limits = limits
         self.integral = np.zeros(runs)
@@ -206,7 +206,7 @@ class Controller:
                 if est.status != "lost":
                     tx[i], tz[i], phi[i], vx[i], vz[i], om[i] = est.tx, est.tz, est.phi, est.vx, est.vz, est.omega
         v_raw, omega_raw = self.law(tx, tz, phi, self.integral, vx, vz, om)
-        geo = laws.geometry(tx, tz, phi, self.law.gains.desired_range_m)
+        geo = self.law.geometry(tx, tz, phi)
         self.integral = laws.integrate(self.integral, geo.range_error_m, self.dt, v_raw, self.limits)
         self.v, self.omega = laws.limit(v_raw, omega_raw, self.v, self.omega, self.dt, self.limits)
         return self.v, self.omega
@@ -232,7 +232,7 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
     # delayed measurements (base-aligned frame at capture): start at the desired pose
     start = (np.zeros(runs), np.full(runs, d_star), np.zeros(runs), np.ones(runs), np.full(runs, -1.0))
     queue = [start] * sc.delay_frames
-    ctrl = Controller(name, runs, dt, gains, limits)
+    ctrl = Controller(name, runs, dt, gains, limits, d_star)
     for k in range(steps):
         t = k * dt
         # -- 1. what the camera sees now

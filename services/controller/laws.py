@@ -56,7 +56,7 @@ Limits: :func:`limit` clips speeds to the platform (|v| <= 2 m/s,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -107,7 +107,6 @@ class Gains:
     k3: float = THESIS_K3
     k4: float = THESIS_K4
     phi_max_rad: float = THESIS_PHI_MAX_RAD
-    desired_range_m: float = DESIRED_RANGE_M
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
     fov_ky: float = 4.0  # 1/m^2, cross-track (times the reference speed)
@@ -116,9 +115,9 @@ class Gains:
     fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
     fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
 
-    @classmethod
-    def from_config(cls, section: dict | None) -> "Gains":
-        return _from_config(cls(), section or {})
+    def validate(self) -> None:
+        if self.phi_max_rad <= 0:
+            raise ValueError("phi_max_rad must be positive")
 
 
 #: Table 3.2 (point-to-point) and 3.3 (direction-based) as one default set.
@@ -138,24 +137,14 @@ class Limits:
     decel_m_s2: float = 3.0
     angular_accel_rad_s2: float = 6.0
 
-    @classmethod
-    def from_config(cls, section: dict | None) -> "Limits":
-        return _from_config(cls(), section or {})
+    def validate(self) -> None:
+        values = (self.v_max_m_s, self.v_reverse_max_m_s, self.omega_max_rad_s, self.accel_m_s2, self.decel_m_s2,
+                  self.angular_accel_rad_s2)
+        if any(v < 0 for v in values):
+            raise ValueError("limits must not be negative")
 
 
 DEFAULT_LIMITS = Limits()
-
-
-def _from_config(default, section: dict):
-    known = {f for f in default.__dataclass_fields__}
-    values = {}
-    for key, value in section.items():
-        if key not in known:
-            continue  # other keys of the [controller] section
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"{key} = {value!r}: expected a finite number")
-        values[key] = float(value)
-    return replace(default, **values)
 
 
 class Geometry(NamedTuple):
@@ -230,8 +219,8 @@ def omega_hybrid_prose(geo: Geometry, gains: Gains = DEFAULT_GAINS):
     return (1 - w) * omega_p2p(geo, gains) + w * omega_direction(geo, gains)
 
 
-def fov_command(geo: Geometry, tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0,
-                gains: Gains = DEFAULT_GAINS):
+def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gains: Gains = DEFAULT_GAINS,
+                desired_range_m: float = DESIRED_RANGE_M):
     """``fov`` (this project): keep the target in view by tracking the point behind it.
 
     The detector fails when the centred-camera yaw phi_c or the range error grow (eq. 4.2.1,
@@ -261,7 +250,7 @@ def fov_command(geo: Geometry, tx, tz, phi, target_vx=0.0, target_vz=0.0, target
     hx, hy = np.cos(psi), np.sin(psi)
     nx, ny = -hy, hx
     om_t = ff * np.asarray(target_omega, float)
-    d = gains.desired_range_m
+    d = desired_range_m
     gx, gy = tz - d * hx, -tx - d * hy
     vgx = ff * np.asarray(target_vz, float) - d * om_t * nx
     vgy = -ff * np.asarray(target_vx, float) - d * om_t * ny
@@ -298,13 +287,17 @@ class StatelessLaw:
 
     uses_target_velocity = False
 
-    def __init__(self, name: str, gains: Gains = DEFAULT_GAINS):
+    def __init__(self, name: str, gains: Gains = DEFAULT_GAINS, desired_range_m: float = DESIRED_RANGE_M):
         self.name = name
         self.gains = gains
-        self._law = LAWS[name]
+        self.desired_range_m = desired_range_m
+        self._law = LAWS.get(name)
+
+    def geometry(self, tx, tz, phi) -> Geometry:
+        return geometry(tx, tz, phi, self.desired_range_m)
 
     def __call__(self, tx, tz, phi, integral_m_s, target_vx=0.0, target_vz=0.0, target_omega=0.0):
-        geo = geometry(tx, tz, phi, self.gains.desired_range_m)
+        geo = self.geometry(tx, tz, phi)
         return self._law.v(geo, integral_m_s, self.gains), self._law.omega(geo, self.gains)
 
 
@@ -313,21 +306,16 @@ class FovLaw(StatelessLaw):
 
     uses_target_velocity = True
 
-    def __init__(self, name: str = "fov", gains: Gains = DEFAULT_GAINS):
-        self.name = name
-        self.gains = gains
-
     def __call__(self, tx, tz, phi, integral_m_s, target_vx=0.0, target_vz=0.0, target_omega=0.0):
-        geo = geometry(tx, tz, phi, self.gains.desired_range_m)
-        return fov_command(geo, tx, tz, phi, target_vx, target_vz, target_omega, self.gains)
+        return fov_command(tx, tz, phi, target_vx, target_vz, target_omega, self.gains, self.desired_range_m)
 
 
-def make_law(name: str, gains: Gains = DEFAULT_GAINS):
+def make_law(name: str, gains: Gains = DEFAULT_GAINS, desired_range_m: float = DESIRED_RANGE_M):
     """The law called ``name`` (one of :data:`LAW_NAMES`) as a callable; ValueError otherwise."""
     if name in LAWS:
-        return StatelessLaw(name, gains)
+        return StatelessLaw(name, gains, desired_range_m)
     if name == "fov":
-        return FovLaw(name, gains)
+        return FovLaw(name, gains, desired_range_m)
     raise ValueError(f"unknown control law {name!r}; choose from {', '.join(LAW_NAMES)}")
 
 

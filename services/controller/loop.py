@@ -21,42 +21,39 @@ clamped to [0, 2 / rate_hz] so a late tick cannot authorise a large jump.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 
 from services.controller import laws
 from services.controller.laws import Gains, Limits
+from services.controller.ptu import PtuConfig
 
 
 @dataclass(frozen=True)
-class LoopConfig:
-    """The [controller] config section (gains and limits may appear flat in it too)."""
+class ControllerConfig:
+    """The [controller] config section; ``[controller.gains]``, ``[controller.limits]``,
+    ``[controller.ptu]`` sub-tables (shared.config builds it strictly)."""
 
     law: str = "hybrid"
+    desired_range_m: float = laws.DESIRED_RANGE_M  # the template's enrolment distance
     rate_hz: float = 20.0
     stale_after_s: float = 0.3
     max_future_s: float = 0.2
     gains: Gains = field(default_factory=Gains)
     limits: Limits = field(default_factory=Limits)
+    ptu: PtuConfig = field(default_factory=PtuConfig)
 
-    @classmethod
-    def from_config(cls, section: dict | None) -> "LoopConfig":
-        section = dict(section or {})
-        law = section.get("law", cls.law)
-        if not isinstance(law, str) or law not in laws.LAW_NAMES:
-            raise ValueError(f"[controller] law = {law!r}: choose from {', '.join(laws.LAW_NAMES)}")
-        values = {}
-        for key in ("rate_hz", "stale_after_s", "max_future_s"):
-            if key in section:
-                value = section[key]
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                    raise ValueError(f"[controller] {key} = {value!r}: expected a positive number")
-                values[key] = float(value)
-        gains = Gains.from_config({**section, **(section.get("gains") or {})})
-        limits = Limits.from_config({**section, **(section.get("limits") or {})})
-        return replace(cls(), law=law, gains=gains, limits=limits, **values)
+    def validate(self) -> None:
+        if self.law not in laws.LAW_NAMES:
+            raise ValueError(f"law {self.law!r}: choose from {', '.join(laws.LAW_NAMES)}")
+        if not (0.5 <= self.rate_hz <= 200.0):
+            raise ValueError(f"rate_hz {self.rate_hz}: expected 0.5..200")
+        if not 0.3 <= self.desired_range_m <= 5.0:
+            raise ValueError(f"desired_range_m {self.desired_range_m}: expected 0.3..5 m")
+        if self.stale_after_s <= 0 or self.max_future_s < 0:
+            raise ValueError("stale_after_s must be positive and max_future_s not negative")
 
 
 @dataclass(frozen=True)
@@ -93,9 +90,9 @@ class Command:
 
 
 class ControlLoop:
-    def __init__(self, config: LoopConfig = LoopConfig()):
+    def __init__(self, config: ControllerConfig = ControllerConfig()):
         self.config = config
-        self.law = laws.make_law(config.law, config.gains)
+        self.law = laws.make_law(config.law, config.gains, config.desired_range_m)
         self.v = 0.0
         self.omega = 0.0
         self.integral = 0.0
@@ -134,7 +131,7 @@ class ControlLoop:
         if state.status not in ("tracking", "predicting") or state.tz <= 0.0:
             return self._zero("invalid", capture)
         v_raw, omega_raw = self.law(state.tx, state.tz, state.phi, self.integral, state.vx, state.vz, state.omega)
-        geo = laws.geometry(state.tx, state.tz, state.phi, c.gains.desired_range_m)
+        geo = self.law.geometry(state.tx, state.tz, state.phi)
         self.integral = float(laws.integrate(self.integral, geo.range_error_m, dt, v_raw, c.limits))
         v, omega = laws.limit(v_raw, omega_raw, self.v, self.omega, dt, c.limits)
         self.v, self.omega = float(v), float(omega)

@@ -19,7 +19,7 @@ PTU holds its last set-point. A deadband keeps measurement noise from jittering 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Optional
 
 
@@ -33,15 +33,9 @@ class PtuConfig:
     tilt_max_rad: float = math.radians(31.0)
     deadband_rad: float = math.radians(0.3)
 
-    @classmethod
-    def from_config(cls, section: dict | None) -> "PtuConfig":
-        values = {}
-        for key, value in (section or {}).items():
-            if key.startswith("ptu_") and key[4:] in cls.__dataclass_fields__:
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                    raise ValueError(f"[controller] {key} = {value!r}: expected a finite number")
-                values[key[4:]] = float(value)
-        return replace(cls(), **values)
+    def validate(self) -> None:
+        if not (self.pan_min_rad < self.pan_max_rad and self.tilt_min_rad < self.tilt_max_rad and self.deadband_rad >= 0):
+            raise ValueError("ptu: need pan_min < pan_max, tilt_min < tilt_max, deadband >= 0")
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -65,27 +65,13 @@ class TrackerConfig:
     initial_turn_sigma_rad_s: float = 1.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
 
-    @classmethod
-    def from_config(cls, section: dict | None) -> "TrackerConfig":
-        section = dict(section or {})
-        default = cls()
-        values = {}
-        for key, value in section.items():
-            if key not in cls.__dataclass_fields__:
-                continue
-            current = getattr(default, key)
-            if isinstance(current, str):
-                if not isinstance(value, str):
-                    raise ValueError(f"[tracker] {key} = {value!r}: expected a string")
-            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"[tracker] {key} = {value!r}: expected a finite number")
-            values[key] = type(current)(value)
-        cfg = replace(default, **values)
-        if cfg.model not in MODELS:
-            raise ValueError(f"[tracker] model = {cfg.model!r}: choose from {', '.join(MODELS)}")
-        if cfg.lost_after_s <= 0 or cfg.nominal_rate_hz <= 0 or not 0 < cfg.gate_probability < 1:
-            raise ValueError("[tracker] lost_after_s, nominal_rate_hz > 0 and 0 < gate_probability < 1 required")
-        return cfg
+    def validate(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"model {self.model!r}: choose from {', '.join(MODELS)}")
+        if self.lost_after_s <= 0 or self.nominal_rate_hz <= 0 or self.publish_rate_hz <= 0:
+            raise ValueError("lost_after_s, nominal_rate_hz and publish_rate_hz must be positive")
+        if not 0 < self.gate_probability < 1 or self.max_gated < 1 or not 0 < self.min_weight <= 1:
+            raise ValueError("need 0 < gate_probability < 1, max_gated >= 1, 0 < min_weight <= 1")
 
     def sigma(self) -> np.ndarray:
         return np.array([self.typical_variation_tx_m, self.typical_variation_tz_m, self.typical_variation_phi_rad]) / 3.0

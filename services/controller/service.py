@@ -1,0 +1,86 @@
+"""The controller service: the fixed-rate loop tracker/state -> controller/cmd_vel + controller/ptu.
+
+Config section ``[controller]`` (:class:`ControllerConfig`, services/controller/loop.py):
+``law`` (p2p, direction, hybrid, hybrid-printed, hybrid-prose, fov), ``desired_range_m``,
+``rate_hz`` (20), ``stale_after_s`` (0.3), ``[controller.gains]``,
+``[controller.limits]``, ``[controller.ptu]``.
+
+Every tick (``rate_hz``) the loop takes the newest tracker state from a latest-value slot
+(it never waits for the bus), runs :meth:`ControlLoop.step` and publishes a
+VelocityCommand whose ``capture_stamp`` is that of the state used (latency accounting),
+``reason`` track / predict / stale / ramp / lost / invalid, ``law`` the law's name.
+The PTU set-point follows each new detection's centroid (perception/pose, eqs. 3.6.1,
+3.6.2), or the tracker's predicted bearing while it is predicting; it is published when
+it changes and at least every ``PTU_KEEPALIVE_S``. On the way out a zero command is sent.
+Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``.
+"""
+from __future__ import annotations
+
+import asyncio
+import time
+
+from services.controller.loop import Command, ControllerConfig, ControlLoop, StateInput
+from services.controller.ptu import PtuAim
+from shared.messages import Header, PoseMeasurement, PtuCommand, TrackerState, VelocityCommand, header
+
+PTU_KEEPALIVE_S = 0.5
+
+__all__ = ["ControllerConfig", "main"]
+
+
+def velocity_message(seq: int, cmd: Command) -> VelocityCommand:
+    stamp = time.time()
+    return VelocityCommand(Header(seq, stamp, cmd.capture_stamp or stamp), cmd.v_m_s, cmd.omega_rad_s, cmd.reason, cmd.law)
+
+
+async def main(ctx) -> None:
+    config = ctx.section(ControllerConfig)
+    loop = ControlLoop(config)
+    aim = PtuAim(config.ptu)
+    state_slot = ctx.bus.latest(ctx.keys.state, TrackerState)
+    pose_slot = ctx.bus.latest(ctx.keys.pose, PoseMeasurement)
+    cmd_pub = ctx.bus.publisher(ctx.keys.cmd_vel)
+    ptu_pub = ctx.bus.publisher(ctx.keys.ptu_cmd)
+    ctx.log.info("controller law=%s rate_hz=%.1f stale_after_s=%.2f desired_range_m=%.2f", config.law,
+                 config.rate_hz, config.stale_after_s, config.desired_range_m)
+    period = 1.0 / config.rate_hz
+    seq = 0
+    ptu_seq = 0
+    last_ptu = (None, 0.0)  # (pan, tilt) published, monotonic time
+    next_tick = time.monotonic()
+    try:
+        while not ctx.stop.is_set():
+            msg = state_slot.value
+            state = StateInput.from_message(msg) if msg is not None else None
+            cmd = loop.step(state, time.time())
+            seq += 1
+            cmd_pub.put(velocity_message(seq, cmd))
+            ctx.count("ticks")
+            ctx.count(f"cmd_{cmd.reason}")
+            # -- PTU
+            pose = pose_slot.take()
+            setpoint = None
+            if pose is not None and pose.detected:
+                setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad)
+            elif cmd.reason == "predict" and state is not None:
+                setpoint = aim.from_bearing(state.tx, state.tz)
+            target = (aim.pan, aim.tilt)
+            now_m = time.monotonic()
+            if setpoint is not None and (target != last_ptu[0] or now_m - last_ptu[1] > PTU_KEEPALIVE_S):
+                ptu_seq += 1
+                capture = pose.header.capture_stamp if pose is not None else None
+                ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt))
+                last_ptu = (target, now_m)
+                ctx.count("ptu_out")
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:  # fell behind (a stalled process): do not burst to catch up
+                next_tick = time.monotonic()
+                delay = 0.0
+            try:
+                await asyncio.wait_for(ctx.stop.wait(), max(delay, 0.0))
+            except asyncio.TimeoutError:
+                pass
+    finally:
+        seq += 1
+        cmd_pub.put(VelocityCommand(header(seq), 0.0, 0.0, "stop", config.law))
