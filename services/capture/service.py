@@ -8,9 +8,10 @@ Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
   (the instant the depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU
   angles. No fresh truth (older than ``truth_timeout_s``): no frame.
 - ``camera`` (``device``: index or URL), ``video`` / ``images`` (``path``, paced at
-  ``fps``, ``loop`` to start over), ``replay`` (not available yet, a clear error):
-  ``capture_stamp`` is the read time; pan/tilt come from the newest
-  ``hardware/ptu_state`` when it is fresh, else 0.
+  ``fps``, ``loop`` to start over), ``replay`` (the camera frames of an MCAP recording
+  at their recorded pace, with their recorded PTU angles): ``capture_stamp`` is the read
+  time; pan/tilt (except replay's) come from the newest ``hardware/ptu_state`` when it
+  is fresh, else 0.
 
 Images that are empty or of the wrong size or type are refused (counter
 ``frames_refused``, a rate-limited warning) and never published. At the end of a video
@@ -180,7 +181,7 @@ def open_source(cfg: CaptureConfig):
         return VideoSource(cfg.path, cfg.loop)
     if cfg.source == "images":
         return ImagesSource(cfg.path, cfg.loop)
-    return ReplaySource(cfg.path)
+    return ReplaySource(cfg.path, cfg.loop)
 
 
 async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
@@ -206,7 +207,12 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
                 refusals.refuse(reason, captured.name)
             else:
                 state = ptu.value if ptu.age() < PTU_STATE_FRESH_S else None
-                pan, tilt = (state.pan_rad, state.tilt_rad) if state is not None and state.connected else (0.0, 0.0)
+                if captured.pan_rad is not None:  # the source knows them (a recording)
+                    pan, tilt = captured.pan_rad, captured.tilt_rad
+                elif state is not None and state.connected:
+                    pan, tilt = state.pan_rad, state.tilt_rad
+                else:
+                    pan, tilt = 0.0, 0.0
                 image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
                 publisher.put(Frame.from_image(image, Header(0, now(), captured.stamp), pan, tilt, source=cfg.source))
                 ctx.count("frames_out")

@@ -182,17 +182,56 @@ class ImagesSource:
 
 
 class ReplaySource:
-    """Frames from an MCAP recording of ``follow record``. Not yet: the recording format and
-    its reader belong to ``follow record``/``follow replay`` (follow/commands/record.py,
-    replay.py), which are still placeholders; this source will read their files through
-    that reader rather than guess the format."""
+    """The camera frames of an MCAP recording of ``follow record`` (read with
+    follow/recording.py), at their recorded pace (``speed`` x real time), with their recorded
+    PTU angles. A recorded payload that is not a valid frame comes out as an empty capture,
+    which the service refuses and counts. ``loop`` starts over at the end."""
 
     name = "replay"
 
-    def __init__(self, path: str):
-        raise SourceError(
-            "capture source 'replay' is not available yet: it needs the MCAP reader of `follow record`/"
-            "`follow replay`, which is not written yet; replay a recording with `follow replay FILE.mcap` once it exists")
+    def __init__(self, path: str, loop: bool = False, speed: float = 1.0):
+        from follow import recording
+
+        self._recording = recording
+        try:
+            summary = recording.info(path)
+        except recording.RecordingError as error:
+            raise SourceError(f"replay: {error}") from None
+        self.keys = sorted(k for k in summary.counts if k.endswith("/camera/frame"))
+        if not self.keys:
+            raise SourceError(f"replay {path!r}: the recording holds no camera frames")
+        self.path, self.loop, self.speed = path, loop, speed
+        self._start()
+
+    def _start(self) -> None:
+        self._samples = self._recording.read(self.path, self.keys)
+        self._first_ns: Optional[int] = None
+        self._t0 = time.monotonic()
+
+    def read(self) -> Optional[Captured]:
+        from shared.messages import Frame, MessageError
+
+        sample = next(self._samples, None)
+        if sample is None and self.loop and self._first_ns is not None:
+            self._start()
+            sample = next(self._samples, None)
+        if sample is None:
+            return None
+        if self._first_ns is None:
+            self._first_ns = sample.log_time_ns
+        delay = self._t0 + self._recording.schedule_s(sample.log_time_ns, self._first_ns, self.speed) - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        try:
+            frame = Frame.decode(sample.payload)
+        except MessageError as error:
+            return Captured(None, time.time(), name=f"recorded seq {sample.sequence}: {error}")
+        return Captured(frame.image(), time.time(), frame.pan_rad, frame.tilt_rad, name=f"seq {frame.header.seq}")
+
+    def close(self) -> None:
+        close = getattr(self._samples, "close", None)
+        if close:
+            close()
 
 
 # --------------------------------------------------------------------------------------

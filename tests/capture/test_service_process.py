@@ -71,4 +71,4 @@ def test_end_of_folder_exits_cleanly_and_bad_config_exits_2(hub_endpoint, tmp_pa
     assert "needs path" in (tmp_path / "b.log").read_text()
     process = run_capture(["--source", "replay", "--path", "x.mcap"], hub_endpoint, "captest2", tmp_path / "c.log")
     assert process.wait(30) == 2
-    assert "not available yet" in (tmp_path / "c.log").read_text()
+    assert "recording not found" in (tmp_path / "c.log").read_text()

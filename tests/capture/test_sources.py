@@ -61,7 +61,8 @@ def test_video_file_frames_then_end(tmp_path):
 
 @pytest.mark.parametrize("make", [lambda p: VideoSource(str(p / "missing.mp4")), lambda p: ImagesSource(str(p / "nowhere")),
                                   lambda p: ImagesSource(str(p)), lambda p: VideoSource(str(p / "junk.mp4")),
-                                  lambda p: CameraSource("/dev/no-such-camera", 640, 480, 20), lambda p: ReplaySource(str(p / "x.mcap"))])
+                                  lambda p: CameraSource("/dev/no-such-camera", 640, 480, 20), lambda p: ReplaySource(str(p / "x.mcap")),
+                                  lambda p: ReplaySource(str(p / "junk.mp4"))])
 def test_unusable_sources_raise_one_clear_error(tmp_path, make):
     (tmp_path / "junk.mp4").write_bytes(b"\x00" * 100)
     with pytest.raises(SourceError) as info:
@@ -69,9 +70,55 @@ def test_unusable_sources_raise_one_clear_error(tmp_path, make):
     assert "\n" not in str(info.value)
 
 
-def test_replay_says_not_yet():
-    with pytest.raises(SourceError, match="not available yet"):
-        ReplaySource("rec.mcap")
+def record(path, items):
+    from follow.recording import Recorder
+
+    recorder = Recorder(path, robot="r")
+    for key, payload, t_ns in items:
+        recorder.write(key, payload, t_ns)
+    recorder.close()
+
+
+class FakeClock:
+    """Stands in for the ``time`` module: time passes only when someone sleeps."""
+
+    def __init__(self):
+        self.now, self.sleeps = 1000.0, []
+
+    def monotonic(self):
+        return self.now
+
+    def time(self):
+        return self.now
+
+    def sleep(self, seconds):
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+def test_replay_gives_the_recorded_frames_at_their_pace_with_their_ptu_angles(tmp_path, monkeypatch):
+    from services.capture import sources
+    from shared.messages import Frame, PoseMeasurement
+
+    key = "follow/r/camera/frame"
+    frames = [Frame.from_image(np.full((480, 640, 3), 10 * i, np.uint8), Header(i + 1, 100.0 + i, 100.0 + i), 0.1 * i, -0.05)
+              for i in range(3)]
+    base = 1_000_000_000_000
+    record(tmp_path / "run.mcap", [(key, frames[0].encode(), base), ("follow/r/perception/pose", PoseMeasurement(Header(1, 1.0, 1.0)).encode(), base + 1),
+                                   (key, b"\xc1 not a frame", base + 50_000_000), (key, frames[1].encode(), base + 100_000_000),
+                                   (key, frames[2].encode(), base + 200_000_000)])
+    clock = FakeClock()
+    monkeypatch.setattr(sources, "time", clock)
+    source = ReplaySource(str(tmp_path / "run.mcap"))
+    got = [source.read() for _ in range(5)]
+    assert got[4] is None and got[1].image is None  # the garbage payload: refused downstream
+    good = [got[0], got[2], got[3]]
+    assert [int(g.image[0, 0, 0]) for g in good] == [0, 10, 20]
+    assert [g.pan_rad for g in good] == pytest.approx([0.0, 0.1, 0.2]) and good[0].tilt_rad == pytest.approx(-0.05)
+    assert clock.sleeps == pytest.approx([0.05, 0.05, 0.1])  # the recorded pace
+    record(tmp_path / "poses.mcap", [("follow/r/perception/pose", PoseMeasurement(Header(1, 1.0, 1.0)).encode(), base)])
+    with pytest.raises(SourceError, match="no camera frames"):
+        ReplaySource(str(tmp_path / "poses.mcap"))
 
 
 @pytest.mark.parametrize("overrides", [dict(source="webcam"), dict(fps=0.0), dict(width=8), dict(source="video"), dict(noise_std=-1.0)])
