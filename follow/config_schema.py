@@ -9,11 +9,9 @@ Sections and where their schema lives (each service owns its section's dataclass
 module only assembles them, and defines here only what a service does not define yet):
 
 - ``[bus]``: :class:`shared.bus.BusConfig` (robot name, Zenoh endpoints, a Zenoh JSON5 file);
-- ``[run]``: :class:`RunConfig` (this module: which services, the hub endpoint, logs);
+- ``[run]``: :class:`RunConfig` (this module: which services, the hub's Zenoh file, logs);
 - ``[capture]``, ``[perception]``, ``[tracker]``, ``[controller]``, ``[hardware]``: the
-  class ``<Name>Config`` found in ``services.<name>.config``, ``services.<name>.service``
-  (or, for the tracker, ``services.tracker.ekf``); when a service has none yet, the
-  provisional class of the same name below (marked PROVISIONAL) is used.
+  dataclass each service reads its section with (:data:`SECTION_CLASSES`).
 """
 from __future__ import annotations
 
@@ -24,9 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from services.controller.laws import Gains, Limits
 from shared import config as configlib
-from shared.bus import DEFAULT_HUB, BusConfig
+from shared.bus import BusConfig
 from shared.config import ConfigError
 
 #: The services of the real robot, in start order (producers after their consumers would
@@ -38,19 +35,19 @@ ROBOT_SERVICES = ("hardware", "controller", "tracker", "perception", "capture")
 class RunConfig:
     """``[run]``: how ``follow run`` launches the robot.
 
-    ``hub`` is the endpoint the supervisor listens on and every service connects to
-    (loopback); ``hub_zenoh_config`` a Zenoh JSON5 file for the hub instead (remote
-    monitoring over TLS with access control: deploy/zenoh/hub-remote.json5), in which
-    case its listen endpoints must include ``hub``. ``threads``: OpenCV threads per
-    service process (``--threads``); ``log_dir``: one ``<service>.log`` each.
+    The hub (the supervisor's own Zenoh session, or the ``follow-bus`` unit) listens on
+    the endpoints of ``[bus] connect``, which is where every service connects; with
+    ``hub_zenoh_config`` (a Zenoh JSON5 file, e.g. deploy/zenoh/hub-remote.json5 for remote
+    monitoring over TLS with access control) the hub takes that file instead, whose
+    listen endpoints must then include ``[bus] connect``. ``threads``: OpenCV threads
+    per service process (``--threads``); ``log_dir``: one ``<service>.log`` each.
     """
 
     services: list[str] = field(default_factory=lambda: list(ROBOT_SERVICES))
-    hub: str = DEFAULT_HUB
     hub_zenoh_config: str = ""
     log_dir: str = "logs"
     restart: bool = True
-    threads: dict[str, int] = field(default_factory=lambda: {"perception": 2, "capture": 1})
+    threads: dict[str, int] = field(default_factory=dict)
 
     def validate(self) -> None:
         unknown = [s for s in self.services if s not in ROBOT_SERVICES]
@@ -63,108 +60,37 @@ class RunConfig:
             raise ValueError(f"threads: unknown service(s) {', '.join(bad)}")
         if any(n < 1 or n > 64 for n in self.threads.values()):
             raise ValueError("threads: each count must be 1..64")
-        if not self.hub.startswith(("tcp/", "tls/", "udp/", "quic/", "unixsock-stream/")):
-            raise ValueError(f"hub: {self.hub!r} is not a Zenoh endpoint (e.g. {DEFAULT_HUB})")
 
 
-# ---------------------------------------------------------------------------------------
-# PROVISIONAL sections: used only while services.<name> defines no <Name>Config of its own.
-# ---------------------------------------------------------------------------------------
+#: Where each service defines its section's dataclass (the one its service.py reads with
+#: ``ctx.section``). Imported lazily: validating a config needs the service packages, not
+#: their running.
+SECTION_CLASSES = {
+    "capture": ("services.capture.service", "CaptureConfig"),
+    "perception": ("services.perception.service", "PerceptionServiceConfig"),
+    "tracker": ("services.tracker.ekf", "TrackerConfig"),
+    "controller": ("services.controller.loop", "ControllerConfig"),
+    "hardware": ("services.hardware.service", "HardwareConfig"),
+}
 
 
-@dataclass
-class CaptureConfig:
-    """PROVISIONAL ``[capture]`` (until services/capture defines its own): the camera.
-
-    ``source``: ``camera`` (``device`` is a V4L2 path or an index), ``video`` or ``images``
-    (``device`` is a file or a folder). ``calibration`` is the ``follow calibrate`` JSON.
-    """
-
-    source: str = "camera"
-    device: str = "/dev/video0"
-    width: int = 640
-    height: int = 480
-    fps: float = 15.0
-    calibration: str = ""
-
-    def validate(self) -> None:
-        if self.source not in ("camera", "video", "images"):
-            raise ValueError(f"source: {self.source!r} is not one of 'camera', 'video', 'images'")
-        if not (0 < self.width <= 4096 and 0 < self.height <= 4096):
-            raise ValueError(f"width/height: bad size {self.width}x{self.height}")
-        if not 0.5 <= self.fps <= 120:
-            raise ValueError(f"fps: {self.fps} outside 0.5..120")
-
-
-@dataclass
-class PerceptionConfig:
-    """PROVISIONAL ``[perception]``: the template (``follow enrol`` output; its JSON sidecar
-    gives ``width_m``), the calibration and the matcher."""
-
-    template: str = ""
-    calibration: str = ""
-    matcher: str = "sift"
-    max_features: int = 1000
-
-    def validate(self) -> None:
-        if self.matcher not in ("sift", "asift", "orb", "klt", "ferns"):
-            raise ValueError(f"matcher: {self.matcher!r} is not one of sift, asift, orb, klt, ferns")
-        if self.max_features < 10:
-            raise ValueError("max_features: at least 10")
-
-
-@dataclass
-class ControllerConfig:
-    """PROVISIONAL ``[controller]``: the law, its rate, gains (``[controller.gains]``,
-    services.controller.laws.Gains) and limits (``[controller.limits]``, laws.Limits)."""
-
-    law: str = "hybrid"
-    rate_hz: float = 12.0
-    stale_after_s: float = 0.5
-    gains: Gains = field(default_factory=Gains)
-    limits: Limits = field(default_factory=Limits)
-
-    def validate(self) -> None:
-        if not 1.0 <= self.rate_hz <= 100.0:
-            raise ValueError(f"rate_hz: {self.rate_hz} outside 1..100")
-        if not 0.05 <= self.stale_after_s <= 5.0:
-            raise ValueError(f"stale_after_s: {self.stale_after_s} outside 0.05..5")
-
-
-_PROVISIONAL: dict[str, Any] = {"capture": CaptureConfig, "perception": PerceptionConfig, "controller": ControllerConfig}
-_EXTRA_MODULES = {"tracker": ["services.tracker.ekf"]}
-
-
-def _find_section_class(name: str) -> tuple[type, str]:
-    """The dataclass for section ``name`` and where it came from."""
-    class_name = f"{name.capitalize()}Config"
-    for module_name in [f"services.{name}.config", f"services.{name}.service", *_EXTRA_MODULES.get(name, [])]:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as error:
-            if error.name in (module_name, module_name.rsplit(".", 1)[0]):
-                continue  # that module does not exist (yet)
-            raise
-        cls = getattr(module, class_name, None)
-        if cls is not None and dataclasses.is_dataclass(cls):
-            return cls, f"{module_name}.{class_name}"
-    return _PROVISIONAL[name], f"follow.config_schema.{class_name} (provisional)"
+def _section_class(name: str) -> type:
+    module_name, class_name = SECTION_CLASSES[name]
+    return getattr(importlib.import_module(module_name), class_name)
 
 
 def section_classes() -> dict[str, type]:
     """Section name -> dataclass, for every section a robot config may have."""
     out: dict[str, type] = {"bus": BusConfig, "run": RunConfig}
     for name in ROBOT_SERVICES:
-        out[name] = _find_section_class(name)[0]
+        out[name] = _section_class(name)
     return out
 
 
 def section_sources() -> dict[str, str]:
     """Section name -> the dataclass behind it (``follow run --check`` prints this)."""
-    out = {"bus": "shared.bus.BusConfig", "run": "follow.config_schema.RunConfig"}
-    for name in ROBOT_SERVICES:
-        out[name] = _find_section_class(name)[1]
-    return out
+    return {"bus": "shared.bus.BusConfig", "run": "follow.config_schema.RunConfig",
+            **{name: ".".join(SECTION_CLASSES[name]) for name in ROBOT_SERVICES}}
 
 
 @dataclass
@@ -186,17 +112,60 @@ class RobotConfig:
 
 
 def validate(raw: dict[str, Any], source: str = "config") -> RobotConfig:
-    """Every section of ``raw`` checked against its dataclass; ConfigError names the first
-    bad key (``source: section.key: ...``)."""
+    """Check ``raw`` against the section dataclasses; ConfigError names the first bad key
+    (``source: section.key: ...``). Checked: ``[bus]``, ``[run]``, the section of every
+    service ``[run] services`` starts (defaults fill what the file leaves out), and every
+    other section the file has (a typo in a service not started is still an error)."""
     classes = section_classes()
     configlib.check_sections(raw, classes, source)
+    try:
+        run = configlib.section(RunConfig, raw.get("run"), "run")
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}") from None
     sections = {}
-    for name, cls in classes.items():
+    # The sections the file has first, in its order: the user's own typos are reported
+    # before what a started service misses from its defaults.
+    for name in [n for n in raw if n in classes] + [n for n in classes if n not in raw]:
+        cls = classes[name]
+        if name in ROBOT_SERVICES and name not in raw and name not in run.services:
+            continue
         try:
             sections[name] = configlib.section(cls, raw.get(name), name)
         except ConfigError as error:
             raise ConfigError(f"{source}: {error}") from None
     return RobotConfig(raw, sections, source)
+
+
+#: Keys whose non-empty string value names a file that must exist before anything starts
+#: (besides every ``*_file`` key); ``perception.camera`` may also be ``"sim"``.
+FILE_KEYS = ("perception.template", "perception.camera", "run.hub_zenoh_config")
+
+
+def missing_files(cfg: RobotConfig) -> list[str]:
+    """``section.key: ...`` for every file-valued key (FILE_KEYS, ``*_file``) naming a file
+    that does not exist, and every serial port given as a ``/dev/`` path that does not exist
+    (paths relative to the working directory, where the services run)."""
+    problems = []
+
+    def walk(obj: Any, where: str) -> None:
+        if not dataclasses.is_dataclass(obj):
+            return
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            key = f"{where}.{f.name}"
+            if dataclasses.is_dataclass(value):
+                walk(value, key)
+            elif isinstance(value, str) and value.strip():
+                if key == "perception.camera" and value == "sim":
+                    continue
+                if (key in FILE_KEYS or f.name.endswith("_file")) and not Path(value).expanduser().is_file():
+                    problems.append(f"{key}: file not found: {value}")
+                elif f.name.endswith("_port") and value.startswith("/dev/") and not Path(value).exists():
+                    problems.append(f"{key}: no such device: {value}")
+
+    for name, section_obj in cfg.sections.items():
+        walk(section_obj, name)
+    return problems
 
 
 def load(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> RobotConfig:

@@ -220,7 +220,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
             threads = config_schema.load(args.config).run.threads
         specs = []
         for name in only:
-            argv = ["--threads", str(threads.get(name, 1))] + (["--config", args.config] if args.config else [])
+            argv = ["--threads", str(threads.get(name, 1))] + (["--config", str(Path(args.config).resolve())] if args.config else [])
             specs.append(ServiceSpec(name, argv))
         log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="follow-replay-"))
         supervisor = Supervisor(specs, child_bus.env(), log_dir, restart=False)

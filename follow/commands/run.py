@@ -1,11 +1,180 @@
-"""`follow run`: placeholder until its issue lands."""
-from follow.commands.common import not_implemented
+"""`follow run --config FILE`: the real robot.
+
+1. Reads and validates the whole config (follow/config_schema.py): an unknown section or
+   key, a wrong type, a missing calibration/template file or serial device is refused
+   before anything starts, with one line naming the key.
+2. Opens the hub: this process's own Zenoh session listening on the ``[bus] connect``
+   endpoints (or on ``[run] hub_zenoh_config``), which every service connects to.
+3. Starts ``[run] services`` (default hardware, controller, tracker, perception, capture),
+   each ``python -m services.<name> --config FILE [--set ...] --threads N`` as its own OS
+   process (follow/supervisor.py: restarts with backoff, logs in ``[run] log_dir``).
+4. Runs until Ctrl-C/SIGTERM (or ``--duration``), then stops the services in reverse order
+   and closes the hub.
+
+``--hub-only`` runs step 2 alone (the ``follow-bus`` systemd unit, when systemd starts each
+service as its own unit); ``--check`` runs step 1 alone and prints the sections and where
+their schemas come from. Under systemd (``Type=notify``) this process sends READY=1 once
+the hub is open and WATCHDOG=1 every second while it runs.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import importlib.util
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from follow import config_schema
+from follow.commands.common import CliError, emit_json
+from shared.config import ConfigError, to_dict
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("rest", nargs="*", help="(not implemented yet)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="robot config (TOML), e.g. deploy/config/robot.toml; default: all defaults")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a config value (passed to every service)")
+    parser.add_argument("--services", help="comma-separated subset of [run] services to start")
+    parser.add_argument("--hub-only", action="store_true", help="host the Zenoh hub only (the follow-bus unit)")
+    parser.add_argument("--check", action="store_true", help="validate the config and exit")
+    parser.add_argument("--duration", type=float, help="stop after S seconds")
+    parser.add_argument("--log-dir", help="service logs (default: [run] log_dir)")
     parser.add_argument("--json", action="store_true")
 
 
-def run(args) -> int:
-    return not_implemented("run")
+def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
+    try:
+        cfg = config_schema.load(args.config, args.set) if args.config else config_schema.validate(
+            config_schema.configlib.apply_overrides({}, args.set), "defaults")
+    except ConfigError as error:
+        raise CliError(str(error)) from None
+    problems = config_schema.missing_files(cfg)
+    if problems:
+        raise CliError(f"{cfg.source}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
+    return cfg
+
+
+def services_to_start(cfg: config_schema.RobotConfig, only: str | None) -> list[str]:
+    names = list(cfg.run.services)
+    if only is not None:
+        wanted = [n.strip() for n in only.split(",") if n.strip()]
+        unknown = [n for n in wanted if n not in config_schema.ROBOT_SERVICES]
+        if unknown or not wanted:
+            raise CliError(f"--services: unknown service(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(config_schema.ROBOT_SERVICES)}")
+        names = wanted
+    missing = [n for n in names if importlib.util.find_spec(f"services.{n}.__main__") is None]
+    if missing:
+        raise CliError(f"service(s) {', '.join(missing)} not installed (no services/<name>/__main__.py)")
+    return names
+
+
+def hub_bus_config(cfg: config_schema.RobotConfig):
+    """The hub's own session: listening where the services connect."""
+    from shared.bus import BusConfig
+
+    bus = cfg.bus
+    return BusConfig(robot=bus.robot, connect=[], listen=list(bus.connect), multicast_scouting=bus.multicast_scouting,
+                     shared_memory=bus.shared_memory, zenoh_config_file=cfg.run.hub_zenoh_config)
+
+
+async def _watchdog(stop: asyncio.Event) -> None:
+    from shared.runner import sd_notify
+
+    while not stop.is_set():
+        sd_notify("WATCHDOG=1")
+        try:
+            await asyncio.wait_for(stop.wait(), 1.0)
+        except asyncio.TimeoutError:
+            pass
+
+
+async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names: list[str]) -> dict:
+    from follow.commands.monitor import watch_alive
+    from follow.supervisor import ServiceSpec, Supervisor
+    from shared.bus import Bus, BusConfig
+    from shared.runner import sd_notify
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    if args.duration is not None:
+        loop.call_later(args.duration, stop.set)
+    try:
+        hub = Bus.open(hub_bus_config(cfg))
+    except Exception as error:  # zenoh refuses the endpoint (in use, bad TLS files)
+        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {error}") from None
+    print(f"follow run: hub on {', '.join(cfg.bus.connect)} (robot {cfg.bus.robot})", file=sys.stderr)
+    alive: dict[str, bool] = {}
+    alive_sub = watch_alive(hub, hub.keys.alive("*"), lambda s, up: alive.__setitem__(s, up))
+    supervisor = None
+    started = time.monotonic()
+    watchdog = asyncio.create_task(_watchdog(stop)) if "WATCHDOG_USEC" in os.environ else None
+    try:
+        if names:
+            child_bus = BusConfig(robot=cfg.bus.robot, connect=list(cfg.bus.connect), listen=list(cfg.bus.listen),
+                                  zenoh_config_file=cfg.bus.zenoh_config_file)
+            common = (["--config", str(Path(args.config).resolve())] if args.config else []) + [a for s in args.set for a in ("--set", s)]
+            specs = [ServiceSpec(n, common + (["--threads", str(cfg.run.threads[n])] if n in cfg.run.threads else [])) for n in names]
+            log_dir = Path(args.log_dir or cfg.run.log_dir)
+            supervisor = Supervisor(specs, child_bus.env(), log_dir, restart=cfg.run.restart)
+            await supervisor.start()
+            print(f"follow run: started {', '.join(f'{n} (pid {p})' for n, p in supervisor.pids().items())}; logs in {log_dir}", file=sys.stderr)
+        sd_notify("READY=1")
+        announced = False
+        while not stop.is_set():
+            try:
+                await asyncio.wait_for(stop.wait(), 1.0)
+            except asyncio.TimeoutError:
+                pass
+            if names and not announced and all(alive.get(n) for n in names):
+                announced = True
+                print(f"follow run: all services alive after {time.monotonic() - started:.1f} s", file=sys.stderr)
+    finally:
+        sd_notify("STOPPING=1")
+        if supervisor is not None:
+            await supervisor.stop()
+        stop.set()
+        if watchdog is not None:
+            await watchdog
+        try:
+            alive_sub.undeclare()
+        except Exception:
+            pass
+        hub.close()
+    result = {
+        "robot": cfg.bus.robot,
+        "hub": list(cfg.bus.connect),
+        "services": names,
+        "duration_s": time.monotonic() - started,
+        "alive_seen": {n: n in alive for n in names},
+    }
+    if supervisor is not None:
+        result.update(processes=supervisor.pids(), restarts=supervisor.restarts(),
+                      exits={n: r.exits for n, r in supervisor.services.items()}, log_dir=str(supervisor.log_dir))
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration is not None and not args.duration > 0:
+        raise CliError("--duration must be positive")
+    if args.config and not Path(args.config).is_file():
+        raise CliError(f"config not found: {args.config}")
+    cfg = load_config(args)
+    if args.check:
+        sections = {name: to_dict(obj) for name, obj in cfg.sections.items()}
+        if args.json:
+            emit_json({"config": cfg.source, "valid": True, "sources": config_schema.section_sources(), "sections": sections})
+        else:
+            print(f"{cfg.source}: valid")
+            for name, source in config_schema.section_sources().items():
+                print(f"  [{name}] {source}")
+        return 0
+    names = [] if args.hub_only else services_to_start(cfg, args.services)
+    result = asyncio.run(_main(args, cfg, names))
+    if args.json:
+        emit_json(result)
+    else:
+        print(f"stopped after {result['duration_s']:.1f} s" + (f"; restarts {result['restarts']}" if names else ""))
+    return 0

@@ -1,0 +1,97 @@
+"""The whole-robot config: the example validates; bad keys, types, sections and files are
+refused with one line that names the key; `follow run` starts and stops real services."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from follow import config_schema
+from shared.config import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "deploy" / "config" / "robot.toml"
+
+
+def _follow(*args: str, cwd: Path = REPO, timeout: float = 90) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+    return subprocess.run([sys.executable, "-m", "follow", *args], env=env, cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def test_example_robot_config_is_valid_against_the_services_schemas():
+    cfg = config_schema.load(EXAMPLE)
+    assert cfg.bus.robot == "p3at"
+    assert cfg.bus.multicast_scouting is False
+    assert all(e.startswith("tcp/127.0.0.1:") for e in cfg.bus.connect + cfg.bus.listen)
+    assert cfg.run.services == list(config_schema.ROBOT_SERVICES)
+    for name in config_schema.ROBOT_SERVICES:  # each section is the dataclass its service reads
+        module, cls = config_schema.SECTION_CLASSES[name]
+        assert type(cfg.sections[name]).__name__ == cls and type(cfg.sections[name]).__module__ == module
+    assert cfg.sections["capture"].source == "camera"
+    assert cfg.sections["controller"].gains.k1 == -1.5
+    assert cfg.sections["hardware"].limits.max_v_m_s == 0.7
+    # On this machine the serial devices and calibration files do not exist: named, key first.
+    problems = config_schema.missing_files(cfg)
+    assert "hardware.pioneer_port: no such device: /dev/ttyUSB0" in problems
+    assert any(p.startswith("perception.template: file not found") for p in problems)
+
+
+@pytest.mark.parametrize("toml, key", [
+    ("[controller]\nlaw = 'hybrid'\nspeed = 3\n", "controller: unknown key(s) speed"),
+    ("[controller.gains]\nk1 = 'fast'\n", "controller.gains.k1: expected a number"),
+    ("[hardware]\nwatchdog_s = true\n", "hardware.watchdog_s: expected a number"),
+    ("[hardware.limits]\nmax_v_m_s = 1\nmax_w = 2\n", "hardware.limits: unknown key(s) max_w"),
+    ("[bus]\nconnect = 'tcp/127.0.0.1:7447'\n", "bus.connect: expected a list"),
+    ("[run]\nservices = ['hardware', 'navigator']\n", "run: services: unknown service(s) navigator"),
+    ("[camera]\nfps = 10\n", "unknown section(s) camera"),
+    ("[tracker]\nmodel = 3\n", "tracker.model: expected a string"),
+    ("[capture]\nfps = 'fast'\n", "capture.fps: expected a number"),
+    ("[perception]\ntemplate = 'x.png'\nmatcher = 'surf'\n", "perception: matcher 'surf'"),
+])
+def test_bad_configs_name_the_key(tmp_path, toml, key):
+    path = tmp_path / "bad.toml"
+    path.write_text(toml)
+    with pytest.raises(ConfigError) as error:
+        config_schema.load(path)
+    assert key in str(error.value) and str(path) in str(error.value)
+
+
+def test_follow_run_refuses_a_bad_config_with_one_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text((EXAMPLE.read_text()).replace("watchdog_s = 0.5", "watchdog_s = 0.5\nwatchdgo_s = 1.0"))
+    proc = _follow("run", "--config", str(path), "--check")
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "hardware: unknown key(s) watchdgo_s" in proc.stderr
+    proc = _follow("run", "--config", str(tmp_path / "missing.toml"))
+    assert proc.returncode == 2 and "missing.toml" in proc.stderr
+    proc = _follow("run", "--config", str(EXAMPLE), "--set", "controller.rate_hz=fast", "--check")
+    assert proc.returncode == 2 and "controller.rate_hz: expected a number" in proc.stderr
+
+
+def test_follow_run_starts_supervises_and_stops_real_services(tmp_path, hub_endpoint):
+    path = tmp_path / "robot.toml"
+    path.write_text(f"""
+[bus]
+robot = "runtest"
+connect = ["{hub_endpoint}"]
+[run]
+services = ["hardware", "tracker"]
+log_dir = "{tmp_path / 'logs'}"
+[hardware]
+pioneer_port = "none"
+ptu_port = "none"
+""")
+    proc = _follow("run", "--config", str(path), "--check", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1])["valid"] is True
+    proc = _follow("run", "--config", str(path), "--duration", "6", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["alive_seen"] == {"hardware": True, "tracker": True}, proc.stderr
+    assert result["exits"] == {"hardware": [0], "tracker": [0]}  # stopped by SIGTERM, cleanly
+    assert result["restarts"] == {"hardware": 0, "tracker": 0}
+    assert (tmp_path / "logs" / "hardware.log").stat().st_size > 0
