@@ -17,7 +17,7 @@ Robustness (hand-written, filterpy has none of it):
 - a Mahalanobis gate: a measurement with y^T S^-1 y above the chi-square quantile
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
   filter re-initialises on the measurement (the target really moved, or the filter drifted);
-- non-finite samples, samples older than the last fused one (time going backwards) and
+- non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older than the last fused one (time going backwards) and
   samples with a capture time in the future beyond ``max_future_s`` are refused and counted;
 - a gap longer than ``lost_after_s`` makes the state ``lost``; the next measurement
   re-initialises the filter (no extrapolation across a huge gap);
@@ -57,10 +57,11 @@ class TrackerConfig:
     gate_probability: float = 0.999
     max_gated: int = 3
     max_future_s: float = 0.5
+    max_range_m: float = 20.0  # a detection farther than this is not a person we can follow
     max_ratio: float = 4.0  # thesis extrapolation: largest dt_k / dt_k-1 used
     # ctrv
     sigma_accel_m_s2: float = 1.5
-    sigma_yaw_accel_rad_s2: float = 2.0
+    sigma_yaw_accel_rad_s2: float = 4.0
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
@@ -158,7 +159,7 @@ class Tracker:
     def update(self, sample: PoseSample) -> str:
         """Fuse one detection. Returns 'init', 'fused', 'gated', 'reset' or 'refused'."""
         c = self.config
-        if not sample.is_finite() or sample.tz <= 0.0:
+        if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
             return "refused"
         if self._t_last is not None and sample.t <= self._t_last:

@@ -1,0 +1,126 @@
+"""The tracker's behaviour: convergence, gaps, loss, gating, bad input."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.tracker.ekf import Tracker, TrackerConfig
+from services.tracker.models import PoseSample
+from shared import config as configlib
+
+MODELS = ("thesis", "ctrv")
+
+
+def feed_straight(tracker, n=24, rate=12.0, tz=1.5, speed=0.0, t0=100.0):
+    """A target ahead of a standing robot, receding at ``speed`` (m/s)."""
+    rng = np.random.default_rng(0)
+    for k in range(n):
+        t = t0 + k / rate
+        tracker.add_odometry(t, 0.0, 0.0, 0.0)
+        tracker.update(PoseSample(t, rng.normal(0, 0.02), tz + speed * (t - t0) + rng.normal(0, 0.02), rng.normal(0, 0.02), 0.3))
+    return t0 + (n - 1) / rate
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_converges_and_predicts_through_a_short_gap_then_is_lost(model):
+    tracker = Tracker(TrackerConfig(model=model, lost_after_s=1.0))
+    t_last = feed_straight(tracker, speed=0.5)
+    est = tracker.estimate(t_last)
+    assert est.status == "tracking"
+    assert est.tz == pytest.approx(1.5 + 0.5 * (t_last - 100.0), abs=0.08)
+    # 0.4 s without detections: still a state, predicting forward (the target recedes)
+    gap = tracker.estimate(t_last + 0.4)
+    assert gap.status == "predicting"
+    assert gap.tz > est.tz
+    assert np.all(np.isfinite(gap.covariance)) and np.trace(gap.covariance) > np.trace(est.covariance)
+    assert tracker.estimate(t_last + 1.5).status == "lost"
+
+
+def test_ctrv_estimates_the_targets_ground_speed():
+    tracker = Tracker(TrackerConfig(model="ctrv"))
+    t_last = feed_straight(tracker, n=48, speed=0.8)
+    est = tracker.estimate(t_last)
+    assert est.vz == pytest.approx(0.8, abs=0.15) and abs(est.vx) < 0.15 and abs(est.omega) < 0.3
+
+
+def test_ctrv_compensates_the_robots_own_motion():
+    """The robot drives at 1 m/s towards a standing target: odometry explains the change."""
+    tracker = Tracker(TrackerConfig(model="ctrv"))
+    for k in range(36):
+        t = k / 12
+        tracker.add_odometry(t, 1.0 * t, 0.0, 0.0, 1.0, 0.0)
+        tracker.update(PoseSample(t, 0.0, 4.0 - 1.0 * t, 0.0, 0.3))
+    est = tracker.estimate(35 / 12 + 0.25)  # predicted 0.25 s ahead: the robot kept driving
+    assert abs(est.vz) < 0.1  # the target itself stands still
+    assert est.tz == pytest.approx(4.0 - (35 / 12 + 0.25), abs=0.05)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_gate_rejects_a_wild_measurement_and_resets_after_several(model):
+    tracker = Tracker(TrackerConfig(model=model, max_gated=3))
+    t = feed_straight(tracker)
+    assert tracker.update(PoseSample(t + 0.08, 2.0, 4.0, 1.0, 0.3)) == "gated"
+    assert tracker.estimate(t + 0.08).tz == pytest.approx(1.5, abs=0.1)
+    assert tracker.counters.gated == 1
+    # the target really is elsewhere now: after max_gated rejections the filter re-initialises
+    verdicts = [tracker.update(PoseSample(t + 0.08 * (i + 2), 2.0, 4.0, 1.0, 0.3)) for i in range(2)]
+    assert verdicts == ["gated", "reset"]
+    assert tracker.estimate(t + 0.25).tz == pytest.approx(4.0, abs=0.05)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_bad_input_is_refused_never_fused(model):
+    tracker = Tracker(TrackerConfig(model=model))
+    t = feed_straight(tracker)
+    before = tracker.estimate(t)
+    assert tracker.update(PoseSample(t + 0.1, math.nan, 1.0, 0.0)) == "refused"
+    assert tracker.update(PoseSample(t + 0.1, 0.0, math.inf, 0.0)) == "refused"
+    assert tracker.update(PoseSample(t + 0.1, 0.0, -1.0, 0.0)) == "refused"  # behind the camera
+    assert tracker.update(PoseSample(t + 0.1, 0.0, 1e30, 0.0)) == "refused"  # absurdly far
+    assert tracker.update(PoseSample(t - 1.0, 0.0, 1.5, 0.0)) == "refused"  # time going backwards
+    assert tracker.update(PoseSample(t, 0.0, 1.5, 0.0)) == "refused"  # a duplicate
+    assert not tracker.add_odometry(math.nan, 0, 0, 0)
+    assert not tracker.add_odometry(t - 5.0, 0, 0, 0)  # odometry going backwards
+    assert tracker.counters.refused == 8
+    assert tracker.estimate(t).tz == pytest.approx(before.tz)
+    assert tracker.estimate(math.nan).status == "lost"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_huge_gap_reinitialises_instead_of_extrapolating(model):
+    tracker = Tracker(TrackerConfig(model=model, lost_after_s=1.0))
+    t = feed_straight(tracker, speed=0.5)
+    tracker.add_odometry(t + 3600.0, 0.0, 0.0, 0.0)
+    assert tracker.update(PoseSample(t + 3600.0, 0.3, 2.0, 0.1, 0.3)) == "init"
+    est = tracker.estimate(t + 3600.0)
+    assert (est.tx, est.tz, est.phi) == pytest.approx((0.3, 2.0, 0.1))
+
+
+def test_config_section_is_strict():
+    cfg = configlib.section(TrackerConfig, {"model": "thesis", "lost_after_s": 2}, "tracker")
+    assert cfg.model == "thesis" and cfg.lost_after_s == 2.0
+    for bad in ({"model": "kalman9000"}, {"lost_after_s": -1}, {"gate_probability": 1.5}, {"nonsense": 1}):
+        with pytest.raises(configlib.ConfigError):
+            configlib.section(TrackerConfig, bad, "tracker")
+
+
+finite = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(MODELS),
+       st.lists(st.tuples(st.floats(-1.0, 5.0), finite, finite, finite, st.floats(0, 1)), min_size=1, max_size=30))
+def test_arbitrary_streams_never_crash_and_estimates_stay_finite(model, rows):
+    tracker = Tracker(TrackerConfig(model=model))
+    t = 0.0
+    for dt, tx, tz, phi, w in rows:
+        t += dt  # may go backwards
+        tracker.add_odometry(t, 0.0, 0.0, 0.0)
+        tracker.update(PoseSample(t, tx, tz, phi, w))
+        est = tracker.estimate(t + 0.05)
+        assert est.status in ("tracking", "predicting", "lost")
+        if est.status != "lost":
+            assert all(math.isfinite(v) for v in (est.tx, est.tz, est.phi, est.vx, est.vz, est.omega))
+            assert np.all(np.isfinite(est.covariance))
