@@ -533,16 +533,24 @@ class Renderer:
 
 
 @functools.lru_cache(maxsize=4)
-def _default_renderer(camera_key: str) -> Renderer:
-    return Renderer(sim_camera() if camera_key == "sim" else None)
+def _cached_renderer(camera_key: tuple) -> Renderer:
+    width, height, K, dist = camera_key
+    return Renderer(CameraModel(width, height, np.array(K).reshape(3, 3), np.array(dist)))
+
+
+def cached_renderer(camera: Optional[CameraModel] = None) -> Renderer:
+    """A shared :class:`Renderer` (default texture and background, seed 0) for ``camera``
+    (default ``sim_camera()``); building one costs about half a second."""
+    camera = camera or sim_camera()
+    return _cached_renderer((camera.width, camera.height, tuple(camera.K.ravel()), tuple(camera.dist)))
 
 
 def render_view(R: np.ndarray, t: np.ndarray, camera: Optional[CameraModel] = None, **options) -> np.ndarray:
     """Render one frame of the torso plane at pose ``(R, t)`` (camera optical frame) with
-    ``camera`` (default ``sim_camera()``); ``options`` are those of :meth:`Renderer.render`.
-    Reuses a cached renderer for the default camera; build a :class:`Renderer` for others."""
-    renderer = _default_renderer("sim") if camera is None else Renderer(camera)
-    return renderer.render(R, t, **options)[0]
+    ``camera`` (default ``sim_camera()``); ``options`` are those of :meth:`Renderer.render`
+    (``T_world_camera``, ``target_blur_px``, ``background_blur_px``, ``noise_std``,
+    ``distort``, ``background``)."""
+    return cached_renderer(camera).render(R, t, **options)[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -576,7 +584,7 @@ def fronto_parallel_template(distance_m: float = 1.5, camera: Optional[CameraMod
     """Render the enrolment view: the plane facing the camera (R = I) at t = (0, 0, d)."""
     if not distance_m > 0:
         raise ValueError(f"template distance must be positive, not {distance_m}")
-    renderer = renderer or (_default_renderer("sim") if camera is None else Renderer(camera))
+    renderer = renderer or cached_renderer(camera)
     cam = renderer.camera
     ideal = CameraModel(cam.width, cam.height, cam.K, np.zeros(5))
     frame, info = renderer.render(np.eye(3), np.array([0.0, 0.0, distance_m]), distort=False)
