@@ -13,7 +13,7 @@ and features are pooled from every view, mapped back to template pixels. Presets
   (a person turning about the vertical) and along y (pitch), plus 45 deg diagonals at
   t = sqrt(2): the live default, 9 views;
 - ``asift``: the full ASIFT lattice t in {1, sqrt2, 2, 2 sqrt2, 4}, phi stepping by
-  72 deg / t over [0, 180): 27 views, for large general viewpoint changes (graf 1-5, 1-6).
+  72 deg / t over [0, 180): 28 views, for large general viewpoint changes (graf 1-5, 1-6).
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ each class lands in each leaf. Classification is the semi-naive Bayes rule
     c* = argmax_c  sum_k log P(F_k | C = c),   P(F_k = leaf | c) = (N_leaf,c + 1) / (N_c + 2^S)
 
 (a Dirichlet prior of one count per leaf keeps unseen leaves from vetoing a class).
-Keypoints are Shi-Tomasi corners (cv2.goodFeaturesToTrack) on a blurred image, both
+Keypoints are FAST corners on a blurred image, both
 when choosing the template's classes and at run time.
 
 Limits: one image scale (the training warps span scales 0.6-1.5 of the template), so a
@@ -54,6 +54,7 @@ class FernsMatcher:
     ):
         self.n_classes, self.n_ferns, self.depth, self.patch = n_classes, n_ferns, depth, patch
         self.n_views, self.max_keypoints, self.min_margin, self.seed = n_views, max_keypoints, min_margin, seed
+        self._fast = cv2.FastFeatureDetector_create(threshold=12, nonmaxSuppression=True)
 
     # -- keypoints shared by training and run time ---------------------------------
     @staticmethod
@@ -61,8 +62,13 @@ class FernsMatcher:
         return cv2.GaussianBlur(gray, (0, 0), 1.2)
 
     def _corners(self, smooth: np.ndarray, count: int, mask: np.ndarray | None = None) -> np.ndarray:
-        pts = cv2.goodFeaturesToTrack(smooth, maxCorners=count, qualityLevel=0.01, minDistance=5, mask=mask, blockSize=5)
-        return np.zeros((0, 2)) if pts is None else pts.reshape(-1, 2).astype(np.float64)
+        """The ``count`` strongest FAST corners (an absolute contrast threshold, so that a
+        smooth, textureless template yields none rather than its best weak ones)."""
+        keypoints = self._fast.detect(smooth, mask)
+        if not keypoints:
+            return np.zeros((0, 2))
+        keypoints = sorted(keypoints, key=lambda k: -k.response)[:count]
+        return np.array([k.pt for k in keypoints], dtype=np.float64)
 
     def _fern_indices(self, padded: np.ndarray, pts: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """Leaf index (N, F) of every fern for keypoints ``pts`` (N, 2) in an image padded by patch//2."""
@@ -90,12 +96,12 @@ class FernsMatcher:
         keypoints = self._corners(smooth, self.n_classes)
         C, F, S = len(keypoints), self.n_ferns, self.depth
         offsets = rng.integers(-half, half + 1, size=(F, S, 2, 2))
-        counts = np.ones(F * (1 << S) * max(C, 1), dtype=np.float64)
         if C == 0:
             return FernModel(keypoints, offsets, np.zeros((F, 1 << S, 0), np.float32), 0)
         h, w = template.image.shape
         centre = np.array([w / 2.0, h / 2.0])
         fern_base = (np.arange(F) * (1 << S) * C)[None, :]
+        hits = []  # flat (fern, leaf, class) indices, counted once at the end
         for _ in range(self.n_views):
             angle = rng.uniform(-math.pi / 4, math.pi / 4)
             scale = math.exp(rng.uniform(math.log(0.6), math.log(1.5)))
@@ -116,8 +122,8 @@ class FernsMatcher:
             padded = cv2.copyMakeBorder(view, half, half, half, half, cv2.BORDER_REPLICATE)
             leaves = self._fern_indices(padded, pts[classes], offsets)  # (n, F)
             flat = fern_base + leaves * C + classes[:, None]
-            counts += np.bincount(flat.ravel(), minlength=counts.size)
-        counts = counts.reshape(F, 1 << S, C)
+            hits.append(flat.ravel())
+        counts = 1.0 + np.bincount(np.concatenate(hits), minlength=F * (1 << S) * C).reshape(F, 1 << S, C)
         log_prob = np.log(counts / counts.sum(axis=1, keepdims=True)).astype(np.float32)
         return FernModel(keypoints, offsets, log_prob, C)
 

@@ -1,0 +1,147 @@
+"""The perception service: frames in, pose measurements out (thesis 3.2-3.3).
+
+Subscribes ``camera/frame`` (Frame) through a latest-value-wins slot: while a frame is
+being processed newer ones overwrite each other, so the service always works on the
+newest frame and never queues; frames older than ``max_frame_age_s`` at the time they
+would be processed are dropped as stale. Publishes ``perception/pose``
+(PoseMeasurement) for every processed frame, detected or not, with the frame's
+``capture_stamp``, ``seq`` and PTU angles copied through for latency accounting and for
+the tracker's bearing.
+
+Config section ``[perception]`` (:class:`PerceptionServiceConfig`): the algorithm keys of
+:class:`~services.perception.pipeline.PerceptionConfig` (``matcher``, ``pose_method``,
+``ideal_features``, ``warps``, ROI and KLT tuning) plus ``template`` (image file),
+``template_width_m`` (its physical width), ``template_box`` ([x, y, w, h] or empty),
+``camera`` (calibration JSON, or ``"sim"`` for shared.camera.sim_camera()), ``threads``
+(cv2.setNumThreads; 1 measured faster than 2 on the shared two cores) and
+``max_frame_age_s``.
+
+Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_frames``
+(overwritten before processing), ``stale_frames``, ``bad_frames``, ``published``.
+"""
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import math
+from dataclasses import dataclass, field
+
+import cv2
+
+from services.perception.pipeline import Detection, Perception, PerceptionConfig, build_template
+from services.perception.template import TemplateError, read_image
+from shared.camera import CameraFileError, CameraModel, sim_camera
+from shared.config import ConfigError
+from shared.messages import Frame, MessageError, PoseMeasurement, header, now
+
+
+@dataclass
+class PerceptionServiceConfig(PerceptionConfig):
+    template: str = ""
+    template_width_m: float = 0.4
+    template_box: list[int] = field(default_factory=list)
+    camera: str = "sim"
+    threads: int = 1
+    max_frame_age_s: float = 0.5
+
+    def validate(self) -> None:
+        super().validate()
+        if not self.template:
+            raise ValueError("template: set the template image file")
+        if not (self.template_width_m > 0):
+            raise ValueError("template_width_m must be positive")
+        if self.template_box and (len(self.template_box) != 4 or min(self.template_box[2:]) <= 0):
+            raise ValueError("template_box must be [x, y, w, h] with positive w, h")
+        if not 1 <= self.threads <= 16 or not self.max_frame_age_s > 0:
+            raise ValueError("threads in 1..16 and max_frame_age_s > 0 required")
+
+
+def load_camera(spec: str) -> CameraModel:
+    if spec == "sim":
+        return sim_camera()
+    try:
+        return CameraModel.load(spec)
+    except CameraFileError as error:
+        raise ConfigError(f"perception.camera: {error}") from None
+
+
+def build_perception(cfg: PerceptionServiceConfig) -> Perception:
+    """The pipeline from the config, or ConfigError naming the file at fault."""
+    camera = load_camera(cfg.camera)
+    try:
+        image = read_image(cfg.template)
+        template = build_template(cfg.matcher, image, cfg.template_width_m, tuple(cfg.template_box) or None, cfg.warps)
+        algorithm = PerceptionConfig(**{k: getattr(cfg, k) for k in PerceptionConfig.__dataclass_fields__})
+        return Perception(template, camera, algorithm)
+    except TemplateError as error:
+        raise ConfigError(f"perception.template: {error}") from None
+
+
+def to_message(d: Detection, frame: Frame, seq: int) -> PoseMeasurement:
+    """The bus message of a detection; pose fields zero unless detected with a finite pose."""
+    msg = PoseMeasurement(
+        header(seq, frame.header.capture_stamp),
+        detected=False,
+        certainty=float(d.certainty), weight=float(d.weight), inliers=int(d.inliers), matches=int(d.matches),
+        roi=[int(v) for v in d.roi], frame_pan_rad=float(frame.pan_rad), frame_tilt_rad=float(frame.tilt_rad),
+        frame_seq=int(frame.header.seq), matcher=d.matcher, processing_ms=float(d.processing_ms),
+    )
+    if d.detected and d.pose is not None:
+        roll, pitch, yaw = d.pose.angles
+        values = [d.pose.tx, d.pose.ty, d.pose.tz, roll, pitch, yaw, *d.centroid, d.pan_error_rad, d.tilt_error_rad]
+        if all(math.isfinite(v) for v in values) and d.pose.tz > 0:
+            msg.detected = True
+            msg.tx, msg.ty, msg.tz, msg.roll, msg.pitch, msg.yaw = (float(v) for v in values[:6])
+            msg.centroid = [float(d.centroid[0]), float(d.centroid[1])]
+            msg.pan_error_rad, msg.tilt_error_rad = float(d.pan_error_rad), float(d.tilt_error_rad)
+    return msg
+
+
+async def main(ctx) -> None:
+    cfg: PerceptionServiceConfig = ctx.section(PerceptionServiceConfig, "perception")
+    threads = getattr(ctx.args, "threads", None) or cfg.threads
+    cv2.setNumThreads(threads)
+    perception = build_perception(cfg)
+    ctx.log.info("template %dx%d px, %.3f m wide, matcher=%s pose=%s ideal_features=%d threads=%d",
+                 *perception.template.size, cfg.template_width_m, cfg.matcher, cfg.pose_method,
+                 perception.ideal_features, threads)
+    for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "published"):
+        ctx.counters.setdefault(name, 0)
+    slot = ctx.bus.latest(ctx.keys.frame, Frame)
+    publisher = ctx.bus.publisher(ctx.keys.pose)
+    loop = asyncio.get_running_loop()
+    # One worker thread: OpenCV releases the GIL, so the event loop keeps receiving
+    # (and overwriting) frames while one is processed.
+    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="perception")
+    seen, seq = 0, 0
+    try:
+        while not ctx.stop.is_set():
+            frame = await slot.wait_new(timeout=0.5)
+            if frame is None:
+                continue
+            ctx.counters["frames"] = slot.count
+            ctx.counters["dropped_frames"] += max(0, slot.count - seen - 1)
+            seen = slot.count
+            if now() - frame.header.capture_stamp > cfg.max_frame_age_s:
+                ctx.count("stale_frames")
+                continue
+            try:
+                image = frame.image()
+            except (ValueError, MessageError) as error:
+                ctx.count("bad_frames")
+                ctx.log.warning("bad frame %d: %s", frame.header.seq, error)
+                continue
+            detection = await loop.run_in_executor(executor, perception.process, image, frame.header.capture_stamp)
+            if detection.reason.startswith("bad frame"):
+                ctx.count("bad_frames")
+            ctx.count("processed")
+            seq += 1
+            msg = to_message(detection, frame, seq)
+            ctx.count("detected", int(msg.detected))
+            try:
+                publisher.put(msg)
+                ctx.count("published")
+            except MessageError as error:  # a bug, not bad input: log it and keep serving
+                ctx.log.error("pose not published: %s", error)
+    finally:
+        executor.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,109 @@
+"""The per-frame pipeline on rendered frames of the textured torso plane."""
+import math
+
+import numpy as np
+import pytest
+
+from services.perception.pipeline import Perception, PerceptionConfig, build_template, grow_box
+
+
+def make(enrolment, camera, **config):
+    image, width = enrolment
+    cfg = PerceptionConfig(**config)
+    return Perception(build_template(cfg.matcher, image, width, warps=cfg.warps), camera, cfg)
+
+
+@pytest.mark.parametrize("matcher", ["sift", "orb", "ferns", "klt"])
+@pytest.mark.parametrize("method", ["thesis", "best"])
+def test_pose_of_a_rendered_view(matcher, method, enrolment, camera, render):
+    perception = make(enrolment, camera, matcher=matcher, pose_method=method)
+    frame, R, t = render(yaw_deg=30, tz=1.8, tx=0.15, ty=-0.05)
+    d = perception.process(frame)
+    assert d.detected, d.reason
+    roll, pitch, yaw = d.pose.angles
+    tolerance = 1.0 if method == "best" else 4.0
+    assert abs(math.degrees(yaw) - 30) < tolerance and abs(math.degrees(roll)) < tolerance
+    assert abs(d.pose.tz - 1.8) < 0.05 and abs(d.pose.tx - 0.15) < 0.02 and abs(d.pose.ty + 0.05) < 0.02
+    assert 0 < d.certainty <= 1 and 0 <= d.weight < 1 and d.inliers <= d.matches
+    # the target is right of and above the centre: pan error negative (right), tilt positive (up)
+    assert d.pan_error_rad == pytest.approx(-math.atan(0.15 / 1.8), abs=0.01)
+    assert d.tilt_error_rad == pytest.approx(math.atan(0.05 / 1.8), abs=0.01)
+
+
+@pytest.mark.parametrize("yaw", [-70, 70])
+def test_sift_with_enrolment_warps_holds_past_60_degrees(yaw, enrolment, camera, render):
+    frame, _, _ = render(yaw_deg=yaw, tz=1.5)
+    d = make(enrolment, camera, matcher="sift").process(frame)
+    assert d.detected, d.reason
+    assert abs(math.degrees(d.pose.angles[2]) - yaw) < 2.0
+    plain = make(enrolment, camera, matcher="sift", warps="none").process(frame)
+    assert not plain.detected or plain.inliers < d.inliers
+
+
+def test_roi_windowing_follows_the_target_and_resets_after_a_loss(enrolment, camera, render):
+    perception = make(enrolment, camera, matcher="sift")
+    frame, _, _ = render(yaw_deg=10, tz=2.0, tx=-0.2)
+    first = perception.process(frame)
+    assert first.detected and first.source == "full" and first.roi == (0, 0, 640, 480)
+    second = perception.process(render(yaw_deg=12, tz=2.0, tx=-0.18)[0])
+    assert second.detected and second.source == "roi"
+    x, y, w, h = second.roi
+    quad = first.corners
+    box_w, box_h = np.ptp(quad[:, 0]), np.ptp(quad[:, 1])
+    assert w == pytest.approx(box_w * 5 / 3, abs=3) and h == pytest.approx(box_h * 5 / 3, abs=3)
+    assert x <= quad[:, 0].min() and x + w >= quad[:, 0].max()
+    empty = np.full((480, 640, 3), 90, np.uint8)
+    lost = perception.process(empty)
+    assert not lost.detected and lost.source == "roi"
+    again = perception.process(frame)
+    assert again.detected and again.source == "full"
+
+
+def test_large_target_roi_is_downsampled(enrolment, camera, render):
+    perception = make(enrolment, camera, matcher="sift", roi_max_pixels=120 * 90)
+    frame, _, _ = render(yaw_deg=0, tz=0.9)
+    assert perception.process(frame).detected
+    d = perception.process(frame)
+    assert d.detected and d.source == "roi" and d.roi[2] * d.roi[3] > 120 * 90
+    assert abs(d.pose.tz - 0.9) < 0.03
+
+
+def test_klt_tracks_then_reinitialises(enrolment, camera, render):
+    perception = make(enrolment, camera, matcher="klt")
+    sources = []
+    for k in range(6):
+        d = perception.process(render(yaw_deg=5 + 2 * k, tz=1.7, tx=0.01 * k)[0])
+        assert d.detected, d.reason
+        sources.append(d.source)
+        assert abs(math.degrees(d.pose.angles[2]) - (5 + 2 * k)) < 1.5
+    assert sources[0] == "full" and set(sources[1:]) == {"klt"}
+    # the target jumps away: tracks are lost, the descriptor matcher finds it again
+    assert not perception.process(np.full((480, 640, 3), 90, np.uint8)).detected
+    d = perception.process(render(yaw_deg=-20, tz=2.5, tx=-0.4)[0])
+    assert d.detected and d.source == "full"
+
+
+@pytest.mark.parametrize("frame", [
+    None, np.zeros((0, 0, 3), np.uint8), np.full((480, 640, 3), np.nan), np.zeros((8, 8), np.uint8),
+    np.zeros((480, 640, 5), np.uint8), "not an image",
+])
+def test_bad_frames_are_not_detected_never_a_crash(frame, enrolment, camera):
+    d = make(enrolment, camera, matcher="sift").process(frame)
+    assert not d.detected and d.reason.startswith("bad frame")
+
+
+@pytest.mark.parametrize("matcher", ["sift", "orb", "ferns"])
+def test_scrambled_target_is_not_detected(matcher, enrolment, camera, render):
+    """The target's texture cut in 16 px blocks and shuffled: plenty of features, no plane."""
+    frame, _, _ = render(yaw_deg=0, tz=1.0)
+    blocks = frame.reshape(30, 16, 40, 16, 3).swapaxes(1, 2).reshape(1200, 16, 16, 3)
+    shuffled = blocks[np.random.default_rng(0).permutation(1200)]
+    scrambled = shuffled.reshape(30, 40, 16, 16, 3).swapaxes(1, 2).reshape(480, 640, 3)
+    perception = make(enrolment, camera, matcher=matcher)
+    assert not perception.process(scrambled).detected
+    assert not perception.process(np.random.default_rng(1).integers(0, 255, (480, 640, 3), dtype=np.uint8)).detected
+
+
+def test_grow_box():
+    assert grow_box((100, 100, 60, 30), 2 / 3, 640, 480) == (80, 90, 100, 50)
+    assert grow_box((0, 0, 600, 470), 2 / 3, 640, 480) == (0, 0, 640, 480)
