@@ -1,11 +1,137 @@
-"""`follow enrol`: placeholder until its issue lands."""
-from follow.commands.common import not_implemented
+"""`follow enrol`: make the target template (thesis 3.7, step 1).
+
+Take (``--device``) or load (``--image``) a picture of the shirt, seen square on
+(fronto-parallel: the camera's optical axis perpendicular to the shirt) at the following
+distance the robot should keep, pick the region with ``--box X Y W H`` (pixels; default
+the whole image), give its physical width (``--width-m``). The region goes through the
+perception service's own enrolment (services.perception.template.enrol: crop, texture
+check) and its matcher (``--matcher``, default sift) counts the features of the
+fronto-parallel view; fewer than ``--min-features`` is refused (a plain shirt cannot be
+tracked; the thesis's ideal count is about 400).
+
+Writes the cropped template image (``--out``, default template.png) and a JSON sidecar
+next to it (``template.json``): ``box``, ``width_m``, ``height_m``, ``features``,
+``matcher``, ``distance_m``, ``size_px``, ``source``. The perception service reads the
+image file (``[perception] template``, ``template_width_m``); enrol prints the lines.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import cv2
+
+from follow.commands.common import CliError, emit_json
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("rest", nargs="*", help="(not implemented yet)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--image", help="a picture of the target, fronto-parallel")
+    source.add_argument("--device", help="take the picture: camera index, URL or video file")
+    parser.add_argument("--warmup", type=int, default=10, help="--device: frames to skip while the camera settles (default 10)")
+    parser.add_argument("--box", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="the region, pixels (default: whole image)")
+    parser.add_argument("--width-m", type=float, required=True, help="physical width of the region, metres")
+    parser.add_argument("--distance-m", type=float, help="camera-to-shirt distance of the picture (the following distance)")
+    parser.add_argument("--matcher", default="sift", help="matcher whose features are counted (default sift)")
+    parser.add_argument("--min-features", type=int, default=30, help="refuse a template with fewer (default 30)")
+    parser.add_argument("--out", default="template.png", help="template image to write (default template.png)")
     parser.add_argument("--json", action="store_true")
 
 
-def run(args) -> int:
-    return not_implemented("enrol")
+def grab_frame(device: str, warmup: int):
+    source: int | str = int(device) if device.isdigit() else device
+    capture = cv2.VideoCapture(source)
+    if not capture.isOpened():
+        raise CliError(f"cannot open camera or video {device!r}")
+    try:
+        frame = None
+        for _ in range(max(1, warmup + 1)):
+            ok, image = capture.read()
+            if ok:
+                frame = image
+            elif frame is not None:
+                break  # a short video: keep its last frame
+        if frame is None:
+            raise CliError(f"no frame from {device!r}")
+        return frame
+    finally:
+        capture.release()
+
+
+def enrol_template(image, box, width_m: float, matcher_name: str):
+    """(template, feature count of the fronto-parallel view) via the perception core;
+    TemplateError on an unusable region."""
+    from services.perception.matchers import make_matcher
+    from services.perception.template import enrol
+
+    template = enrol(image, box=tuple(box) if box else None, width_m=width_m, warps="none")
+    features = make_matcher(matcher_name).prepare(template)
+    return template, int(features)
+
+
+def sidecar_path(image_path: Path) -> Path:
+    return image_path.with_suffix(".json")
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.perception.matchers import MATCHERS
+    from services.perception.template import TemplateError, read_image
+
+    if not (math.isfinite(args.width_m) and args.width_m > 0):
+        raise CliError("--width-m must be a positive number of metres")
+    if args.distance_m is not None and not (math.isfinite(args.distance_m) and args.distance_m > 0):
+        raise CliError("--distance-m must be a positive number of metres")
+    if args.matcher not in MATCHERS:
+        raise CliError(f"--matcher {args.matcher!r}: use one of {', '.join(MATCHERS)}")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".bmp", ".tif", ".tiff", ".ppm"):
+        raise CliError(f"--out {out}: use a lossless image format (.png)")
+    if not out.parent.exists() and str(out.parent) not in ("", "."):
+        raise CliError(f"folder not found: {out.parent}")
+    cv2.setNumThreads(2)
+    try:
+        image = read_image(args.image) if args.image else grab_frame(args.device, args.warmup)
+    except TemplateError as error:
+        raise CliError(str(error)) from None
+    if args.box:
+        x, y, w, h = args.box
+        H, W = image.shape[:2]
+        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > W or y + h > H:
+            raise CliError(f"--box {x} {y} {w} {h} is not inside the {W}x{H} image")
+    try:
+        template, features = enrol_template(image, args.box, args.width_m, args.matcher)
+    except TemplateError as error:
+        raise CliError(f"cannot enrol: {error}") from None
+    if features < args.min_features:
+        raise CliError(f"the region has {features} {args.matcher} features, fewer than --min-features {args.min_features}: "
+                       "pick a more textured region or move closer")
+    w, h = template.size
+    box = list(args.box) if args.box else [0, 0, w, h]
+    if not cv2.imwrite(str(out), template.color):
+        raise CliError(f"cannot write {out}")
+    sidecar = {
+        "template": out.name,
+        "source": str(args.image or args.device),
+        "box": box,
+        "size_px": [w, h],
+        "width_m": args.width_m,
+        "height_m": args.width_m * h / w,
+        "features": features,
+        "matcher": args.matcher,
+        "distance_m": args.distance_m,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    sidecar_path(out).write_text(json.dumps(sidecar, indent=2) + "\n")
+    if args.json:
+        emit_json({**sidecar, "file": str(out), "sidecar": str(sidecar_path(out))})
+    else:
+        print(f"template {w}x{h} px, {args.width_m:.3f} m wide, {features} {args.matcher} features -> {out} (+ {sidecar_path(out).name})")
+        print("robot config:", file=sys.stderr)
+        print(f'  [perception]\n  template = "{out}"\n  template_width_m = {args.width_m}\n  matcher = "{args.matcher}"', file=sys.stderr)
+        if args.distance_m:
+            print(f"  [controller]\n  desired_range_m = {args.distance_m}", file=sys.stderr)
+    return 0
