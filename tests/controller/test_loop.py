@@ -1,0 +1,114 @@
+"""The fixed-rate loop's step: stale, lost, invalid input, limits, config; and PTU aiming."""
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.controller.loop import ControllerConfig, ControlLoop, StateInput
+from services.controller.ptu import PtuAim, PtuConfig
+from shared import config as configlib
+
+
+def state(stamp, status="tracking", tx=0.0, tz=2.0, phi=0.0, capture=None):
+    return StateInput(stamp, status, tx, tz, phi, capture_stamp=stamp - 0.1 if capture is None else capture)
+
+
+def test_tracks_then_zero_when_stale_and_capture_stamp_is_inherited():
+    loop = ControlLoop(ControllerConfig(law="p2p"))
+    s = state(10.0)
+    cmds = [loop.step(s, 10.0 + k * 0.05) for k in range(6)]  # ages 0 .. 0.25 s
+    assert all(c.reason == "track" and c.capture_stamp == pytest.approx(9.9) for c in cmds)
+    assert cmds[-1].v_m_s > cmds[0].v_m_s > 0  # accelerating within the limit
+    stale = loop.step(s, 10.35)
+    assert (stale.reason, stale.v_m_s, stale.omega_rad_s) == ("stale", 0.0, 0.0)
+    assert loop.step(None, 10.4).reason == "stale"
+
+
+def test_lost_target_ramps_down_within_the_deceleration_limit():
+    loop = ControlLoop(ControllerConfig(law="p2p"))
+    t = 0.0
+    for _ in range(40):  # up to speed
+        cmd = loop.step(state(t, tz=3.0), t)
+        t += 0.05
+    assert cmd.v_m_s > 1.0
+    reasons, speeds = [], [cmd.v_m_s]
+    for _ in range(40):
+        cmd = loop.step(state(t, status="lost"), t)
+        reasons.append(cmd.reason)
+        speeds.append(cmd.v_m_s)
+        t += 0.05
+    assert reasons[0] == "ramp" and reasons[-1] == "lost" and speeds[-1] == 0.0
+    decel = loop.config.limits.decel_m_s2 * 0.05
+    assert all(0 <= a - b <= decel + 1e-9 for a, b in zip(speeds, speeds[1:]))
+
+
+def test_invalid_input_and_backward_time_command_zero():
+    loop = ControlLoop()
+    loop.step(state(5.0), 5.0)
+    assert loop.step(state(5.0, tx=math.nan), 5.05).reason == "invalid"
+    assert loop.step(state(9.0), 5.1).reason == "invalid"  # stamped in the future
+    assert loop.step(state(5.1, status="confused"), 5.1).reason == "invalid"
+    assert loop.step(state(5.1), 4.0).reason == "invalid"  # the clock went backwards
+    assert loop.step(state(5.2), math.inf).reason == "invalid"
+    cmd = loop.step(state(5.25), 5.25)
+    assert cmd.reason == "track" and math.isfinite(cmd.v_m_s)
+
+
+def test_config_section():
+    cfg = configlib.section(ControllerConfig, {"law": "fov", "rate_hz": 30, "desired_range_m": 1.2,
+                                               "gains": {"k2": 2.0}, "limits": {"accel_m_s2": 1.0}}, "controller")
+    assert (cfg.law, cfg.rate_hz, cfg.desired_range_m, cfg.gains.k2, cfg.limits.accel_m_s2) == ("fov", 30.0, 1.2, 2.0, 1.0)
+    for bad in ({"law": "zigzag"}, {"rate_hz": 0}, {"gains": {"k9": 1}}, {"stale_after_s": -1}, {"desired_range_m": 99}):
+        with pytest.raises(configlib.ConfigError):
+            configlib.section(ControllerConfig, bad, "controller")
+
+
+values = st.floats(allow_nan=True, allow_infinity=True)
+steps = st.lists(
+    st.tuples(
+        st.floats(-0.1, 0.5),  # clock step (may go backwards)
+        st.floats(-1.0, 1.0),  # state age
+        st.sampled_from(["tracking", "predicting", "lost", "bogus"]),
+        values, st.floats(-5, 30), values, st.booleans(),
+    ),
+    min_size=1, max_size=60,
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(["p2p", "direction", "hybrid", "hybrid-printed", "fov"]), steps)
+def test_commands_are_finite_and_within_speed_and_acceleration_limits(law, sequence):
+    loop = ControlLoop(ControllerConfig(law=law))
+    lim = loop.config.limits
+    now, prev, prev_now = 100.0, (0.0, 0.0), None
+    for clock_step, age, status, tx, tz, phi, missing in sequence:
+        now += clock_step
+        s = None if missing else StateInput(now - age, status, tx, tz, phi)
+        cmd = loop.step(s, now)
+        assert math.isfinite(cmd.v_m_s) and math.isfinite(cmd.omega_rad_s)
+        assert -lim.v_reverse_max_m_s <= cmd.v_m_s <= lim.v_max_m_s and abs(cmd.omega_rad_s) <= lim.omega_max_rad_s
+        if cmd.reason in ("stale", "invalid"):
+            # the safety stop: zero at once (stale data means zero velocity)
+            assert cmd.v_m_s == 0.0 and cmd.omega_rad_s == 0.0
+        else:
+            dt = 1 / loop.config.rate_hz if prev_now is None else min(now - prev_now, 2 / loop.config.rate_hz)
+            assert abs(cmd.v_m_s - prev[0]) <= max(lim.accel_m_s2, lim.decel_m_s2) * dt + 1e-9
+            assert abs(cmd.omega_rad_s - prev[1]) <= lim.angular_accel_rad_s2 * dt + 1e-9
+        if prev_now is None or now >= prev_now:  # the loop's reference clock only moves forward
+            prev_now = now
+        prev = (cmd.v_m_s, cmd.omega_rad_s)
+
+
+def test_ptu_setpoint_is_frame_angle_plus_centroid_error_clipped_with_deadband():
+    aim = PtuAim(PtuConfig())
+    sp = aim.from_centroid(0.3, 0.1, 0.05, -0.02)
+    assert (sp.pan_rad, sp.tilt_rad, sp.source) == (pytest.approx(0.35), pytest.approx(0.08), "centroid")
+    small = aim.from_centroid(0.35, 0.08, 0.001, 0.0)  # inside the deadband: hold
+    assert small.pan_rad == pytest.approx(0.35)
+    far = aim.from_centroid(2.7, 0.0, 0.5, 2.0)
+    assert far.pan_rad == pytest.approx(math.radians(159)) and far.tilt_rad == pytest.approx(math.radians(31))
+    assert aim.from_centroid(math.nan, 0, 0, 0) is None
+    sp = aim.from_bearing(-1.0, 1.0)  # predicted target 45 deg left
+    assert sp.pan_rad == pytest.approx(math.pi / 4) and sp.source == "tracker"
+    assert aim.from_bearing(math.inf, 1.0) is None
