@@ -201,3 +201,18 @@ def tool_bus_config(args: argparse.Namespace) -> BusConfig:
         raise ConfigError(str(error)) from None
     return cfg
 
+
+
+def stop_event(duration_s: float | None = None):
+    """An asyncio.Event set by SIGINT/SIGTERM, or after ``duration_s`` (call inside the loop):
+    how every operator tool ends cleanly, closing its files and Zenoh session."""
+    import asyncio
+    import signal
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    if duration_s is not None:
+        loop.call_later(duration_s, stop.set)
+    return stop

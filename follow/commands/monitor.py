@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 import sys
 import time
 from collections import defaultdict
@@ -24,7 +23,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from follow.commands.common import CliError, emit_json
-from follow.config_schema import add_bus_arguments, tool_bus_config
+from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
 from shared.messages import (
     MessageError,
@@ -208,10 +207,7 @@ async def _main(args: argparse.Namespace) -> int:
     cfg = tool_bus_config(args)
     bus = Bus.open(cfg)
     state = MonitorState(bus.keys.root)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
+    stop = stop_event()
     deadline = None if args.duration is None else time.monotonic() + args.duration
     tty = sys.stdout.isatty() and not args.json
     alive_sub = None

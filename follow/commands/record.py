@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 import sys
 import time
 from pathlib import Path
 
 from follow.commands.common import CliError, emit_json
-from follow.config_schema import add_bus_arguments, tool_bus_config
+from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from follow.recording import COMPRESSIONS, Recorder, RecordingError
 from shared.config import ConfigError
 
@@ -70,12 +69,7 @@ async def _main(args: argparse.Namespace) -> dict:
     cfg = tool_bus_config(args)
     bus = Bus.open(cfg)
     exprs = key_expressions(args.keys, bus.keys.root)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    if args.duration is not None:
-        loop.call_later(args.duration, stop.set)
+    stop = stop_event(args.duration)
     print(f"follow record: recording {', '.join(exprs)} to {args.file} (Ctrl-C stops)", file=sys.stderr)
     started = time.monotonic()
     try:

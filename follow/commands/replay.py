@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import importlib.util
-import signal
 import sys
 import tempfile
 import time
@@ -30,7 +29,7 @@ import numpy as np
 
 from follow import recording
 from follow.commands.common import CliError, emit_json, progress
-from follow.config_schema import ROBOT_SERVICES, add_bus_arguments, tool_bus_config
+from follow.config_schema import ROBOT_SERVICES, add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
 from shared.keys import TOPICS
 
@@ -251,10 +250,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         if topic == TOPICS["pose"]:
             pose_latency.append(time.time() - msg.header.capture_stamp)
 
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
+    stop = stop_event()
     started = time.monotonic()
     replayed: Counter = Counter()
     pids: dict[str, int] = {}

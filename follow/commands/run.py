@@ -22,7 +22,6 @@ import argparse
 import asyncio
 import importlib.util
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -95,12 +94,7 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     from shared.bus import Bus, BusConfig
     from shared.runner import sd_notify
 
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    if args.duration is not None:
-        loop.call_later(args.duration, stop.set)
+    stop = config_schema.stop_event(args.duration)
     try:
         hub = Bus.open(hub_bus_config(cfg))
     except Exception as error:  # zenoh refuses the endpoint (in use, bad TLS files)

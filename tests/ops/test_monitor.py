@@ -1,0 +1,79 @@
+"""`follow monitor --json --duration` on a small live bus (real Zenoh, a separate process)."""
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from follow.commands.monitor import MonitorState
+from shared.bus import Bus, BusConfig
+from shared.messages import Frame, PlatformStatus, ServiceStatus, TrackerState, VelocityCommand, header
+
+REPO = Path(__file__).resolve().parents[2]
+ROBOT = "opsmon"
+
+
+async def test_monitor_json_lines_on_a_live_bus(hub_endpoint):
+    bus = Bus.open(BusConfig(robot=ROBOT, connect=[], listen=[hub_endpoint]))
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "follow", "monitor", "--json", "--duration", "4", "--interval", "0.5",
+                             "--connect", hub_endpoint, "--robot", ROBOT],
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        bus.liveliness_token(bus.keys.alive("fakesvc"))
+        frames, states = bus.publisher(bus.keys.frame), bus.publisher(bus.keys.state)
+        cmds, status = bus.publisher(bus.keys.cmd_vel), bus.publisher(bus.keys.status)
+        diag = bus.publisher(bus.keys.diag("fakesvc"))
+        image = np.zeros((24, 32, 3), np.uint8)
+        started = time.monotonic()
+        i = 0
+        while proc.poll() is None and time.monotonic() - started < 30:
+            capture = time.time() - 0.040  # frames 40 ms old when they reach the bus
+            frames.put(Frame.from_image(image, header(0, capture)))
+            states.put(TrackerState(header(0, capture), status="tracking", tx=0.2, tz=1.6))
+            cmds.put(VelocityCommand(header(0, capture), v_m_s=0.3, omega_rad_s=0.1, law="hybrid"))
+            if i % 10 == 0:
+                status.put(PlatformStatus(header(0), connected=True, battery_v=12.5, motors_enabled=True))
+                diag.put(ServiceStatus(header(0), service="fakesvc", pid=os.getpid(), uptime_s=i / 20, counters={"n": i}))
+                frames.put_raw(b"\xc1garbage")
+            i += 1
+            await asyncio.sleep(0.05)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        bus.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err.decode()[-2000:]
+    lines = [json.loads(line) for line in out.decode().strip().splitlines()]  # every line is one JSON object
+    *snapshots, final = lines
+    assert final["final"] is True and final["messages"]["camera/frame"] > 0
+    assert final["rejected"] > 0 and final["rejected_by_key"]["camera/frame"] > 0
+    assert final["services"] == {"fakesvc": True}
+    assert len(snapshots) >= 3
+    live = [s for s in snapshots if s["rates_hz"].get("tracker/state", 0) > 0]
+    assert live, snapshots[-1]
+    last = live[-1]
+    assert 5 < last["rates_hz"]["camera/frame"] < 40  # published at about 20 Hz
+    assert last["latency_ms"]["camera/frame"]["p50"] >= 40.0  # now - capture_stamp
+    assert last["tracker"]["status"] == "tracking" and last["tracker"]["tz_m"] == 1.6
+    assert last["cmd_vel"]["v_m_s"] == 0.3 and last["cmd_vel"]["law"] == "hybrid"
+    assert any(s["battery_v"] == 12.5 for s in snapshots)
+    svc = [s["services"]["fakesvc"] for s in snapshots if "fakesvc" in s["services"]]
+    assert svc and all(entry["alive"] for entry in svc)
+    assert any(entry.get("pid") == os.getpid() for entry in svc)
+
+
+def test_monitor_core_marks_lost_services_and_silent_keys():
+    state = MonitorState("follow/r")
+    state.on_alive("tracker", True)
+    state.on_sample("follow/r/tracker/state", TrackerState(header(1), status="lost").encode(), now=time.time())
+    snap = state.snapshot()
+    assert snap["services"]["tracker"]["alive"] and snap["tracker"]["status"] == "lost"
+    state.on_alive("tracker", False)
+    snap = state.snapshot()
+    assert snap["services"]["tracker"]["alive"] is False
+    assert snap["rates_hz"]["tracker/state"] == 0.0  # known key, nothing in this window
