@@ -182,22 +182,24 @@ class PacketReader:
     searches again, so a header-like pair inside noise (or a truncated packet whose LEN
     swallows the start of the next one) delays but never hides the valid packet behind it.
 
-    Every rejection is counted in ``rejected`` and described in ``last_error``;
-    ``rejected_by_reason`` breaks the count down. Bytes skipped while hunting for a
-    header are counted in ``skipped_bytes`` (not as packets).
+    Every rejection is counted in ``rejected``, broken down in ``rejected_by_reason``,
+    and described in ``errors`` (the caller logs and clears them; at most 100 are kept).
+    Bytes skipped while hunting for a header are counted in ``skipped_bytes`` (not as
+    packets).
     """
 
     rejected: int = 0
     accepted: int = 0
     skipped_bytes: int = 0
-    last_error: str = ""
+    errors: list[str] = field(default_factory=list)
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
     _buffer: bytearray = field(default_factory=bytearray, repr=False)
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected += 1
         self.rejected_by_reason[reason] = self.rejected_by_reason.get(reason, 0) + 1
-        self.last_error = detail
+        if len(self.errors) < 100:
+            self.errors.append(detail)
         del self._buffer[:1]  # drop the 0xFA only: a real packet may start right after it
 
     def feed(self, data: bytes) -> list[bytes]:

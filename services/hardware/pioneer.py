@@ -228,6 +228,7 @@ class PioneerDriver:
         self._pump_task = asyncio.get_running_loop().create_task(self._pump(reader))
         try:
             await self._handshake()
+            sips_before = self.sips
             self._sync_queue = None
             self._send(arcos.command(arcos.OPEN))
             await asyncio.sleep(0.05)
@@ -235,10 +236,11 @@ class PioneerDriver:
             if self.config.enable_motors:
                 self._send(arcos.command(arcos.ENABLE, 1))
             self._last_sip_t = time.monotonic()
-            try:
-                await self.wait_sip(self.config.sip_timeout_s)
-            except asyncio.TimeoutError:
-                raise PioneerError("no SIP after OPEN") from None
+            if self.sips == sips_before:  # the first SIP may already be in
+                try:
+                    await self.wait_sip(self.config.sip_timeout_s)
+                except asyncio.TimeoutError:
+                    raise PioneerError("no SIP after OPEN") from None
         except PioneerError:
             await self._disconnect()
             raise
@@ -380,9 +382,9 @@ class PioneerDriver:
                     return
                 for body in self._reader_bytes.feed(chunk):
                     self._on_packet(body)
-                if self._reader_bytes.rejected and self._reader_bytes.last_error:
-                    log.warning("pioneer %s: rejected packet (%d so far): %s", self.port, self.rejected_packets, self._reader_bytes.last_error)
-                    self._reader_bytes.last_error = ""
+                for detail in self._reader_bytes.errors:
+                    log.warning("pioneer %s: rejected packet (%d so far): %s", self.port, self.rejected_packets, detail)
+                self._reader_bytes.errors.clear()
         except asyncio.CancelledError:
             raise
         except Exception as error:  # serial errors surface here when the port vanishes

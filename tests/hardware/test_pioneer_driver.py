@@ -4,6 +4,7 @@ import math
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 from hw_helpers import until
 import serial_asyncio
 
@@ -272,3 +273,37 @@ async def test_simulator_url_over_tcp():
         finally:
             await driver.close()
         await until(lambda: not robot.is_open, what="CLOSE over TCP")
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(noises=st.lists(st.binary(max_size=40) | st.lists(st.sampled_from([0xFA, 0xFB, 0x23, 0x32, 0x00]), max_size=30).map(bytes),
+                       min_size=6, max_size=6))
+def test_driver_over_a_pty_loses_no_sip_between_noise(tmp_path_factory, noises):
+    """Hypothesis noise between SIPs written to the real pty: the driver sees every SIP, in order."""
+
+    async def scenario() -> None:
+        link = str(tmp_path_factory.mktemp("noise") / "p3at")
+        robot = PioneerEmulator(sip_period_s=1e6)  # the robot itself stays quiet: only our SIPs flow
+        seen: list[float] = []
+        async with PtyEndpoint(robot, link) as endpoint:
+            driver = PioneerDriver(link, FAST, on_sip=lambda s: seen.append(round(s.x_m * 1000 / 0.465)))
+
+            def sip(xpos: int) -> bytes:
+                return arcos.build_sip(arcos.RawSip(False, xpos, 0, 0, 0, 0, 120, 0, 0, 1, 0, []))
+
+            starting = asyncio.ensure_future(driver.start())
+            await until(lambda: robot.is_open, what="OPEN")
+            endpoint.inject(sip(0))
+            await starting
+            try:
+                for i, noise in enumerate(noises, start=1):
+                    endpoint.inject(noise + sip(100 * i))
+                # a closing run of SIPs completes any header-like claim left in the noise
+                for i in range(len(noises) + 1, len(noises) + 9):
+                    endpoint.inject(sip(100 * i))
+                await until(lambda: seen and seen[-1] == 100 * (len(noises) + 8), what="the last SIP")
+                assert seen == [100 * i for i in range(len(noises) + 9)]
+            finally:
+                await driver.close()
+
+    asyncio.run(scenario())
