@@ -443,11 +443,11 @@ class Renderer:
         if texture.ndim != 3 or texture.shape[2] != 3 or texture.dtype != np.uint8:
             raise ValueError("texture must be a BGR uint8 image")
         # Mipmaps (BGRA, alpha 255) so that minified texture does not alias.
-        level = cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_BGR2BGRA)
-        self.mips = [level]
-        while min(level.shape[:2]) > 16:
-            level = cv2.pyrDown(level)
-            self.mips.append(level)
+        self.mips = self._mipmaps(texture)
+        # Seen from the front, the shirt shows no print: a plain cloth of the print's mean colour.
+        front = np.empty_like(texture)
+        front[:] = texture.reshape(-1, 3).mean(axis=0)
+        self.front_mips = self._mipmaps(front)
         self.lens = Lens(self.camera)
         self.background = background if background is not None else Background(self.camera.fx, seed=seed)
         self.seed = seed
@@ -455,6 +455,15 @@ class Renderer:
         self._noise_bank: Optional[np.ndarray] = None
 
     _NOISE_MARGIN = 64
+
+    @staticmethod
+    def _mipmaps(texture: np.ndarray) -> list[np.ndarray]:
+        level = cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_BGR2BGRA)
+        mips = [level]
+        while min(level.shape[:2]) > 16:
+            level = cv2.pyrDown(level)
+            mips.append(level)
+        return mips
 
     def _noise(self, shape: tuple[int, ...], std: float) -> np.ndarray:
         """Gaussian sensor noise (float32) of ``std`` grey levels: a window at a random offset into
@@ -513,7 +522,8 @@ class Renderer:
             y1 = min(size[1], int(math.ceil(corners_px[:, 1].max())) + pad + 1)
             if x1 > x0 and y1 > y0:
                 visible = True
-                mip = self.mips[level]
+                from_behind = float(R[:, 2] @ t) > 0.0  # the normal points away: we see the back
+                mip = (self.mips if from_behind else self.front_mips)[level]
                 texel = self.size_m[0] / mip.shape[1]
                 plane_from_texel = np.array([[texel, 0.0, -self.size_m[0] / 2 + 0.5 * texel],
                                              [0.0, self.size_m[1] / mip.shape[0], -self.size_m[1] / 2 + 0.5 * self.size_m[1] / mip.shape[0]],

@@ -212,3 +212,12 @@ def test_other_resolutions_scale_the_intrinsics():
     camera = CameraModel(320, 240, sim_camera(320, 240).K)
     frame = render.render_view(np.eye(3), np.array([0.0, 0.0, 1.5]), camera)
     assert frame.shape == (240, 320, 3)
+
+
+def test_the_print_is_on_the_back_only(renderer):
+    """A person facing the camera shows a plain shirt front (nothing for a matcher to find)."""
+    back, info = renderer.render(np.eye(3), np.array([0.0, 0.0, 1.5]), distort=False, background=False)
+    front, _ = renderer.render(render.rot_y(math.pi), np.array([0.0, 0.0, 1.5]), distort=False, background=False)
+    x0, y0 = info.corners_px.min(axis=0).astype(int) + 3
+    x1, y1 = info.corners_px.max(axis=0).astype(int) - 3
+    assert back[y0:y1, x0:x1].std() > 30 and front[y0:y1, x0:x1].reshape(-1, 3).std(axis=0).max() < 1
