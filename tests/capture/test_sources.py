@@ -148,3 +148,21 @@ def test_sim_source_agrees_with_the_truth_and_blurs_with_relative_motion():
     pan = math.atan2(-0.03, 1.5)
     _, blur = source.render(truth_at(1.0, 1.5, -0.03, pan=pan), truth_at(0.98, 1.5, 0.0))
     assert math.hypot(*blur) < 0.5
+
+
+def test_camera_source_opens_a_url_and_its_frames_are_checked(tmp_path):
+    """A 'camera' given as a URL OpenCV can open (a file here; RTSP/HTTP on a robot) that
+    delivers another size than configured: every frame is refused by check_image."""
+    path = tmp_path / "cam.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (320, 240))
+    for i in range(3):
+        writer.write(np.full((240, 320, 3), 60, np.uint8))
+    writer.release()
+    source = CameraSource(str(path), 640, 480, 20, reopen_after=2)
+    first = source.read()
+    assert first.image.shape == (240, 320, 3) and "size 320x240" in check_image(first.image, 640, 480)
+    for _ in range(2):
+        source.read()
+    assert source.read().image is None and source.read().image is None  # end of the "stream": failed reads
+    assert source.reopens == 1  # after reopen_after failures in a row it reopened the device
+    source.close()
