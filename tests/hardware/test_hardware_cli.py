@@ -73,3 +73,40 @@ async def test_ptu_moves_and_reports(tmp_path):
         code, out, err = await follow("ptu", "--port", link, "--pan", "175", "--json")
         assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "outside" in err
     assert unit.pan_rad == pytest.approx(0.4363, abs=0.001)  # the refused move did not happen
+
+
+async def test_standalone_emulators_serve_tcp_and_pty(tmp_path):
+    from follow.supervisor import free_port
+    from services.hardware.pioneer import PioneerDriver
+    from services.hardware.ptu_d46 import PtuD46
+
+    port, ptu_link = free_port(), str(tmp_path / "ptu")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "services.hardware.emulators", "--pioneer-tcp", str(port), "--ptu-link", ptu_link,
+        env=env, stderr=asyncio.subprocess.PIPE,
+    )
+    try:
+        ready = []
+        while len(ready) < 2:
+            line = (await asyncio.wait_for(proc.stderr.readline(), 20)).decode()
+            assert line, "the emulators exited early"
+            if line.startswith("emulator ready"):
+                ready.append(line)
+        driver = PioneerDriver(f"socket://127.0.0.1:{port}")
+        await driver.start()
+        try:
+            assert (await driver.wait_sip(2.0)).battery_v > 0
+        finally:
+            await driver.close()
+        ptu = PtuD46(ptu_link)
+        await ptu.open()
+        try:
+            assert ptu.pan.resolution_arcsec == pytest.approx(185.1428)
+        finally:
+            await ptu.close()
+    finally:
+        proc.send_signal(2)
+        await asyncio.wait_for(proc.wait(), 20)
+    assert proc.returncode == 0
+    assert not os.path.lexists(ptu_link)  # the symlink is cleaned up
