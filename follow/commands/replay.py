@@ -12,7 +12,9 @@ free loopback port, launches those services (follow/supervisor.py, one OS proces
 ``--config`` passed on), waits until they are alive and subscribed, and publishes only the
 keys the launched services do not publish themselves (so perception and tracker run on
 recorded frames, odometry, PTU states). The summary counts what the launched services
-produced (``poses``: pose messages from the launched perception).
+produced (``poses``: pose messages from the launched perception, ``detections``: those
+with the target detected, ``states``: tracker states, ``pose_latency_ms``: capture stamp
+to the pose's arrival here, i.e. perception's processing plus two bus hops).
 """
 from __future__ import annotations
 
@@ -60,8 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-unlimited", action="store_true", help="publish back to back")
     parser.add_argument("--keep-stamps", action="store_true", help="publish the recorded bytes, stamps unchanged")
     parser.add_argument("--keys", nargs="+", metavar="TOPIC", help="replay only these topics (e.g. camera/frame hardware/odom)")
-    parser.add_argument("--drain", type=float, default=1.5,
-                        help="with --only: after the last message, wait until the services' output has been quiet this long (s)")
+    parser.add_argument("--drain", type=float, default=1.0,
+                        help="with --only: seconds to keep the services running after the last message (default 1)")
     parser.add_argument("--ready-timeout", type=float, default=30.0, help="with --only: how long to wait for the services to start (s)")
     parser.add_argument("--wait", type=float, default=5.0,
                         help="without --only: wait up to S s for a subscriber of a replayed key before starting (default 5)")
@@ -233,11 +235,12 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         replay_topics &= keys
     produced: Counter[str] = Counter()
     rejected = 0
+    detected = 0
     pose_latency: list[float] = []
     produced_topics = {TOPICS[t] for s in only for t in PUBLISHES[s]}
 
     def on_output(key: str, payload: bytes) -> None:
-        nonlocal rejected
+        nonlocal rejected, detected
         topic = topic_of(key)
         if topic not in produced_topics:
             return
@@ -249,6 +252,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         produced[topic] += 1
         if topic == TOPICS["pose"]:
             pose_latency.append(time.time() - msg.header.capture_stamp)
+            detected += int(msg.detected)
 
     stop = stop_event()
     started = time.monotonic()
@@ -268,15 +272,12 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         total = sum(n for k, n in meta.counts.items() if topic_of(k) in replay_topics)
         replayed = await replay_file(Path(args.file), outputs, robot, speed, args.keep_stamps, skip, keys, stop, total)
         if supervisor is not None:
-            quiet_since, last = time.monotonic(), sum(produced.values())
-            hard_stop = time.monotonic() + max(10.0, 4 * args.drain)
-            while not stop.is_set() and time.monotonic() < hard_stop:
-                await asyncio.sleep(0.1)
-                now_total = sum(produced.values())
-                if now_total != last:
-                    quiet_since, last = time.monotonic(), now_total
-                elif time.monotonic() - quiet_since >= args.drain:
-                    break
+            # The services' last results (perception on the last frame) arrive within the
+            # drain; the tracker and controller publish at a fixed rate, so there is no quiet.
+            try:
+                await asyncio.wait_for(stop.wait(), args.drain)
+            except asyncio.TimeoutError:
+                pass
         else:
             await asyncio.sleep(0.2)  # let the last puts leave the process
     finally:
@@ -294,6 +295,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         "messages": int(sum(replayed.values())),
         "frames": int(replayed.get(TOPICS["frame"], 0)),
         "poses": int(produced.get(TOPICS["pose"], 0)),
+        "detections": detected,
         "states": int(produced.get(TOPICS["state"], 0)),
         "replayed": dict(sorted(replayed.items())),
         "produced": dict(sorted(produced.items())),
