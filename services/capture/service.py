@@ -163,7 +163,12 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if truth.header.seq == last_seq:
             ctx.count("truth_repeated")
         last_seq = truth.header.seq
-        image, blur = await loop.run_in_executor(executor, sim.render, truth, previous)
+        try:
+            image, blur = await loop.run_in_executor(executor, sim.render, truth, previous)
+        except Exception as error:  # noqa: BLE001 - a truth the renderer cannot draw costs one frame, not the service
+            refusals.refuse(f"render failed: {type(error).__name__}: {error}")
+            await _sleep_until(ctx, next_t)
+            continue
         reason = check_image(image, cfg.width, cfg.height)
         if reason:
             refusals.refuse(reason)
