@@ -59,6 +59,9 @@ COMMAND_NAMES = {
     HOSTBAUD: "HOSTBAUD", E_STOP: "E_STOP",
 }
 
+#: HOSTBAUD argument for each host baud rate (ArCommands.h: 0 = 9600 ... 4 = 115200).
+HOSTBAUD_CODES = {9600: 0, 19200: 1, 38400: 2, 57600: 3, 115200: 4}
+
 ARG_INT_POS = 0x3B
 ARG_INT_NEG = 0x1B
 ARG_STR = 0x2B

@@ -13,7 +13,9 @@ Life cycle:
    out-of-order or missing reply restarts from SYNC0; a SIP (or any other server
    packet) during the handshake means the robot is still open from an earlier client:
    send CLOSE and start again. Up to ``sync_attempts`` rounds;
-3. OPEN, PULSE, ENABLE 1; wait for the first SIP;
+3. OPEN, PULSE; with ``switch_baud`` set, HOSTBAUD and the same rate locally (P3-AT
+   parameters ask for 38400; a reconnection that finds the robot still open at the
+   higher rate is tried at that rate too); ENABLE 1; wait for the first SIP;
 4. session: every ``command_period_s`` send VEL (mm/s) and RVEL (deg/s) when the wanted
    velocity changed or ``resend_s`` passed, else PULSE when nothing was sent for
    ``pulse_s``. Commands are clamped to ``limits``. **Host watchdog**: when no fresh
@@ -58,6 +60,7 @@ class PioneerConfig:
     """Driver settings (seconds, SI units). Defaults follow AriaCoda where it has one."""
 
     baud: int = 9600
+    switch_baud: int = 0  # 0: stay at ``baud``; else HOSTBAUD to this rate after OPEN (serial ports only)
     watchdog_s: float = 0.5
     command_period_s: float = 0.05
     resend_s: float = 1.0
@@ -213,9 +216,44 @@ class PioneerDriver:
             connected = False
 
     async def _connect(self) -> None:
+        """Connect at ``baud``; failing that, at ``switch_baud`` (a robot left open at the higher rate)."""
+        cfg = self.config
+        if cfg.switch_baud and cfg.switch_baud not in arcos.HOSTBAUD_CODES:
+            raise PioneerError(f"switch_baud {cfg.switch_baud}: choose one of {sorted(arcos.HOSTBAUD_CODES)}")
+        rates = [cfg.baud]
+        if cfg.switch_baud and cfg.switch_baud != cfg.baud and not self._is_url:
+            rates.append(cfg.switch_baud)
+        for i, rate in enumerate(rates):
+            try:
+                await self._connect_at(rate)
+                return
+            except PioneerError as error:
+                if i == len(rates) - 1 or str(error).startswith("cannot open"):
+                    raise
+                log.info("pioneer %s: no connection at %d baud (%s); trying %d", self.port, rate, error, rates[i + 1])
+
+    @property
+    def _is_url(self) -> bool:
+        return "://" in self.port
+
+    async def _switch_baud(self) -> None:
+        cfg = self.config
+        if not cfg.switch_baud or self._is_url:
+            return
+        serial_port = self._stream[1].transport.serial
+        if serial_port.baudrate == cfg.switch_baud:
+            return
+        self._send(arcos.command(arcos.HOSTBAUD, arcos.HOSTBAUD_CODES[cfg.switch_baud]))
+        await self._stream[1].drain()
+        await asyncio.to_thread(serial_port.flush)  # the command must leave at the old rate
+        await asyncio.sleep(0.05)
+        serial_port.baudrate = cfg.switch_baud
+        log.info("pioneer %s: switched to %d baud", self.port, cfg.switch_baud)
+
+    async def _connect_at(self, baud: int) -> None:
         await self._disconnect()
         try:
-            reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=self.config.baud)
+            reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=baud)
         except (serial.SerialException, OSError, ValueError) as error:
             raise PioneerError(f"cannot open {self.port}: {error}") from None
         self._stream = (reader, writer)
@@ -233,6 +271,7 @@ class PioneerDriver:
             self._send(arcos.command(arcos.OPEN))
             await asyncio.sleep(0.05)
             self._send(arcos.command(arcos.PULSE))
+            await self._switch_baud()
             if self.config.enable_motors:
                 self._send(arcos.command(arcos.ENABLE, 1))
             self._last_sip_t = time.monotonic()

@@ -7,7 +7,7 @@ every SIP (and once a second while the robot is unreachable), ``hardware/ptu_sta
 
 Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 ``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
-device), ``baud``, ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
+device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
 ``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
 ``pan_sign``/``tilt_sign``.
 
@@ -46,6 +46,7 @@ class HardwareConfig:
     pioneer_port: str = "none"
     ptu_port: str = "none"
     baud: int = 9600
+    switch_baud: int = 0  # 0: stay at baud; 38400 is what the P3-AT parameters ask for
     ptu_baud: int = 9600
     watchdog_s: float = 0.5
     ptu_rate_hz: float = 10.0
@@ -58,6 +59,8 @@ class HardwareConfig:
             raise ValueError(f"watchdog_s {self.watchdog_s} outside 0.05..10 s")
         if not 0.5 <= self.ptu_rate_hz <= 50.0:
             raise ValueError(f"ptu_rate_hz {self.ptu_rate_hz} outside 0.5..50")
+        if self.switch_baud and self.switch_baud not in arcos.HOSTBAUD_CODES:
+            raise ValueError(f"switch_baud {self.switch_baud}: choose 0 or one of {sorted(arcos.HOSTBAUD_CODES)}")
         if self.pan_sign not in (-1, 1) or self.tilt_sign not in (-1, 1):
             raise ValueError("pan_sign and tilt_sign must be 1 or -1")
 
@@ -144,7 +147,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
             clamped_commands=driver.clamped_commands,
         )
 
-    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, watchdog_s=cfg.watchdog_s, limits=limits), on_sip=on_sip)
+    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
         ctx.count("cmd_vel_in")

@@ -307,3 +307,38 @@ def test_driver_over_a_pty_loses_no_sip_between_noise(tmp_path_factory, noises):
                 await driver.close()
 
     asyncio.run(scenario())
+
+
+async def test_hostbaud_switch_and_baud_mismatch(link):
+    """With enforce_baud the pty garbles every byte unless both ends use the same rate."""
+    robot = PioneerEmulator()
+    async with PtyEndpoint(robot, link, enforce_baud=True) as endpoint:
+        # a host at the wrong rate gets nothing sensible back
+        wrong = PioneerDriver(link, PioneerConfig(baud=19200, sync_timeout_s=0.2, sync_attempts=2))
+        with pytest.raises(PioneerError, match="no handshake"):
+            await wrong.start()
+        assert endpoint.bytes_garbled > 0 and not robot.is_open
+
+        config = PioneerConfig(switch_baud=38400, sync_timeout_s=0.3, sync_attempts=2, reconnect_min_s=0.05, reconnect_max_s=0.2)
+        driver = PioneerDriver(link, config)
+        await driver.start()
+        try:
+            assert robot.baud == 38400 and driver._stream[1].transport.serial.baudrate == 38400
+            assert robot.commands_named("HOSTBAUD")[0].arg == arcos.HOSTBAUD_CODES[38400]
+            driver.set_velocity(0.3, 0.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.3), what="VEL at 38400")
+            garbled = endpoint.bytes_garbled
+            sips = driver.sips
+            await until(lambda: driver.sips > sips + 3, what="SIPs at 38400")
+            assert endpoint.bytes_garbled == garbled  # both ends agree now
+
+            # the link vanishes while the robot stays open at 38400; the driver finds it there
+            endpoint.unplug(0.3)
+            await until(lambda: not driver.connected, what="link loss")
+            await until(lambda: driver.connected, timeout=15.0, what="reconnection")
+            assert robot.baud == 38400 and robot.is_open
+            driver.set_velocity(0.1, 0.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.1), what="driving again")
+        finally:
+            await driver.close()
+        await until(lambda: not robot.is_open and robot.baud == 9600, what="CLOSE")

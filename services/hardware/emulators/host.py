@@ -26,6 +26,7 @@ import contextlib
 import logging
 import os
 import random
+import termios
 import tty
 from typing import Protocol
 
@@ -182,15 +183,26 @@ class _Endpoint:
         raise NotImplementedError
 
 
+_SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in (9600, 19200, 38400, 57600, 115200)}
+
+
 class PtyEndpoint(_Endpoint):
     """The emulator behind a pseudo-terminal whose slave is reachable at ``link_path`` (a symlink).
 
     ``link_path`` must be a path the owner controls (it is replaced atomically on every
     plug-in); a driver opens it like a serial device, e.g. ``serial_for_url(link_path)``.
+
+    With ``enforce_baud=True`` and a core that has a ``baud`` attribute (the Pioneer), the
+    line speed the host set on the pty (visible on the master side) must equal the
+    core's ``baud``; otherwise every byte in both directions arrives as a random byte,
+    as framing errors would make it on a real line (counted in ``bytes_garbled``).
     """
 
-    def __init__(self, emulator: EmulatorCore, link_path: str | os.PathLike, *, advance_hz: float | None = 100.0, seed: int | None = None) -> None:
+    def __init__(self, emulator: EmulatorCore, link_path: str | os.PathLike, *, advance_hz: float | None = 100.0,
+                 seed: int | None = None, enforce_baud: bool = False) -> None:
         super().__init__(emulator, advance_hz=advance_hz, seed=seed)
+        self.enforce_baud = enforce_baud
+        self.bytes_garbled = 0
         self.link_path = os.fspath(link_path)
         self.slave_path: str | None = None
         self._master: int | None = None
@@ -238,9 +250,24 @@ class PtyEndpoint(_Endpoint):
         except OSError:  # EIO: nothing on the other side; not expected while we hold the slave
             return
         if data:
-            self._from_host(data)
+            self._from_host(self._through_line(data))
+
+    def _through_line(self, data: bytes) -> bytes:
+        """``data`` as the other side receives it: garbled when the two baud rates differ."""
+        core_baud = getattr(self.emulator, "baud", None)
+        if not self.enforce_baud or core_baud is None or self._master is None:
+            return data
+        try:
+            host_baud = _SPEEDS.get(termios.tcgetattr(self._master)[4])
+        except termios.error:
+            return data
+        if host_baud == core_baud:
+            return data
+        self.bytes_garbled += len(data)
+        return bytes(self._rng.randrange(256) for _ in data)
 
     def _write(self, data: bytes) -> None:
+        data = self._through_line(data)
         try:
             written = os.write(self._master, data)
         except (BlockingIOError, InterruptedError):

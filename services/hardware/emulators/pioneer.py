@@ -12,7 +12,9 @@ Model:
   handshake. While open the robot ignores SYNC0 (it is PULSE then) and keeps sending
   SIPs: that is the "still open" state a new client must CLOSE first.
 - Commands: ENABLE, VEL (mm/s), RVEL (deg/s), VEL2, STOP (decelerate, motors stay
-  enabled), E_STOP (halt at once), PULSE, SONAR, CONFIG, HOSTBAUD (accepted).
+  enabled), E_STOP (halt at once), PULSE, HOSTBAUD (switches ``baud``, which a
+  ``PtyEndpoint(enforce_baud=True)`` compares with the host's line speed; CLOSE
+  returns to 9600, an assumption of this emulator), SONAR and CONFIG (accepted).
 - Kinematics: unicycle, x forward, theta counter-clockwise (REP-103), forward and yaw
   accelerations limited to ``trans_accel_m_s2`` / ``rot_accel_rad_s2``, speeds to the
   firmware maxima. The motors move only when enabled and the e-stop is not pressed.
@@ -86,6 +88,7 @@ class PioneerEmulator:
         self.sonar_ranges_mm: list[int] = []
 
         # protocol state
+        self.baud = 9600  # the robot's serial rate: ARCOS starts at 9600, HOSTBAUD changes it
         self.is_open = False
         self.sync_state = 0  # next expected SYNCn while closed; 3 = synced, waiting for OPEN
         self.watchdog_tripped = False
@@ -198,10 +201,11 @@ class PioneerEmulator:
         if number == arcos.CLOSE:
             self.is_open = False
             self.sync_state = 0
+            self.baud = 9600
             self.motors_enabled = False
             self.target_v_m_s = self.target_omega_rad_s = 0.0
             return
-        if number in (arcos.VEL, arcos.RVEL, arcos.ENABLE, arcos.VEL2) and not isinstance(arg, int):
+        if number in (arcos.VEL, arcos.RVEL, arcos.ENABLE, arcos.VEL2, arcos.HOSTBAUD) and not isinstance(arg, int):
             self.bad_commands += 1
             return
         if number == arcos.ENABLE:
@@ -220,7 +224,13 @@ class PioneerEmulator:
         elif number == arcos.E_STOP:
             self.target_v_m_s = self.target_omega_rad_s = 0.0
             self.v_m_s = self.omega_rad_s = 0.0
-        elif number in (arcos.SONAR, arcos.CONFIG, arcos.HOSTBAUD, arcos.OPEN):
+        elif number == arcos.HOSTBAUD:
+            rates = {code: rate for rate, code in arcos.HOSTBAUD_CODES.items()}
+            if arg in rates:
+                self.baud = rates[arg]
+            else:
+                self.bad_commands += 1
+        elif number in (arcos.SONAR, arcos.CONFIG, arcos.OPEN):
             pass
         else:
             self.unknown_commands += 1
