@@ -126,3 +126,23 @@ async def test_world_and_capture_publish_agreeing_truth_and_frames(hub_endpoint,
         bus.close()
     assert codes == (0, 0), (tmp_path / "capture.log").read_text()[-2000:] + (tmp_path / "sim.log").read_text()[-2000:]
     assert not (tmp_path / "p3at").exists()  # the world removed its links on the way out
+
+
+async def test_scheduled_unplug_removes_the_link_and_brings_it_back(tmp_path):
+    from follow.supervisor import free_port
+
+    link = tmp_path / "p3at"
+    world = spawn("services.sim", ["--autostart", "--pioneer-link", str(link), "--inject", "unplug:pioneer@1.0:1.0",
+                                   "--duration", "20", "--connect", "", "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                  "", "simtest2", tmp_path / "sim.log")
+    try:
+        await wait_for(link.exists, 15.0, "the pty link")
+        first = os.readlink(link)
+        await wait_for(lambda: not link.exists(), 10.0, "the unplug")
+        await wait_for(link.exists, 5.0, "the link to come back")
+        assert os.path.exists(os.readlink(link))  # a live pty behind the same symlink again
+    finally:
+        code = stop(world)
+    log = (tmp_path / "sim.log").read_text()
+    assert code == 0 and "fault: unplug on pty" in log, log[-2000:]
+    assert first.startswith("/dev/pts/")
