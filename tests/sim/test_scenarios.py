@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from services.sim.scenarios import SCENARIOS, Scenario, ScenarioError
 
@@ -107,3 +108,16 @@ def test_after_the_horizon_the_person_stands():
 def test_bad_parameters_are_refused(kwargs):
     with pytest.raises(ScenarioError):
         Scenario(**kwargs)
+
+
+@settings(max_examples=25, deadline=None)
+@given(name=st.sampled_from(SCENARIOS), speed=st.floats(0.05, 2.5), seed=st.integers(0, 2**31), t=st.floats(0.0, 70.0))
+def test_any_scenario_speed_and_seed_gives_a_sane_walk(name, speed, seed, t):
+    scenario = Scenario(name, speed, seed=seed, horizon_s=60.0)
+    a, b = scenario.state(t), scenario.state(t + 0.01)
+    values = [getattr(a, f) for f in a.__dataclass_fields__]
+    assert all(math.isfinite(v) for v in values)
+    assert 0.0 <= a.speed_m_s <= speed + 1e-9
+    assert math.hypot(b.path_x_m - a.path_x_m, b.path_y_m - a.path_y_m) <= speed * 0.01 + 1e-9
+    assert abs(b.path_heading_rad - a.path_heading_rad) <= 0.02  # |yaw rate| < 2 rad/s
+    assert math.hypot(a.x_m - a.path_x_m, a.y_m - a.path_y_m) <= 0.025 + 1e-9
