@@ -17,14 +17,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Optional
+from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
 import numpy as np
 
 from services.capture.render import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose
-from services.hardware.emulators import PioneerEmulator, PtuEmulator
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
 from shared.messages import Header, SimTruth
+
+if TYPE_CHECKING:  # the emulators package also holds the asyncio pty hosts; the core needs only the cores
+    from services.hardware.emulators.pioneer import PioneerEmulator
+    from services.hardware.emulators.ptu import PtuEmulator
 
 DEFAULT_START_DISTANCE_M = 1.5
 
@@ -185,7 +188,7 @@ class World:
     ``advance``. The caller provides both emulator cores (they are the robot's truth).
     """
 
-    def __init__(self, config: SimConfig, pioneer: PioneerEmulator, ptu: PtuEmulator,
+    def __init__(self, config: SimConfig, pioneer: "PioneerEmulator", ptu: "PtuEmulator",
                  devices: Optional[Iterable[Callable[[float], None]]] = None):
         config.validate()
         self.config = config

@@ -157,3 +157,13 @@ def test_noisy_line_corrupts_packets_only_while_noise_is_on():
     rejected = reader.rejected
     line.advance(1.0)
     assert len(reader.feed(line.poll_output())) >= 9 and reader.rejected == rejected  # quiet again
+
+
+def test_the_cores_import_neither_asyncio_nor_zenoh():
+    import subprocess
+    import sys
+
+    code = ("import sys, services.sim.world, services.sim.scenarios, services.capture.render, services.capture.sources; "
+            "print(sorted(m for m in ('asyncio', 'zenoh') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
