@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import sys
 
 from follow.commands.common import CliError, emit_json
 

@@ -96,7 +96,6 @@ class PioneerDriver:
         self.watchdog_stops = 0
         self.clamped_commands = 0
         self.packets_sent = 0
-        self.sent_log: list[bytes] = []  # the last packets written (tests read it)
 
         self._reader_bytes = arcos.PacketReader()
         self._odometer: arcos.Odometer | None = None
@@ -408,8 +407,6 @@ class PioneerDriver:
             return
         self.packets_sent += 1
         self._last_send_t = time.monotonic()
-        self.sent_log.append(data)
-        del self.sent_log[:-200]
 
     # ---------------------------------------------------------------------- reader
     async def _pump(self, reader: asyncio.StreamReader) -> None:

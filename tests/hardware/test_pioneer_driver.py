@@ -1,7 +1,6 @@
 """The Pioneer driver against the emulated P3-AT over real pseudo-terminals (and TCP)."""
 import asyncio
 import math
-import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
