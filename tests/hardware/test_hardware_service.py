@@ -92,6 +92,11 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             assert unit.pan_rad == pytest.approx(0.3, abs=0.002) and ptu_state[-1].connected
             await until(lambda: diag and diag[-1].rejected >= 4 and diag[-1].counters.get("cmd_vel_stale", 0) >= 1, what="heartbeat counters")
             assert diag[-1].counters["rejected_packets"] > 0 and diag[-1].counters["serial_noise_bytes"] > 0
+            # the serial link vanishes: status says so while it is down, then the driver is back
+            pioneer_ep.unplug(1.5)
+            await until(lambda: not status[-1].connected, what="status: disconnected")
+            await until(lambda: status[-1].connected, timeout=15, what="status: reconnected")
+            await until(lambda: diag[-1].counters.get("reconnects", 0) >= 1, what="reconnect counted")
             assert child.returncode is None, "the service died"
         finally:
             bus.close()
