@@ -1,0 +1,184 @@
+"""deploy/: the install script, the systemd units (systemd-analyze verify), the notify/watchdog
+contract the units rely on, and the Zenoh files (loopback hub; TLS + access control for a
+remote monitor, checked on real sessions)."""
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from follow import config_schema
+from follow.supervisor import free_port
+
+REPO = Path(__file__).resolve().parents[2]
+DEPLOY = REPO / "deploy"
+
+
+@pytest.fixture(scope="module")
+def staged(tmp_path_factory) -> Path:
+    """deploy/install.sh staged into a DESTDIR, with this checkout as the prefix."""
+    root = tmp_path_factory.mktemp("stage")
+    proc = subprocess.run(["sh", str(DEPLOY / "install.sh"), "--prefix", str(REPO), "--no-venv"],
+                          env={**os.environ, "DESTDIR": str(root)}, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return root
+
+
+def test_install_stages_config_zenoh_files_and_units(staged):
+    etc = staged / "etc"
+    assert (etc / "follow" / "robot.toml").read_text() == (DEPLOY / "config" / "robot.toml").read_text()
+    assert sorted(p.name for p in (etc / "follow" / "zenoh").iterdir()) == sorted(p.name for p in (DEPLOY / "zenoh").glob("*.json5"))
+    unit = (etc / "systemd" / "system" / "follow@.service").read_text()
+    assert f"ExecStart={REPO}/.venv/bin/python -m services.%i --config /etc/follow/robot.toml" in unit
+    assert "/opt/follow" not in unit
+    assert (etc / "systemd" / "system" / "follow@hardware.service.d" / "devices.conf").is_file()
+
+
+def test_units_cover_every_service_with_notify_watchdog_and_restart():
+    target = (DEPLOY / "systemd" / "follow.target").read_text()
+    wants = re.search(r"^Wants=(.*)$", target, re.M).group(1).split()
+    assert wants == ["follow-bus.service"] + [f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
+    for name in ("follow-bus.service", "follow@.service"):
+        text = (DEPLOY / "systemd" / name).read_text()
+        for line in ("Type=notify", "WatchdogSec=5", "Restart=always", "NotifyAccess=main"):
+            assert line in text.splitlines(), (name, line)
+    import importlib.util
+
+    for service in config_schema.ROBOT_SERVICES:  # what ExecStart runs exists
+        assert importlib.util.find_spec(f"services.{service}.__main__") is not None, service
+
+
+def test_systemd_analyze_verify(staged):
+    analyze = shutil.which("systemd-analyze")
+    if analyze is None:
+        pytest.skip("systemd-analyze not installed (apt-get install systemd)")
+    units = staged / "etc" / "systemd" / "system"
+    names = ["follow-bus.service", "follow.target"] + [f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
+    proc = subprocess.run([analyze, "verify", *names], env={**os.environ, "SYSTEMD_UNIT_PATH": f"{units}:"},
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    problems = [line for line in proc.stderr.splitlines() if str(units) in line or "follow" in line]
+    assert not problems, problems
+    # the check is not vacuous: a broken unit in the same place fails it
+    broken = units / "follow@.service"
+    broken.write_text(broken.read_text().replace("Restart=always", "Restart=sometimes\nWatchdogSecs=5"))
+    proc = subprocess.run([analyze, "verify", "follow@tracker.service"], env={**os.environ, "SYSTEMD_UNIT_PATH": f"{units}:"},
+                          capture_output=True, text=True, timeout=60)
+    assert "WatchdogSecs" in proc.stderr and "sometimes" in proc.stderr
+
+
+def _notify_socket(tmp_path: Path) -> socket.socket:
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(tmp_path / "notify"))
+    sock.settimeout(0.5)
+    return sock
+
+
+@pytest.mark.parametrize("command", ["hub", "service"])
+def test_notify_ready_and_watchdog_as_systemd_sees_them(tmp_path, hub_endpoint, command):
+    """What Type=notify + WatchdogSec need: READY=1 once up, WATCHDOG=1 every second."""
+    sock = _notify_socket(tmp_path)
+    config = tmp_path / "robot.toml"
+    config.write_text(f'[bus]\nrobot = "notifytest"\nconnect = ["{hub_endpoint}"]\n[run]\nservices = ["tracker"]\n')
+    env = {**os.environ, "PYTHONPATH": str(REPO), "NOTIFY_SOCKET": str(tmp_path / "notify"), "WATCHDOG_USEC": "5000000"}
+    argv = (["-m", "follow", "run", "--hub-only", "--config", str(config)] if command == "hub"
+            else ["-m", "services.tracker", "--config", str(config)])
+    proc = subprocess.Popen([sys.executable, *argv], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    states: list[str] = []
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and states.count("WATCHDOG=1") < 2:
+            try:
+                states.append(sock.recv(4096).decode())
+            except socket.timeout:
+                assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=20)
+        sock.close()
+    assert "READY=1" in states and states.count("WATCHDOG=1") >= 2, (states, err.decode()[-2000:])
+    assert states.index("READY=1") < states.index("WATCHDOG=1")
+    assert proc.returncode == 0, err.decode()[-2000:]
+
+
+def test_single_robot_zenoh_file_is_loopback_only_without_multicast():
+    conf = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "robot.json5"))
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    remote = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "hub-remote.json5"))
+    assert json.loads(remote.get_json("scouting/multicast/enabled")) is False
+    tcp = [e for e in json.loads(remote.get_json("listen/endpoints")) if e.startswith("tcp/")]
+    assert tcp == ["tcp/127.0.0.1:7447"]  # plain TCP (the "local" ACL subject) never leaves the robot
+
+
+def _tls_material(tmp_path: Path) -> Path:
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not installed: cannot make the test certificates")
+    out = tmp_path / "tls"
+    proc = subprocess.run(["sh", str(DEPLOY / "tls" / "make-certs.sh"), str(out), "localhost", "127.0.0.1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _remote_sessions(tls: Path, access_control: bool):
+    """The robot's hub from hub-remote.json5 (test ports and certificates), a local service
+    over TCP, a monitor from monitor-remote.json5 over mutual TLS."""
+    tcp_port, tls_port = free_port(), free_port()
+    hub = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "hub-remote.json5"))
+    hub.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{tcp_port}", f"tls/127.0.0.1:{tls_port}"]))
+    for key, name in (("root_ca_certificate", "ca.pem"), ("listen_certificate", "robot.pem"), ("listen_private_key", "robot-key.pem")):
+        hub.insert_json5(f"transport/link/tls/{key}", json.dumps(str(tls / name)))
+    hub.insert_json5("access_control/enabled", json.dumps(access_control))
+    local = zenoh.Config()
+    for key, value in (("mode", "peer"), ("connect/endpoints", [f"tcp/127.0.0.1:{tcp_port}"]),
+                       ("listen/endpoints", ["tcp/127.0.0.1:0"]), ("scouting/multicast/enabled", False)):
+        local.insert_json5(key, json.dumps(value))
+    monitor = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "monitor-remote.json5"))
+    monitor.insert_json5("connect/endpoints", json.dumps([f"tls/localhost:{tls_port}"]))
+    for key, name in (("root_ca_certificate", "ca.pem"), ("connect_certificate", "monitor.pem"), ("connect_private_key", "monitor-key.pem")):
+        monitor.insert_json5(f"transport/link/tls/{key}", json.dumps(str(tls / name)))
+    sessions = [zenoh.open(hub)]
+    sessions.append(zenoh.open(local))
+    sessions.append(zenoh.open(monitor))
+    return sessions
+
+
+@pytest.mark.parametrize("access_control", [True, False])
+def test_remote_monitor_subscribes_but_cannot_drive(tmp_path, access_control):
+    tls = _tls_material(tmp_path)
+    hub, local, monitor = _remote_sessions(tls, access_control)
+    at_robot: list[str] = []
+    at_monitor: list[str] = []
+    entities = []
+    try:
+        entities.append(local.declare_subscriber("follow/r/**", lambda s: at_robot.append(str(s.key_expr))))
+        entities.append(monitor.declare_subscriber("follow/r/tracker/state", lambda s: at_monitor.append(str(s.key_expr))))
+        entities.append(local.liveliness().declare_token("follow/r/alive/tracker"))
+        time.sleep(1.0)  # declarations reach the hub and across it
+        for _ in range(5):
+            monitor.put("follow/r/controller/cmd_vel", b"drive")
+            monitor.put("follow/r/controller/ptu", b"pan")
+            local.put("follow/r/tracker/state", b"state")
+            time.sleep(0.1)
+        time.sleep(0.5)
+        alive = [str(r.ok.key_expr) for r in monitor.liveliness().get("follow/r/alive/*", timeout=3) if r.ok]
+    finally:
+        for entity in entities:
+            entity.undeclare()
+        for session in (monitor, local, hub):
+            session.close()
+    assert "follow/r/tracker/state" in at_monitor  # the monitor sees the robot's data through TLS
+    assert alive == ["follow/r/alive/tracker"]  # and its services' liveliness
+    drove = {k for k in at_robot if k.startswith("follow/r/controller/")}
+    if access_control:
+        assert drove == set()  # the hub dropped the monitor's commands
+    else:  # the control case: without the ACL the same commands would have reached the robot
+        assert drove == {"follow/r/controller/cmd_vel", "follow/r/controller/ptu"}
