@@ -51,7 +51,28 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
     problems = config_schema.missing_files(cfg)
     if problems:
         raise CliError(f"{cfg.source}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
+    if cfg.run.hub_zenoh_config:
+        check_hub_file(cfg)
     return cfg
+
+
+def check_hub_file(cfg: config_schema.RobotConfig) -> None:
+    """The hub's Zenoh file must parse and listen where the services connect."""
+    import json
+
+    import zenoh
+
+    path = cfg.run.hub_zenoh_config
+    try:
+        listen = json.loads(zenoh.Config.from_file(path).get_json("listen/endpoints"))
+    except Exception as error:  # zenoh reports parse errors as its own exception type
+        detail = " ".join(str(error).split())  # zenoh's parse errors span several lines
+        raise CliError(f"{cfg.source}: run.hub_zenoh_config: {path}: not a Zenoh config: {detail}") from None
+    endpoints = listen if isinstance(listen, list) else [e for v in dict(listen).values() for e in v]
+    missing = [e for e in cfg.bus.connect if e not in endpoints]
+    if missing:
+        raise CliError(f"{cfg.source}: bus.connect: {', '.join(missing)} is not among the listen endpoints of "
+                       f"run.hub_zenoh_config ({path}: {', '.join(endpoints) or 'none'})")
 
 
 def services_to_start(cfg: config_schema.RobotConfig, only: str | None) -> list[str]:
@@ -98,7 +119,8 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     try:
         hub = Bus.open(hub_bus_config(cfg))
     except Exception as error:  # zenoh refuses the endpoint (in use, bad TLS files)
-        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {error}") from None
+        detail = " ".join(str(error).split())
+        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {detail}") from None
     print(f"follow run: hub on {', '.join(cfg.bus.connect)} (robot {cfg.bus.robot})", file=sys.stderr)
     alive: dict[str, bool] = {}
     alive_sub = watch_alive(hub, hub.keys.alive("*"), lambda s, up: alive.__setitem__(s, up))

@@ -95,3 +95,17 @@ ptu_port = "none"
     assert result["exits"] == {"hardware": [0], "tracker": [0]}  # stopped by SIGTERM, cleanly
     assert result["restarts"] == {"hardware": 0, "tracker": 0}
     assert (tmp_path / "logs" / "hardware.log").stat().st_size > 0
+
+
+def test_follow_run_checks_the_hub_zenoh_file_against_the_bus(tmp_path):
+    path = tmp_path / "robot.toml"
+    path.write_text(f'[bus]\nconnect = ["tcp/127.0.0.1:7555"]\n[run]\nservices = ["tracker"]\n'
+                    f'hub_zenoh_config = "{REPO / "deploy" / "zenoh" / "robot.json5"}"\n')
+    proc = _follow("run", "--config", str(path), "--check")
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "bus.connect: tcp/127.0.0.1:7555 is not among the listen endpoints of run.hub_zenoh_config" in proc.stderr
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    path.write_text(f'[run]\nservices = ["tracker"]\nhub_zenoh_config = "{bad}"\n')
+    proc = _follow("run", "--config", str(path), "--check")
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "not a Zenoh config" in proc.stderr
