@@ -173,7 +173,7 @@ def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
         "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"]},
         "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
         "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
-                       "template_width_m": template.size_m[0], "camera_file": str(run_dir / "camera.json")},
+                       "template_width_m": template.size_m[0], "camera": str(run_dir / "camera.json")},
         "tracker": {},
         "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m},
     }
@@ -231,7 +231,7 @@ async def simulate(opts: SimOptions) -> dict:
         last_print = 0.0
         while (now := time.time()) - started_wall < opts.duration_s:
             await asyncio.sleep(0.2)
-            if opts.progress and now - last_print >= 1.0:
+            if opts.progress and now - last_print >= (1.0 if sys.stderr.isatty() else 5.0):
                 last_print = now
                 _progress_line(recorder, now - started_wall, opts.duration_s)
             crashed = [n for n in SERVICES if not supervisor.alive(n) and not any(f.kind == "kill" for f in faults)]
@@ -239,7 +239,7 @@ async def simulate(opts: SimOptions) -> dict:
                 aborted = f"{', '.join(crashed)} keep crashing"
                 break
         injector.cancel()
-        if opts.progress:
+        if opts.progress and sys.stderr.isatty():
             print(file=sys.stderr)
     except SimError as error:
         aborted = str(error)
@@ -270,8 +270,10 @@ def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:
     state = recorder.states[-1][2] if recorder.states else "-"
     cmd = recorder.commands[-1] if recorder.commands else None
     cmd_text = f"v {cmd[2]:+.2f} m/s w {cmd[3]:+.2f} rad/s" if cmd else "no command"
-    print(f"\rsim {elapsed:5.1f}/{total:.0f} s  frames {recorder.frames}  detections {detected}  "
-          f"tracker {state:<10} {cmd_text}   ", end="", file=sys.stderr, flush=True)
+    tty = sys.stderr.isatty()
+    lead = "\r" if tty else ""
+    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {recorder.frames}  detections {detected}  "
+          f"tracker {state:<10} {cmd_text}   ", end="" if tty else "\n", file=sys.stderr, flush=True)
 
 
 async def _inject(faults, started_wall, supervisor, bus, control, reports) -> None:
@@ -372,6 +374,12 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
     result["following_error_rms_m"] = following
     tracked = [c for c in rec.commands if in_run(c[0]) and c[4] == "track"]
     result["latency_ms"] = sim_metrics.percentiles_ms([c[0] - c[1] for c in tracked])
+    # Where the latency goes: capture -> pose published -> state published -> command.
+    result["latency_breakdown_ms"] = {
+        "perception": sim_metrics.percentiles_ms([p[1] - p[0] for p in poses if p[2]]),
+        "tracker": sim_metrics.percentiles_ms([s[0] - s[1] for s in rec.states if in_run(s[0]) and s[2] == "tracking"]),
+        "controller": result["latency_ms"],
+    }
     result["rejected_messages"] = rec.rejected_total()
     if aborted:
         result["aborted"] = aborted
