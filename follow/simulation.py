@@ -387,7 +387,6 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
 
 
 def _orientation_estimate(states: np.ndarray, truth: "sim_metrics.Truth") -> np.ndarray:
-    """The tracker's phi is the torso's heading relative to the camera's optical axis
-    (eq. 3.3.12); relative to the robot it adds the PTU pan at that time."""
-    pan = truth.at(states[:, 0])["pan"]
-    return sim_metrics.wrap(states[:, 3] + pan)
+    """The tracker state lives in the base-aligned frame (shared.messages.TrackerState):
+    phi = robot heading - target heading, so the torso's heading relative to the robot is -phi."""
+    return sim_metrics.wrap(-states[:, 3])

@@ -1,0 +1,38 @@
+"""`follow sim` end to end: six real OS processes over real Zenoh, the real drivers on ptys."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.e2e
+
+
+def _sim(*args, timeout=240):
+    env = {**os.environ, "FOLLOW_PROGRESS": "0"}
+    result = subprocess.run([sys.executable, "-m", "follow", "sim", "--json", *args], capture_output=True, text=True,
+                            timeout=timeout, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_short_run_follows_the_target(tmp_path):
+    plot = tmp_path / "run.png"
+    summary = _sim("--scenario", "straight", "--speed", "1.0", "--duration", "10", "--plot", str(plot))
+    # Every service is its own OS process, none of them this one.
+    pids = summary["processes"]
+    assert set(pids) == {"sim", "hardware", "capture", "perception", "tracker", "controller"}
+    assert len(set(pids.values())) == 6 and os.getpid() not in pids.values()
+    # The target is followed: detected most of the time, never lost, the robot walked with it.
+    assert summary["lost"] is False
+    assert summary["frames_with_detection"] >= 0.5 * summary["frames"] > 0
+    assert summary["robot_distance_m"] >= 0.6 * summary["target_distance_m"] > 5.0
+    assert summary["range_error_rms_m"] < 0.3
+    assert summary["rejected_messages"] == 0
+    assert plot.stat().st_size > 10_000
+    for key in ("scenario", "controller", "matcher", "speed_m_s", "duration_s", "frames", "frames_with_detection",
+                "longest_loss_s", "lost", "range_error_rms_m", "bearing_error_rms_deg", "orientation_error_rms_deg",
+                "perception_fps", "latency_ms", "robot_distance_m", "target_distance_m", "processes", "rejected_messages"):
+        assert key in summary, key
+    assert set(summary["latency_ms"]) >= {"p50", "p95", "max"}
