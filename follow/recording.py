@@ -30,7 +30,7 @@ from typing import Iterable, Iterator, Optional
 import msgpack
 
 MESSAGE_ENCODING = "msgpack"
-COMPRESSIONS = ("zstd", "lz4", "none")
+COMPRESSIONS = ("lz4", "zstd", "none")
 
 
 class RecordingError(ValueError):
@@ -71,7 +71,7 @@ class Recorder:
     (the summary section with the message index is written then; a file whose recorder
     was killed is still readable in order, without the index)."""
 
-    def __init__(self, path: str | Path, robot: str = "", keys: Iterable[str] = (), compression: str = "zstd") -> None:
+    def __init__(self, path: str | Path, robot: str = "", keys: Iterable[str] = (), compression: str = "lz4") -> None:
         from mcap.writer import CompressionType, Writer
 
         if compression not in COMPRESSIONS:

@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="key expressions to record (default follow/<robot>/**)")
     parser.add_argument("--duration", type=float, help="stop after S seconds")
     parser.add_argument("--count", type=int, help="stop after N messages")
-    parser.add_argument("--compression", choices=COMPRESSIONS, default="zstd")
+    parser.add_argument("--compression", choices=COMPRESSIONS, default="lz4",
+                        help="chunk compression (default lz4: the cheapest on a busy robot CPU)")
     parser.add_argument("--json", action="store_true")
     add_bus_arguments(parser)
 
@@ -42,7 +43,7 @@ def key_expressions(keys: list[str] | None, root: str) -> list[str]:
     return out
 
 
-async def record(bus, path: Path, exprs: list[str], stop: asyncio.Event, compression: str = "zstd",
+async def record(bus, path: Path, exprs: list[str], stop: asyncio.Event, compression: str = "lz4",
                  count: int | None = None) -> Recorder:
     """Record ``exprs`` from ``bus`` into ``path`` until ``stop`` is set (or ``count`` messages)."""
     recorder = Recorder(path, bus.keys.robot, exprs, compression)
