@@ -109,11 +109,12 @@ class Gains:
     phi_max_rad: float = THESIS_PHI_MAX_RAD
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
-    fov_ky: float = 4.0  # 1/m^2, cross-track (times the reference speed)
+    fov_ky: float = 8.0  # 1/m^2, cross-track (times the reference speed)
     fov_ktheta: float = 2.0  # 1/m, heading (times the reference speed)
     fov_k0: float = 2.0  # 1/s, heading when the reference point stands still
     fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
-    fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
+    fov_heading_blend_m_s: float = 0.05  # below this reference speed, face the target's heading
+    fov_min_steer_speed_m_s: float = 0.4  # lateral authority kept when the reference point is slow
 
     def validate(self) -> None:
         if self.phi_max_rad <= 0:
@@ -237,7 +238,14 @@ def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gai
     error (e_x, e_y, e_theta) = (G_x, G_y, theta_r)::
 
         v     = v_r cos e_theta + k_x e_x
-        omega = omega_r + v_r (k_y e_y + k_theta sin e_theta) + k_0 sin e_theta
+        omega = omega_r + max(v_r, v_min) (k_y e_y + k_theta sin e_theta) + k_0 sin e_theta
+
+    ``v_min`` keeps some lateral authority when the reference point barely moves (Kanayama's
+    law cannot correct a sideways offset at v_r = 0, and a slowly turning target then drifts
+    out of the yaw limit); ``k_0`` aligns the heading when standing. ``b``
+    (``fov_heading_blend_m_s``) makes the reference heading the target's own when the
+    reference speed is below it (noise in a near-zero velocity must not swing the heading).
+    Gains tuned on Monte Carlo seed 2, reported on seed 1 (docs/tracking-control.md).
 
     The PTU keeps the target centred whatever the robot's heading (for a target turning on
     the spot the robot circles it sideways). With zero feedforward (no velocity estimate) it
@@ -258,7 +266,8 @@ def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gai
     b = gains.fov_heading_blend_m_s
     e_theta = np.arctan2(vgy + b * hy, vgx + b * hx)
     v = v_r * np.cos(e_theta) + gains.fov_kx * gx
-    omega = om_t + v_r * (gains.fov_ky * gy + gains.fov_ktheta * np.sin(e_theta)) + gains.fov_k0 * np.sin(e_theta)
+    v_steer = np.maximum(v_r, gains.fov_min_steer_speed_m_s)
+    omega = om_t + v_steer * (gains.fov_ky * gy + gains.fov_ktheta * np.sin(e_theta)) + gains.fov_k0 * np.sin(e_theta)
     return v, omega
 
 
