@@ -21,6 +21,7 @@ bus and these classes are in ``follow/commands/record.py`` and ``replay.py``.
 """
 from __future__ import annotations
 
+import logging
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import Iterable, Iterator, Optional
 
 import msgpack
+
+log = logging.getLogger("follow.recording")
 
 MESSAGE_ENCODING = "msgpack"
 COMPRESSIONS = ("lz4", "zstd", "none")
@@ -210,18 +213,48 @@ def info(path: str | Path) -> RecordingInfo:
 
 
 def read(path: str | Path, keys: Optional[Iterable[str]] = None) -> Iterator[Recorded]:
-    """The recorded samples in log-time order (``keys``: only these topics)."""
+    """The recorded samples in log-time order (``keys``: only these topics).
+
+    A file whose recorder was killed has no summary or footer: it is read as a stream from
+    the start, in write order (= log-time order, see :class:`Recorder`), up to the last
+    complete chunk; the cut-off tail is lost and logged.
+    """
     path = Path(path)
     stream, reader = _open_reader(path)
+    topics = set(keys) if keys is not None else None
     try:
-        topics = list(keys) if keys is not None else None
         try:
-            for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                yield Recorded(channel.topic, bytes(message.data), int(message.log_time), int(message.publish_time), int(message.sequence))
-        except RecordingError:
-            raise
-        except Exception as error:  # truncated chunk, bad CRC, not MCAP after all
-            raise RecordingError(f"{path}: unreadable MCAP data: {type(error).__name__}: {error}") from None
+            complete = reader.get_summary() is not None
+        except Exception:  # no footer: unfinished file
+            complete = False
+        if complete:
+            try:
+                for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                    yield Recorded(channel.topic, bytes(message.data), int(message.log_time), int(message.publish_time), int(message.sequence))
+            except RecordingError:
+                raise
+            except Exception as error:  # truncated chunk, bad CRC, not MCAP after all
+                raise RecordingError(f"{path}: unreadable MCAP data: {type(error).__name__}: {error}") from None
+            return
+        from mcap.records import Channel, Message
+        from mcap.stream_reader import StreamReader
+
+        stream.seek(0)
+        channels: dict[int, str] = {}
+        count = 0
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is not None and (topics is None or topic in topics):
+                        count += 1
+                        yield Recorded(topic, bytes(record.data), int(record.log_time), int(record.publish_time), int(record.sequence))
+        except Exception as error:  # the cut-off end of a killed recorder's file
+            if count == 0 and not channels:
+                raise RecordingError(f"{path}: not an MCAP file: {type(error).__name__}: {error}") from None
+            log.warning("%s: unfinished recording, read %d messages before the cut (%s)", path, count, type(error).__name__)
     finally:
         stream.close()
 

@@ -142,3 +142,21 @@ def test_unreadable_files_are_refused(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "bad.mcap" in proc.stderr
+
+
+def test_a_killed_recorders_file_reads_up_to_the_cut(tmp_path):
+    """No summary, no footer (SIGKILL): the complete chunks still read, in order."""
+    path = tmp_path / "full.mcap"
+    rec = recording.Recorder(path, "cut", compression="lz4")
+    rng = np.random.default_rng(3)
+    for i in range(3000):
+        rec.write(f"follow/cut/k{i % 3}", bytes(rng.integers(0, 255, 700, dtype=np.uint8)) + i.to_bytes(4, "big"))
+    rec.close()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    samples = list(recording.read(cut))
+    assert 0 < len(samples) < 3000
+    assert [int.from_bytes(s.payload[-4:], "big") for s in samples] == list(range(len(samples)))
+    meta = recording.info(cut)
+    assert meta.messages == len(samples) and meta.robot == "cut"
