@@ -12,6 +12,8 @@ services.perception.pipeline.Perception (undistortion included):
 and ``orb_roi`` use windowing (3.2.5), ``klt`` tracks with SIFT re-initialisation,
 ``ferns`` classifies with windowing. Results: fps (frames / wall time), per-frame ms
 p50/p95, and the detection rate and median errors against the rendered truth.
+``--yaw-range`` adds ``yaw_range_deg``: per matcher and distance, the largest |yaw| up to
+which every view is detected with a yaw error under 10 deg.
 """
 from __future__ import annotations
 
@@ -87,10 +89,46 @@ def bench(name: str, camera, template_image, width_m, frames, truth) -> dict:
     }
 
 
+#: (label, matcher, warps) compared by --yaw-range
+RANGE_CONFIGS = (("sift_plain", "sift", "none"), ("sift_yaw_warps", "sift", "yaw"), ("orb_yaw_warps", "orb", "yaw"), ("ferns", "ferns", "none"))
+
+
+def yaw_range(camera, template_image, width_m, distances=(1.5, 2.5), step_deg: float = 2.5) -> dict:
+    """Largest |yaw| up to which every view (both signs, step ``step_deg``) at each distance
+    is detected with a yaw error under 10 deg: the matchers' orientation range (thesis
+    figure 3.19 / table 4.1: about +-60 deg for SURF)."""
+    from services.capture.render import Renderer
+    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.pose import matrix_from_euler
+
+    renderer = Renderer(camera, seed=5)
+    out = {}
+    for label, matcher, warps in RANGE_CONFIGS:
+        config = PerceptionConfig(matcher=matcher, warps=warps)
+        perception = Perception(build_template(matcher, template_image, width_m, warps=warps), camera, config)
+        limits = {}
+        for distance in distances:
+            reached = 0.0
+            for yaw in np.arange(0.0, 89.0, step_deg):
+                ok = True
+                for sign in (1, -1):
+                    perception.reset()
+                    frame = renderer.render(matrix_from_euler(0.0, 0.0, math.radians(sign * yaw)), np.array([0.0, 0.0, distance]), noise_std=2.0)[0]
+                    d = perception.process(frame)
+                    ok &= bool(d.detected and d.pose is not None and abs(math.degrees(d.pose.angles[2]) - sign * yaw) < 10.0)
+                if not ok:
+                    break
+                reached = float(yaw)
+            limits[f"{distance:g}m"] = reached
+        out[label] = limits
+    return out
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--frames", type=int, default=300, help="frames per configuration")
     parser.add_argument("--threads", type=int, default=1, help="cv2.setNumThreads for this process (measured: 1 is faster)")
     parser.add_argument("--only", nargs="+", choices=sorted(CONFIGS), help="run only these configurations")
+    parser.add_argument("--yaw-range", action="store_true", help="also measure each matcher's yaw range (adds yaw_range_deg)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -112,9 +150,13 @@ def run(args) -> int:
         "results": results,
         "speedup_vs_sift_full": {k: v["fps"] / base for k, v in results.items()} if base else {},
     }
+    if args.yaw_range:
+        out["yaw_range_deg"] = yaw_range(camera, template_image, width_m)
     if args.json:
         emit_json(out)
     else:
         for name, r in results.items():
             print(f"{name:10s} {r['fps']:7.1f} fps  p50 {r['ms_p50']:6.1f} ms  p95 {r['ms_p95']:6.1f} ms  detected {r['detection_rate']:.2f}")
+        for name, limits in out.get("yaw_range_deg", {}).items():
+            print(f"yaw range {name:15s} " + "  ".join(f"{k}: +-{v:g} deg" for k, v in limits.items()))
     return 0
