@@ -99,13 +99,11 @@ def test_calibrate_recovers_known_intrinsics_within_one_percent(chessboard_dir, 
     assert np.abs(camera.dist).max() < 0.05  # rendered without distortion
 
 
-def test_calibrate_refuses_bad_input(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+def test_calibrate_refuses_bad_input(tmp_path, follow_cli):
     blank = tmp_path / "imgs"
     blank.mkdir()
     cv2.imwrite(str(blank / "a.png"), np.full((48, 64), 128, np.uint8))
     for args, needle in ((["--images", str(blank)], "at least"), (["--images", str(tmp_path / "nope")], "not found"),
                          (["--images", str(blank), "--board", "9by6"], "--board")):
-        proc = subprocess.run([sys.executable, "-m", "follow", "calibrate", *args, "--out", str(tmp_path / "c.json")],
-                              env=env, capture_output=True, text=True, timeout=60)
+        proc = follow_cli("calibrate", *args, "--out", str(tmp_path / "c.json"))
         assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr, proc.stderr

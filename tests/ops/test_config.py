@@ -1,9 +1,7 @@
 """The whole-robot config: the example validates; bad keys, types, sections and files are
-refused with one line that names the key; `follow run` starts and stops real services."""
+refused with one line that names the key (`follow run` with real services:
+test_run_robot.py)."""
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,12 +11,6 @@ from shared.config import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "deploy" / "config" / "robot.toml"
-
-
-def _follow(*args: str, cwd: Path = REPO, timeout: float = 90) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
-    return subprocess.run([sys.executable, "-m", "follow", *args], env=env, cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
 
 
 def test_example_robot_config_is_valid_against_the_services_schemas():
@@ -59,53 +51,34 @@ def test_bad_configs_name_the_key(tmp_path, toml, key):
     assert key in str(error.value) and str(path) in str(error.value)
 
 
-def test_follow_run_refuses_a_bad_config_with_one_line(tmp_path):
+def test_follow_run_refuses_a_bad_config_with_one_line(tmp_path, follow_cli):
     path = tmp_path / "bad.toml"
     path.write_text((EXAMPLE.read_text()).replace("watchdog_s = 0.5", "watchdog_s = 0.5\nwatchdgo_s = 1.0"))
-    proc = _follow("run", "--config", str(path), "--check")
+    proc = follow_cli("run", "--config", str(path), "--check")
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
     assert "hardware: unknown key(s) watchdgo_s" in proc.stderr
-    proc = _follow("run", "--config", str(tmp_path / "missing.toml"))
+    proc = follow_cli("run", "--config", str(tmp_path / "missing.toml"))
     assert proc.returncode == 2 and "missing.toml" in proc.stderr
-    proc = _follow("run", "--config", str(EXAMPLE), "--set", "controller.rate_hz=fast", "--check")
+    proc = follow_cli("run", "--config", str(EXAMPLE), "--set", "controller.rate_hz=fast", "--check")
     assert proc.returncode == 2 and "controller.rate_hz: expected a number" in proc.stderr
-
-
-def test_follow_run_starts_supervises_and_stops_real_services(tmp_path, hub_endpoint):
-    path = tmp_path / "robot.toml"
-    path.write_text(f"""
-[bus]
-robot = "runtest"
-connect = ["{hub_endpoint}"]
-[run]
-services = ["hardware", "tracker"]
-log_dir = "{tmp_path / 'logs'}"
-[hardware]
-pioneer_port = "none"
-ptu_port = "none"
-""")
-    proc = _follow("run", "--config", str(path), "--check", "--json")
+    good = tmp_path / "good.toml"
+    good.write_text('[run]\nservices = ["hardware", "tracker"]\n[hardware]\npioneer_port = "none"\n')
+    proc = follow_cli("run", "--config", str(good), "--check", "--json")
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout.splitlines()[-1])["valid"] is True
-    proc = _follow("run", "--config", str(path), "--duration", "6", "--json")
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert result["alive_seen"] == {"hardware": True, "tracker": True}, proc.stderr
-    assert result["exits"] == {"hardware": [0], "tracker": [0]}  # stopped by SIGTERM, cleanly
-    assert result["restarts"] == {"hardware": 0, "tracker": 0}
-    assert (tmp_path / "logs" / "hardware.log").stat().st_size > 0
+    result = json.loads(proc.stdout.splitlines()[-1])
+    assert result["valid"] is True and result["sections"]["hardware"]["pioneer_port"] == "none"
 
 
-def test_follow_run_checks_the_hub_zenoh_file_against_the_bus(tmp_path):
+def test_follow_run_checks_the_hub_zenoh_file_against_the_bus(tmp_path, follow_cli):
     path = tmp_path / "robot.toml"
     path.write_text(f'[bus]\nconnect = ["tcp/127.0.0.1:7555"]\n[run]\nservices = ["tracker"]\n'
                     f'hub_zenoh_config = "{REPO / "deploy" / "zenoh" / "robot.json5"}"\n')
-    proc = _follow("run", "--config", str(path), "--check")
+    proc = follow_cli("run", "--config", str(path), "--check")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "bus.connect: tcp/127.0.0.1:7555 is not among the listen endpoints of run.hub_zenoh_config" in proc.stderr
     bad = tmp_path / "bad.json5"
     bad.write_text("{ mode: ")
     path.write_text(f'[run]\nservices = ["tracker"]\nhub_zenoh_config = "{bad}"\n')
-    proc = _follow("run", "--config", str(path), "--check")
+    proc = follow_cli("run", "--config", str(path), "--check")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "not a Zenoh config" in proc.stderr

@@ -61,15 +61,15 @@ def test_enrol_crops_counts_features_and_writes_the_sidecar(tmp_path):
     assert make_matcher("sift").prepare(template) == sidecar["features"]
 
 
-def test_enrol_refuses_textureless_regions_and_bad_boxes(tmp_path):
+def test_enrol_refuses_textureless_regions_and_bad_boxes(tmp_path, follow_cli):
     _scene(tmp_path / "shirt.png")
-    plain = _enrol("--image", str(tmp_path / "shirt.png"), "--box", "0", "0", "150", "100", "--width-m", "0.3",
+    plain = follow_cli("enrol", "--image", str(tmp_path / "shirt.png"), "--box", "0", "0", "150", "100", "--width-m", "0.3",
                    "--out", str(tmp_path / "t.png"))
     assert plain.returncode == 2 and len(plain.stderr.strip().splitlines()) == 1
     assert "cannot enrol" in plain.stderr or "features" in plain.stderr
-    outside = _enrol("--image", str(tmp_path / "shirt.png"), "--box", "600", "400", "100", "100", "--width-m", "0.3",
+    outside = follow_cli("enrol", "--image", str(tmp_path / "shirt.png"), "--box", "600", "400", "100", "100", "--width-m", "0.3",
                      "--out", str(tmp_path / "t.png"))
     assert outside.returncode == 2 and "not inside" in outside.stderr
-    missing = _enrol("--image", str(tmp_path / "nope.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"))
+    missing = follow_cli("enrol", "--image", str(tmp_path / "nope.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"))
     assert missing.returncode == 2 and "not found" in missing.stderr
     assert not (tmp_path / "t.png").exists()

@@ -131,15 +131,14 @@ def test_schedule_and_retarget():
     assert recording.retarget("other/key", "b") == "other/key"
 
 
-def test_unreadable_files_are_refused(tmp_path):
+def test_unreadable_files_are_refused(tmp_path, follow_cli):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"this is not mcap")
     with pytest.raises(recording.RecordingError):
         recording.info(bad)
     with pytest.raises(recording.RecordingError):
         list(recording.read(tmp_path / "missing.mcap"))
-    proc = subprocess.run([sys.executable, "-m", "follow", "replay", str(bad), "--json"], env=_env(), cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
+    proc = follow_cli("replay", str(bad), "--json")
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "bad.mcap" in proc.stderr
 
