@@ -28,12 +28,16 @@ from typing import Optional
 import numpy as np
 
 from follow import sim_metrics
-from follow.supervisor import ServiceSpec, Supervisor, free_port
+from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
 from shared.bus import Bus, BusConfig
 from shared.messages import (
     Frame,
+    MAX_SMALL_PAYLOAD_BYTES,
     Odometry,
+    PlatformStatus,
     PoseMeasurement,
+    PtuCommand,
+    PtuState,
     ServiceStatus,
     SimControl,
     SimTruth,
@@ -121,6 +125,7 @@ class Recorder:
         self.frames = 0
         self.frame_times: list[float] = []
         self.status: dict[str, ServiceStatus] = {}
+        self.rejected_by_process: dict[tuple[str, int], int] = {}
         k = bus.keys
         bus.subscribe(k.truth, SimTruth, self._on_truth)
         bus.subscribe(k.pose, PoseMeasurement, self._on_pose)
@@ -145,13 +150,22 @@ class Recorder:
 
     def _on_status(self, m: ServiceStatus) -> None:
         self.status[m.service] = m
+        self.rejected_by_process[(m.service, m.pid)] = m.rejected  # cumulative per process: restarts do not lose counts
 
     def _on_frame(self, key: str, payload: bytes) -> None:
         self.frames += 1
         self.frame_times.append(time.time())
 
+    def rejected_by_service(self) -> dict[str, int]:
+        """Malformed bus payloads dropped, per service (every process it ran as) and by this
+        supervisor (``supervisor``)."""
+        out: dict[str, int] = {"supervisor": int(self.bus.rejected)}
+        for (service, _pid), count in self.rejected_by_process.items():
+            out[service] = out.get(service, 0) + int(count)
+        return out
+
     def rejected_total(self) -> int:
-        return int(sum(s.rejected for s in self.status.values()) + self.bus.rejected)
+        return sum(self.rejected_by_service().values())
 
 
 def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
@@ -217,6 +231,7 @@ async def simulate(opts: SimOptions) -> dict:
     control = bus.publisher(bus.keys.sim_control)
     aborted: Optional[str] = None
     fault_reports: list[dict] = []
+    own_rss: list[tuple[float, int, float]] = []  # the supervisor's own (this process)
     started_wall = 0.0
     try:
         await supervisor.start()
@@ -229,8 +244,16 @@ async def simulate(opts: SimOptions) -> dict:
         faults = sorted(opts.faults, key=lambda f: f.at_s)
         injector = asyncio.create_task(_inject(faults, started_wall, supervisor, bus, control, fault_reports))
         last_print = 0.0
+        sim_pid = supervisor.pids().get("sim")
         while (now := time.time()) - started_wall < opts.duration_s:
             await asyncio.sleep(0.2)
+            if now - (own_rss[-1][0] if own_rss else 0.0) >= supervisor.rss_period_s:
+                own_rss.append((now, os.getpid(), rss_mb() or 0.0))
+            status = recorder.status.get("sim")
+            if supervisor.pids().get("sim") != sim_pid and status is not None and status.pid == supervisor.pids().get("sim"):
+                # a restarted world is a new world: its person stands until told to walk again
+                sim_pid = status.pid
+                control.put(SimControl(header(0), command="start"))
             if opts.progress and now - last_print >= (1.0 if sys.stderr.isatty() else 5.0):
                 last_print = now
                 _progress_line(recorder, now - started_wall, opts.duration_s)
@@ -252,9 +275,13 @@ async def simulate(opts: SimOptions) -> dict:
     summary = summarise(opts, recorder, started_wall or ended_wall, ended_wall, aborted)
     summary["processes"] = pids
     summary["restarts"] = restarts
+    series = {**supervisor.rss, "supervisor": own_rss}
+    summary["memory"] = sim_metrics.memory_summary(series, started_wall or ended_wall)
+    t_ref = started_wall or ended_wall
+    summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
     summary["run_dir"] = str(run_dir)
     if opts.faults:
-        summary["faults"] = _fault_outcomes(opts.faults, fault_reports, recorder, started_wall)
+        summary["faults"] = _fault_outcomes(opts.faults, fault_reports, recorder, supervisor, ended_wall)
     if opts.plot:
         from follow.sim_plot import plot_run
 
@@ -293,40 +320,102 @@ async def _inject(faults, started_wall, supervisor, bus, control, reports) -> No
             control.put(SimControl(header(0), command="unplug:pioneer", duration_s=fault.duration_s))
 
 
-GARBAGE_PAYLOADS = (b"", b"\xc1", b"\x00" * 64, b"\xff" * 300, b"{not msgpack}", b"\x81\xa1v\x02")
+#: The message type on each key ``garbage`` attacks (the pipeline's keys and a heartbeat key).
+GARBAGE_TARGETS = {"frame": Frame, "pose": PoseMeasurement, "state": TrackerState, "cmd_vel": VelocityCommand,
+                   "ptu_cmd": PtuCommand, "odom": Odometry, "status": PlatformStatus, "ptu_state": PtuState,
+                   "truth": SimTruth, "sim_control": SimControl}
+
+
+def garbage_payloads(msg_type: type) -> list[bytes]:
+    """Malformed payloads for a key carrying ``msg_type``, one of each kind a receiver must
+    refuse: not msgpack, truncated, the wrong schema version, the wrong message type, a missing
+    field, an unknown field, a field of the wrong type, NaN and infinity in a float field
+    (for cmd_vel: the velocity), a payload over the size limit; for frames also pixel data of
+    the wrong size and an unknown encoding. None of them may be obeyed."""
+    import msgpack
+
+    from shared.messages import MAX_SMALL_PAYLOAD_BYTES, SCHEMA_VERSION
+
+    def pack(raw: dict) -> bytes:
+        return msgpack.packb(raw, use_bin_type=True)
+
+    good = msg_type(header(1))
+    if msg_type is Frame:
+        good = Frame.from_image(np.zeros((4, 4, 3), np.uint8), header(1))
+    elif msg_type is SimControl:
+        good = SimControl(header(1), command="start")
+    raw = good.to_dict()
+    floats = [k for k, v in raw.items() if isinstance(v, float)]
+    number = "v_m_s" if "v_m_s" in raw else (floats[0] if floats else None)
+    other = next(m for m in GARBAGE_TARGETS.values() if m is not msg_type)
+    encoded = good.encode()
+    out = [b"", b"\xc1", b"{not msgpack}", bytes(range(256)), encoded[: len(encoded) // 2],
+           pack({**raw, "v": SCHEMA_VERSION + 1}), pack({**raw, "t": other.TYPE}),
+           pack({k: v for k, v in raw.items() if k != "header"}), pack({**raw, "surplus": 1}),
+           pack({**raw, "header": "now"})]
+    if number is not None:
+        out += [pack({**raw, number: float("nan")}), pack({**raw, number: float("inf")}), pack({**raw, number: "fast"})]
+    if msg_type is Frame:
+        out += [pack({**raw, "width": 640, "height": 480}), pack({**raw, "encoding": "rgba9"}),
+                b"\x00" * (msg_type.MAX_BYTES + 1)]
+    else:
+        out.append(pack({**raw, "padding": "x" * MAX_SMALL_PAYLOAD_BYTES}))
+    return out
 
 
 async def _garbage(bus: Bus, duration_s: float) -> None:
-    """Malformed payloads on every key the pipeline uses, for ``duration_s``."""
-    keys = [bus.keys.topic(name) for name in ("frame", "pose", "state", "cmd_vel", "ptu_cmd", "odom", "status", "ptu_state", "truth", "sim_control")]
-    pubs = [bus.publisher(k) for k in keys]
+    """Malformed payloads (``garbage_payloads``) on every key the pipeline uses, for ``duration_s``:
+    one of each kind per key every 0.1 s (the oversized frame once a second)."""
+    targets = [(bus.publisher(bus.keys.topic(name)), garbage_payloads(t)) for name, t in GARBAGE_TARGETS.items()]
+    targets.append((bus.publisher(bus.keys.diag("garbage")), garbage_payloads(ServiceStatus)))
     end = time.monotonic() + duration_s
     i = 0
     while time.monotonic() < end:
-        for pub in pubs:
-            pub.put_raw(GARBAGE_PAYLOADS[i % len(GARBAGE_PAYLOADS)])
+        for pub, payloads in targets:
+            for payload in payloads:
+                if len(payload) > MAX_SMALL_PAYLOAD_BYTES * 2 and i % 10:
+                    continue
+                pub.put_raw(payload)
         i += 1
-        await asyncio.sleep(0.02)
+        await asyncio.sleep(0.1)
 
 
-def _fault_outcomes(faults, reports, recorder: Recorder, started_wall: float) -> list[dict]:
-    truth = np.array([t[:11] for t in recorder.truth]) if recorder.truth else np.zeros((0, 11))
-    poses = np.array([(p[0], p[2]) for p in recorder.poses], dtype=float) if recorder.poses else np.zeros((0, 2))
+def _cleared_at(fault: Fault, t0: float, supervisor: Supervisor) -> float:
+    """When the fault's cause was gone: a killed service started again, or the fault's duration."""
+    if fault.kind == "kill":
+        restarts = [t for t, name, what in supervisor.events if name == fault.target and what.startswith("started") and t >= t0]
+        return restarts[0] if restarts else math.inf
+    return t0 + fault.duration_s
+
+
+#: What the design does for each fault (docs/reliability.md): True = the platform must stop.
+EXPECTS_STOP = {"garbage": False, "serial-noise": False, "unplug": True, "kill": True}
+
+
+def _fault_outcomes(faults, reports, recorder: Recorder, supervisor: Supervisor, ended_wall: float) -> list[dict]:
+    truth = np.array([(t[0], t[9], t[10]) for t in recorder.truth], dtype=float).reshape(-1, 3)
+    detections = [p[0] for p in recorder.poses if p[2]]
+    zero_commands = [c[0] for c in recorder.commands if c[2] == 0.0 and c[3] == 0.0]
+    injected = [r["wall"] for r in reports]
     out = []
-    for fault, report in zip(sorted(faults, key=lambda f: f.at_s), reports):
+    for i, (fault, report) in enumerate(zip(sorted(faults, key=lambda f: f.at_s), reports)):
         t0 = report["wall"]
-        after = truth[truth[:, 0] >= t0] if truth.size else truth
-        stopped = after[(np.abs(after[:, 9]) < 1e-3) & (np.abs(after[:, 10]) < 1e-3)] if after.size else after
-        stop_latency = float(stopped[0, 0] - t0) if stopped.size else None
-        # Recovered: detections again after the fault's effect, and the platform moving again.
-        resume_after = t0 + fault.duration_s if fault.kind != "kill" else t0
-        detected_after = poses[(poses[:, 0] > resume_after) & (poses[:, 1] > 0)] if poses.size else poses
-        moving_after = after[(np.abs(after[:, 9]) > 1e-3) & (after[:, 0] > resume_after)] if after.size else after
+        window_end = injected[i + 1] if i + 1 < len(injected) else ended_wall
+        cleared = _cleared_at(fault, t0, supervisor)
+        outcome = sim_metrics.fault_outcome(t0, cleared, window_end, truth[:, 0], truth[:, 1], truth[:, 2],
+                                            detections, zero_commands)
         out.append({
             "fault": fault.text,
             "at_s": fault.at_s,
-            "stop_latency_s": stop_latency,
-            "recovered": bool(detected_after.size and moving_after.size),
+            "stop_latency_s": outcome["stop_latency_s"],
+            "recovered": outcome["recovered"],
+            "expects_stop": EXPECTS_STOP[fault.kind] and not (fault.kind == "kill" and fault.target == "sim"),
+            "stopped_by": outcome["stopped_by"],
+            "resumed_after_s": outcome["resumed_after_s"],
+            "cleared_after_s": None if not math.isfinite(cleared) else round(cleared - t0, 3),
+            "window_s": round(window_end - t0, 3),
+            "longest_detection_gap_s": outcome["longest_detection_gap_s"],
+            "moving_at_fault": outcome["moving_at_fault"],
         })
     return out
 
@@ -374,6 +463,7 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
     result["following_error_rms_m"] = following
     tracked = [c for c in rec.commands if in_run(c[0]) and c[4] == "track"]
     result["latency_ms"] = sim_metrics.percentiles_ms([c[0] - c[1] for c in tracked])
+    result["latency_windows_ms"] = sim_metrics.latency_windows([c[0] for c in tracked], [c[0] - c[1] for c in tracked], start, end)
     # Where the latency goes: capture -> pose published -> state published -> command.
     result["latency_breakdown_ms"] = {
         "perception": sim_metrics.percentiles_ms([p[1] - p[0] for p in poses if p[2]]),
@@ -381,6 +471,10 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
         "controller": result["latency_ms"],
     }
     result["rejected_messages"] = rec.rejected_total()
+    result["rejected_by_service"] = rec.rejected_by_service()
+    # The last heartbeat's counters of each service (its latest process): watchdog stops,
+    # serial noise skipped, rejected packets, reconnections, bad frames...
+    result["counters"] = {name: dict(status.counters) for name, status in sorted(rec.status.items())}
     if aborted:
         result["aborted"] = aborted
     return result

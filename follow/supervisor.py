@@ -6,6 +6,11 @@ is ever inherited through fork), with the bus given through ``FOLLOW_*``
 environment variables. A service that exits unexpectedly is restarted with
 exponential backoff; every start and exit is logged, and each service's stderr
 goes to ``<log_dir>/<name>.log``.
+
+Restart policy: after an unexpected exit wait ``backoff_s`` (0.5 s, doubling to 8 s;
+back to 0.5 s once a run lasted more than 10 s), then start again. Memory: every
+``rss_period_s`` the resident set size of every running child (``VmRSS`` in
+``/proc/<pid>/status``) is appended to :attr:`Supervisor.rss` as ``(wall time, pid, MB)``.
 """
 from __future__ import annotations
 
@@ -28,6 +33,19 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+def rss_mb(pid: int | str = "self") -> float | None:
+    """Resident set size of process ``pid`` in MB (VmRSS of /proc/<pid>/status), None when
+    the process is gone or /proc is unavailable."""
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 @dataclass
@@ -57,8 +75,13 @@ class Supervisor:
     """Runs a set of services; ``restart`` crashed ones with backoff (0.5 s doubling to 8 s,
     reset after 10 s of healthy running)."""
 
-    def __init__(self, specs: list[ServiceSpec], env: dict[str, str], log_dir: Path, restart: bool = True) -> None:
-        self.services = {spec.name: _Running(spec) for spec in specs}
+    def __init__(self, specs: list[ServiceSpec], env: dict[str, str], log_dir: Path, restart: bool = True,
+                 rss_period_s: float = 5.0, backoff_min_s: float = 0.5, backoff_max_s: float = 8.0) -> None:
+        self.services = {spec.name: _Running(spec, backoff_s=backoff_min_s) for spec in specs}
+        self.backoff_min_s = backoff_min_s
+        self.backoff_max_s = backoff_max_s
+        self.rss_period_s = rss_period_s
+        self.rss: dict[str, list[tuple[float, int, float]]] = {spec.name: [] for spec in specs}
         self.env = {**os.environ, **env}
         self.log_dir = Path(log_dir)
         self.restart = restart
@@ -71,6 +94,23 @@ class Supervisor:
         for running in self.services.values():
             await self._spawn(running)
             self._watchers.append(asyncio.create_task(self._watch(running)))
+        if self.rss_period_s > 0:
+            self._watchers.append(asyncio.create_task(self._sample_rss()))
+
+    def sample_rss(self) -> None:
+        """Append one RSS sample of every running service to :attr:`rss`."""
+        now = time.time()
+        for name, running in self.services.items():
+            p = running.process
+            if p is not None and p.returncode is None:
+                mb = rss_mb(p.pid)
+                if mb is not None:
+                    self.rss[name].append((now, p.pid, mb))
+
+    async def _sample_rss(self) -> None:
+        while not self._stopping:
+            self.sample_rss()
+            await asyncio.sleep(self.rss_period_s)
 
     async def _spawn(self, running: _Running) -> None:
         spec = running.spec
@@ -101,9 +141,10 @@ class Supervisor:
             if not (self.restart and running.spec.restart):
                 return
             if time.monotonic() - running.started_at > 10.0:
-                running.backoff_s = 0.5
+                running.backoff_s = self.backoff_min_s
+            self.events.append((time.time(), running.spec.name, f"restart in {running.backoff_s:g} s"))
             await asyncio.sleep(running.backoff_s)
-            running.backoff_s = min(running.backoff_s * 2, 8.0)
+            running.backoff_s = min(running.backoff_s * 2, self.backoff_max_s)
             if self._stopping:
                 return
             await self._spawn(running)

@@ -288,6 +288,24 @@ class Bus:
         self.subscribe(key, msg_type, slot._set)
         return slot
 
+    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]):
+        """Call ``on_change(service, alive)`` in the loop for every liveliness token under
+        ``key_expr`` (those present first). A token vanishes when its process ends, cleanly or
+        killed (its links close), which makes this the fast way to notice a dead peer."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
+            item = (str(sample.key_expr).rsplit("/", 1)[-1], sample.kind == zenoh.SampleKind.PUT)
+            try:
+                self.loop.call_soon_threadsafe(on_change, *item)
+            except RuntimeError:  # loop closed during shutdown
+                pass
+
+        subscriber = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        self._declared.append(subscriber)
+        return subscriber
+
     def liveliness_token(self, key: str):
         token = self.session.liveliness().declare_token(key)
         self._declared.append(token)

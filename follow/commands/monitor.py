@@ -181,17 +181,7 @@ def render_table(snap: dict, robot: str) -> str:
 def watch_alive(bus, key_expr: str, on_change: Callable[[str, bool], None]):
     """Call ``on_change(service, alive)`` in ``bus``'s loop for every liveliness token under
     ``key_expr`` (present ones first). Returns the subscriber; undeclare it before closing."""
-    import zenoh
-
-    def on_sample(sample) -> None:
-        service = str(sample.key_expr).rsplit("/", 1)[-1]
-        alive = sample.kind == zenoh.SampleKind.PUT
-        try:
-            bus.loop.call_soon_threadsafe(on_change, service, alive)
-        except RuntimeError:  # loop closed during shutdown
-            pass
-
-    return bus.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+    return bus.watch_alive(key_expr, on_change)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -13,7 +13,9 @@ device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``
 
 A velocity command whose stamp is older than ``watchdog_s`` (or more than 1 s in the
 future) is stale: counted, and the driver commands zero. No fresh command within
-``watchdog_s`` -> the driver's own watchdog commands zero (``watchdog_stopped``).
+``watchdog_s`` -> the driver's own watchdog commands zero (``watchdog_stopped``). The
+controller's liveliness token vanishing (its process died) -> zero at once
+(``controller_gone_stops``).
 """
 from __future__ import annotations
 
@@ -157,7 +159,16 @@ def _pioneer(ctx, cfg: HardwareConfig):
             return
         driver.set_velocity(msg.v_m_s, msg.omega_rad_s)
 
+    def on_alive(service: str, alive: bool) -> None:
+        # The controller's liveliness token vanishes the moment its process dies (its links
+        # close, even on SIGKILL): stop now rather than after the watchdog_s of silence.
+        if service == "controller" and not alive:
+            ctx.count("controller_gone_stops")
+            ctx.log.warning("controller gone: zero velocity until a fresh command")
+            driver.command_zero()
+
     ctx.bus.subscribe(ctx.keys.cmd_vel, VelocityCommand, on_cmd_vel)
+    ctx.bus.watch_alive(ctx.keys.alive("controller"), on_alive)
     return driver, publish_status
 
 

@@ -11,6 +11,9 @@ Config section ``[tracker]`` (:class:`services.tracker.ekf.TrackerConfig`).
   always has a fresh state and tells a lost target (ramp down) from a dead tracker (stale); ``capture_stamp`` stays that of the last fused
   frame.
 - Odometry feeds the ``ctrv`` model's ego-motion compensation.
+- The liveliness token of perception or capture vanishing (the process died) makes the
+  target ``lost`` at once (``<service>_gone_lost``): nothing will be measured for longer
+  than a restart takes, so the controller ramps down now rather than after ``lost_after_s``.
 Counters: ``poses_in``, ``poses_undetected``, ``samples_<verdict>`` (init, fused, gated,
 reset, refused), ``odom_in``, ``odom_refused``, ``states_out``.
 """
@@ -96,6 +99,17 @@ async def main(ctx) -> None:
 
     ctx.bus.subscribe(ctx.keys.pose, PoseMeasurement, lambda m: publish(node.on_pose(m, time.time())))
     ctx.bus.subscribe(ctx.keys.odom, Odometry, node.on_odom)
+
+    def on_alive(service: str, alive: bool) -> None:
+        # A dead perception or capture process sends no more measurements and restarts slower
+        # than lost_after_s: coasting cannot bridge that, so the target is lost now.
+        if not alive and service in ("perception", "capture") and node.tracker.last_measurement_t is not None:
+            ctx.count(f"{service}_gone_lost")
+            ctx.log.warning("%s gone: target lost until measurements return", service)
+            node.tracker.reset()
+            publish(node.state(time.time()))
+
+    ctx.bus.watch_alive(ctx.keys.alive("*"), on_alive)
     ctx.log.info("tracker model=%s lost_after_s=%.2f rate_hz=%.1f", config.model, config.lost_after_s,
                  config.publish_rate_hz)
     period = 1.0 / config.publish_rate_hz

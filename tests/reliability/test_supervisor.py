@@ -1,0 +1,66 @@
+"""follow/supervisor.py with real child processes: restart with exponential backoff, no restart
+when told not to, SIGKILL -> restarted, orderly stop, RSS samples from /proc."""
+import asyncio
+import os
+import signal
+from pathlib import Path
+
+from follow.supervisor import ServiceSpec, Supervisor, rss_mb
+
+HERE = Path(__file__).resolve().parent
+
+
+def _spec(name: str, stay_file: Path, restart: bool = True) -> ServiceSpec:
+    return ServiceSpec(name, [], module="crasher", env={"CRASHER_STAY": str(stay_file)}, restart=restart)
+
+
+async def _until(predicate, timeout: float, what: str) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not predicate():
+        assert loop.time() < deadline, f"timed out waiting for {what}"
+        await asyncio.sleep(0.02)
+
+
+def _backoffs(sup: Supervisor, name: str) -> list[float]:
+    return [float(what.split()[2]) for _, n, what in sup.events if n == name and what.startswith("restart in")]
+
+
+async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
+    stay = tmp_path / "stay"
+    env = {"PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
+    sup = Supervisor([_spec("flaky", stay), _spec("once", stay, restart=False)], env, tmp_path / "logs",
+                     rss_period_s=0.05, backoff_min_s=0.05, backoff_max_s=0.2)
+    await sup.start()
+    try:
+        await _until(lambda: sup.services["flaky"].starts >= 5, 30, "five starts of the crashing service")
+        running = sup.services["flaky"]
+        assert set(running.exits[:4]) == {3}
+        # 0.05, 0.1, 0.2, then capped at 0.2: each crash came within 10 s of its start
+        assert _backoffs(sup, "flaky")[:4] == [0.05, 0.1, 0.2, 0.2]
+        # restart=False: exited once, never started again
+        assert sup.services["once"].starts == 1 and sup.services["once"].exits == [3]
+        assert not sup.alive("once")
+        # once the cause is gone the service stays up; a SIGKILL is a crash like any other
+        stay.touch()
+        await _until(lambda: sup.alive("flaky") and sup.rss["flaky"] and sup.rss["flaky"][-1][1] == sup.pids()["flaky"],
+                     30, "the service running and sampled")
+        starts = running.starts
+        pid = sup.pids()["flaky"]
+        sup.kill("flaky", signal.SIGKILL)
+        await _until(lambda: running.starts == starts + 1 and sup.alive("flaky"), 30, "a restart after SIGKILL")
+        assert running.exits[-1] == -signal.SIGKILL and sup.pids()["flaky"] != pid
+        assert sup.restarts()["flaky"] == running.starts - 1
+        assert all(mb > 1.0 for _, p, mb in sup.rss["flaky"] if p == pid)  # a whole interpreter's worth
+    finally:
+        await sup.stop()
+    # stop() is an orderly SIGTERM (exit 0 once the stand-in installed its handler), nothing restarts after it
+    assert running.exits[-1] in (0, -signal.SIGTERM) and not sup.alive("flaky")
+    await asyncio.sleep(0.3)
+    assert not sup.alive("flaky")
+    assert (tmp_path / "logs" / "flaky.log").exists()
+
+
+def test_rss_of_this_process_and_of_a_missing_one():
+    assert rss_mb() > 5.0
+    assert rss_mb(2**22 + 12345) is None  # above pid_max on Linux: never a process
