@@ -7,7 +7,8 @@ staleness checks and latency accounting behave as live (``--keep-stamps`` publis
 bytes exactly as recorded). Malformed recorded payloads are replayed byte for byte.
 
 Without ``--only`` the replay joins the bus of ``--config``/``--connect`` (a running
-robot's or simulation's hub). With ``--only perception,tracker`` it hosts its own hub on a
+robot's or simulation's hub) and leaves out the velocity and PTU commands unless
+``--with-commands`` is given: restamped to look fresh, they would drive a robot on that bus. With ``--only perception,tracker`` it hosts its own hub on a
 free loopback port, launches those services (follow/supervisor.py, one OS process each,
 ``--config`` passed on), waits until they are alive and subscribed, and publishes only the
 keys the launched services do not publish themselves (so perception and tracker run on
@@ -60,6 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", metavar="SERVICES", help="launch these services (comma-separated) against the recording")
     parser.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
     parser.add_argument("--rate-unlimited", action="store_true", help="publish back to back")
+    parser.add_argument("--with-commands", action="store_true",
+                        help="without --only: replay controller/cmd_vel and controller/ptu too (they would drive a live robot)")
     parser.add_argument("--keep-stamps", action="store_true", help="publish the recorded bytes, stamps unchanged")
     parser.add_argument("--keys", nargs="+", metavar="TOPIC", help="replay only these topics (e.g. camera/frame hardware/odom)")
     parser.add_argument("--drain", type=float, default=1.0,
@@ -88,10 +91,18 @@ def topic_of(key: str) -> str:
     return parts[2] if len(parts) == 3 and parts[0] == "follow" else key
 
 
-def skipped_topics(only: list[str]) -> set[str]:
-    """Topics the launched services publish themselves (not replayed)."""
+#: Topics that move the robot: a replay onto a live bus never publishes them unless asked.
+COMMAND_TOPICS = (TOPICS["cmd_vel"], TOPICS["ptu_cmd"])
+
+
+def skipped_topics(only: list[str], with_commands: bool = False) -> set[str]:
+    """Topics not replayed: those the launched services publish themselves and, when joining
+    a live bus (no ``--only``) without ``--with-commands``, the velocity and PTU commands
+    (restamped to look fresh, they would drive a robot listening on that bus)."""
     out = {TOPICS[name] for s in only for name in PUBLISHES[s]}
     out |= {f"diag/{s}" for s in only}
+    if not only and not with_commands:
+        out |= set(COMMAND_TOPICS)
     return out
 
 
@@ -228,7 +239,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
     else:
         bus = Bus.open(cfg)
     outputs = _Outputs(bus.session)
-    skip = skipped_topics(only)
+    skip = skipped_topics(only, args.with_commands)
     keys = set(args.keys) if args.keys else None
     replay_topics = {topic_of(k) for k in meta.counts} - skip
     if keys is not None:

@@ -99,7 +99,7 @@ async def test_record_then_replay_preserves_counts_order_and_content(tmp_path, h
         for p in pubs.values():
             p.undeclare()
         replay_start = time.time()
-        replay = _follow("replay", str(path), "--rate-unlimited", "--connect", hub_endpoint, "--robot", ROBOT, "--json")
+        replay = _follow("replay", str(path), "--rate-unlimited", "--with-commands", "--connect", hub_endpoint, "--robot", ROBOT, "--json")
         result = await _finish(replay)
         for _ in range(100):
             if len(received) >= len(plan):
@@ -121,6 +121,16 @@ async def test_record_then_replay_preserves_counts_order_and_content(tmp_path, h
             assert got == want
     finally:
         bus.close()
+
+
+def test_replay_never_drives_a_live_robot_unless_asked():
+    from follow.commands.replay import skipped_topics
+
+    assert skipped_topics([]) == {"controller/cmd_vel", "controller/ptu"}
+    assert skipped_topics([], with_commands=True) == set()
+    # with --only the replay runs on its own hub: commands reach only the launched services
+    assert skipped_topics(["perception", "tracker"]) == {"perception/pose", "tracker/state", "diag/perception", "diag/tracker"}
+    assert "controller/cmd_vel" in skipped_topics(["controller"])
 
 
 def test_schedule_and_retarget():
