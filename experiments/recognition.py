@@ -4,7 +4,8 @@ DIR holds ``img1.*`` (the template, enrolled whole) and ``imgN.*`` with the grou
 homographies ``H1toNp``. For every matcher and pair: match, robust homography (MAGSAC++),
 optional photometric refinement (``--refine ecc``, default), and the mean distance between
 the template's four corners mapped by the estimate and by the ground truth
-(``corner_error_px``). ``detected`` is the pipeline's own verdict (a plausible homography
+(``corner_error_px``; ``feature_corner_error_px`` is the same before refinement).
+``detected`` is the pipeline's own verdict (a plausible homography
 with at least 8 inliers); a pair counts as *recognised* when detected with a corner error
 under ``--tolerance-px`` (default 4 px), and ``recognition_rate`` is the recognised fraction.
 
@@ -87,13 +88,16 @@ def evaluate(name: str, template_bgr: np.ndarray, pairs, refine: str = "ecc", to
             H = refine_homography_ecc(template.image, gray, fit.H) if refine == "ecc" else fit.H
         ms = (time.perf_counter() - start) * 1000.0
         times.append(ms)
-        error = None
-        if H is not None:
-            error = float(np.mean(np.linalg.norm(project(H, template.corners) - project(H_true, template.corners), axis=1)))
+
+        def corner_error(estimate):
+            return float(np.mean(np.linalg.norm(project(estimate, template.corners) - project(H_true, template.corners), axis=1)))
+
+        error = corner_error(H) if H is not None else None
         rows.append({
             "pair": f"1-{n}",
             "detected": H is not None,
             "corner_error_px": error,
+            "feature_corner_error_px": corner_error(fit.H) if H is not None else None,  # before refinement
             "recognised": error is not None and error <= tolerance_px,
             "inliers": fit.n_inliers if fit is not None else 0,
             "matches": len(corr) if corr is not None else 0,

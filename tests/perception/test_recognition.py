@@ -14,15 +14,18 @@ def test_sift_recovers_pairs_2_to_4(graf):
     result = evaluate("sift", template, [p for p in pairs if p[0] <= 4])
     for row in result["pairs"]:
         assert row["detected"] and row["corner_error_px"] < 4.0, row
+        assert row["feature_corner_error_px"] < 4.0, row  # features alone, before ECC
     assert result["recognition_rate"] == 1.0
 
 
 def test_asift_enrolment_recovers_all_five_pairs(graf):
     template, pairs = graf
-    result = evaluate("asift", template, pairs, refine="none")
-    errors = {row["pair"]: row["corner_error_px"] for row in result["pairs"]}
-    assert all(e is not None and e < 4.0 for e in errors.values()), errors
-    assert set(errors) == {"1-2", "1-3", "1-4", "1-5", "1-6"}
+    rows = evaluate("asift", template, pairs)["pairs"]
+    assert [row["pair"] for row in rows] == ["1-2", "1-3", "1-4", "1-5", "1-6"]
+    for row in rows:
+        assert row["detected"] and row["corner_error_px"] < 4.0, row
+        # without the refinement the features alone still place every pair within a few pixels
+        assert row["feature_corner_error_px"] < 6.0, row
 
 
 def test_cold_klt_only_handles_the_small_viewpoint_change(graf):

@@ -42,7 +42,9 @@ class DescriptorMatcher:
 
     def _make_detector(self, n: int):
         if self.kind == "sift":
-            return cv2.SIFT_create(nfeatures=n)
+            # precise upscale: the default doubling of the first octave shifts keypoints by
+            # half a pixel; fixing it took graf 1-3 from 4.6 to 3.3 px mean corner error.
+            return cv2.SIFT_create(nfeatures=n, enable_precise_upscale=True)
         return cv2.ORB_create(nfeatures=n, scaleFactor=1.2, nlevels=8, edgeThreshold=15, patchSize=15, fastThreshold=10)
 
     def detect(self, image: np.ndarray, mask: np.ndarray | None = None, detector=None):
@@ -55,8 +57,10 @@ class DescriptorMatcher:
     def prepare(self, template: Template) -> int:
         key = ("descriptors", self.kind)
         if key not in template.cache:
-            # The template gets a larger budget than a frame: its features are extracted once.
-            detector = self._make_detector(max(2 * self.max_features, 2000))
+            # SIFT: the template gets a larger budget than a frame (extracted once). ORB: the
+            # frame's budget per view; ORB finds many weak corners, and brute-force Hamming over
+            # 9 views x 2000 of them cost 28 ms per frame for no more detections.
+            detector = self._make_detector(max(2 * self.max_features, 2000) if self.kind == "sift" else self.max_features)
             pts_all, desc_all, base = [], [], 0
             for index, view in enumerate(template.views):
                 pts, desc = self.detect(view.image, view.mask, detector)
