@@ -216,3 +216,30 @@ def stop_event(duration_s: float | None = None):
     if duration_s is not None:
         loop.call_later(duration_s, stop.set)
     return stop
+
+
+def collect_frames(args: argparse.Namespace, take, timeout_s: float) -> int:
+    """Feed camera frames from the robot's bus (``camera/frame``, as the capture service
+    publishes them) to ``take(image) -> bool`` until it returns True or ``timeout_s`` passes;
+    returns the number of frames seen. ``take`` runs in the loop: the latest frame wins while
+    it works, nothing queues. ConfigError on a bad ``--config``."""
+    import asyncio
+    import time
+
+    from shared.bus import Bus
+    from shared.messages import Frame
+
+    async def main() -> int:
+        bus = Bus.open(tool_bus_config(args))
+        try:
+            slot = bus.latest(bus.keys.frame, Frame)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                frame = await slot.wait_new(timeout=max(0.01, deadline - time.monotonic()))
+                if frame is not None and take(frame.image()):
+                    break
+            return slot.count
+        finally:
+            bus.close()
+
+    return asyncio.run(main())

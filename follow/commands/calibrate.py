@@ -1,9 +1,10 @@
 """`follow calibrate`: chessboard camera calibration (OpenCV), written as the camera file the
 capture and perception services read (shared.camera.CameraModel JSON).
 
-Views come from a folder of images (``--images DIR``) or live from a camera or video
-(``--device 0``, a V4L2 index, a URL or a video file: a view is taken every
-``--every`` seconds while the board is in sight, until ``--views`` are collected).
+Views come from a folder of images (``--images DIR``), or live from a camera or video
+(``--device 0``, a V4L2 index, a URL or a video file) or from the frames the capture
+service publishes on the robot's bus (``--from-bus``, the robot running): a view is taken
+every ``--every`` seconds while the board is in sight, until ``--views`` are collected.
 Per view: ``cv2.findChessboardCorners`` (``--board COLSxROWS`` inner corners), refined
 with ``cv2.cornerSubPix``; then ``cv2.calibrateCamera`` (Zhang's method) with
 ``--square`` metres per square. The RMS reprojection error (pixels) and the per-view
@@ -25,7 +26,9 @@ import cv2
 import numpy as np
 
 from follow.commands.common import CliError, emit_json, progress
+from follow.config_schema import add_bus_arguments
 from shared.camera import CameraModel
+from shared.config import ConfigError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 MIN_VIEWS = 4
@@ -115,48 +118,87 @@ def views_from_folder(folder: Path, board: tuple[int, int]):
     return corners, names, size, rejected
 
 
-def views_from_device(device: str, board: tuple[int, int], wanted: int, every_s: float, timeout_s: float):
-    """Views from a live camera or a video file: one every ``every_s`` while the board is seen."""
+class LiveViews:
+    """Collects views from a stream of frames: one every ``every_s`` seconds (of the stream's
+    clock) in which the board is found, until ``wanted``."""
+
+    def __init__(self, board: tuple[int, int], wanted: int, every_s: float) -> None:
+        self.board, self.wanted, self.every_s = board, wanted, every_s
+        self.corners: list[np.ndarray] = []
+        self.names: list[str] = []
+        self.rejected: list[str] = []
+        self.size: tuple[int, int] | None = None
+        self.frames = 0
+        self._last = -float("inf")
+        self._bar = progress(total=wanted, desc="calibrate", unit="view")
+
+    @property
+    def done(self) -> bool:
+        return len(self.corners) >= self.wanted
+
+    def offer(self, image: np.ndarray, now: float) -> bool:
+        """Consider one frame; True once enough views are collected."""
+        self.frames += 1
+        if now - self._last < self.every_s:
+            return self.done
+        gray = _gray(image)
+        size = (gray.shape[1], gray.shape[0])
+        if self.size is not None and size != self.size:
+            raise CliError(f"frame {self.frames} is {size[0]}x{size[1]}, the first {self.size[0]}x{self.size[1]}: one camera mode per calibration")
+        self.size = size
+        found = find_corners(gray, self.board)
+        if found is None:
+            self.rejected.append(f"frame {self.frames}")
+            return False
+        self._last = now
+        self.corners.append(found)
+        self.names.append(f"frame {self.frames}")
+        self._bar.update(1)
+        return self.done
+
+    def result(self):
+        self._bar.close()
+        return self.corners, self.names, self.size, self.rejected
+
+
+def views_from_device(device: str, views: LiveViews, timeout_s: float):
+    """Views from a live camera or a video file."""
     source: int | str = int(device) if device.isdigit() else device
     is_file = Path(device).is_file()
     capture = cv2.VideoCapture(source)
     if not capture.isOpened():
         raise CliError(f"cannot open camera or video {device!r}")
-    corners, names, rejected, size = [], [], [], None
-    last = -float("inf")
     deadline = time.monotonic() + timeout_s
-    bar = progress(total=wanted, desc="calibrate", unit="view")
-    index = 0
     try:
-        while len(corners) < wanted and time.monotonic() < deadline:
+        while not views.done and time.monotonic() < deadline:
             ok, frame = capture.read()
             if not ok:
                 break  # end of a video file, or the camera went away
-            index += 1
             # a video file runs on its own clock (decoding is faster than real time)
-            now = capture.get(cv2.CAP_PROP_POS_MSEC) / 1e3 if is_file else time.monotonic()
-            if now - last < every_s:
-                continue
-            gray = _gray(frame)
-            size = (gray.shape[1], gray.shape[0])
-            found = find_corners(gray, board)
-            if found is None:
-                rejected.append(f"frame {index}")
-                continue
-            last = now
-            corners.append(found)
-            names.append(f"frame {index}")
-            bar.update(1)
+            views.offer(frame, capture.get(cv2.CAP_PROP_POS_MSEC) / 1e3 if is_file else time.monotonic())
     finally:
-        bar.close()
         capture.release()
-    return corners, names, size, rejected
+    return views.result()
+
+
+def views_from_bus(args: argparse.Namespace, views: LiveViews, timeout_s: float):
+    """Views from the frames the capture service publishes (the robot running)."""
+    from follow.config_schema import collect_frames
+
+    try:
+        seen = collect_frames(args, lambda image: views.offer(image, time.monotonic()), timeout_s)
+    except ConfigError as error:
+        raise CliError(str(error)) from None
+    if seen == 0:
+        raise CliError(f"no camera frames on the bus in {timeout_s:.0f} s (is capture running? --config/--connect/--robot)")
+    return views.result()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--images", metavar="DIR", help="folder of chessboard images")
     source.add_argument("--device", help="live: camera index, URL or video file")
+    source.add_argument("--from-bus", action="store_true", help="live: the camera frames on the robot's bus (capture running)")
     parser.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
     parser.add_argument("--square", type=float, default=0.025, help="square side in metres (default 0.025)")
     parser.add_argument("--views", type=int, default=15, help="live: views to collect (default 15)")
@@ -165,6 +207,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--free-k3", action="store_true", help="estimate k3 too (wide-angle lenses)")
     parser.add_argument("--out", default="camera.json", help="calibration file to write (default camera.json)")
     parser.add_argument("--json", action="store_true")
+    add_bus_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -182,8 +225,10 @@ def run(args: argparse.Namespace) -> int:
         if not folder.is_dir():
             raise CliError(f"image folder not found: {folder}")
         corners, names, size, rejected = views_from_folder(folder, board)
+    elif args.device:
+        corners, names, size, rejected = views_from_device(args.device, LiveViews(board, args.views, args.every), args.timeout)
     else:
-        corners, names, size, rejected = views_from_device(args.device, board, args.views, args.every, args.timeout)
+        corners, names, size, rejected = views_from_bus(args, LiveViews(board, args.views, args.every), args.timeout)
     if size is None:
         raise CliError("no readable image")
     try:

@@ -1,6 +1,7 @@
 """`follow enrol`: make the target template (thesis 3.7, step 1).
 
-Take (``--device``) or load (``--image``) a picture of the shirt, seen square on
+Take (``--device``, or ``--from-bus`` from the capture service's frames while the robot
+runs) or load (``--image``) a picture of the shirt, seen square on
 (fronto-parallel: the camera's optical axis perpendicular to the shirt) at the following
 distance the robot should keep, pick the region with ``--box X Y W H`` (pixels; default
 the whole image), give its physical width (``--width-m``). The region goes through the
@@ -26,12 +27,14 @@ from pathlib import Path
 import cv2
 
 from follow.commands.common import CliError, emit_json
+from follow.config_schema import add_bus_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--image", help="a picture of the target, fronto-parallel")
     source.add_argument("--device", help="take the picture: camera index, URL or video file")
+    source.add_argument("--from-bus", action="store_true", help="take the picture from the robot's bus (capture running)")
     parser.add_argument("--warmup", type=int, default=10, help="--device: frames to skip while the camera settles (default 10)")
     parser.add_argument("--box", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="the region, pixels (default: whole image)")
     parser.add_argument("--width-m", type=float, required=True, help="physical width of the region, metres")
@@ -40,6 +43,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-features", type=int, default=30, help="refuse a template with fewer (default 30)")
     parser.add_argument("--out", default="template.png", help="template image to write (default template.png)")
     parser.add_argument("--json", action="store_true")
+    add_bus_arguments(parser)
+
+
+def grab_bus_frame(args: argparse.Namespace, warmup: int):
+    """The first frame after ``warmup`` frames of the capture service's stream."""
+    from follow.config_schema import collect_frames
+    from shared.config import ConfigError
+
+    frames = []
+
+    def take(image) -> bool:
+        frames.append(image.copy())  # the bus buffer is reused after the callback
+        return len(frames) > warmup
+
+    try:
+        collect_frames(args, take, timeout_s=20.0)
+    except ConfigError as error:
+        raise CliError(str(error)) from None
+    if not frames:
+        raise CliError("no camera frames on the bus in 20 s (is capture running? --config/--connect/--robot)")
+    return frames[-1]
 
 
 def grab_frame(device: str, warmup: int):
@@ -94,7 +118,12 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"folder not found: {out.parent}")
     cv2.setNumThreads(2)
     try:
-        image = read_image(args.image) if args.image else grab_frame(args.device, args.warmup)
+        if args.image:
+            image = read_image(args.image)
+        elif args.device:
+            image = grab_frame(args.device, args.warmup)
+        else:
+            image = grab_bus_frame(args, min(args.warmup, 3))
     except TemplateError as error:
         raise CliError(str(error)) from None
     if args.box:
@@ -115,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot write {out}")
     sidecar = {
         "template": out.name,
-        "source": str(args.image or args.device),
+        "source": str(args.image or args.device or "bus"),
         "box": box,
         "size_px": [w, h],
         "width_m": args.width_m,

@@ -107,3 +107,41 @@ def test_calibrate_refuses_bad_input(tmp_path, follow_cli):
                          (["--images", str(blank), "--board", "9by6"], "--board")):
         proc = follow_cli("calibrate", *args, "--out", str(tmp_path / "c.json"))
         assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr, proc.stderr
+
+
+async def test_calibrate_and_enrol_from_the_frames_on_a_live_bus(tmp_path, hub_endpoint):
+    """--from-bus: the robot running, the capture service's frames are the camera."""
+    import asyncio
+
+    from shared.bus import Bus, BusConfig
+    from shared.messages import Frame, header
+
+    views = [render_view(r, t) for r, t in POSES]
+    bus = Bus.open(BusConfig(robot="calbus", connect=[], listen=[hub_endpoint]))
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+    common = ["--connect", hub_endpoint, "--robot", "calbus", "--json"]
+    calib = subprocess.Popen([sys.executable, "-m", "follow", "calibrate", "--from-bus", "--views", "12", "--every", "0",
+                              "--square", str(SQUARE_M), "--timeout", "60", "--out", str(tmp_path / "cam.json"), *common],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    enrol = subprocess.Popen([sys.executable, "-m", "follow", "enrol", "--from-bus", "--width-m", "0.5",
+                              "--out", str(tmp_path / "t.png"), *common],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        pub = bus.publisher(bus.keys.frame)
+        i = 0
+        while (calib.poll() is None or enrol.poll() is None) and i < 3000:
+            pub.put(Frame.from_image(views[i % len(views)], header(0)))  # a 10 Hz camera, the board moving
+            i += 1
+            await asyncio.sleep(0.1)
+    finally:
+        bus.close()
+    out, err = calib.communicate(timeout=30)
+    assert calib.returncode == 0, err.decode()[-2000:]
+    result = json.loads(out.decode().strip().splitlines()[-1])
+    assert result["views_used"] == 12
+    for name, true in (("fx", K_TRUE[0, 0]), ("fy", K_TRUE[1, 1]), ("cx", K_TRUE[0, 2]), ("cy", K_TRUE[1, 2])):
+        assert abs(result[name] - true) / true < 0.01, (name, result[name], true)
+    out, err = enrol.communicate(timeout=30)
+    assert enrol.returncode == 0, err.decode()[-2000:]
+    sidecar = json.loads((tmp_path / "t.json").read_text())
+    assert sidecar["source"] == "bus" and sidecar["size_px"] == list(SIZE) and sidecar["features"] >= 30
