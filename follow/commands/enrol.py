@@ -54,7 +54,7 @@ def grab_bus_frame(args: argparse.Namespace, warmup: int):
     frames = []
 
     def take(image) -> bool:
-        frames.append(image.copy())  # the bus buffer is reused after the callback
+        frames.append(image)
         return len(frames) > warmup
 
     try:
