@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, progress
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from follow.recording import COMPRESSIONS, Recorder, RecordingError
 from shared.config import ConfigError
@@ -47,11 +47,13 @@ async def record(bus, path: Path, exprs: list[str], stop: asyncio.Event, compres
                  count: int | None = None) -> Recorder:
     """Record ``exprs`` from ``bus`` into ``path`` until ``stop`` is set (or ``count`` messages)."""
     recorder = Recorder(path, bus.keys.robot, exprs, compression)
+    bar = progress(total=count, desc="record", unit="msg")
 
     def on_sample(key: str, payload: bytes) -> None:
         if recorder.closed:
             return
         recorder.write(key, payload)
+        bar.update(1)
         if count is not None and recorder.messages >= count:
             stop.set()
 
@@ -61,6 +63,7 @@ async def record(bus, path: Path, exprs: list[str], stop: asyncio.Event, compres
         await stop.wait()
     finally:
         recorder.close()
+        bar.close()
     return recorder
 
 
