@@ -30,7 +30,7 @@ def _box(text: str):
 def add_arguments(parser) -> None:
     parser.add_argument("template", help="template image file (the fronto-parallel view)")
     parser.add_argument("image", help="image to search")
-    parser.add_argument("--matcher", default="sift", choices=[m for m in MATCHERS if m != "klt"])
+    parser.add_argument("--matcher", default="sift", choices=MATCHERS, help="klt: one image is its SIFT initialisation")
     parser.add_argument("--camera", help="camera calibration JSON (enables undistortion and pose)")
     parser.add_argument("--width-m", type=float, default=0.4, help="physical width of the template in metres")
     parser.add_argument("--box", help="enrol only this region of TEMPLATE: X,Y,W,H")

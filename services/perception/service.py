@@ -11,7 +11,9 @@ the tracker's bearing.
 Config section ``[perception]`` (:class:`PerceptionServiceConfig`): the algorithm keys of
 :class:`~services.perception.pipeline.PerceptionConfig` (``matcher``, ``pose_method``,
 ``ideal_features``, ``warps``, ROI and KLT tuning) plus ``template`` (image file),
-``template_width_m`` (its physical width), ``template_box`` ([x, y, w, h] or empty),
+``template_width_m`` (its physical width; or ``template = "sim"`` / ``"sim:D"`` to enrol
+the capture renderer's fronto-parallel view at D metres, default 1.5, width taken from
+the render), ``template_box`` ([x, y, w, h] or empty),
 ``camera`` (calibration JSON, or ``"sim"`` for shared.camera.sim_camera()), ``threads``
 (cv2.setNumThreads; 1 measured faster than 2 on the shared two cores) and
 ``max_frame_age_s``.
@@ -65,12 +67,27 @@ def load_camera(spec: str) -> CameraModel:
         raise ConfigError(f"perception.camera: {error}") from None
 
 
+def sim_enrolment(spec: str, camera: CameraModel):
+    """(image, width_m) of the simulated enrolment view for ``template = "sim[:D]"``."""
+    from services.capture.render import Renderer, fronto_parallel_template
+
+    try:
+        distance = float(spec.partition(":")[2] or 1.5)
+        view = fronto_parallel_template(distance, renderer=Renderer(camera))
+    except ValueError as error:
+        raise ConfigError(f"perception.template: {spec!r}: {error}") from None
+    return view.image, float(view.plane_from_pixel[0, 0] * view.image.shape[1])
+
+
 def build_perception(cfg: PerceptionServiceConfig) -> Perception:
     """The pipeline from the config, or ConfigError naming the file at fault."""
     camera = load_camera(cfg.camera)
     try:
-        image = read_image(cfg.template)
-        template = build_template(cfg.matcher, image, cfg.template_width_m, tuple(cfg.template_box) or None, cfg.warps)
+        if cfg.template == "sim" or cfg.template.startswith("sim:"):
+            image, width_m = sim_enrolment(cfg.template, camera)
+        else:
+            image, width_m = read_image(cfg.template), cfg.template_width_m
+        template = build_template(cfg.matcher, image, width_m, tuple(cfg.template_box) or None, cfg.warps)
         algorithm = PerceptionConfig(**{k: getattr(cfg, k) for k in PerceptionConfig.__dataclass_fields__})
         return Perception(template, camera, algorithm)
     except TemplateError as error:
@@ -103,7 +120,7 @@ async def main(ctx) -> None:
     cv2.setNumThreads(threads)
     perception = build_perception(cfg)
     ctx.log.info("template %dx%d px, %.3f m wide, matcher=%s pose=%s ideal_features=%d threads=%d",
-                 *perception.template.size, cfg.template_width_m, cfg.matcher, cfg.pose_method,
+                 *perception.template.size, perception.template.width_m, cfg.matcher, cfg.pose_method,
                  perception.ideal_features, threads)
     for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "published"):
         ctx.counters.setdefault(name, 0)

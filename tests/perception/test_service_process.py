@@ -102,3 +102,14 @@ def test_bad_template_or_camera_exits_2(hub_endpoint, tmp_path):
         process = start(hub_endpoint, "perctest2", log, *args)
         assert process.wait(30) == 2, log.read_text()
         assert message in log.read_text()
+
+
+def test_sim_template_is_the_renderers_enrolment_view():
+    from services.perception.service import PerceptionServiceConfig, build_perception
+    from shared.config import ConfigError
+
+    perception = build_perception(PerceptionServiceConfig(template="sim:2.0", camera="sim"))
+    assert perception.template.size == (106, 132)
+    assert perception.template.width_m == pytest.approx(106 * 2.0 / 525.0)
+    with pytest.raises(ConfigError, match="perception.template"):
+        build_perception(PerceptionServiceConfig(template="sim:far"))
