@@ -48,7 +48,9 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
             config_schema.configlib.apply_overrides({}, args.set), "defaults")
     except ConfigError as error:
         raise CliError(str(error)) from None
-    problems = config_schema.missing_files(cfg)
+    # The hub alone (the follow-bus unit) must come up whatever a service lacks: that
+    # service's own unit fails and says why, and monitoring keeps working.
+    problems = [] if args.hub_only else config_schema.missing_files(cfg)
     if problems:
         raise CliError(f"{cfg.source}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
     if cfg.run.hub_zenoh_config:

@@ -82,3 +82,14 @@ def test_follow_run_checks_the_hub_zenoh_file_against_the_bus(tmp_path, follow_c
     path.write_text(f'[run]\nservices = ["tracker"]\nhub_zenoh_config = "{bad}"\n')
     proc = follow_cli("run", "--config", str(path), "--check")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "not a Zenoh config" in proc.stderr
+
+
+def test_the_hub_alone_starts_when_a_service_lacks_its_files(tmp_path, follow_cli, hub_endpoint):
+    """The follow-bus unit must come up (monitoring works) while, say, the template is missing."""
+    path = tmp_path / "robot.toml"
+    path.write_text(f'[bus]\nconnect = ["{hub_endpoint}"]\n[perception]\ntemplate = "{tmp_path / "missing.png"}"\n')
+    proc = follow_cli("run", "--config", str(path), "--check")
+    assert proc.returncode == 2 and "perception.template: file not found" in proc.stderr
+    proc = follow_cli("run", "--config", str(path), "--hub-only", "--duration", "0.5", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1])["hub"] == [hub_endpoint]
