@@ -109,11 +109,11 @@ class Gains:
     phi_max_rad: float = THESIS_PHI_MAX_RAD
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
-    fov_ky: float = 8.0  # 1/m^2, cross-track (times the reference speed)
+    fov_ky: float = 4.0  # 1/m^2, cross-track (times the reference speed)
     fov_ktheta: float = 2.0  # 1/m, heading (times the reference speed)
     fov_k0: float = 2.0  # 1/s, heading when the reference point stands still
     fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
-    fov_heading_blend_m_s: float = 0.05  # below this reference speed, face the target's heading
+    fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
     fov_min_steer_speed_m_s: float = 0.4  # lateral authority kept when the reference point is slow
 
     def validate(self) -> None:

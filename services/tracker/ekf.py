@@ -107,6 +107,7 @@ class _Odometry:
 
     def __init__(self, horizon_s: float = 5.0):
         self.samples: deque[tuple[float, float, float, float, float, float]] = deque()
+        self.times: deque[float] = deque()  # the samples' times, for bisection
         self.horizon_s = horizon_s
 
     def add(self, t: float, x: float, y: float, theta: float, v: float = 0.0, omega: float = 0.0) -> bool:
@@ -115,16 +116,17 @@ class _Odometry:
         if self.samples and t < self.samples[-1][0]:
             return False
         self.samples.append((t, x, y, theta, v, omega))
-        while self.samples and self.samples[0][0] < t - self.horizon_s:
+        self.times.append(t)
+        while self.times[0] < t - self.horizon_s:
             self.samples.popleft()
+            self.times.popleft()
         return True
 
     def pose(self, t: float) -> tuple[float, float, float]:
         """Robot pose at ``t``: interpolated inside the history, extrapolated (<= 0.5 s) after it."""
         if not self.samples:
             return (0.0, 0.0, 0.0)
-        times = [s[0] for s in self.samples]
-        i = bisect_left(times, t)
+        i = len(self.times) if t > self.times[-1] else bisect_left(self.times, t)
         if i == 0:
             return self.samples[0][1:4]
         if i >= len(self.samples):
@@ -146,6 +148,7 @@ class Tracker:
         self.odometry = _Odometry()
         self._gate = float(chi2.ppf(config.gate_probability, 3))
         self._sigma2 = config.sigma() ** 2
+        self._R_unit = np.diag(self._sigma2)
         self._reset_state()
 
     # -- inputs -----------------------------------------------------------------------------
@@ -170,7 +173,7 @@ class Tracker:
             self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
-        R = np.diag(self._sigma2 * weight)
+        R = self._R_unit * weight
         if self._t_last is None or sample.t - self._t_last > c.lost_after_s:
             self._init(sample, R)
             return "init"
