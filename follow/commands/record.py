@@ -71,8 +71,8 @@ async def _main(args: argparse.Namespace) -> dict:
     from shared.bus import Bus
 
     cfg = tool_bus_config(args)
+    exprs = key_expressions(args.keys, f"follow/{cfg.robot}")
     bus = Bus.open(cfg)
-    exprs = key_expressions(args.keys, bus.keys.root)
     stop = stop_event(args.duration)
     print(f"follow record: recording {', '.join(exprs)} to {args.file} (Ctrl-C stops)", file=sys.stderr)
     started = time.monotonic()

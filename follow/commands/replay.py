@@ -222,17 +222,18 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
     cfg.robot = robot
     supervisor = None
     if only:
-        hub = f"tcp/127.0.0.1:{free_port()}"
-        bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub]))
-        child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
         threads = {}
-        if args.config:
+        if args.config:  # validated before any session opens: a bad key is one line, nothing started
             from follow import config_schema
 
             threads = config_schema.load(args.config).run.threads
+        hub = f"tcp/127.0.0.1:{free_port()}"
+        bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub]))
+        child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
         specs = []
         for name in only:
-            argv = ["--threads", str(threads.get(name, 1))] + (["--config", str(Path(args.config).resolve())] if args.config else [])
+            argv = (["--threads", str(threads[name])] if name in threads else []) + (
+                ["--config", str(Path(args.config).resolve())] if args.config else [])
             specs.append(ServiceSpec(name, argv))
         log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="follow-replay-"))
         supervisor = Supervisor(specs, child_bus.env(), log_dir, restart=False)

@@ -125,11 +125,12 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
         raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {detail}") from None
     print(f"follow run: hub on {', '.join(cfg.bus.connect)} (robot {cfg.bus.robot})", file=sys.stderr)
     alive: dict[str, bool] = {}
-    alive_sub = watch_alive(hub, hub.keys.alive("*"), lambda s, up: alive.__setitem__(s, up))
+    alive_sub = None
     supervisor = None
     started = time.monotonic()
     watchdog = asyncio.create_task(_watchdog(stop)) if "WATCHDOG_USEC" in os.environ else None
     try:
+        alive_sub = watch_alive(hub, hub.keys.alive("*"), lambda s, up: alive.__setitem__(s, up))
         if names:
             child_bus = BusConfig(robot=cfg.bus.robot, connect=list(cfg.bus.connect), listen=list(cfg.bus.listen),
                                   zenoh_config_file=cfg.bus.zenoh_config_file)
@@ -156,10 +157,11 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
         stop.set()
         if watchdog is not None:
             await watchdog
-        try:
-            alive_sub.undeclare()
-        except Exception:
-            pass
+        if alive_sub is not None:
+            try:
+                alive_sub.undeclare()
+            except Exception:
+                pass
         hub.close()
     result = {
         "robot": cfg.bus.robot,
