@@ -9,7 +9,8 @@ The template is the renderer's fronto-parallel enrolment view at 1.5 m.
 Each configuration runs the whole sequence in this one process through
 services.perception.pipeline.Perception (undistortion included):
 ``sift_full`` searches the whole frame every time (the thesis's baseline), ``sift_roi``
-and ``orb_roi`` use windowing (3.2.5), ``klt`` tracks with SIFT re-initialisation,
+and ``orb_roi`` use windowing (3.2.5), ``sift_roi_ecc`` adds the photometric homography
+refinement (pipeline ``refine = "ecc"``), ``klt`` tracks with SIFT re-initialisation,
 ``ferns`` classifies with windowing. Results: fps (frames / wall time), per-frame ms
 p50/p95, and the detection rate and median errors against the rendered truth.
 ``--yaw-range`` adds ``yaw_range_deg``: per matcher and distance, the largest |yaw| up to
@@ -28,6 +29,7 @@ from follow.commands.common import CliError, emit_json, progress
 CONFIGS = {
     "sift_full": dict(matcher="sift", use_roi=False),
     "sift_roi": dict(matcher="sift"),
+    "sift_roi_ecc": dict(matcher="sift", refine="ecc"),
     "orb_roi": dict(matcher="orb"),
     "klt": dict(matcher="klt"),
     "ferns": dict(matcher="ferns"),

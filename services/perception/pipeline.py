@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from services.perception.camera import Undistorter
-from services.perception.homography import check_homography, estimate_homography, project
+from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
 from services.perception.matchers.base import Correspondences
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
@@ -53,6 +53,10 @@ class PerceptionConfig:
     klt_min_tracks: int = 20
     klt_reseed_fraction: float = 0.5
     max_range_m: float = 30.0
+    #: homography refinement before the pose: "none", or "ecc" (photometric alignment of the
+    #: template on the target, homography.refine_homography_ecc: sub-pixel, costs 5-20 ms)
+    refine: str = "none"
+    ecc_iterations: int = 30
 
     def validate(self) -> None:
         if self.matcher not in MATCHERS:
@@ -61,6 +65,8 @@ class PerceptionConfig:
             raise ValueError(f"pose_method {self.pose_method!r}: use one of {', '.join(POSE_METHODS)}")
         if self.ideal_features < 0 or self.max_features < 10 or self.min_inliers < 4:
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
+        if self.refine not in ("none", "ecc") or not 1 <= self.ecc_iterations <= 500:
+            raise ValueError(f"refine {self.refine!r}: use none or ecc (ecc_iterations 1..500)")
         if not (0 <= self.roi_grow <= 4 and self.roi_max_pixels >= 64 * 48 and self.threshold_px > 0):
             raise ValueError("roi_grow in [0, 4], roi_max_pixels >= 3072 and threshold_px > 0 required")
 
@@ -173,7 +179,7 @@ class Perception:
             scale = math.sqrt(self.config.roi_max_pixels / (w * h))
             crop = cv2.resize(crop, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
         corr = self.matcher.match(self.template, crop).mapped(scale, (x, y))
-        return self._estimate(corr, camera, roi, "roi" if self.roi is not None else "full")
+        return self._estimate(corr, camera, roi, "roi" if self.roi is not None else "full", gray)
 
     def _try_klt(self, gray: np.ndarray, camera) -> Detection | None:
         """Track; None (fall back to the descriptor matcher) when the tracks are no longer trustworthy."""
@@ -181,7 +187,7 @@ class Perception:
         if len(corr) < self.config.klt_min_tracks:
             return None
         height, width = gray.shape
-        detection = self._estimate(corr, camera, (0, 0, width, height), "klt")
+        detection = self._estimate(corr, camera, (0, 0, width, height), "klt", gray)
         if not detection.detected or detection.inliers < self.config.klt_min_tracks or detection.inliers / max(1, detection.matches) < self.config.klt_min_inlier_ratio:
             return None
         self.klt.keep(detection.extra.pop("inlier_mask"))
@@ -189,7 +195,19 @@ class Perception:
             self.klt.seed(self.template, gray, detection.H)
         return detection
 
-    def _estimate(self, corr: Correspondences, camera, roi, source: str) -> Detection:
+    def _refine(self, H: np.ndarray, gray: np.ndarray) -> np.ndarray:
+        """ECC refinement of H on the target's bounding box (grown by a few pixels)."""
+        height, width = gray.shape
+        quad = project(H, self.template.corners)
+        x0, y0 = (max(0, int(np.floor(v)) - 4) for v in quad.min(axis=0))
+        x1, y1 = min(width, int(np.ceil(quad[:, 0].max())) + 4), min(height, int(np.ceil(quad[:, 1].max())) + 4)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return H
+        shift = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]])
+        refined = refine_homography_ecc(self.template.image, gray[y0:y1, x0:x1], shift @ H, self.config.ecc_iterations)
+        return np.linalg.inv(shift) @ refined
+
+    def _estimate(self, corr: Correspondences, camera, roi, source: str, gray: np.ndarray) -> Detection:
         cfg = self.config
         base = dict(matches=len(corr), roi=tuple(int(v) for v in roi), source=source)
         fit = estimate_homography(corr.template_pts, corr.image_pts, cfg.homography, cfg.threshold_px, min_inliers=cfg.min_inliers) if len(corr) >= cfg.min_inliers else None
@@ -198,13 +216,18 @@ class Perception:
         reason = check_homography(fit.H, self.template.size)
         if reason:
             return Detection(False, reason, inliers=fit.n_inliers, **base)
-        corners = project(fit.H, self.template.corners)
-        u, v = project(fit.H, self.template.centre[None, :])[0]
+        H = fit.H
+        template_pts, image_pts = corr.template_pts[fit.inliers], corr.image_pts[fit.inliers]
+        if cfg.refine == "ecc":
+            H = self._refine(H, gray)
+            image_pts = project(H, template_pts)  # the refined homography's own correspondences
+        corners = project(H, self.template.corners)
+        u, v = project(H, self.template.centre[None, :])[0]
         pose, pan, tilt = None, 0.0, 0.0
         if camera is not None:
             try:
-                pose = pose_from_homography(fit.H, camera.K, self.template.plane, cfg.pose_method,
-                                            corr.template_pts[fit.inliers], corr.image_pts[fit.inliers], self.prior_R)
+                pose = pose_from_homography(H, camera.K, self.template.plane, cfg.pose_method,
+                                            template_pts, image_pts, self.prior_R)
             except PoseError as error:
                 return Detection(False, f"pose: {error}", inliers=fit.n_inliers, **base)
             if pose.tz > cfg.max_range_m:
@@ -217,7 +240,7 @@ class Perception:
             tilt = -math.atan((v - camera.cy) / camera.fy)
         n_i, n_t = fit.n_inliers, max(1, len(corr))
         return Detection(
-            True, "", fit.H, pose, n_i, len(corr),
+            True, "", H, pose, n_i, len(corr),
             certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers},

@@ -107,3 +107,12 @@ def test_scrambled_target_is_not_detected(matcher, enrolment, camera, render):
 def test_grow_box():
     assert grow_box((100, 100, 60, 30), 2 / 3, 640, 480) == (80, 90, 100, 50)
     assert grow_box((0, 0, 600, 470), 2 / 3, 640, 480) == (0, 0, 640, 480)
+
+
+@pytest.mark.parametrize("yaw", [0, 5, 45])
+def test_ecc_refinement_gives_sub_degree_pose(yaw, enrolment, camera, render):
+    frame, _, _ = render(yaw_deg=yaw, tz=2.5, tx=0.1)
+    d = make(enrolment, camera, matcher="orb", refine="ecc").process(frame)
+    assert d.detected, d.reason
+    assert abs(math.degrees(d.pose.angles[2]) - yaw) < 0.6
+    assert abs(d.pose.tz - 2.5) < 0.005 and abs(d.pose.tx - 0.1) < 0.003
