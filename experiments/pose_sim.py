@@ -20,7 +20,8 @@ Protocol (thesis 4.2, digest "Experiments to reproduce"), per trial:
 - certainty = inliers / 400.
 
 A trial is left out only when fewer than 8 features are generated or no homography is
-found (``used`` counts the others). ``mean_abs`` is the mean absolute error, ``std``
+found (``used`` counts the others; ``left_out`` counts each reason, and also any pose the
+decomposition refuses: none did in 10000 trials). ``mean_abs`` is the mean absolute error, ``std``
 the standard deviation of the signed error; Pearson coefficients are between the
 absolute error and the feature count N / the certainty (tables 4.4, 4.5).
 """
@@ -57,8 +58,9 @@ def _project(points: np.ndarray) -> np.ndarray:
     return q[:, :2] / q[:, 2:3]
 
 
-def run_trial(rng: np.random.Generator, method: str, template_noise: bool = False) -> dict | None:
-    """One trial: errors (roll, pitch, yaw in degrees; tx, ty, tz in metres), N, certainty; None if left out."""
+def run_trial(rng: np.random.Generator, method: str, template_noise: bool = False) -> dict | str:
+    """One trial: errors (roll, pitch, yaw in degrees; tx, ty, tz in metres), N, certainty;
+    or why it was left out ("few_features", "no_homography", "pose_refused")."""
     roll, pitch = np.radians(rng.uniform(-20, 20, 2))
     yaw_deg = rng.uniform(-60, 60)
     tz = rng.uniform(-0.5, 3.0)
@@ -70,7 +72,7 @@ def run_trial(rng: np.random.Generator, method: str, template_noise: bool = Fals
     moved = points @ R.T + t
     seen = moved[:, 2] > 0
     if seen.sum() < MIN_FEATURES:
-        return None
+        return "few_features"
     template = _project(points[seen])
     if template_noise:  # a reading of 4.2 under which both views are noisy (not the default)
         template = template + rng.normal(0.0, NOISE_STD_PX, template.shape)
@@ -78,11 +80,11 @@ def run_trial(rng: np.random.Generator, method: str, template_noise: bool = Fals
     estimator, threshold = HOMOGRAPHY_FOR[method]
     fit = estimate_homography(template, image, method=estimator, threshold_px=threshold, min_inliers=4)
     if fit is None:
-        return None
+        return "no_homography"
     try:
         pose = pose_from_homography(fit.H, K_SIM, SIM_PLANE, method, template[fit.inliers], image[fit.inliers])
     except PoseError:
-        return None
+        return "pose_refused"
     # Back from the template-centre pose to the thesis's X2 = R X1 + t (template plane at Z = 1 m).
     t_est = pose.t - pose.R[:, 2]
     est = np.degrees(euler_from_matrix(pose.R))
@@ -103,10 +105,13 @@ def simulate(trials: int, seed: int, method: str, show_progress: bool = False, t
         raise ValueError(f"unknown method {method!r}")
     rng = np.random.default_rng(seed)
     rows = []
+    left_out = {"few_features": 0, "no_homography": 0, "pose_refused": 0}
     iterator = progress(range(trials), desc=f"pose-sim {method}") if show_progress else range(trials)
     for _ in iterator:
         result = run_trial(rng, method, template_noise)
-        if result is not None:
+        if isinstance(result, str):
+            left_out[result] += 1
+        else:
             rows.append(result)
     if not rows:
         raise ValueError("no trial produced a homography")
@@ -122,6 +127,7 @@ def simulate(trials: int, seed: int, method: str, show_progress: bool = False, t
         "method": method,
         "trials": trials,
         "used": len(rows),
+        "left_out": left_out,
         "seed": seed,
         "template_noise": template_noise,
         "rotation_deg": {k: stats[k] for k in NAMES[:3]},

@@ -64,6 +64,7 @@ def test_pose_sim_thesis_close_to_tables_and_best_far_better():
     thesis = simulate(400, 7, "thesis")
     best = simulate(400, 7, "best")
     assert 0.4 * 400 < thesis["used"] == best["used"] < 400  # far trials have fewer than 8 features
+    assert thesis["used"] + thesis["left_out"]["few_features"] + thesis["left_out"]["no_homography"] == 400
     for group in ("rotation_deg", "translation_m"):
         for name, (mean_abs, std) in THESIS_TABLES[group].items():
             ours = thesis[group][name]
