@@ -1,17 +1,18 @@
 """`follow run` with all five services of the real robot, against emulated hardware: the
 P3-AT emulator over TCP (as MobileSim serves it), the PTU-D46 emulator behind a real
-pseudo-terminal, and a folder of rendered frames as the camera."""
+pseudo-terminal, and a folder of rendered frames as the camera: deploy/config/bench.toml
+and deploy/bench/make_frames.py, as docs/operations.md tells a user to run them."""
 import asyncio
+import importlib.util
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
-import cv2
-import numpy as np
 import pytest
 
 from follow.supervisor import free_port
@@ -24,51 +25,28 @@ ROBOT = "runall"
 pytestmark = pytest.mark.e2e
 
 
-def _frames(folder: Path) -> float:
-    """Rendered views of the sim target 1.9-2.1 m ahead (farther than the 1.5 m to keep);
-    returns the template's physical width."""
-    render = pytest.importorskip("services.capture.render")
-    template = render.fronto_parallel_template(1.5)
-    cv2.imwrite(str(folder / "template.png"), template.image)
-    frames = folder / "frames"
-    frames.mkdir()
-    for i in range(8):
-        t = np.array([0.1 * np.sin(0.8 * i), 0.0, 1.9 + 0.03 * i])
-        cv2.imwrite(str(frames / f"{i:03d}.png"), render.render_view(render.rot_y(0.05 * np.sin(i)), t))
-    return template.image.shape[1] * template.plane_from_pixel[0, 0]
+def _bench(folder: Path) -> float:
+    """deploy/bench/make_frames.py into ``folder/bench``: frames 1.9-2.1 m ahead, the template."""
+    pytest.importorskip("services.capture.render")
+    spec = importlib.util.spec_from_file_location("make_frames", REPO / "deploy" / "bench" / "make_frames.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.make(folder / "bench")
 
 
 async def test_follow_run_drives_the_emulated_robot_from_camera_frames(tmp_path):
-    width_m = _frames(tmp_path)
+    width_m = _bench(tmp_path)
+    bench = tomllib.loads((REPO / "deploy" / "config" / "bench.toml").read_text())
+    assert bench["perception"]["template_width_m"] == pytest.approx(width_m, abs=5e-4)  # the example says what the script makes
     hub = f"tcp/127.0.0.1:{free_port()}"
     pioneer_port = free_port()
     env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
     emulators = subprocess.Popen([sys.executable, "-m", "services.hardware.emulators", "--pioneer-tcp", str(pioneer_port),
                                   "--ptu-link", str(tmp_path / "ptu")], env=env, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    config = tmp_path / "robot.toml"
-    config.write_text(f"""
-[bus]
-robot = "{ROBOT}"
-connect = ["{hub}"]
-[run]
-log_dir = "{tmp_path / 'logs'}"
-[capture]
-source = "images"
-path = "{tmp_path / 'frames'}"
-loop = true
-fps = 10.0
-[perception]
-template = "{tmp_path / 'template.png'}"
-template_width_m = {width_m}
-camera = "sim"
-[controller]
-law = "hybrid"
-desired_range_m = 1.5
-[hardware]
-pioneer_port = "socket://127.0.0.1:{pioneer_port}"
-ptu_port = "{tmp_path / 'ptu'}"
-""")
+    # deploy/config/bench.toml as written, but on this test's free ports (run from tmp_path: bench/ is relative)
+    overrides = [f'bus.robot="{ROBOT}"', f'bus.connect=["{hub}"]', f'hardware.pioneer_port="socket://127.0.0.1:{pioneer_port}"',
+                 f'hardware.ptu_port="{tmp_path / "ptu"}"']
     run = None
     bus = None
     try:
@@ -76,7 +54,8 @@ ptu_port = "{tmp_path / 'ptu'}"
             if (tmp_path / "ptu").exists():
                 break
             await asyncio.sleep(0.05)
-        run = subprocess.Popen([sys.executable, "-m", "follow", "run", "--config", str(config), "--duration", "9", "--json"],
+        run = subprocess.Popen([sys.executable, "-m", "follow", "run", "--config", str(REPO / "deploy" / "config" / "bench.toml"),
+                                *[a for o in overrides for a in ("--set", o)], "--duration", "9", "--json"],
                                env=env, cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         bus = Bus.open(BusConfig(robot=ROBOT, connect=[hub], listen=["tcp/127.0.0.1:0"]))
         poses: list[PoseMeasurement] = []
@@ -96,7 +75,7 @@ ptu_port = "{tmp_path / 'ptu'}"
             run.kill()
         emulators.send_signal(signal.SIGTERM)
         emulators.communicate(timeout=20)
-    logs = "".join(p.read_text()[-800:] for p in (tmp_path / "logs").glob("*.log"))
+    logs = "".join(p.read_text()[-800:] for p in (tmp_path / "bench" / "logs").glob("*.log"))
     assert run.returncode == 0, err.decode()[-2000:] + logs
     result = json.loads(out.decode().strip().splitlines()[-1])
     assert all(result["alive_seen"].values()), result
