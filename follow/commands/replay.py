@@ -44,13 +44,13 @@ PUBLISHES = {
     "controller": ("cmd_vel", "ptu_cmd"),
     "hardware": ("odom", "status", "ptu_state"),
 }
-#: Topics each service subscribes to (shared/keys.py), used to wait until a launched service
-#: is listening before the first message goes out.
+#: Topics each service subscribes to (its service.py), used to wait until a launched service
+#: is listening (any one of them matched) before the first message goes out.
 CONSUMES = {
-    "capture": ("ptu_state",),
+    "capture": ("ptu_state", "truth"),
     "perception": ("frame",),
     "tracker": ("pose", "odom"),
-    "controller": ("state", "pose", "odom", "ptu_state"),
+    "controller": ("state", "pose"),
     "hardware": ("cmd_vel", "ptu_cmd"),
 }
 REPLAYABLE_SERVICES = tuple(s for s in ROBOT_SERVICES if s in PUBLISHES)
