@@ -152,10 +152,12 @@ def make_view(gray: np.ndarray, tilt: float, phi_deg: float) -> View:
         new_w = max(1, int(round(size[0] / tilt)))
         rotated = cv2.resize(rotated, (new_w, size[1]), interpolation=cv2.INTER_LINEAR)
         mask = cv2.resize(mask, (new_w, size[1]), interpolation=cv2.INTER_NEAREST)
-        squash = np.array([[new_w / size[0], 0.0], [0.0, 1.0]])
+        sx = new_w / size[0]
+        # cv2.resize keeps pixel centres at integers: x -> (x + 0.5) sx - 0.5
+        squash, shift = np.array([[sx, 0.0], [0.0, 1.0]]), np.array([0.5 * sx - 0.5, 0.0])
     else:
-        squash = np.eye(2)
-    A = np.c_[squash @ rot[:, :2], squash @ rot[:, 2]]
+        squash, shift = np.eye(2), np.zeros(2)
+    A = np.c_[squash @ rot[:, :2], squash @ rot[:, 2] + shift]
     # Keep features off the synthetic border: they describe the background, not the target.
     mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
     return View(rotated, A, mask, float(tilt), float(phi_deg))

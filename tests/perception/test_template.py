@@ -60,5 +60,5 @@ def test_views_map_points_back_to_the_template(enrolment):
         cv2.circle(canvas, (70, 88), 6, 255, -1)
         warped = make_view(canvas, tilt, phi).image.astype(float)
         ys, xs = np.nonzero(warped > 100)
-        assert np.hypot(xs.mean() - moved[2, 0], ys.mean() - moved[2, 1]) < 1.5
+        assert np.hypot(xs.mean() - moved[2, 0], ys.mean() - moved[2, 1]) < 0.6
     assert len(enrol(gray, width_m=0.4, warps="asift").views) == 28

@@ -28,8 +28,11 @@ class Correspondences:
         return cls(np.zeros((0, 2)), np.zeros((0, 2)), image_features)
 
     def mapped(self, scale: float, offset: tuple[float, float]) -> "Correspondences":
-        """Image points from a (cropped, downsampled by ``scale``) window back to full-frame pixels."""
-        return Correspondences(self.template_pts, self.image_pts / scale + np.asarray(offset, dtype=np.float64), self.image_features)
+        """Image points from a (cropped, resized by ``scale``) window back to full-frame pixels.
+
+        Pixel centres are at integers, so a resize maps x to (x + 0.5) s - 0.5, not x s."""
+        back = (self.image_pts + 0.5) / scale - 0.5 if scale != 1.0 else self.image_pts
+        return Correspondences(self.template_pts, back + np.asarray(offset, dtype=np.float64), self.image_features)
 
 
 class Matcher(Protocol):
