@@ -22,6 +22,7 @@ Definitions (also in the README):
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -183,14 +184,15 @@ def latency_windows(stamps, latencies_s, start: float, end: float, window_s: flo
 
 
 def fault_outcome(t0: float, cleared_at: float, window_end: float, truth_t, cmd_v, cmd_omega, detection_times,
-                  zero_command_times=()) -> dict:
+                  command_times_zero=()) -> dict:
     """What one fault did at the platform, from the ground truth.
 
     ``t0``: injection time; ``cleared_at``: when the fault's cause was gone (a killed service
     restarted, a link back, garbage over); ``window_end``: the next fault's injection or the run's
     end (effects are attributed to the latest fault). ``truth_t, cmd_v, cmd_omega``: the
     set-point the emulated platform executes over time; ``detection_times``: capture stamps of
-    detected frames; ``zero_command_times``: when the controller published a zero command.
+    detected frames; ``command_times_zero``: ``(stamp, is_zero)`` of every velocity command the
+    controller published.
 
     - ``stop_latency_s``: from ``t0`` to the first set-point of zero (|v|, |omega| <
       ``STOPPED_EPS``) in the window, None when the platform never stopped (0 when already stopped);
@@ -200,8 +202,9 @@ def fault_outcome(t0: float, cleared_at: float, window_end: float, truth_t, cmd_
       actually resumed; None when it did not within the window;
     - ``recovered``: ``resumed_after_s`` is not None;
     - ``longest_detection_gap_s``: the longest interval without a detection in the window;
-    - ``stopped_by``: ``controller`` when the controller had commanded zero by the stop, else
-      ``platform`` (the hardware service's watchdog, a reconnecting driver or the firmware watchdog).
+    - ``stopped_by``: ``controller`` when the controller's latest command at the stop (issued after
+      ``t0``) was zero, else ``platform`` (the hardware service's watchdog or liveliness stop, a
+      reconnecting driver, the firmware watchdog).
     """
     t = np.asarray(truth_t, dtype=float)
     v = np.asarray(cmd_v, dtype=float)
@@ -225,8 +228,9 @@ def fault_outcome(t0: float, cleared_at: float, window_end: float, truth_t, cmd_
     gap = float(np.max(np.diff(np.concatenate([[t0], in_window, [window_end]])))) if window_end > t0 else 0.0
     stopped_by = None
     if stop_t is not None:
-        zeros = np.asarray(zero_command_times, dtype=float)
-        stopped_by = "controller" if np.any((zeros >= t0) & (zeros <= stop_t + 0.02)) else "platform"
+        commands = sorted(command_times_zero)
+        k = bisect.bisect_right([c[0] for c in commands], stop_t + 0.02)
+        stopped_by = "controller" if k and commands[k - 1][0] >= t0 and commands[k - 1][1] else "platform"
     return {
         "moving_at_fault": moving_at_fault,
         "stop_latency_s": None if stop_latency is None else round(stop_latency, 3),

@@ -52,6 +52,9 @@ SERVICES = ("sim", "hardware", "capture", "perception", "tracker", "controller")
 FAULT_KINDS = ("kill", "garbage", "serial-noise", "unplug")
 STARTUP_TIMEOUT_S = 60.0
 LOCK_TIMEOUT_S = 30.0
+#: A crashed hardware service leaves the platform running at its last set-point until the
+#: firmware watchdog (2 s) or a new driver (whose first act is to stop it): restart at once.
+HARDWARE_FIRST_RESTART_S = 0.05
 
 
 class SimError(RuntimeError):
@@ -224,7 +227,8 @@ async def simulate(opts: SimOptions) -> dict:
     child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
     env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
     threads = {"perception": 2, "capture": 1}
-    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
+    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []),
+                         backoff_min_s=HARDWARE_FIRST_RESTART_S if name == "hardware" else None)
              for name in SERVICES]
     supervisor = Supervisor(specs, env, run_dir / "logs")
     recorder = Recorder(bus)
@@ -395,7 +399,7 @@ EXPECTS_STOP = {"garbage": False, "serial-noise": False, "unplug": True, "kill":
 def _fault_outcomes(faults, reports, recorder: Recorder, supervisor: Supervisor, ended_wall: float) -> list[dict]:
     truth = np.array([(t[0], t[9], t[10]) for t in recorder.truth], dtype=float).reshape(-1, 3)
     detections = [p[0] for p in recorder.poses if p[2]]
-    zero_commands = [c[0] for c in recorder.commands if c[2] == 0.0 and c[3] == 0.0]
+    commands = [(c[0], c[2] == 0.0 and c[3] == 0.0) for c in recorder.commands]
     injected = [r["wall"] for r in reports]
     out = []
     for i, (fault, report) in enumerate(zip(sorted(faults, key=lambda f: f.at_s), reports)):
@@ -403,7 +407,7 @@ def _fault_outcomes(faults, reports, recorder: Recorder, supervisor: Supervisor,
         window_end = injected[i + 1] if i + 1 < len(injected) else ended_wall
         cleared = _cleared_at(fault, t0, supervisor)
         outcome = sim_metrics.fault_outcome(t0, cleared, window_end, truth[:, 0], truth[:, 1], truth[:, 2],
-                                            detections, zero_commands)
+                                            detections, commands)
         out.append({
             "fault": fault.text,
             "at_s": fault.at_s,

@@ -55,6 +55,9 @@ class ServiceSpec:
     module: str = ""  # defaults to services.<name>
     env: dict[str, str] = field(default_factory=dict)
     restart: bool = True
+    #: first restart delay for this service (None: the supervisor's); the hardware service's is
+    #: short because its new driver's first act is to stop a platform left running by the crash
+    backoff_min_s: Optional[float] = None
 
     def command(self) -> list[str]:
         return [sys.executable, "-m", self.module or f"services.{self.name}", *self.argv]
@@ -77,7 +80,7 @@ class Supervisor:
 
     def __init__(self, specs: list[ServiceSpec], env: dict[str, str], log_dir: Path, restart: bool = True,
                  rss_period_s: float = 5.0, backoff_min_s: float = 0.5, backoff_max_s: float = 8.0) -> None:
-        self.services = {spec.name: _Running(spec, backoff_s=backoff_min_s) for spec in specs}
+        self.services = {spec.name: _Running(spec, backoff_s=self._first_backoff(spec, backoff_min_s)) for spec in specs}
         self.backoff_min_s = backoff_min_s
         self.backoff_max_s = backoff_max_s
         self.rss_period_s = rss_period_s
@@ -96,6 +99,10 @@ class Supervisor:
             self._watchers.append(asyncio.create_task(self._watch(running)))
         if self.rss_period_s > 0:
             self._watchers.append(asyncio.create_task(self._sample_rss()))
+
+    @staticmethod
+    def _first_backoff(spec: ServiceSpec, default: float) -> float:
+        return default if spec.backoff_min_s is None else spec.backoff_min_s
 
     def sample_rss(self) -> None:
         """Append one RSS sample of every running service to :attr:`rss`."""
@@ -141,10 +148,10 @@ class Supervisor:
             if not (self.restart and running.spec.restart):
                 return
             if time.monotonic() - running.started_at > 10.0:
-                running.backoff_s = self.backoff_min_s
+                running.backoff_s = self._first_backoff(running.spec, self.backoff_min_s)
             self.events.append((time.time(), running.spec.name, f"restart in {running.backoff_s:g} s"))
             await asyncio.sleep(running.backoff_s)
-            running.backoff_s = min(running.backoff_s * 2, self.backoff_max_s)
+            running.backoff_s = min(max(running.backoff_s * 2, 0.05), self.backoff_max_s)
             if self._stopping:
                 return
             await self._spawn(running)

@@ -19,7 +19,8 @@ def _timeline(stop_at=None, resume_at=None, v=1.0):
 def test_a_stop_and_a_resume_after_the_fault_cleared():
     cmd_v, cmd_w = _timeline(stop_at=10.5, resume_at=12.0)
     detections = np.concatenate([np.arange(0, 10.2, 0.05), np.arange(11.8, 20, 0.05)])
-    out = sim_metrics.fault_outcome(10.0, 11.0, 20.0, T, cmd_v, cmd_w, detections, zero_command_times=[])
+    commands = [(t, False) for t in np.arange(0, 20, 0.05)]  # the controller kept driving throughout
+    out = sim_metrics.fault_outcome(10.0, 11.0, 20.0, T, cmd_v, cmd_w, detections, commands)
     assert out["stop_latency_s"] == pytest.approx(0.5, abs=0.011)
     assert out["stopped_by"] == "platform"  # the controller never said zero: a watchdog did
     assert out["resumed_after_s"] == pytest.approx(2.0, abs=0.011) and out["recovered"]
@@ -28,7 +29,8 @@ def test_a_stop_and_a_resume_after_the_fault_cleared():
 
 def test_the_controller_stopping_it_and_no_resume():
     cmd_v, cmd_w = _timeline(stop_at=5.3)
-    out = sim_metrics.fault_outcome(5.0, 5.5, 20.0, T, cmd_v, cmd_w, np.arange(0, 20, 0.05), zero_command_times=[5.28])
+    commands = [(t, t >= 5.25) for t in np.arange(0, 20, 0.05)] + [(1.0, True)]  # a zero long before does not count
+    out = sim_metrics.fault_outcome(5.0, 5.5, 20.0, T, cmd_v, cmd_w, np.arange(0, 20, 0.05), commands)
     assert out["stop_latency_s"] == pytest.approx(0.3, abs=0.011) and out["stopped_by"] == "controller"
     assert out["resumed_after_s"] is None and not out["recovered"]
 

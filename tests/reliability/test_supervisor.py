@@ -29,7 +29,8 @@ def _backoffs(sup: Supervisor, name: str) -> list[float]:
 async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
     stay = tmp_path / "stay"
     env = {"PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    sup = Supervisor([_spec("flaky", stay), _spec("once", stay, restart=False)], env, tmp_path / "logs",
+    quick = ServiceSpec("quick", [], module="crasher", env={"CRASHER_STAY": str(tmp_path / "never")}, backoff_min_s=0.0)
+    sup = Supervisor([_spec("flaky", stay), _spec("once", stay, restart=False), quick], env, tmp_path / "logs",
                      rss_period_s=0.05, backoff_min_s=0.05, backoff_max_s=0.2)
     await sup.start()
     try:
@@ -38,6 +39,9 @@ async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
         assert set(running.exits[:4]) == {3}
         # 0.05, 0.1, 0.2, then capped at 0.2: each crash came within 10 s of its start
         assert _backoffs(sup, "flaky")[:4] == [0.05, 0.1, 0.2, 0.2]
+        # a service's own first delay (0 here: at once), then doubling from the 0.05 s floor
+        await _until(lambda: len(_backoffs(sup, "quick")) >= 3, 30, "three restarts of the quick one")
+        assert _backoffs(sup, "quick")[:3] == [0.0, 0.05, 0.1]
         # restart=False: exited once, never started again
         assert sup.services["once"].starts == 1 and sup.services["once"].exits == [3]
         assert not sup.alive("once")

@@ -1,0 +1,118 @@
+"""`follow sim --inject` end to end: six real OS processes over Zenoh, the real drivers on ptys.
+
+Two runs of about 20 s; the faults in one run are spaced so that each one's effects are over
+before the next (the report attributes what happens to the latest fault). What each fault must
+do is the design in docs/reliability.md; stop latencies are reported, not asserted (timings are
+benchmarks here: the CPU is shared). The person walks at 0.6 m/s: every stop lets them walk on,
+and following can only resume while they are still within the pipeline's detection range.
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+from sockets import descendants, sockets_of
+
+pytestmark = pytest.mark.e2e
+
+SERVICES = {"sim", "hardware", "capture", "perception", "tracker", "controller"}
+
+
+def _run_sim(args, inspect=None, timeout=240):
+    """Run `follow sim --json ARGS`; ``inspect(supervisor_pid, service_pids, all_pids)`` is called once
+    while all six services (and their Zenoh sessions) are up. Returns (summary, inspect's result)."""
+    env = {**os.environ, "FOLLOW_PROGRESS": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    seen = None
+    try:
+        deadline = time.monotonic() + 90
+        while inspect is not None and seen is None and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            kids = descendants(proc.pid)
+            services = [p for p in kids if _is_service(p)]
+            listening = [s for s in sockets_of(services) if s.listening and s.proto.startswith("tcp")]
+            if len(services) >= len(SERVICES) and len({s.pid for s in listening}) >= len(SERVICES):
+                seen = inspect(proc.pid, services, [proc.pid, *kids])
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out.strip().splitlines()[-1]), seen
+
+
+def _is_service(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return b"services." in f.read()
+    except OSError:
+        return False
+
+
+def _faults(summary):
+    return {f["fault"].split("@")[0]: f for f in summary["faults"]}
+
+
+def test_garbage_dead_controller_dead_tracker_serial_noise():
+    summary, seen = _run_sim(["--speed", "0.6", "--duration", "20", "--inject", "garbage@2", "--inject", "serial-noise@5",
+                              "--inject", "kill:controller@9", "--inject", "kill:tracker@14"],
+                                inspect=lambda sup, services, tree: (sup, services, sockets_of(tree)))
+    # Security default: every listening socket of the whole process tree is on loopback, no UDP at all.
+    assert seen, "the services' sockets were never seen"
+    supervisor, services, sockets = seen
+    listening = [s for s in sockets if s.listening]
+    assert {s.pid for s in listening if s.proto.startswith("tcp")} >= {supervisor, *services}
+    assert all(s.loopback for s in listening), [s for s in listening if not s.loopback]
+    assert not [s for s in sockets if s.proto.startswith("udp")]
+
+    faults = _faults(summary)
+    assert set(faults) == {"garbage", "kill:controller", "kill:tracker", "serial-noise"}
+    # Garbage on every key changes nothing: refused and counted by every service, no stop, no gap.
+    garbage = faults["garbage"]
+    assert garbage["stop_latency_s"] is None and garbage["recovered"] and not garbage["expects_stop"]
+    assert garbage["longest_detection_gap_s"] < 1.0
+    rejected = summary["rejected_by_service"]
+    assert all(rejected[name] > 0 for name in SERVICES | {"supervisor"}), rejected
+    assert summary["rejected_messages"] == sum(rejected.values())
+    # A dead controller: the hardware service stops the platform (liveliness, else its 0.5 s watchdog).
+    controller = faults["kill:controller"]
+    assert controller["moving_at_fault"] and controller["stop_latency_s"] is not None
+    assert controller["stopped_by"] == "platform" and controller["recovered"]
+    assert summary["counters"]["hardware"].get("controller_gone_stops", 0) >= 1
+    # A dead tracker: its states go stale and the controller commands zero (0.3 s).
+    tracker = faults["kill:tracker"]
+    assert tracker["moving_at_fault"] and tracker["stop_latency_s"] is not None
+    assert tracker["stopped_by"] == "controller" and tracker["recovered"]
+    # Serial noise is survived: bytes skipped and packets rejected by the driver, no stop.
+    noise = faults["serial-noise"]
+    assert noise["stop_latency_s"] is None and noise["recovered"]
+    hw = summary["counters"]["hardware"]
+    assert hw["serial_noise_bytes"] > 0 or hw["rejected_packets"] > 0
+    assert summary["restarts"]["controller"] == 1 and summary["restarts"]["tracker"] == 1
+    assert summary["lost"] is False
+    print(json.dumps(summary["faults"]))
+
+
+def test_dead_hardware_unplugged_link_dead_perception():
+    summary, _ = _run_sim(["--speed", "0.6", "--duration", "22", "--inject", "kill:hardware@3",
+                           "--inject", "unplug:pioneer@9", "--inject", "kill:perception@15"])
+    print(json.dumps(summary["faults"]))
+    faults = _faults(summary)
+    for name in ("kill:hardware", "unplug:pioneer", "kill:perception"):
+        fault = faults[name]
+        assert fault["expects_stop"] and fault["moving_at_fault"], fault
+        assert fault["stop_latency_s"] is not None and fault["recovered"], fault
+    # SIGKILLed hardware sends nothing: the platform stops when the restarted driver finds it still
+    # open (CLOSE) or its firmware watchdog fires; a vanished link only by the firmware watchdog.
+    assert faults["kill:hardware"]["stopped_by"] == "platform"
+    assert faults["unplug:pioneer"]["stopped_by"] == "platform"
+    assert summary["counters"]["hardware"]["reconnects"] >= 1
+    # A dead perception: the tracker loses the target at once (liveliness), the controller ramps down.
+    assert faults["kill:perception"]["stopped_by"] == "controller"
+    assert summary["counters"]["tracker"].get("perception_gone_lost", 0) >= 1
+    assert summary["restarts"]["hardware"] == 1 and summary["restarts"]["perception"] == 1
+    assert summary["rejected_messages"] == 0
