@@ -118,19 +118,23 @@ def test_single_robot_zenoh_file_is_loopback_only_without_multicast():
     assert tcp == ["tcp/127.0.0.1:7447"]  # plain TCP (the "local" ACL subject) never leaves the robot
 
 
-def _tls_material(tmp_path: Path) -> Path:
+@pytest.fixture(scope="module")
+def tls(tmp_path_factory) -> Path:
+    """deploy/tls/make-certs.sh's CA, robot and monitor certificates (for localhost)."""
     if shutil.which("openssl") is None:
         pytest.skip("openssl not installed: cannot make the test certificates")
-    out = tmp_path / "tls"
+    out = tmp_path_factory.mktemp("tls")
     proc = subprocess.run(["sh", str(DEPLOY / "tls" / "make-certs.sh"), str(out), "localhost", "127.0.0.1"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     return out
 
 
-def _remote_sessions(tls: Path, access_control: bool):
+def _remote_sessions(tls: Path, access_control: bool, monitor_session: bool = True):
     """The robot's hub from hub-remote.json5 (test ports and certificates), a local service
-    over TCP, a monitor from monitor-remote.json5 over mutual TLS."""
+    over TCP, and a monitor from monitor-remote.json5 edited as its comments tell a user
+    (ROBOT_HOST and the certificate folder replaced) over mutual TLS; returns the sessions and
+    the edited monitor file."""
     tcp_port, tls_port = free_port(), free_port()
     hub = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "hub-remote.json5"))
     hub.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{tcp_port}", f"tls/127.0.0.1:{tls_port}"]))
@@ -141,20 +145,18 @@ def _remote_sessions(tls: Path, access_control: bool):
     for key, value in (("mode", "peer"), ("connect/endpoints", [f"tcp/127.0.0.1:{tcp_port}"]),
                        ("listen/endpoints", ["tcp/127.0.0.1:0"]), ("scouting/multicast/enabled", False)):
         local.insert_json5(key, json.dumps(value))
-    monitor = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "monitor-remote.json5"))
-    monitor.insert_json5("connect/endpoints", json.dumps([f"tls/localhost:{tls_port}"]))
-    for key, name in (("root_ca_certificate", "ca.pem"), ("connect_certificate", "monitor.pem"), ("connect_private_key", "monitor-key.pem")):
-        monitor.insert_json5(f"transport/link/tls/{key}", json.dumps(str(tls / name)))
-    sessions = [zenoh.open(hub)]
-    sessions.append(zenoh.open(local))
-    sessions.append(zenoh.open(monitor))
-    return sessions
+    monitor_file = tls / "monitor.json5"
+    text = (DEPLOY / "zenoh" / "monitor-remote.json5").read_text()
+    monitor_file.write_text(text.replace("ROBOT_HOST:7448", f"localhost:{tls_port}").replace("/etc/follow/tls/", f"{tls}/"))
+    sessions = [zenoh.open(hub), zenoh.open(local)]
+    if monitor_session:
+        sessions.append(zenoh.open(zenoh.Config.from_file(str(monitor_file))))
+    return sessions, monitor_file
 
 
 @pytest.mark.parametrize("access_control", [True, False])
-def test_remote_monitor_subscribes_but_cannot_drive(tmp_path, access_control):
-    tls = _tls_material(tmp_path)
-    hub, local, monitor = _remote_sessions(tls, access_control)
+def test_remote_monitor_subscribes_but_cannot_drive(tls, access_control):
+    (hub, local, monitor), _ = _remote_sessions(tls, access_control)
     at_robot: list[str] = []
     at_monitor: list[str] = []
     entities = []
@@ -182,3 +184,32 @@ def test_remote_monitor_subscribes_but_cannot_drive(tmp_path, access_control):
         assert drove == set()  # the hub dropped the monitor's commands
     else:  # the control case: without the ACL the same commands would have reached the robot
         assert drove == {"follow/r/controller/cmd_vel", "follow/r/controller/ptu"}
+
+
+def test_follow_monitor_over_tls_through_the_access_control(tls):
+    """The documented remote command: FOLLOW_ZENOH_CONFIG=monitor-remote.json5 follow monitor."""
+    from shared.messages import ServiceStatus, TrackerState, header
+
+    (hub, local), monitor_file = _remote_sessions(tls, access_control=True, monitor_session=False)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0", "FOLLOW_ZENOH_CONFIG": str(monitor_file)}
+    proc = subprocess.Popen([sys.executable, "-m", "follow", "monitor", "--robot", "r", "--json", "--duration", "3"],
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    token = local.liveliness().declare_token("follow/r/alive/tracker")
+    try:
+        deadline = time.monotonic() + 40
+        i = 0
+        while proc.poll() is None and time.monotonic() < deadline:
+            local.put("follow/r/tracker/state", TrackerState(header(i), status="tracking", tz=1.5).encode())
+            if i % 10 == 0:
+                local.put("follow/r/diag/tracker", ServiceStatus(header(i), service="tracker", pid=1).encode())
+            i += 1
+            time.sleep(0.1)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        token.undeclare()
+        local.close()
+        hub.close()
+    assert proc.returncode == 0, err.decode()[-2000:]
+    final = json.loads(out.decode().strip().splitlines()[-1])
+    assert final["messages"].get("tracker/state", 0) > 5, final
+    assert final["services"] == {"tracker": True}
