@@ -1,7 +1,8 @@
 """`follow monitor`: live rates, latencies, tracker state, commands, battery and service
 liveliness of one robot, from its bus.
 
-Subscribes to ``follow/<robot>/**`` and to the liveliness tokens ``follow/<robot>/alive/*``.
+Subscribes to ``follow/<robot>/**`` (``--no-frames``: all but the camera frames, for a
+remote monitor on a slow link) and to the liveliness tokens ``follow/<robot>/alive/*``.
 Every ``--interval`` seconds (1 s) it prints a compact table (stdout; redrawn in place on a
 terminal), or with ``--json`` one JSON object per refresh on its own line; ``--duration S``
 stops after S seconds and ends with a summary object (``"final": true``).
@@ -25,6 +26,7 @@ import numpy as np
 from follow.commands.common import CliError, emit_json
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
+from shared.keys import TOPICS
 from shared.messages import (
     MessageError,
     PlatformStatus,
@@ -178,6 +180,14 @@ def render_table(snap: dict, robot: str) -> str:
     return "\n".join(lines)
 
 
+def monitored_keys(keys, no_frames: bool = False) -> list[str]:
+    """Everything under the robot's root, or with ``no_frames`` every known topic but the
+    camera frames, and the heartbeats (Zenoh has no "all but" key expression)."""
+    if not no_frames:
+        return [keys.everything]
+    return [keys.topic(name) for name in TOPICS if name != "frame"] + [keys.diag("*")]
+
+
 def watch_alive(bus, key_expr: str, on_change: Callable[[str, bool], None]):
     """Call ``on_change(service, alive)`` in ``bus``'s loop for every liveliness token under
     ``key_expr`` (present ones first). Returns the subscriber; undeclare it before closing."""
@@ -187,6 +197,8 @@ def watch_alive(bus, key_expr: str, on_change: Callable[[str, bool], None]):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interval", type=float, default=1.0, help="refresh period in seconds (default 1)")
     parser.add_argument("--duration", type=float, help="stop after S seconds")
+    parser.add_argument("--no-frames", action="store_true",
+                        help="do not subscribe to camera frames (a remote monitor on a slow link: about 27 MB/s at 30 Hz)")
     parser.add_argument("--json", action="store_true", help="one JSON object per refresh; a summary object last")
     add_bus_arguments(parser)
 
@@ -202,7 +214,8 @@ async def _main(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty() and not args.json
     alive_sub = None
     try:
-        bus.subscribe_raw(bus.keys.everything, state.on_sample)
+        for expr in monitored_keys(bus.keys, args.no_frames):
+            bus.subscribe_raw(expr, state.on_sample)
         alive_sub = watch_alive(bus, bus.keys.alive("*"), state.on_alive)
         while not stop.is_set():
             wait = args.interval if deadline is None else min(args.interval, deadline - time.monotonic())

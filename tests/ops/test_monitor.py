@@ -77,3 +77,14 @@ def test_monitor_core_marks_lost_services_and_silent_keys():
     snap = state.snapshot()
     assert snap["services"]["tracker"]["alive"] is False
     assert snap["rates_hz"]["tracker/state"] == 0.0  # known key, nothing in this window
+
+
+def test_no_frames_subscribes_to_everything_but_the_camera():
+    from follow.commands.monitor import monitored_keys
+    from shared.keys import keys
+
+    k = keys("m")
+    assert monitored_keys(k) == ["follow/m/**"]
+    subset = monitored_keys(k, no_frames=True)
+    assert "follow/m/camera/frame" not in subset
+    assert {"follow/m/tracker/state", "follow/m/controller/cmd_vel", "follow/m/hardware/status", "follow/m/diag/*"} <= set(subset)
