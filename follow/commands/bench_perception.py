@@ -12,7 +12,9 @@ services.perception.pipeline.Perception (undistortion included):
 and ``orb_roi`` use windowing (3.2.5), ``sift_roi_ecc`` adds the photometric homography
 refinement (pipeline ``refine = "ecc"``), ``klt`` tracks with SIFT re-initialisation,
 ``ferns`` classifies with windowing. Results: fps (frames / wall time), per-frame ms
-p50/p95, and the detection rate and median errors against the rendered truth.
+p50/p95, the process's CPU time per frame (``cpu_ms_p50``, ``fps_cpu`` = frames / CPU
+seconds: the figure that other processes on the cores do not distort; all threads
+counted), and the detection rate and median errors against the rendered truth.
 ``--yaw-range`` adds ``yaw_range_deg``: per matcher and distance, the largest |yaw| up to
 which every view is detected with a yaw error under 10 deg.
 """
@@ -70,12 +72,13 @@ def bench(name: str, camera, template_image, width_m, frames, truth) -> dict:
 
     config = PerceptionConfig(**CONFIGS[name])
     perception = Perception(build_template(config.matcher, template_image, width_m), camera, config)
-    times, yaw_err, range_err, detected = [], [], [], 0
+    times, cpu, yaw_err, range_err, detected = [], [], [], [], 0
     start = time.perf_counter()
     for frame, (R, t) in zip(frames, truth):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         d = perception.process(frame)
         times.append((time.perf_counter() - t0) * 1000.0)
+        cpu.append((time.process_time() - c0) * 1000.0)
         if d.detected and d.pose is not None:
             detected += 1
             yaw_err.append(abs(math.degrees(d.pose.angles[2] - euler_from_matrix(R)[2])))
@@ -85,6 +88,9 @@ def bench(name: str, camera, template_image, width_m, frames, truth) -> dict:
         "fps": len(frames) / wall,
         "ms_p50": float(np.percentile(times, 50)),
         "ms_p95": float(np.percentile(times, 95)),
+        # CPU time of this process: what the frame costs without the other processes on the cores
+        "cpu_ms_p50": float(np.percentile(cpu, 50)),
+        "fps_cpu": 1000.0 * len(frames) / float(np.sum(cpu)),
         "detection_rate": detected / len(frames),
         "yaw_error_deg_p50": float(np.median(yaw_err)) if yaw_err else None,
         "range_error_m_p50": float(np.median(range_err)) if range_err else None,
@@ -158,7 +164,8 @@ def run(args) -> int:
         emit_json(out)
     else:
         for name, r in results.items():
-            print(f"{name:10s} {r['fps']:7.1f} fps  p50 {r['ms_p50']:6.1f} ms  p95 {r['ms_p95']:6.1f} ms  detected {r['detection_rate']:.2f}")
+            print(f"{name:12s} {r['fps']:7.1f} fps  p50 {r['ms_p50']:6.1f} ms  p95 {r['ms_p95']:6.1f} ms  "
+                  f"cpu {r['fps_cpu']:7.1f} fps {r['cpu_ms_p50']:6.1f} ms  detected {r['detection_rate']:.2f}")
         for name, limits in out.get("yaw_range_deg", {}).items():
             print(f"yaw range {name:15s} " + "  ".join(f"{k}: +-{v:g} deg" for k, v in limits.items()))
     return 0

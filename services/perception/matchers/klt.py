@@ -21,7 +21,7 @@ from services.perception.template import Template
 class KltTracker:
     name = "klt"
 
-    def __init__(self, max_tracks: int = 300, window: int = 21, levels: int = 3, fb_max_px: float = 1.0):
+    def __init__(self, max_tracks: int = 200, window: int = 15, levels: int = 3, fb_max_px: float = 1.0):
         self.max_tracks, self.window, self.levels, self.fb_max_px = max_tracks, window, levels, fb_max_px
         self.prev: np.ndarray | None = None
         self.points = np.zeros((0, 2), np.float32)
