@@ -72,6 +72,7 @@ class Scenario:
     target_v_max_m_s: float = laws.V_MAX_M_S
     target_omega_max_rad_s: float = laws.OMEGA_MAX_RAD_S
     delay_frames: int = 1
+    template_size_m: float = 1.0  # side of the square template plane (section 4.2: X, Y in [-0.5, 0.5] m)
 
 
 # 4 x 4 grid standing for the N template points spread uniformly over the 1 m x 1 m
@@ -105,7 +106,7 @@ def pose_error_covariance(tx, tz, yaw, n_features, sc: Scenario = Scenario()):
     tx = np.asarray(tx, float)
     tz = np.asarray(tz, float)
     c, s = np.cos(yaw), np.sin(yaw)
-    gx, gy = _GRID[:, 0], _GRID[:, 1]
+    gx, gy = _GRID[:, 0] * sc.template_size_m, _GRID[:, 1] * sc.template_size_m
     # R_y(yaw) (x, y, 0) = (c x, y, -s x)
     rx = c[:, None] * gx[None, :]
     ry = np.broadcast_to(gy[None, :], rx.shape)

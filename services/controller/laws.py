@@ -109,12 +109,16 @@ class Gains:
     phi_max_rad: float = THESIS_PHI_MAX_RAD
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
-    fov_ky: float = 4.0  # 1/m^2, cross-track (times the reference speed)
+    fov_ky: float = 8.0  # 1/m^2, cross-track (times the reference speed), at full urgency
     fov_ktheta: float = 2.0  # 1/m, heading (times the reference speed)
     fov_k0: float = 2.0  # 1/s, heading when the reference point stands still
     fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
     fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
     fov_min_steer_speed_m_s: float = 0.4  # lateral authority kept when the reference point is slow
+    fov_calm: float = 0.25  # gain fraction at zero yaw; rises to 1 as the features fade (eq. 4.2.1)
+    fov_yaw_sigma_rad: float = math.radians(15.0)  # eq. 4.2.1's yaw spread
+    fov_bearing_soft_rad: float = math.radians(70.0)  # beyond this bearing, blend towards omega1 ...
+    fov_bearing_hard_rad: float = math.radians(110.0)  # ... reaching it fully here (PTU range, blur)
 
     def validate(self) -> None:
         if self.phi_max_rad <= 0:
@@ -267,7 +271,19 @@ def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gai
     e_theta = np.arctan2(vgy + b * hy, vgx + b * hx)
     v = v_r * np.cos(e_theta) + gains.fov_kx * gx
     v_steer = np.maximum(v_r, gains.fov_min_steer_speed_m_s)
-    omega = om_t + v_steer * (gains.fov_ky * gy + gains.fov_ktheta * np.sin(e_theta)) + gains.fov_k0 * np.sin(e_theta)
+    standing = b / (b + v_r)  # 1 when the reference point stands still, -> 0 as it moves
+    # urgency: the share of the ideal features lost to the yaw the centred camera sees
+    yaw_c = wrap(np.asarray(phi, float) + np.arctan2(-tx, tz))
+    urgency = 1.0 - np.exp(-(yaw_c**2) / (2 * gains.fov_yaw_sigma_rad**2))
+    scale = gains.fov_calm + (1.0 - gains.fov_calm) * urgency
+    omega = (om_t + v_r * gains.fov_ktheta * np.sin(e_theta) + scale * v_steer * gains.fov_ky * gy
+             + gains.fov_k0 * standing * np.sin(psi))
+    # never steer the target out behind the robot: far round on the PTU the view blurs and the
+    # pan runs out, so a large bearing hands over to turning towards the target (eq. 3.6.9)
+    alpha = np.arctan2(-tx, tz)
+    span = max(gains.fov_bearing_hard_rad - gains.fov_bearing_soft_rad, 1e-6)
+    turn_to_target = np.clip((np.abs(alpha) - gains.fov_bearing_soft_rad) / span, 0.0, 1.0)
+    omega = (1.0 - turn_to_target) * omega + turn_to_target * gains.k2 * alpha
     return v, omega
 
 

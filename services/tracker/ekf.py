@@ -61,7 +61,11 @@ class TrackerConfig:
     max_ratio: float = 4.0  # thesis extrapolation: largest dt_k / dt_k-1 used
     # ctrv
     sigma_accel_m_s2: float = 1.5
-    sigma_yaw_accel_rad_s2: float = 4.0
+    sigma_yaw_accel_rad_s2: float = 2.0
+    #: the torso turns about the walking direction while walking (thesis 3.4: within about
+    #: 10 deg); the ctrv model's heading is the walking direction, so this sway (1 sigma) is
+    #: added to the heading measurement noise, whatever the inlier weight
+    torso_sway_rad: float = math.radians(5.0)
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
@@ -304,6 +308,8 @@ class Tracker:
 
     def _update_ctrv(self, sample: PoseSample, R: np.ndarray) -> str:
         zw, jac = models.base_to_odom(sample.vector(), self.odometry.pose(sample.t))
+        R = R.copy()
+        R[2, 2] += self.config.torso_sway_rad**2
         Rw = jac @ R @ jac.T
         x, P = self._ctrv_prior(sample.t - self._t_last)
         H = np.zeros((3, 5))
