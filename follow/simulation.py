@@ -49,12 +49,9 @@ from shared.messages import (
 log = logging.getLogger("follow.sim")
 
 SERVICES = ("sim", "hardware", "capture", "perception", "tracker", "controller")
-FAULT_KINDS = ("kill", "garbage", "serial-noise", "unplug")
+FAULT_KINDS = ("kill", "stall", "garbage", "serial-noise", "unplug")
 STARTUP_TIMEOUT_S = 60.0
 LOCK_TIMEOUT_S = 30.0
-#: A crashed hardware service leaves the platform running at its last set-point until the
-#: firmware watchdog (2 s) or a new driver (whose first act is to stop it): restart at once.
-HARDWARE_FIRST_RESTART_S = 0.05
 
 
 class SimError(RuntimeError):
@@ -63,8 +60,9 @@ class SimError(RuntimeError):
 
 @dataclass
 class Fault:
-    """One ``--inject`` item: ``kill:SERVICE@T``, ``garbage@T``, ``serial-noise@T``,
-    ``unplug:pioneer@T``."""
+    """One ``--inject`` item: ``kill:SERVICE@T`` (SIGKILL), ``stall:SERVICE@T`` (SIGSTOP, then
+    SIGCONT after ``duration_s``: alive but silent), ``garbage@T``, ``serial-noise@T``,
+    ``unplug:pioneer@T``; every fault but kill lasts ``duration_s`` (2 s)."""
 
     text: str
     kind: str
@@ -84,9 +82,9 @@ class Fault:
         if not (math.isfinite(at_s) and at_s >= 0):
             raise ValueError(f"--inject {text!r}: the time must be a non-negative number")
         kind, _, target = spec.partition(":")
-        if kind == "kill":
+        if kind in ("kill", "stall"):
             if target not in SERVICES:
-                raise ValueError(f"--inject {text!r}: kill needs one of {', '.join(SERVICES)}")
+                raise ValueError(f"--inject {text!r}: {kind} needs one of {', '.join(SERVICES)}")
         elif kind == "unplug":
             if target != "pioneer":
                 raise ValueError(f"--inject {text!r}: only unplug:pioneer is supported")
@@ -94,7 +92,7 @@ class Fault:
             if target:
                 raise ValueError(f"--inject {text!r}: {kind} takes no target")
         else:
-            raise ValueError(f"--inject {text!r}: unknown fault {kind!r}; known: kill:SERVICE, garbage, serial-noise, unplug:pioneer")
+            raise ValueError(f"--inject {text!r}: unknown fault {kind!r}; known: kill:SERVICE, stall:SERVICE, garbage, serial-noise, unplug:pioneer")
         return cls(text, kind, target, at_s)
 
 
@@ -135,8 +133,11 @@ class Recorder:
         bus.subscribe(k.state, TrackerState, self._on_state)
         bus.subscribe(k.cmd_vel, VelocityCommand, self._on_cmd)
         bus.subscribe(k.diag("*"), ServiceStatus, self._on_status)
-        # Frames are only counted: no decode of 1 MB payloads in the supervisor.
-        bus.subscribe_raw(k.frame, self._on_frame)
+        self.platform: list[tuple[float, bool]] = []  # (stamp, the driver has the link)
+        bus.subscribe(k.status, PlatformStatus, lambda m: self.platform.append((m.header.stamp, m.connected)))
+        # Frames are only counted, but decoded (on Zenoh's thread: about a copy of the pixels) so
+        # that malformed payloads on the frame key are refused and not counted as frames.
+        bus.subscribe(k.frame, Frame, self._on_frame)
 
     def _on_truth(self, m: SimTruth) -> None:
         self.truth.append((m.header.stamp, m.person_x_m, m.person_y_m, m.person_heading_rad, m.robot_x_m, m.robot_y_m,
@@ -155,7 +156,7 @@ class Recorder:
         self.status[m.service] = m
         self.rejected_by_process[(m.service, m.pid)] = m.rejected  # cumulative per process: restarts do not lose counts
 
-    def _on_frame(self, key: str, payload: bytes) -> None:
+    def _on_frame(self, m: Frame) -> None:
         self.frames += 1
         self.frame_times.append(time.time())
 
@@ -227,8 +228,7 @@ async def simulate(opts: SimOptions) -> dict:
     child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
     env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
     threads = {"perception": 2, "capture": 1}
-    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []),
-                         backoff_min_s=HARDWARE_FIRST_RESTART_S if name == "hardware" else None)
+    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
              for name in SERVICES]
     supervisor = Supervisor(specs, env, run_dir / "logs")
     recorder = Recorder(bus)
@@ -316,6 +316,9 @@ async def _inject(faults, started_wall, supervisor, bus, control, reports) -> No
         log.info("injecting %s", fault.text)
         if fault.kind == "kill":
             supervisor.kill(fault.target, signal.SIGKILL)
+        elif fault.kind == "stall":
+            supervisor.kill(fault.target, signal.SIGSTOP)
+            asyncio.get_running_loop().call_later(fault.duration_s, supervisor.kill, fault.target, signal.SIGCONT)
         elif fault.kind == "garbage":
             asyncio.create_task(_garbage(bus, fault.duration_s))
         elif fault.kind == "serial-noise":
@@ -393,33 +396,56 @@ def _cleared_at(fault: Fault, t0: float, supervisor: Supervisor) -> float:
 
 
 #: What the design does for each fault (docs/reliability.md): True = the platform must stop.
-EXPECTS_STOP = {"garbage": False, "serial-noise": False, "unplug": True, "kill": True}
+EXPECTS_STOP = {"garbage": False, "serial-noise": False, "unplug": True, "kill": True, "stall": True}
+
+
+def _link_up(platform: list[tuple[float, bool]], t: float, within_s: float = 0.5) -> bool:
+    """The hardware service reported a connected platform within ``within_s`` before ``t``
+    (it reports at every SIP, 10 Hz, while connected)."""
+    return any(connected and t - within_s <= stamp <= t for stamp, connected in platform)
+
+
+def _reasons(commands, t0: float, t1: float) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in commands:
+        if t0 <= c[0] < t1:
+            out[c[4]] = out.get(c[4], 0) + 1
+    return out
 
 
 def _fault_outcomes(faults, reports, recorder: Recorder, supervisor: Supervisor, ended_wall: float) -> list[dict]:
     truth = np.array([(t[0], t[9], t[10]) for t in recorder.truth], dtype=float).reshape(-1, 3)
     detections = [p[0] for p in recorder.poses if p[2]]
     commands = [(c[0], c[2] == 0.0 and c[3] == 0.0) for c in recorder.commands]
-    injected = [r["wall"] for r in reports]
+    injected_at = [r["wall"] for r in reports]
     out = []
-    for i, (fault, report) in enumerate(zip(sorted(faults, key=lambda f: f.at_s), reports)):
+    ordered = sorted(faults, key=lambda f: f.at_s)
+    for fault in ordered[len(reports):]:  # the run ended (or aborted) before their time
+        out.append({"fault": fault.text, "at_s": fault.at_s, "stop_latency_s": None, "recovered": False,
+                    "expects_stop": EXPECTS_STOP[fault.kind], "injected": False})
+    for i, (fault, report) in enumerate(zip(ordered, reports)):
         t0 = report["wall"]
-        window_end = injected[i + 1] if i + 1 < len(injected) else ended_wall
+        window_end = injected_at[i + 1] if i + 1 < len(injected_at) else ended_wall
         cleared = _cleared_at(fault, t0, supervisor)
         outcome = sim_metrics.fault_outcome(t0, cleared, window_end, truth[:, 0], truth[:, 1], truth[:, 2],
                                             detections, commands)
-        out.append({
+        if outcome["stopped_by"] == "controller" and not _link_up(recorder.platform, t0 + outcome["stop_latency_s"]):
+            outcome["stopped_by"] = "platform"  # the controller's zero could not reach it: the firmware stopped it
+        out.insert(i, {
             "fault": fault.text,
             "at_s": fault.at_s,
+            "injected": True,
             "stop_latency_s": outcome["stop_latency_s"],
             "recovered": outcome["recovered"],
-            "expects_stop": EXPECTS_STOP[fault.kind] and not (fault.kind == "kill" and fault.target == "sim"),
+            "expects_stop": EXPECTS_STOP[fault.kind] and fault.target != "sim",
             "stopped_by": outcome["stopped_by"],
             "resumed_after_s": outcome["resumed_after_s"],
             "cleared_after_s": None if not math.isfinite(cleared) else round(cleared - t0, 3),
             "window_s": round(window_end - t0, 3),
             "longest_detection_gap_s": outcome["longest_detection_gap_s"],
             "moving_at_fault": outcome["moving_at_fault"],
+            # what the controller said in the window (track, predict, stale, ramp, lost, invalid)
+            "command_reasons": _reasons(recorder.commands, t0, window_end),
         })
     return out
 

@@ -8,7 +8,8 @@ exponential backoff; every start and exit is logged, and each service's stderr
 goes to ``<log_dir>/<name>.log``.
 
 Restart policy: after an unexpected exit wait ``backoff_s`` (0.5 s, doubling to 8 s;
-back to 0.5 s once a run lasted more than 10 s), then start again. Memory: every
+back to the first delay once a run lasted more than 10 s), then start again; the hardware
+service's first delay is 0.05 s (``FIRST_RESTART_S``). Memory: every
 ``rss_period_s`` the resident set size of every running child (``VmRSS`` in
 ``/proc/<pid>/status``) is appended to :attr:`Supervisor.rss` as ``(wall time, pid, MB)``.
 """
@@ -33,6 +34,12 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+#: Services restarted sooner than the rest after a crash. A SIGKILLed hardware service leaves
+#: the platform running at its last set-point until the firmware watchdog (2 s) or a new
+#: driver, whose first act is to stop it (CLOSE on finding the robot still open).
+FIRST_RESTART_S = {"services.hardware": 0.05}
 
 
 def rss_mb(pid: int | str = "self") -> float | None:
@@ -102,7 +109,9 @@ class Supervisor:
 
     @staticmethod
     def _first_backoff(spec: ServiceSpec, default: float) -> float:
-        return default if spec.backoff_min_s is None else spec.backoff_min_s
+        if spec.backoff_min_s is not None:
+            return spec.backoff_min_s
+        return FIRST_RESTART_S.get(spec.module or f"services.{spec.name}", default)
 
     def sample_rss(self) -> None:
         """Append one RSS sample of every running service to :attr:`rss`."""
@@ -179,6 +188,7 @@ class Supervisor:
             p = running.process
             if p is not None and p.returncode is None:
                 p.send_signal(signal.SIGTERM)
+                p.send_signal(signal.SIGCONT)  # a stalled (SIGSTOPped) service must see it too
         deadline = time.monotonic() + timeout_s
         for running in self.services.values():
             p = running.process

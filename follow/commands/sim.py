@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--matcher", default="sift", choices=MATCHERS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--inject", action="append", default=[], metavar="FAULT",
-                        help="kill:SERVICE@T, garbage@T, serial-noise@T, unplug:pioneer@T (repeatable)")
+                        help="kill:SERVICE@T, stall:SERVICE@T, garbage@T, serial-noise@T, unplug:pioneer@T (repeatable; "
+                             "T seconds after the walk starts; see docs/reliability.md)")
     parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the bus to MCAP")
     parser.add_argument("--plot", type=Path, metavar="FILE.png", help="paths and errors over time")
     parser.add_argument("--run-dir", type=Path, help="keep the run's files and service logs here")

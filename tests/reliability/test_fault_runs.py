@@ -57,9 +57,10 @@ def _faults(summary):
     return {f["fault"].split("@")[0]: f for f in summary["faults"]}
 
 
-def test_garbage_dead_controller_dead_tracker_serial_noise():
-    summary, seen = _run_sim(["--speed", "0.6", "--duration", "20", "--inject", "garbage@2", "--inject", "serial-noise@5",
-                              "--inject", "kill:controller@9", "--inject", "kill:tracker@14"],
+def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
+    summary, seen = _run_sim(["--speed", "0.6", "--duration", "24", "--inject", "garbage@2", "--inject", "serial-noise@5",
+                              "--inject", "stall:controller@8", "--inject", "kill:controller@13",
+                              "--inject", "kill:tracker@18"],
                                 inspect=lambda sup, services, tree: (sup, services, sockets_of(tree)))
     # Security default: every listening socket of the whole process tree is on loopback, no UDP at all.
     assert seen, "the services' sockets were never seen"
@@ -70,7 +71,8 @@ def test_garbage_dead_controller_dead_tracker_serial_noise():
     assert not [s for s in sockets if s.proto.startswith("udp")]
 
     faults = _faults(summary)
-    assert set(faults) == {"garbage", "kill:controller", "kill:tracker", "serial-noise"}
+    assert set(faults) == {"garbage", "serial-noise", "stall:controller", "kill:controller", "kill:tracker"}
+    assert all(f["injected"] for f in faults.values())
     # Garbage on every key changes nothing: refused and counted by every service, no stop, no gap.
     garbage = faults["garbage"]
     assert garbage["stop_latency_s"] is None and garbage["recovered"] and not garbage["expects_stop"]
@@ -78,11 +80,17 @@ def test_garbage_dead_controller_dead_tracker_serial_noise():
     rejected = summary["rejected_by_service"]
     assert all(rejected[name] > 0 for name in SERVICES | {"supervisor"}), rejected
     assert summary["rejected_messages"] == sum(rejected.values())
+    assert summary["frames"] <= 1.1 * 20 * summary["duration_s"]  # garbage on the frame key is no frame
+    # A stalled controller (alive, silent): the hardware service's command watchdog stops the platform.
+    stall = faults["stall:controller"]
+    assert stall["moving_at_fault"] and stall["stop_latency_s"] is not None
+    assert stall["stopped_by"] == "platform" and stall["recovered"]
     # A dead controller: the hardware service stops the platform (liveliness, else its 0.5 s watchdog).
     controller = faults["kill:controller"]
     assert controller["moving_at_fault"] and controller["stop_latency_s"] is not None
     assert controller["stopped_by"] == "platform" and controller["recovered"]
-    assert summary["counters"]["hardware"].get("controller_gone_stops", 0) >= 1
+    assert summary["counters"]["hardware"]["controller_gone_stops"] == 1  # the kill, not the stall
+    assert summary["counters"]["hardware"]["watchdog_stops"] >= 2
     # A dead tracker: its states go stale and the controller commands zero (0.3 s).
     tracker = faults["kill:tracker"]
     assert tracker["moving_at_fault"] and tracker["stop_latency_s"] is not None

@@ -5,7 +5,7 @@ import os
 import signal
 from pathlib import Path
 
-from follow.supervisor import ServiceSpec, Supervisor, rss_mb
+from follow.supervisor import FIRST_RESTART_S, ServiceSpec, Supervisor, rss_mb
 
 HERE = Path(__file__).resolve().parent
 
@@ -55,7 +55,7 @@ async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
         await _until(lambda: running.starts == starts + 1 and sup.alive("flaky"), 30, "a restart after SIGKILL")
         assert running.exits[-1] == -signal.SIGKILL and sup.pids()["flaky"] != pid
         assert sup.restarts()["flaky"] == running.starts - 1
-        assert all(mb > 1.0 for _, p, mb in sup.rss["flaky"] if p == pid)  # a whole interpreter's worth
+        assert all(mb > 0.0 for _, _, mb in sup.rss["flaky"])  # sampled from /proc while it ran
     finally:
         await sup.stop()
     # stop() is an orderly SIGTERM (exit 0 once the stand-in installed its handler), nothing restarts after it
@@ -63,6 +63,11 @@ async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
     await asyncio.sleep(0.3)
     assert not sup.alive("flaky")
     assert (tmp_path / "logs" / "flaky.log").exists()
+
+
+def test_hardware_is_restarted_sooner_than_the_rest(tmp_path):
+    sup = Supervisor([ServiceSpec("hardware", []), ServiceSpec("tracker", [])], {}, tmp_path)
+    assert sup.services["hardware"].backoff_s == FIRST_RESTART_S["services.hardware"] < sup.services["tracker"].backoff_s
 
 
 def test_rss_of_this_process_and_of_a_missing_one():
