@@ -36,3 +36,10 @@ def test_short_run_follows_the_target(tmp_path):
                 "perception_fps", "latency_ms", "robot_distance_m", "target_distance_m", "processes", "rejected_messages"):
         assert key in summary, key
     assert set(summary["latency_ms"]) >= {"p50", "p95", "max"}
+    # Per-service memory from /proc (sampled every 5 s by the supervisor) and latency over time.
+    assert set(summary["memory"]) == set(pids) | {"supervisor"}
+    for name, mem in summary["memory"].items():
+        assert mem["rss_start_mb"] > 5.0 and abs(mem["growth_mb"] - (mem["rss_end_mb"] - mem["rss_start_mb"])) <= 0.11, name
+        assert len(summary["memory_series"][name]) >= 2, name
+    assert summary["latency_windows_ms"][0]["commands"] > 0
+    assert "faults" not in summary and summary["restarts"] == dict.fromkeys(pids, 0)
