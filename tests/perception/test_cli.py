@@ -79,13 +79,26 @@ def test_pose_sim_json():
     assert {"yaw_vs_features", "yaw_vs_certainty"} <= set(r["pearson"])
 
 
-def test_recognition_json(graf_dir):
-    code, out, err = follow("experiment", "recognition", "--dataset", str(graf_dir), "--matcher", "sift", "--refine", "none", "--json")
+def test_recognition_json(tmp_path, enrolment):
+    """An Oxford-format set made here: the template, a warped view with its H1to2p, a blank img3."""
+    template = enrolment[0]
+    H = np.array([[0.9, 0.1, 15.0], [-0.05, 0.95, 10.0], [3e-4, 2e-4, 1.0]])
+    cv2.imwrite(str(tmp_path / "img1.png"), template)
+    cv2.imwrite(str(tmp_path / "img2.png"), cv2.warpPerspective(template, H, (200, 220)))
+    np.savetxt(tmp_path / "H1to2p", H)
+    cv2.imwrite(str(tmp_path / "img3.png"), np.full((300, 300, 3), 120, np.uint8))
+    np.savetxt(tmp_path / "H1to3p", np.eye(3))
+    code, out, err = follow("experiment", "recognition", "--dataset", str(tmp_path), "--matcher", "all", "--json")
     assert code == 0, err
-    r = last_json(out)["matchers"]["sift"]
-    assert {"pairs", "recognition_rate", "fps"} <= set(r)
-    assert [p["pair"] for p in r["pairs"]] == ["1-2", "1-3", "1-4", "1-5", "1-6"]
-    assert {"pair", "detected", "corner_error_px", "inliers", "ms"} <= set(r["pairs"][0])
+    matchers = last_json(out)["matchers"]
+    assert set(matchers) == {"sift", "asift", "orb", "klt", "ferns"}
+    for name, r in matchers.items():
+        assert {"pairs", "recognition_rate", "fps"} <= set(r)
+        assert [p["pair"] for p in r["pairs"]] == ["1-2", "1-3"]
+        assert {"pair", "detected", "corner_error_px", "inliers", "ms"} <= set(r["pairs"][0])
+        assert r["pairs"][1]["detected"] is False and r["pairs"][1]["corner_error_px"] is None
+    for name in ("sift", "asift", "orb"):
+        assert matchers[name]["pairs"][0]["corner_error_px"] < 2.0, (name, matchers[name]["pairs"][0])
 
 
 def test_bench_perception_json():

@@ -7,10 +7,18 @@ import pytest
 from services.perception.pipeline import Perception, PerceptionConfig, build_template, grow_box
 
 
+_TEMPLATES = {}
+
+
 def make(enrolment, camera, **config):
+    """A fresh pipeline; templates (and the features/ferns trained on them) are shared
+    between tests so that each is extracted once."""
     image, width = enrolment
     cfg = PerceptionConfig(**config)
-    return Perception(build_template(cfg.matcher, image, width, warps=cfg.warps), camera, cfg)
+    key = (cfg.matcher, cfg.warps)
+    if key not in _TEMPLATES:
+        _TEMPLATES[key] = build_template(cfg.matcher, image, width, warps=cfg.warps)
+    return Perception(_TEMPLATES[key], camera, cfg)
 
 
 @pytest.mark.parametrize("matcher", ["sift", "orb", "ferns", "klt"])
