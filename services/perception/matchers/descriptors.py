@@ -54,8 +54,13 @@ class DescriptorMatcher:
             return np.zeros((0, 2)), None
         return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
 
+    @property
+    def _key(self) -> tuple:
+        """Cache key on the template: features depend on the detector and its budget."""
+        return ("descriptors", self.kind, self.max_features)
+
     def prepare(self, template: Template) -> int:
-        key = ("descriptors", self.kind)
+        key = self._key
         if key not in template.cache:
             # SIFT: the template gets a larger budget than a frame (extracted once). ORB: the
             # frame's budget per view; ORB finds many weak corners, and brute-force Hamming over
@@ -81,7 +86,7 @@ class DescriptorMatcher:
         """(train indices, distances), each (Q, k), nearest first.
 
         SIFT: a FLANN k-d forest for the large pooled sets of the ASIFT lattice (brute force
-        costs seconds there), else exact L2 by one BLAS product (|q|^2 + |t|^2 - 2 q.t), which
+        costs seconds there), else exact L2 by one matrix product (|q|^2 + |t|^2 - 2 q.t), which
         is several times faster than cv2.BFMatcher at these sizes (measured 2.8 vs 17 ms for
         300 x 1386 descriptors, one thread). ORB: brute-force Hamming.
         """
@@ -114,7 +119,7 @@ class DescriptorMatcher:
 
     def match(self, template: Template, image: np.ndarray) -> Correspondences:
         self.prepare(template)
-        features: FeatureSet = template.cache[("descriptors", self.kind)]
+        features: FeatureSet = template.cache[self._key]
         pts, desc = self.detect(image)
         if desc is None or len(pts) < 2:
             return Correspondences.empty(len(pts))
