@@ -113,6 +113,7 @@ class Gains:
     fov_ktheta: float = 2.0  # 1/m, heading (times the reference speed)
     fov_k0: float = 2.0  # 1/s, heading when the reference point stands still
     fov_feedforward: float = 1.0  # scale of the target-velocity feedforward (0: feedback only)
+    fov_swing: float = 0.5  # scale of the reference point's sideways swing -d* omega_t n
     fov_heading_blend_m_s: float = 0.2  # below this reference speed, face the target's heading
     fov_min_steer_speed_m_s: float = 0.4  # lateral authority kept when the reference point is slow
     fov_calm: float = 0.25  # gain fraction at zero yaw; rises to 1 as the features fade (eq. 4.2.1)
@@ -235,20 +236,34 @@ def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gai
     the tracker, ``target_v*``, base-aligned frame, and turn rate ``target_omega``)::
 
         T = (tz, -tx), h = (cos psi, sin psi), n = (-sin psi, cos psi), psi = -phi
-        G = T - d* h,      V_G = V_T - d* omega_t n          (base frame, robot at origin)
+        G = T - d* h,      V_G = V_T - s d* omega_t n        (base frame, robot at origin)
         theta_r = atan2(V_G + b h),  v_r = |V_G|,  omega_r = omega_t
 
-    and the robot follows it with Kanayama et al.'s (1990) tracking law on the posture
-    error (e_x, e_y, e_theta) = (G_x, G_y, theta_r)::
+    and the robot follows it with Kanayama et al.'s (1990) posture-tracking law on the error
+    (e_x, e_y, e_theta) = (G_x, G_y, theta_r), adapted in three ways::
 
         v     = v_r cos e_theta + k_x e_x
-        omega = omega_r + max(v_r, v_min) (k_y e_y + k_theta sin e_theta) + k_0 sin e_theta
+        omega = omega_r + v_r k_theta sin e_theta + u(phi_c) max(v_r, v_min) k_y e_y
+                + k_0 (b / (b + v_r)) sin psi
+        u(phi_c) = calm + (1 - calm) (1 - exp(-phi_c^2 / (2 sigma^2)))     (sigma = 15 deg)
+        omega <- (1 - s) omega + s K2 alpha,  s = clip((|alpha| - a_soft) / (a_hard - a_soft), 0, 1)
 
-    ``v_min`` keeps some lateral authority when the reference point barely moves (Kanayama's
-    law cannot correct a sideways offset at v_r = 0, and a slowly turning target then drifts
-    out of the yaw limit); ``k_0`` aligns the heading when standing. ``b``
-    (``fov_heading_blend_m_s``) makes the reference heading the target's own when the
-    reference speed is below it (noise in a near-zero velocity must not swing the heading).
+    - urgency ``u``: the cross-track gain grows with the share of the ideal features that the
+      yaw phi_c already costs (eq. 4.2.1): gentle (``calm`` = 1/4 of k_y) while the view is
+      good, so perception noise and latency do not make the robot weave, full as the yaw nears
+      the detection limit;
+    - ``v_min`` keeps lateral authority when the reference point barely moves (Kanayama's law
+      cannot correct a sideways offset at v_r = 0, and a slowly turning target then drifts out
+      of the yaw limit); the ``k_0`` term faces the target's heading when it stands;
+    - ``b`` (``fov_heading_blend_m_s``) makes the reference heading the target's own when the
+      reference speed is below it (noise in a near-zero velocity must not swing the heading);
+    - ``s`` (``fov_swing`` = 1/2) scales the reference point's sideways swing: the full swing
+      (s = 1, exact for a constant turn) wins more Monte Carlo runs but swings the robot out
+      of a sharp path corner, which lost the target in the closed-loop simulation;
+    - bearing hand-over: beyond ``a_soft`` (70 deg) the command blends into eq. 3.6.9's turn
+      towards the target, fully at ``a_hard`` (110 deg), so the target is never steered out
+      behind the robot (the pan runs out and the view blurs).
+
     Gains tuned on Monte Carlo seed 2, reported on seed 1 (docs/tracking-control.md).
 
     The PTU keeps the target centred whatever the robot's heading (for a target turning on
@@ -264,18 +279,19 @@ def fov_command(tx, tz, phi, target_vx=0.0, target_vz=0.0, target_omega=0.0, gai
     om_t = ff * np.asarray(target_omega, float)
     d = desired_range_m
     gx, gy = tz - d * hx, -tx - d * hy
-    vgx = ff * np.asarray(target_vz, float) - d * om_t * nx
-    vgy = -ff * np.asarray(target_vx, float) - d * om_t * ny
+    # urgency: the share of the ideal features lost to the yaw the centred camera sees
+    yaw_c = wrap(np.asarray(phi, float) + np.arctan2(-tx, tz))
+    urgency = 1.0 - np.exp(-(yaw_c**2) / (2 * gains.fov_yaw_sigma_rad**2))
+    scale = gains.fov_calm + (1.0 - gains.fov_calm) * urgency
+    swing = gains.fov_swing
+    vgx = ff * np.asarray(target_vz, float) - swing * d * om_t * nx
+    vgy = -ff * np.asarray(target_vx, float) - swing * d * om_t * ny
     v_r = np.hypot(vgx, vgy)
     b = gains.fov_heading_blend_m_s
     e_theta = np.arctan2(vgy + b * hy, vgx + b * hx)
     v = v_r * np.cos(e_theta) + gains.fov_kx * gx
     v_steer = np.maximum(v_r, gains.fov_min_steer_speed_m_s)
     standing = b / (b + v_r)  # 1 when the reference point stands still, -> 0 as it moves
-    # urgency: the share of the ideal features lost to the yaw the centred camera sees
-    yaw_c = wrap(np.asarray(phi, float) + np.arctan2(-tx, tz))
-    urgency = 1.0 - np.exp(-(yaw_c**2) / (2 * gains.fov_yaw_sigma_rad**2))
-    scale = gains.fov_calm + (1.0 - gains.fov_calm) * urgency
     omega = (om_t + v_r * gains.fov_ktheta * np.sin(e_theta) + scale * v_steer * gains.fov_ky * gy
              + gains.fov_k0 * standing * np.sin(psi))
     # never steer the target out behind the robot: far round on the PTU the view blurs and the
