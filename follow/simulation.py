@@ -197,6 +197,11 @@ def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
     }
     path = run_dir / "config.toml"
     path.write_text(_to_toml(config))
+    if opts.record is not None:
+        # Beside the recording, a config that needs no run files, for `follow replay --only`.
+        portable = {"tracker": config["tracker"], "controller": config["controller"], "perception": {**config["perception"], "template": f"sim:{opts.desired_range_m}", "camera": "sim"},
+                    "capture": {k: v for k, v in config["capture"].items() if k != "camera_file"}}
+        Path(opts.record).with_suffix(".toml").write_text(_to_toml(portable))
     return path
 
 
@@ -237,6 +242,12 @@ async def simulate(opts: SimOptions) -> dict:
     fault_reports: list[dict] = []
     own_rss: list[tuple[float, int, float]] = []  # the supervisor's own (this process)
     started_wall = 0.0
+    recording_stop = asyncio.Event()
+    recording = None
+    if opts.record is not None:
+        from follow.commands.record import record as record_bus
+
+        recording = asyncio.create_task(record_bus(bus, Path(opts.record), [bus.keys.everything], recording_stop))
     try:
         await supervisor.start()
         await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
@@ -275,6 +286,8 @@ async def simulate(opts: SimOptions) -> dict:
         pids = supervisor.pids()
         restarts = supervisor.restarts()
         await supervisor.stop()
+        recording_stop.set()
+        recorded = await recording if recording is not None else None
         bus.close()
     summary = summarise(opts, recorder, started_wall or ended_wall, ended_wall, aborted)
     summary["processes"] = pids
@@ -284,6 +297,8 @@ async def simulate(opts: SimOptions) -> dict:
     t_ref = started_wall or ended_wall
     summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
     summary["run_dir"] = str(run_dir)
+    if recorded is not None:
+        summary["recording"] = {"path": str(opts.record), "messages": recorded.messages}
     if opts.faults:
         summary["faults"] = _fault_outcomes(opts.faults, fault_reports, recorder, supervisor, ended_wall)
     if opts.plot:

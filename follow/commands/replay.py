@@ -336,6 +336,11 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--drain and --wait must be >= 0 and --ready-timeout > 0")
     if not Path(args.file).is_file():
         raise CliError(f"recording not found: {args.file}")
+    beside = Path(args.file).with_suffix(".toml")
+    if only and not args.config and beside.is_file():
+        # `follow sim --record X.mcap` writes X.toml: the services' config of that run
+        print(f"follow replay: using the recording's config {beside}", file=sys.stderr)
+        args.config = str(beside)
     missing = [s for s in only if importlib.util.find_spec(f"services.{s}.__main__") is None]
     if missing:
         raise CliError(f"--only: service(s) {', '.join(missing)} not installed (no services/<name>/__main__.py)")

@@ -19,7 +19,9 @@ def _sim(*args, timeout=240):
 
 def test_short_run_follows_the_target(tmp_path):
     plot = tmp_path / "run.png"
-    summary = _sim("--scenario", "straight", "--speed", "1.0", "--duration", "10", "--plot", str(plot))
+    recording = tmp_path / "run.mcap"
+    summary = _sim("--scenario", "straight", "--speed", "1.0", "--duration", "10", "--plot", str(plot),
+                   "--record", str(recording))
     # Every service is its own OS process, none of them this one.
     pids = summary["processes"]
     assert set(pids) == {"sim", "hardware", "capture", "perception", "tracker", "controller"}
@@ -43,3 +45,13 @@ def test_short_run_follows_the_target(tmp_path):
         assert len(summary["memory_series"][name]) >= 2, name
     assert summary["latency_windows_ms"][0]["commands"] > 0
     assert "faults" not in summary and summary["restarts"] == dict.fromkeys(pids, 0)
+
+    # The recording replays into a subset of the services: perception and tracker on recorded frames.
+    assert summary["recording"]["messages"] > summary["frames"]
+    result = subprocess.run([sys.executable, "-m", "follow", "replay", str(recording), "--only", "perception,tracker",
+                             "--rate-unlimited", "--json"], capture_output=True, text=True, timeout=180,
+                            env={**os.environ, "FOLLOW_PROGRESS": "0"})
+    assert result.returncode == 0, result.stderr[-3000:]
+    replay = json.loads(result.stdout.strip().splitlines()[-1])
+    assert replay["frames"] >= summary["frames"] * 0.9
+    assert replay["poses"] > 0 and replay["detections"] > 0 and replay["states"] > 0
