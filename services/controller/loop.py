@@ -39,6 +39,9 @@ class ControllerConfig:
     law: str = "hybrid"
     desired_range_m: float = laws.DESIRED_RANGE_M  # the template's enrolment distance
     rate_hz: float = 20.0
+    #: also step at once when a state fused from a fresh measurement arrives, besides the fixed
+    #: ticks: saves up to one period (50 ms at 20 Hz) of capture-to-command latency
+    step_on_measurement: bool = True
     stale_after_s: float = 0.3
     max_future_s: float = 0.2
     gains: Gains = field(default_factory=Gains)

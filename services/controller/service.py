@@ -48,8 +48,10 @@ async def main(ctx) -> None:
     ptu_seq = 0
     last_ptu = (None, 0.0)  # (pan, tilt) published, monotonic time
     next_tick = time.monotonic()
+    woke_early = False
     try:
         while not ctx.stop.is_set():
+            state_slot.take()  # mark the newest as used, so that only a newer one wakes us early
             msg = state_slot.value
             state = StateInput.from_message(msg) if msg is not None else None
             cmd = loop.step(state, time.time())
@@ -72,15 +74,27 @@ async def main(ctx) -> None:
                 ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt))
                 last_ptu = (target, now_m)
                 ctx.count("ptu_out")
-            next_tick += period
+            if not woke_early:
+                next_tick += period
+            woke_early = False
             delay = next_tick - time.monotonic()
             if delay < -period:  # fell behind (a stalled process): do not burst to catch up
                 next_tick = time.monotonic()
                 delay = 0.0
-            try:
-                await asyncio.wait_for(ctx.stop.wait(), max(delay, 0.0))
-            except asyncio.TimeoutError:
-                pass
+            # Sleep until the next tick; with step_on_measurement a state fused from a fresh
+            # measurement wakes the loop early (the tick schedule itself is kept).
+            while not ctx.stop.is_set() and (remaining := next_tick - time.monotonic()) > 0:
+                if not config.step_on_measurement:
+                    try:
+                        await asyncio.wait_for(ctx.stop.wait(), remaining)
+                    except asyncio.TimeoutError:
+                        pass
+                    break
+                fresh = await state_slot.wait_new(timeout=remaining)
+                if fresh is not None and fresh.status == "tracking":
+                    ctx.count("measurement_steps")
+                    woke_early = True
+                    break
     finally:
         seq += 1
         cmd_pub.put(VelocityCommand(header(seq), 0.0, 0.0, "stop", config.law))
