@@ -30,8 +30,12 @@ design rate of eq. 3.6.5):
 4. A run succeeds once the target has walked ``distance`` metres (20) or after
    ``max_time`` seconds (40) for slow targets, whichever comes first.
 
-All controllers see the same targets and the same noise draws. JSON: ``runs``, ``seed``,
-``controllers`` {NAME: {success_rate, failures, failure_causes}}.
+All controllers see the same targets and the same noise draws. Controllers: ``p2p``,
+``direction``, ``hybrid-printed`` and ``hybrid-prose`` (eq. 3.6.14 both ways; ``hybrid`` in
+the JSON is the weighting chosen, the prose one) on the delayed measurement, and ``fov``
+(this project's) on the ctrv tracker's estimate (see :class:`Controller`). JSON: ``runs``,
+``seed``, ``hybrid_weighting``, ``controllers`` {NAME: {success_rate, failures,
+failure_causes}}, ``elapsed_s``, ``plot`` when one was written.
 """
 from __future__ import annotations
 
@@ -48,6 +52,8 @@ from services.controller.laws import DEFAULT_GAINS, DEFAULT_LIMITS, Gains, Limit
 
 CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov")
 CAUSES = ("fov", "range", "yaw", "features")
+#: the per-frame noise model holds (runs, 16, 2, 6) arrays: keep them within a few hundred MB
+MAX_RUNS = 20_000
 
 
 @dataclass(frozen=True)
@@ -354,8 +360,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    if args.runs < 1 or args.runs > 1_000_000:
-        raise CliError(f"--runs {args.runs}: expected 1..1000000")
+    if args.runs < 1 or args.runs > MAX_RUNS:
+        raise CliError(f"--runs {args.runs}: expected 1..{MAX_RUNS}")
     if args.seed < 0:
         raise CliError(f"--seed {args.seed}: expected a non-negative integer")
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
