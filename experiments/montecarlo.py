@@ -181,7 +181,8 @@ class Controller:
     measurement itself, as in section 4.4.1.2.
     """
 
-    def __init__(self, name: str, runs: int, dt: float, gains: Gains, limits: Limits, desired_range_m: float):
+    def __init__(self, name: str, runs: int, dt: float, gains: Gains, limits: Limits, desired_range_m: float,
+                 filtered: bool = False):
         self.law = laws.make_law(name, gains, desired_range_m)
         self.dt = dt
         self.limits = limits
@@ -189,7 +190,7 @@ class Controller:
         self.v = np.zeros(runs)
         self.omega = np.zeros(runs)
         self.trackers = None
-        if self.law.uses_target_velocity:
+        if self.law.uses_target_velocity or filtered:
             from services.tracker.ekf import Tracker, TrackerConfig
 
             config = TrackerConfig(model="ctrv", nominal_rate_hz=1.0 / dt)
@@ -220,8 +221,11 @@ class Controller:
 
 
 def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains = DEFAULT_GAINS,
-             limits: Limits = DEFAULT_LIMITS, bar=None) -> Outcome:
-    """Run every target against controller ``name``; vectorised over runs."""
+             limits: Limits = DEFAULT_LIMITS, bar=None, filtered: bool = False) -> Outcome:
+    """Run every target against controller ``name``; vectorised over runs.
+
+    ``filtered`` feeds a thesis law through the ctrv tracker too (the ablation that tells the
+    law's share of ``fov``'s gain from the tracker's)."""
     runs = len(targets.v_t)
     dt = 1.0 / sc.rate_hz
     steps = int(math.ceil(sc.max_time_s * sc.rate_hz))
@@ -239,7 +243,7 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
     # delayed measurements (base-aligned frame at capture): start at the desired pose
     start = (np.zeros(runs), np.full(runs, d_star), np.zeros(runs), np.ones(runs), np.full(runs, -1.0))
     queue = [start] * sc.delay_frames
-    ctrl = Controller(name, runs, dt, gains, limits, d_star)
+    ctrl = Controller(name, runs, dt, gains, limits, d_star, filtered)
     for k in range(steps):
         t = k * dt
         # -- 1. what the camera sees now
