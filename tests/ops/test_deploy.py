@@ -39,6 +39,7 @@ def test_install_stages_config_zenoh_files_and_units(staged):
     assert f"ExecStart={REPO}/.venv/bin/python -m services.%i --config /etc/follow/robot.toml" in unit
     assert "/opt/follow" not in unit
     assert (etc / "systemd" / "system" / "follow@hardware.service.d" / "devices.conf").is_file()
+    assert "RestartSec=100ms" in (etc / "systemd" / "system" / "follow@hardware.service.d" / "restart.conf").read_text()
 
 
 def test_units_cover_every_service_with_notify_watchdog_and_restart():
