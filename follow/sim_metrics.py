@@ -17,8 +17,10 @@ Definitions (also in the README):
   relative to the robot's heading.
 - ``following_error_rms_m``: true range minus the desired following distance (how well
   the controller holds the distance, rather than how well it is estimated).
-- ``latency_ms``: velocity command time minus the capture time of the frame behind the
-  state it used, over the commands that acted on a tracked target.
+- ``latency_ms``: for each frame, the time from its capture to the first velocity command
+  that acted on it (over commands on a tracked target); ``command_age_ms``: for every such
+  command, its time minus the capture time of the frame behind it (the fixed-rate ticks
+  between frames re-issue the newest state, which adds up to one frame interval).
 """
 from __future__ import annotations
 
@@ -55,6 +57,19 @@ def longest_gap(detection_times, start: float, end: float) -> float:
         return float(end - start)
     edges = np.concatenate([t, [end]])
     return float(np.max(np.diff(edges))) if edges.size > 1 else 0.0
+
+
+def first_command_latencies(commands) -> list[float]:
+    """For each distinct capture stamp, the time from capture to the first command carrying it.
+
+    ``commands``: rows (command stamp, capture stamp, ...) in arrival order.
+    """
+    first: dict[float, float] = {}
+    for row in commands:
+        stamp, capture = row[0], row[1]
+        if capture not in first or stamp < first[capture]:
+            first[capture] = stamp
+    return [stamp - capture for capture, stamp in first.items()]
 
 
 def percentiles_ms(seconds) -> dict:

@@ -507,7 +507,11 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
     result.update(errors)
     result["following_error_rms_m"] = following
     tracked = [c for c in rec.commands if in_run(c[0]) and c[4] == "track"]
-    result["latency_ms"] = sim_metrics.percentiles_ms([c[0] - c[1] for c in tracked])
+    # latency_ms: per frame, capture to the first command that acted on it (the pipeline's
+    # latency); command_age_ms: every command, the age of the frame behind it (the fixed-rate
+    # ticks between frames re-issue the newest state, so this adds up to one frame interval).
+    result["latency_ms"] = sim_metrics.percentiles_ms(sim_metrics.first_command_latencies(tracked))
+    result["command_age_ms"] = sim_metrics.percentiles_ms([c[0] - c[1] for c in tracked])
     result["latency_windows_ms"] = sim_metrics.latency_windows([c[0] for c in tracked], [c[0] - c[1] for c in tracked], start, end)
     # Where the latency goes: capture -> pose published -> state published -> command.
     result["latency_breakdown_ms"] = {
