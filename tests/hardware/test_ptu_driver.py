@@ -35,7 +35,9 @@ async def test_open_queries_resolution_and_limits_instead_of_assuming(link):
         reached = await ptu.move_and_wait(math.radians(-20.0), math.radians(2.0), timeout_s=10)
         assert reached[0] == pytest.approx(math.radians(-20.0), abs=92.5714 * ARCSEC)
         assert reached[1] == pytest.approx(math.radians(2.0), abs=46.2857 * ARCSEC)
-        assert unit.pan_rad == pytest.approx(reached[0]) and unit.tilt_rad == pytest.approx(reached[1])
+        # the unit reports whole counts; its continuous position may still be within the last count
+        assert unit.pan_rad == pytest.approx(reached[0], abs=92.5714 * ARCSEC)
+        assert unit.tilt_rad == pytest.approx(reached[1], abs=46.2857 * ARCSEC)
 
 
 async def test_limits_are_enforced_before_sending(link):
