@@ -43,6 +43,7 @@ import serial
 import serial_asyncio
 
 from services.hardware import arcos
+from services.hardware.link import close_link
 
 log = logging.getLogger("follow.hardware.pioneer")
 
@@ -345,16 +346,9 @@ class PioneerDriver:
     async def _disconnect(self) -> None:
         was = self.connected
         self.connected = False
-        if self._pump_task:
-            self._pump_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await self._pump_task
-            self._pump_task = None
-        if self._stream:
-            writer = self._stream[1]
-            with contextlib.suppress(Exception):
-                writer.close()
-            self._stream = None
+        await close_link(self._pump_task, self._stream)
+        self._pump_task = None
+        self._stream = None
         self._sent_velocity = None
         if was:
             log.info("pioneer %s: disconnected", self.port)

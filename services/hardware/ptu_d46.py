@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import serial
 import serial_asyncio
 
+from services.hardware.link import close_link
+
 log = logging.getLogger("follow.hardware.ptu")
 
 ARCSEC_RAD = math.pi / (180.0 * 3600.0)
@@ -127,15 +129,9 @@ class PtuD46:
         log.info("ptu %s: pan %s, tilt %s", self.port, self.pan, self.tilt)
 
     async def close(self) -> None:
-        if self._pump_task:
-            self._pump_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await self._pump_task
-            self._pump_task = None
-        if self._stream:
-            with contextlib.suppress(Exception):
-                self._stream[1].close()
-            self._stream = None
+        await close_link(self._pump_task, self._stream)
+        self._pump_task = None
+        self._stream = None
 
     # -------------------------------------------------------------------- protocol
     async def command(self, text: str) -> str:
