@@ -61,7 +61,13 @@ def plot_run(opts, recorder, start: float, summary: dict, path: Path) -> None:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
     lat = summary.get("latency_ms", {})
-    fig.suptitle(f"lost={summary['lost']}  range rms={summary.get('range_error_rms_m')}  "
-                 f"fps={summary.get('perception_fps', 0):.1f}  latency p95={lat.get('p95')} ms", fontsize=9)
+    def fmt(value, spec):  # a metric is None when the run never produced it
+        return "n/a" if value is None else format(value, spec)
+
+    fig.suptitle(f"{'LOST' if summary['lost'] else 'followed'}   "
+                 f"range estimation rms {fmt(summary.get('range_error_rms_m'), '.3f')} m   "
+                 f"following error rms {fmt(summary.get('following_error_rms_m'), '.2f')} m   "
+                 f"perception {fmt(summary.get('perception_fps'), '.1f')} fps   "
+                 f"latency p95 {fmt(lat.get('p95'), '.0f')} ms", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)

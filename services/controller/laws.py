@@ -40,7 +40,9 @@ Laws (REP-103 signs, gains from tables 3.2/3.3)
 
 - point-to-point rotation, eq. 3.6.9: ``omega1 = K2 alpha``
 - direction-based, eq. 3.6.11: ``omega2 = -K3 theta + K4 cross_track``
-  (= -3 theta - 10 cross_track: turn back towards the target's line and heading)
+  (= -3 theta - 10 cross_track: turn back towards the target's line and heading),
+  here with a bounded approach angle (see :func:`omega_direction`): identical to 3.6.11
+  to first order, but it never asks for more than ``approach_max`` across the line
 - hybrid gain scheduling, eq. 3.6.14 with w = min(|phi_c| / phi_max, 1)::
 
       printed: omega = w omega1 + (1 - w) omega2
@@ -107,6 +109,8 @@ class Gains:
     k3: float = THESIS_K3
     k4: float = THESIS_K4
     phi_max_rad: float = THESIS_PHI_MAX_RAD
+    #: omega_direction's largest approach angle to the target's line (ours); inf = 3.6.11 as printed
+    approach_max_rad: float = math.radians(90.0)
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
     fov_ky: float = 8.0  # 1/m^2, cross-track (times the reference speed), at full urgency
@@ -124,6 +128,8 @@ class Gains:
     def validate(self) -> None:
         if self.phi_max_rad <= 0:
             raise ValueError("phi_max_rad must be positive")
+        if not self.approach_max_rad > 0:
+            raise ValueError("approach_max_rad must be positive (inf: the linear law of eq. 3.6.11)")
 
 
 #: Table 3.2 (point-to-point) and 3.3 (direction-based) as one default set.
@@ -204,8 +210,27 @@ def omega_p2p(geo: Geometry, gains: Gains = DEFAULT_GAINS):
 
 
 def omega_direction(geo: Geometry, gains: Gains = DEFAULT_GAINS):
-    """Eq. 3.6.11: omega2 = -K3 theta + K4 cross_track (REP-103 signs; = -3 theta - 10 tx)."""
-    return -gains.k3 * geo.theta_rad + gains.k4 * geo.cross_track_m
+    """Eq. 3.6.11 with a bounded approach angle: turn onto the target's line and heading.
+
+    As printed (REP-103 signs), omega2 = -K3 theta + K4 cross_track = -K3 (theta - theta_ref)
+    with a heading reference theta_ref = (K4 / K3) cross_track that grows without bound: 1.5 m
+    off the line it asks for -15 rad/s, saturates the platform, and spins the robot through
+    its reference and away from the target (the ``turn`` scenario of ``follow sim``). Here
+    theta_ref saturates smoothly at the approach angle ``a = approach_max`` (the usual
+    guidance-law fix), with the same slope at the line, so the small-signal loop (and the
+    root-locus design of table 3.3) is unchanged::
+
+        theta_ref = (2 a / pi) atan((pi / (2 a)) (K4 / K3) cross_track)
+        omega2    = -K3 wrap(theta - theta_ref)
+
+    ``approach_max_rad = inf`` gives eq. 3.6.11 exactly (no wrap, as printed).
+    """
+    slope = gains.k4 / gains.k3  # rad of heading reference per metre off the line
+    if math.isinf(gains.approach_max_rad):
+        return -gains.k3 * geo.theta_rad + gains.k4 * geo.cross_track_m
+    shape = 2.0 * gains.approach_max_rad / math.pi
+    theta_ref = shape * np.arctan(slope * np.asarray(geo.cross_track_m, float) / shape)
+    return -gains.k3 * wrap(geo.theta_rad - theta_ref)
 
 
 def hybrid_weight(geo: Geometry, gains: Gains = DEFAULT_GAINS):

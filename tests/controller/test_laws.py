@@ -83,6 +83,66 @@ def test_every_law_settles_behind_a_straight_walking_target(name):
     assert abs(cross) < 0.1 and abs(theta) < math.radians(5)
 
 
+def after_a_left_turn(gains, duration=12.0, dt=1 / 12):
+    """The `follow sim` turn scenario's moment of failure: the target has just turned 90 deg
+    left and walks north at 1 m/s along x = 1.5 m; the robot, at the origin heading east, is
+    1.5 m to the left of that line. Direction-based law, noise-free, PTU centred. Returns the
+    largest bearing |alpha| seen and the final (cross-track, theta, range error)."""
+    law = laws.make_law("direction", gains)
+    xt, yt, psi, vt = 1.5, 0.3, math.pi / 2, 1.0
+    xr = yr = th = v = w = integral = 0.0
+    largest_bearing = 0.0
+    for _ in range(int(duration / dt)):
+        dx, dy = xt - xr, yt - yr
+        tz = dx * math.cos(th) + dy * math.sin(th)
+        tx = dx * math.sin(th) - dy * math.cos(th)
+        phi = laws.wrap(th - psi)
+        g = law.geometry(tx, tz, phi)
+        largest_bearing = max(largest_bearing, abs(float(g.alpha_rad)))
+        v_raw, w_raw = law(tx, tz, phi, integral)
+        integral = laws.integrate(integral, g.range_error_m, dt, v_raw)
+        v, w = (float(a) for a in laws.limit(v_raw, w_raw, v, w, dt))
+        xr += v * math.cos(th) * dt
+        yr += v * math.sin(th) * dt
+        th = float(laws.wrap(th + w * dt))
+        yt += vt * dt
+    return largest_bearing, float(g.cross_track_m), float(g.theta_rad), float(g.range_error_m)
+
+
+def test_bounded_approach_angle_rejoins_the_line_where_eq_3_6_11_as_printed_turns_away():
+    bearing, cross, theta, range_error = after_a_left_turn(laws.Gains())
+    assert bearing < math.radians(70)  # the person stays well inside the PTU's reach
+    assert abs(cross) < 0.05 and abs(theta) < math.radians(3) and abs(range_error) < 0.7
+    # the linear law saturates towards the wrong side and ends up with the person behind it
+    bearing, cross, theta, range_error = after_a_left_turn(laws.Gains(approach_max_rad=math.inf))
+    assert bearing > math.radians(120) and range_error > 3.0
+
+
+def test_bounded_approach_equals_eq_3_6_11_near_the_line_and_saturates_far_from_it():
+    printed = laws.Gains(approach_max_rad=math.inf)
+    near = laws.geometry(0.02, 1.0, 0.01)
+    assert laws.omega_direction(near) == pytest.approx(laws.omega_direction(near, printed), rel=1e-3)
+    # far off the line the heading reference is the approach angle (90 deg) and no more:
+    # heading straight at the line (theta = -90 deg, robot left of it) asks for no turn at all
+    a = math.radians(-90)
+    x, y = _base_position(cross=50.0, along=1.0, theta=a)
+    far = laws.geometry(-y, x, a)  # base-aligned camera frame: tx = -y (right), tz = x
+    assert far.cross_track_m == pytest.approx(50.0)
+    assert abs(float(laws.omega_direction(far))) < 0.02
+    with pytest.raises(ValueError):
+        laws.Gains(approach_max_rad=0.0).validate()
+
+
+def _base_position(cross, along, theta):
+    """Target position (x forward, y left) in the robot's base frame when the robot stands
+    ``along`` behind and ``cross`` to the left of the target's line, heading theta relative
+    to the target's heading."""
+    psi = -theta  # target heading in the base frame
+    hx, hy = math.cos(psi), math.sin(psi)
+    nx, ny = -hy, hx  # the target's left
+    return along * hx - cross * nx, along * hy - cross * ny
+
+
 limits = laws.DEFAULT_LIMITS
 speeds = st.floats(-limits.v_reverse_max_m_s, limits.v_max_m_s)
 turns = st.floats(-limits.omega_max_rad_s, limits.omega_max_rad_s)
