@@ -112,6 +112,8 @@ class SimOptions:
     fps: float = 20.0
     keep_run_dir: bool = False
     progress: bool = True
+    #: the emulated P3-AT's firmware watchdog (2 s as the real one ships; ARCOScf can lower it)
+    pioneer_watchdog_s: float = 2.0
 
 
 class Recorder:
@@ -187,7 +189,7 @@ def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
     config = {
         "sim": {"scenario": opts.scenario, "speed_m_s": opts.speed_m_s, "seed": opts.seed,
                 "pioneer_link": links["pioneer"], "ptu_link": links["ptu"],
-                "start_distance_m": opts.desired_range_m},
+                "start_distance_m": opts.desired_range_m, "pioneer_watchdog_s": opts.pioneer_watchdog_s},
         "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"]},
         "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
         "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
@@ -492,7 +494,7 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
         cams = np.array([render.camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in arr])
         truth = sim_metrics.Truth(t=arr[:, 0], person_x=arr[:, 1], person_y=arr[:, 2], person_heading=arr[:, 3],
                                   camera_x=cams[:, 0], camera_y=cams[:, 1], robot_theta=arr[:, 6], pan=arr[:, 7])
-        states = [s for s in rec.states if in_run(s[0]) and s[2] != "lost"]
+        states = [s for s in rec.states if in_run(s[0]) and s[2] not in ("lost", "blind")]  # blind: upstream silent
         if states:
             s = np.array([(x[0], x[3], x[4], x[5], x[6]) for x in states], dtype=float)
             est_range = np.hypot(s[:, 1], s[:, 2])

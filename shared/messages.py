@@ -300,7 +300,9 @@ class TrackerState(Message):
     ``header.capture_stamp`` is the capture stamp of the latest fused measurement's frame.
 
     ``status``: ``tracking`` (fresh measurement fused), ``predicting`` (coasting through
-    a short gap), ``lost`` (no measurement for longer than the loss timeout).
+    a short gap), ``lost`` (no measurement for longer than the loss timeout), ``blind`` (no
+    pose message at all, detected or not, for the tracker's ``silent_after_s``: the chain
+    upstream is broken, the controller stops at once; the estimate is the coasting one).
     ``bearing_rad`` = atan2(-tx, tz), the target's bearing in the robot base frame
     (positive left: the pan that centres it). ``vx``/``vz`` are the target's velocity over
     the ground expressed in the same frame (right, forward) and ``omega_rad_s`` its turn
@@ -325,7 +327,7 @@ class TrackerState(Message):
     model: str = ""
     gated: int = 0
 
-    STATUSES: ClassVar[tuple[str, ...]] = ("tracking", "predicting", "lost")
+    STATUSES: ClassVar[tuple[str, ...]] = ("tracking", "predicting", "lost", "blind")
 
     def validate(self) -> None:
         _require(self.status in self.STATUSES, f"state: unknown status {self.status!r}")

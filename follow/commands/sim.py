@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", type=Path, metavar="FILE.png", help="paths and errors over time")
     parser.add_argument("--run-dir", type=Path, help="keep the run's files and service logs here")
     parser.add_argument("--fps", type=float, default=20.0, help="camera frame rate (default 20)")
+    parser.add_argument("--pioneer-watchdog", type=float, default=2.0, metavar="S",
+                        help="the emulated P3-AT's firmware watchdog (default 2 s, as shipped)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -44,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
         faults = [Fault.parse(text) for text in args.inject]
     except ValueError as error:
         raise CliError(str(error)) from None
+    if not 0.1 <= args.pioneer_watchdog <= 10.0:
+        raise CliError("--pioneer-watchdog must be between 0.1 and 10 s")
     if args.plot is not None and not args.plot.parent.exists():
         raise CliError(f"--plot: folder {args.plot.parent} does not exist")
     if args.record is not None and not args.record.parent.exists():
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
-                      run_dir=args.run_dir, fps=args.fps)
+                      run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog)
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:

@@ -9,9 +9,12 @@ one). Per call:
 2. a state older than ``stale_after_s`` (default 0.3 s) -> zero at once (``stale``):
    stale data means zero velocity, so this safety stop is the one command exempt from
    the acceleration limits (the platform's own deceleration applies);
-3. status ``lost`` -> ramp to zero within the deceleration limits (``ramp``, then ``lost``),
+3. status ``blind`` (the tracker has had no pose message at all for its ``silent_after_s``:
+   perception or capture is stalled or dead, which is not an occlusion) -> zero at once
+   (``blind``), like a stale state: nothing is watching the person any more;
+4. status ``lost`` -> ramp to zero within the deceleration limits (``ramp``, then ``lost``),
    and forget the PI integral;
-4. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
+5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup) and :func:`laws.limit` -> ``track`` (fresh measurement) or
    ``predict`` (the tracker is coasting through a gap).
 
@@ -100,7 +103,7 @@ class ControlLoop:
         self.omega = 0.0
         self.integral = 0.0
         self._last_now: Optional[float] = None
-        self.counters = {"track": 0, "predict": 0, "stale": 0, "ramp": 0, "lost": 0, "invalid": 0}
+        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "invalid": 0}
 
     def _zero(self, reason: str, capture_stamp: float) -> Command:
         self.v = self.omega = 0.0
@@ -124,6 +127,8 @@ class ControlLoop:
         capture = state.capture_stamp
         if now - state.stamp > c.stale_after_s:
             return self._zero("stale", capture)
+        if state.status == "blind":
+            return self._zero("blind", capture)
         if state.status == "lost":
             self.integral = 0.0
             v, omega = laws.limit(0.0, 0.0, self.v, self.omega, dt, c.limits)

@@ -8,11 +8,13 @@ Config section ``[controller]`` (:class:`ControllerConfig`, services/controller/
 Every tick (``rate_hz``) the loop takes the newest tracker state from a latest-value slot
 (it never waits for the bus), runs :meth:`ControlLoop.step` and publishes a
 VelocityCommand whose ``capture_stamp`` is that of the state used (latency accounting),
-``reason`` track / predict / stale / ramp / lost / invalid, ``law`` the law's name.
+``reason`` track / predict / stale / blind / ramp / lost / invalid, ``law`` the law's name.
+A ``blind`` state (the chain upstream is broken) also wakes the loop at once, like a fresh
+measurement, so that its zero goes out without waiting for the tick.
 The PTU set-point follows each new detection's centroid (perception/pose, eqs. 3.6.1,
 3.6.2), or the tracker's predicted bearing while it is predicting; it is published when
 it changes and at least every ``PTU_KEEPALIVE_S``. On the way out a zero command is sent.
-Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``.
+Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``, ``measurement_steps``, ``blind_steps``.
 """
 from __future__ import annotations
 
@@ -91,8 +93,8 @@ async def main(ctx) -> None:
                         pass
                     break
                 fresh = await state_slot.wait_new(timeout=remaining)
-                if fresh is not None and fresh.status == "tracking":
-                    ctx.count("measurement_steps")
+                if fresh is not None and fresh.status in ("tracking", "blind"):
+                    ctx.count("measurement_steps" if fresh.status == "tracking" else "blind_steps")
                     woke_early = True
                     break
     finally:

@@ -412,6 +412,89 @@ def build_sip(sip: RawSip) -> bytes:
     return frame(body)
 
 
+@dataclass(frozen=True)
+class RobotConfig:
+    """The start of the CONFIG packet (type 0x20), the reply to the CONFIG command: what
+    the firmware's FLASH says, as far as the ``WatchDog`` field (AriaCoda
+    ArConfigPacketReader reads the same fields in this order; the rest, PID gains and
+    more, is not needed here). Integers are little-endian u16, strings NUL-terminated."""
+
+    robot_type: str
+    subtype: str
+    serial_number: str
+    rot_vel_top_deg_s: int
+    trans_vel_top_mm_s: int
+    rot_accel_top: int
+    trans_accel_top: int
+    pwm_max: int
+    name: str
+    sip_cycle_ms: int
+    host_baud_code: int
+    aux_baud_code: int
+    has_gripper: int
+    front_sonar: int
+    rear_sonar: int
+    low_battery_decivolts: int
+    rev_count: int
+    watchdog_ms: int  # the firmware watchdog: no command for this long stops the robot
+
+    @property
+    def watchdog_s(self) -> float:
+        return self.watchdog_ms / 1000.0
+
+
+#: The layout of :class:`RobotConfig` in the packet body after the type byte: ``s`` a string,
+#: ``B`` a byte, ``H`` a u16 (field order of ArConfigPacketReader::packetHandler).
+_CONFIG_LAYOUT = "sssBHHHHHsBBBHHBHHH"
+_CONFIG_FIELDS = ("robot_type", "subtype", "serial_number", None, "rot_vel_top_deg_s", "trans_vel_top_mm_s",
+                  "rot_accel_top", "trans_accel_top", "pwm_max", "name", "sip_cycle_ms", "host_baud_code",
+                  "aux_baud_code", "has_gripper", "front_sonar", "rear_sonar", "low_battery_decivolts",
+                  "rev_count", "watchdog_ms")
+
+
+def parse_config(body: bytes) -> RobotConfig:
+    """Decode a CONFIG packet body (type 0x20) as far as the watchdog. PacketError when it
+    is not one, is truncated before the watchdog, or a string is not ASCII."""
+    if not body or body[0] != CONFIG_PACKET:
+        raise PacketError("not a CONFIG packet")
+    values: dict = {}
+    offset = 1
+    for kind, name in zip(_CONFIG_LAYOUT, _CONFIG_FIELDS):
+        if kind == "s":
+            end = body.find(b"\x00", offset)
+            if end < 0:
+                raise PacketError(f"CONFIG packet truncated in the string {name}")
+            try:
+                value = bytes(body[offset:end]).decode("ascii")
+            except UnicodeDecodeError:
+                raise PacketError(f"CONFIG packet: {name} is not ASCII") from None
+            offset = end + 1
+        else:
+            size = 1 if kind == "B" else 2
+            if len(body) < offset + size:
+                raise PacketError(f"CONFIG packet of {len(body)} bytes ends before {name or 'a byte'}")
+            (value,) = struct.unpack_from("<" + kind, body, offset)
+            offset += size
+        if name is not None:
+            values[name] = value
+    return RobotConfig(**values)
+
+
+def build_config(config: RobotConfig) -> bytes:
+    """The complete CONFIG packet (emulator side): the fields of :class:`RobotConfig`, then
+    zeros for the fields after the watchdog that AriaCoda also reads (its reader stops at
+    the packet's end either way)."""
+    body = bytearray([CONFIG_PACKET])
+    for kind, name in zip(_CONFIG_LAYOUT, _CONFIG_FIELDS):
+        value = getattr(config, name) if name is not None else 0
+        if kind == "s":
+            body += value.encode("ascii") + b"\x00"
+        else:
+            body += struct.pack("<" + kind, max(0, min(0xFF if kind == "B" else 0xFFFF, int(value))))
+    body += bytes(30)  # NormalMPacs .. TransKI, bumpers, charger ...: not modelled
+    return frame(bytes(body))
+
+
 def _s16(value: int) -> int:
     return max(-32768, min(32767, int(value)))
 

@@ -15,14 +15,18 @@ Life cycle:
    send CLOSE and start again. Up to ``sync_attempts`` rounds;
 3. OPEN, PULSE; with ``switch_baud`` set, HOSTBAUD and the same rate locally (P3-AT
    parameters ask for 38400; a reconnection that finds the robot still open at the
-   higher rate is tried at that rate too); ENABLE 1; wait for the first SIP;
+   higher rate is tried at that rate too); ENABLE 1; CONFIG (the reply gives the firmware
+   watchdog: a warning when it is longer than ``stop_target_s``, and the keep-alive is
+   kept within a third of it); wait for the first SIP; with ``stop_guard``, start the
+   stop guardian (guard.py) on the open port;
 4. session: every ``command_period_s`` send VEL (mm/s) and RVEL (deg/s) when the wanted
    velocity changed or ``resend_s`` passed, else PULSE when nothing was sent for
    ``pulse_s``. Commands are clamped to ``limits``. **Host watchdog**: when no fresh
    velocity arrived through :meth:`set_velocity` within ``watchdog_s`` the wanted
    velocity becomes zero (``watchdog_stopped``), independently of the firmware's own
    watchdog (about 2 s);
-5. any link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session;
+5. any link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session
+   (the guardian, if any, is dismissed quietly);
    :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
    ``reconnect_max_s``) until :meth:`close`.
 
@@ -43,6 +47,7 @@ import serial
 import serial_asyncio
 
 from services.hardware import arcos
+from services.hardware.guard import StopGuard
 from services.hardware.link import close_link
 
 log = logging.getLogger("follow.hardware.pioneer")
@@ -73,6 +78,11 @@ class PioneerConfig:
     reconnect_max_s: float = 2.0
     enable_motors: bool = True
     limits: arcos.Limits = arcos.Limits()
+    #: start a stop guardian (guard.py) for every connection: it stops the robot when this
+    #: process dies without the chance to (SIGKILL, a crash)
+    stop_guard: bool = False
+    #: the stop target: a firmware watchdog longer than this draws a warning at connect
+    stop_target_s: float = 0.5
 
 
 class PioneerDriver:
@@ -97,6 +107,11 @@ class PioneerDriver:
         self.watchdog_stops = 0
         self.clamped_commands = 0
         self.packets_sent = 0
+        self.guard_spawns = 0
+        self.guard_failures = 0
+        self.guard: StopGuard | None = None
+        self.robot_config: arcos.RobotConfig | None = None  # the CONFIG packet, once it came
+        self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
 
         self._reader_bytes = arcos.PacketReader()
         self._odometer: arcos.Odometer | None = None
@@ -274,6 +289,7 @@ class PioneerDriver:
             await self._switch_baud()
             if self.config.enable_motors:
                 self._send(arcos.command(arcos.ENABLE, 1))
+            self._send(arcos.command(arcos.CONFIG, 1))  # the reply (CONFIG packet) names the firmware watchdog
             self._last_sip_t = time.monotonic()
             if self.sips == sips_before:  # the first SIP may already be in
                 try:
@@ -290,6 +306,21 @@ class PioneerDriver:
         self.connects += 1
         name, klass, subclass = self.identity
         log.info("pioneer %s: connected to %s (%s %s)", self.port, name, klass, subclass)
+        if self.config.stop_guard:
+            self._start_guard()
+
+    def _start_guard(self) -> None:
+        fd = _port_fd(self._stream[1].transport.serial)
+        try:
+            if fd is None:
+                raise OSError("the port has no file descriptor")
+            self.guard = StopGuard.spawn(fd, self.port)
+        except OSError as error:
+            self.guard_failures += 1
+            log.error("pioneer %s: no stop guardian (%s): a killed service leaves the robot to its firmware watchdog", self.port, error)
+            return
+        self.guard_spawns += 1
+        log.info("pioneer %s: stop guardian pid %d", self.port, self.guard.pid)
 
     async def _handshake(self) -> None:
         syncs = (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2)
@@ -346,6 +377,9 @@ class PioneerDriver:
     async def _disconnect(self) -> None:
         was = self.connected
         self.connected = False
+        if self.guard is not None:
+            self.guard.dismiss()  # letting go on purpose: the guardian must not stop a new session
+            self.guard = None
         await close_link(self._pump_task, self._stream)
         self._pump_task = None
         self._stream = None
@@ -385,7 +419,7 @@ class PioneerDriver:
             self._send(arcos.velocity_commands(*wanted))
             self._sent_velocity = wanted
             self._last_velocity_t = now
-        elif now - self._last_send_t > cfg.pulse_s:
+        elif now - self._last_send_t > self._pulse_s:
             self._send(arcos.command(arcos.PULSE))
 
     def _send(self, data: bytes) -> None:
@@ -420,6 +454,32 @@ class PioneerDriver:
         except Exception as error:  # serial errors surface here when the port vanishes
             self._lose_link(error)
 
+    def _on_config(self, body: bytes) -> None:
+        try:
+            config = arcos.parse_config(body)
+        except arcos.PacketError as error:
+            self.parse_rejected += 1
+            log.warning("pioneer %s: rejected CONFIG packet: %s", self.port, error)
+            return
+        first = self.robot_config is None or self.robot_config.watchdog_ms != config.watchdog_ms
+        self.robot_config = config
+        watchdog = config.watchdog_s
+        if watchdog > 0:
+            # every command resets the firmware watchdog: keep the link alive well inside it
+            self._pulse_s = min(self.config.pulse_s, watchdog / 3.0)
+        if not first:
+            return
+        if watchdog <= 0:
+            log.warning("pioneer %s: the firmware watchdog is off (WatchDog 0): an unplugged cable leaves the robot "
+                        "driving at its last set-point until it hits something; set WatchDog (ms) with ARCOScf", self.port)
+        elif watchdog > self.config.stop_target_s:
+            log.warning("pioneer %s: firmware watchdog %d ms, longer than the %.1f s stop target: an unplugged serial "
+                        "cable leaves the robot driving at its last set-point for %.1f s. Lower the FLASH parameter "
+                        "WatchDog with ARCOScf (e.g. 400 ms: the driver then sends a command at least every third of it)",
+                        self.port, config.watchdog_ms, self.config.stop_target_s, watchdog)
+        else:
+            log.info("pioneer %s: firmware watchdog %d ms (keep-alive every %.2f s)", self.port, config.watchdog_ms, self._pulse_s)
+
     def _lose_link(self, error: BaseException) -> None:
         if not self._link_down.is_set():
             self._link_error = error
@@ -430,6 +490,9 @@ class PioneerDriver:
             self._sync_queue.put_nowait(body)
             return
         kind = body[0]
+        if kind == arcos.CONFIG_PACKET:
+            self._on_config(body)
+            return
         if kind not in arcos.SIP_TYPES:
             self.ignored_packets += 1
             log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
@@ -452,3 +515,15 @@ class PioneerDriver:
             except Exception:  # a consumer's bug must not kill the reader
                 log.exception("pioneer %s: on_sip callback failed", self.port)
 
+
+
+def _port_fd(port) -> int | None:
+    """The file descriptor under a pyserial port: a device's ``fd``, a ``socket://`` URL's socket."""
+    fd = getattr(port, "fd", None)
+    if isinstance(fd, int) and fd >= 0:
+        return fd
+    sock = getattr(port, "_socket", None)
+    if sock is not None:
+        with contextlib.suppress(OSError, ValueError):
+            return sock.fileno()
+    return None

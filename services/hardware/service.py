@@ -9,7 +9,8 @@ Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 ``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
 device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
 ``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
-``pan_sign``/``tilt_sign``.
+``pan_sign``/``tilt_sign``, ``stop_guard`` (default true: a guardian process stops the robot
+when this service dies, even by SIGKILL; services/hardware/guard.py).
 
 A velocity command whose stamp is older than ``watchdog_s`` (or more than 1 s in the
 future) is stale: counted, and the driver commands zero. No fresh command within
@@ -54,6 +55,8 @@ class HardwareConfig:
     ptu_rate_hz: float = 10.0
     pan_sign: int = 1
     tilt_sign: int = 1
+    #: a stop guardian process per connection (guard.py): STOP when this service dies
+    stop_guard: bool = True
     limits: LimitsConfig = field(default_factory=LimitsConfig)
 
     def validate(self) -> None:
@@ -147,9 +150,14 @@ def _pioneer(ctx, cfg: HardwareConfig):
             watchdog_stops=driver.watchdog_stops,
             reconnects=driver.reconnects,
             clamped_commands=driver.clamped_commands,
+            guard_spawns=driver.guard_spawns,
+            guard_failures=driver.guard_failures,
         )
+        if driver.robot_config is not None:
+            ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
-    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits), on_sip=on_sip)
+    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits,
+                                                        stop_guard=cfg.stop_guard), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
         ctx.count("cmd_vel_in")

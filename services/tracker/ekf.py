@@ -69,12 +69,20 @@ class TrackerConfig:
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
+    #: service: no pose message at all (detected or not) for this long while running means the
+    #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:
+    #: the state says ``blind`` and the controller commands zero at once. Perception answers
+    #: every frame: 50 ms apart at the sim's 20 fps, p99 161 ms and at most 189 ms apart in a
+    #: `follow sim` run on 2 loaded cores (load 4.5), so 0.3 s is no slow frame but a silence
+    silent_after_s: float = 0.3
 
     def validate(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"model {self.model!r}: choose from {', '.join(MODELS)}")
         if self.lost_after_s <= 0 or self.nominal_rate_hz <= 0 or self.publish_rate_hz <= 0:
             raise ValueError("lost_after_s, nominal_rate_hz and publish_rate_hz must be positive")
+        if not 0 < self.silent_after_s <= self.lost_after_s:
+            raise ValueError(f"silent_after_s {self.silent_after_s}: expected 0 < silent_after_s <= lost_after_s")
         if not 0 < self.gate_probability < 1 or self.max_gated < 1 or not 0 < self.min_weight <= 1:
             raise ValueError("need 0 < gate_probability < 1, max_gated >= 1, 0 < min_weight <= 1")
 

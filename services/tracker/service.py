@@ -14,8 +14,17 @@ Config section ``[tracker]`` (:class:`services.tracker.ekf.TrackerConfig`).
 - The liveliness token of perception or capture vanishing (the process died) makes the
   target ``lost`` at once (``<service>_gone_lost``): nothing will be measured for longer
   than a restart takes, so the controller ramps down now rather than after ``lost_after_s``.
+- **Blind**: perception answers every frame with a PoseMeasurement, detected or not. No
+  pose message at all for ``silent_after_s`` (0.3 s) after the first one means the chain
+  upstream is broken (perception or capture stalled, hung or dead), which an occlusion
+  (poses saying "not detected") never looks like: the published status is ``blind`` until
+  a pose arrives again, and the controller commands zero at once on it
+  (``pose_silence_stops`` counts the episodes, each logged). A tick that comes late by more
+  than ``silent_after_s`` (this process was itself stopped or starved) judges nothing:
+  the poses queued meanwhile get one tick to arrive.
 Counters: ``poses_in``, ``poses_undetected``, ``samples_<verdict>`` (init, fused, gated,
-reset, refused), ``odom_in``, ``odom_refused``, ``states_out``.
+reset, refused), ``odom_in``, ``odom_refused``, ``states_out``, ``pose_silence_stops``,
+``pose_gap_max_ms`` (the longest gap between pose messages, blind episodes included).
 """
 from __future__ import annotations
 
@@ -39,6 +48,37 @@ class TrackerNode:
         self.pan_error = 0.0
         self.tilt_error = 0.0
         self.counters: dict[str, float] = {}
+        self.last_pose_at: float | None = None  # monotonic arrival of the latest pose message
+        self.blind = False
+
+    def heard(self, at: float) -> float | None:
+        """A pose message arrived at monotonic time ``at``; returns the blind episode's length
+        when this ends one, else None."""
+        ended = None
+        if self.last_pose_at is not None:
+            gap = at - self.last_pose_at
+            self.counters["pose_gap_max_ms"] = max(self.counters.get("pose_gap_max_ms", 0), round(gap * 1000.0))
+            if self.blind:
+                ended = gap
+        self.last_pose_at = at
+        self.blind = False
+        return ended
+
+    def check_blind(self, at: float) -> bool:
+        """At monotonic ``at``: True when this call starts a blind episode (no pose message for
+        longer than ``silent_after_s`` since the last one; before the first there is nothing
+        to miss)."""
+        if self.blind or self.last_pose_at is None or at - self.last_pose_at <= self.config.silent_after_s:
+            return False
+        self.blind = True
+        self._count("pose_silence_stops")
+        return True
+
+    def blind_deadline(self) -> float | None:
+        """Monotonic time at which the silence becomes blindness (None: nothing to watch)."""
+        if self.blind or self.last_pose_at is None:
+            return None
+        return self.last_pose_at + self.config.silent_after_s
 
     def _count(self, name: str) -> None:
         self.counters[name] = self.counters.get(name, 0) + 1
@@ -75,9 +115,10 @@ class TrackerNode:
             self.tracker.reset()
             est = self.tracker.estimate(now)
             cov = [0.0] * 9
+        # blind: the coasting estimate, flagged so that the controller stops on it at once
         return TrackerState(
             Header(self.seq, now, self.capture_stamp if self.capture_stamp else now),
-            status=est.status, tx=est.tx, tz=est.tz, phi=est.phi, covariance=cov,
+            status="blind" if self.blind else est.status, tx=est.tx, tz=est.tz, phi=est.phi, covariance=cov,
             bearing_rad=math.atan2(-est.tx, est.tz) if est.status != "lost" else 0.0,
             vx=est.vx, vz=est.vz, omega_rad_s=est.omega, since_measurement_s=since,
             pan_error_rad=self.pan_error, tilt_error_rad=self.tilt_error,
@@ -97,7 +138,13 @@ async def main(ctx) -> None:
             publisher.put(state)
             last_published[0] = time.monotonic()
 
-    ctx.bus.subscribe(ctx.keys.pose, PoseMeasurement, lambda m: publish(node.on_pose(m, time.time())))
+    def on_pose(msg: PoseMeasurement) -> None:
+        blind_for = node.heard(time.monotonic())
+        if blind_for is not None:
+            ctx.log.info("pose messages back after %.2f s: no longer blind", blind_for)
+        publish(node.on_pose(msg, time.time()))
+
+    ctx.bus.subscribe(ctx.keys.pose, PoseMeasurement, on_pose)
     ctx.bus.subscribe(ctx.keys.odom, Odometry, node.on_odom)
 
     def on_alive(service: str, alive: bool) -> None:
@@ -110,15 +157,26 @@ async def main(ctx) -> None:
             publish(node.state(time.time()))
 
     ctx.bus.watch_alive(ctx.keys.alive("*"), on_alive)
-    ctx.log.info("tracker model=%s lost_after_s=%.2f rate_hz=%.1f", config.model, config.lost_after_s,
-                 config.publish_rate_hz)
+    ctx.log.info("tracker model=%s lost_after_s=%.2f silent_after_s=%.2f rate_hz=%.1f", config.model,
+                 config.lost_after_s, config.silent_after_s, config.publish_rate_hz)
     period = 1.0 / config.publish_rate_hz
+    last_tick = time.monotonic()
     while not ctx.stop.is_set():
+        # wake at the next tick, or sooner when the silence would turn into blindness
+        deadline = node.blind_deadline()
+        timeout = period if deadline is None else min(period, max(0.002, deadline - time.monotonic() + 0.001))
         try:
-            await asyncio.wait_for(ctx.stop.wait(), period)
+            await asyncio.wait_for(ctx.stop.wait(), timeout)
         except asyncio.TimeoutError:
             pass
+        mono = time.monotonic()
+        late = mono - last_tick > config.silent_after_s  # we were stopped or starved ourselves
+        last_tick = mono
         if node.tracker.last_measurement_t is None and node.seq == 0:
             continue  # nothing seen yet: the controller treats silence as stale
-        if time.monotonic() - last_published[0] >= period * 0.95:
+        if not late and node.check_blind(mono):
+            ctx.log.warning("no pose message for %.2f s (perception or capture silent, not an occlusion): "
+                            "blind, the controller stops now", mono - node.last_pose_at)
+            publish(node.state(time.time()))
+        elif mono - last_published[0] >= period * 0.95:
             publish(node.state(time.time()))

@@ -25,13 +25,19 @@ def test_tracks_then_zero_when_stale_and_capture_stamp_is_inherited():
     assert loop.step(None, 10.4).reason == "stale"
 
 
-def test_lost_target_ramps_down_within_the_deceleration_limit():
-    loop = ControlLoop(ControllerConfig(law="p2p"))
+def up_to_speed(loop):
+    """Two seconds of tracking a target 3 m ahead: (the next tick's time, the last command)."""
     t = 0.0
-    for _ in range(40):  # up to speed
+    for _ in range(40):
         cmd = loop.step(state(t, tz=3.0), t)
         t += 0.05
     assert cmd.v_m_s > 1.0
+    return t, cmd
+
+
+def test_lost_target_ramps_down_within_the_deceleration_limit():
+    loop = ControlLoop(ControllerConfig(law="p2p"))
+    t, cmd = up_to_speed(loop)
     reasons, speeds = [], [cmd.v_m_s]
     for _ in range(40):
         cmd = loop.step(state(t, status="lost"), t)
@@ -41,6 +47,17 @@ def test_lost_target_ramps_down_within_the_deceleration_limit():
     assert reasons[0] == "ramp" and reasons[-1] == "lost" and speeds[-1] == 0.0
     decel = loop.config.limits.decel_m_s2 * 0.05
     assert all(0 <= a - b <= decel + 1e-9 for a, b in zip(speeds, speeds[1:]))
+
+
+def test_blind_state_is_zero_at_once_not_a_ramp():
+    loop = ControlLoop(ControllerConfig(law="p2p"))
+    t, _ = up_to_speed(loop)
+    blind = loop.step(state(t, status="blind", tz=3.0), t)
+    assert (blind.reason, blind.v_m_s, blind.omega_rad_s) == ("blind", 0.0, 0.0)
+    assert loop.integral == 0.0 and loop.counters["blind"] == 1
+    # following resumes from standstill, within the acceleration limit
+    again = loop.step(state(t + 0.05, tz=3.0), t + 0.05)
+    assert again.reason == "track" and 0.0 < again.v_m_s <= loop.config.limits.accel_m_s2 * 0.05 + 1e-9
 
 
 def test_invalid_input_and_backward_time_command_zero():

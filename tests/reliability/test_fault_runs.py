@@ -45,12 +45,21 @@ def _run_sim(args, inspect=None, timeout=240):
     return json.loads(out.strip().splitlines()[-1]), seen
 
 
-def _is_service(pid: int) -> bool:
+def _cmdline(pid: int) -> bytes:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return b"services." in f.read()
+            return f.read()
     except OSError:
-        return False
+        return b""
+
+
+def _is_guardian(pid: int) -> bool:
+    """The hardware service's stop guardian (services/hardware/guard.py): a child, not a service."""
+    return b"services.hardware.guard" in _cmdline(pid)
+
+
+def _is_service(pid: int) -> bool:
+    return b"services." in _cmdline(pid) and not _is_guardian(pid)
 
 
 def _faults(summary):
@@ -61,14 +70,17 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
     summary, seen = _run_sim(["--speed", "0.6", "--duration", "24", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",
                               "--inject", "kill:tracker@18"],
-                                inspect=lambda sup, services, tree: (sup, services, sockets_of(tree)))
+                                inspect=lambda sup, services, tree: (sup, services, sockets_of(tree),
+                                                                     {p for p in tree if _is_guardian(p)}))
     # Security default: every listening socket of the whole process tree is on loopback, no UDP at all.
     assert seen, "the services' sockets were never seen"
-    supervisor, services, sockets = seen
+    supervisor, services, sockets, guardians = seen
     listening = [s for s in sockets if s.listening]
     assert {s.pid for s in listening if s.proto.startswith("tcp")} >= {supervisor, *services}
     assert all(s.loopback for s in listening), [s for s in listening if not s.loopback]
     assert not [s for s in sockets if s.proto.startswith("udp")]
+    assert guardians, "the hardware service runs no stop guardian"
+    assert not [s for s in sockets if s.pid in guardians]  # it holds the serial port only
 
     faults = _faults(summary)
     assert set(faults) == {"garbage", "serial-noise", "stall:controller", "kill:controller", "kill:tracker"}
@@ -105,22 +117,30 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
     print(json.dumps(summary["faults"]))
 
 
-def test_dead_hardware_unplugged_link_dead_perception():
-    summary, _ = _run_sim(["--speed", "0.6", "--duration", "22", "--inject", "kill:hardware@3",
-                           "--inject", "unplug:pioneer@9", "--inject", "kill:perception@15"])
+def test_dead_hardware_unplugged_link_dead_and_stalled_perception():
+    summary, _ = _run_sim(["--speed", "0.6", "--duration", "27", "--inject", "kill:hardware@3",
+                           "--inject", "unplug:pioneer@9", "--inject", "kill:perception@15",
+                           "--inject", "stall:perception@20"])
     print(json.dumps(summary["faults"]))
     faults = _faults(summary)
-    for name in ("kill:hardware", "unplug:pioneer", "kill:perception"):
+    for name in ("kill:hardware", "unplug:pioneer", "kill:perception", "stall:perception"):
         fault = faults[name]
         assert fault["expects_stop"] and fault["moving_at_fault"], fault
         assert fault["stop_latency_s"] is not None and fault["recovered"], fault
-    # SIGKILLed hardware sends nothing: the platform stops when the restarted driver finds it still
-    # open (CLOSE) or its firmware watchdog fires; a vanished link only by the firmware watchdog.
+    # SIGKILLed hardware sends nothing itself: its stop guardian does (or, failing that, the
+    # restarted driver's CLOSE or the firmware watchdog); a vanished link only the firmware watchdog.
     assert faults["kill:hardware"]["stopped_by"] == "platform"
+    assert summary["counters"]["hardware"]["guard_spawns"] >= 1  # the restarted service's guardian
+    assert summary["counters"]["hardware"]["firmware_watchdog_ms"] == 2000  # read from the CONFIG packet
     assert faults["unplug:pioneer"]["stopped_by"] == "platform"
     assert summary["counters"]["hardware"]["reconnects"] >= 1
     # A dead perception: the tracker loses the target at once (liveliness), the controller ramps down.
     assert faults["kill:perception"]["stopped_by"] == "controller"
     assert summary["counters"]["tracker"].get("perception_gone_lost", 0) >= 1
+    # A stalled perception (alive, silent): no pose message at all, so the tracker says blind and
+    # the controller commands zero at once; an occlusion would coast instead.
+    assert faults["stall:perception"]["stopped_by"] == "controller"
+    assert faults["stall:perception"]["command_reasons"].get("blind", 0) >= 1
+    assert summary["counters"]["tracker"]["pose_silence_stops"] >= 1
     assert summary["restarts"]["hardware"] == 1 and summary["restarts"]["perception"] == 1
     assert summary["rejected_messages"] == 0

@@ -14,7 +14,8 @@ Model:
 - Commands: ENABLE, VEL (mm/s), RVEL (deg/s), VEL2, STOP (decelerate, motors stay
   enabled), E_STOP (halt at once), PULSE, HOSTBAUD (switches ``baud``, which a
   ``PtyEndpoint(enforce_baud=True)`` compares with the host's line speed; CLOSE
-  returns to 9600, an assumption of this emulator), SONAR and CONFIG (accepted).
+  returns to 9600, an assumption of this emulator), CONFIG (answered with a CONFIG packet
+  that reports ``watchdog_s`` in ms, as ARCOS reports its FLASH WatchDog), SONAR (accepted).
 - Kinematics: unicycle, x forward, theta counter-clockwise (REP-103), forward and yaw
   accelerations limited to ``trans_accel_m_s2`` / ``rot_accel_rad_s2``, speeds to the
   firmware maxima. The motors move only when enabled and the e-stop is not pressed.
@@ -230,10 +231,23 @@ class PioneerEmulator:
                 self.baud = rates[arg]
             else:
                 self.bad_commands += 1
-        elif number in (arcos.SONAR, arcos.CONFIG, arcos.OPEN):
+        elif number == arcos.CONFIG:
+            self._out += arcos.build_config(self.robot_config())
+        elif number in (arcos.SONAR, arcos.OPEN):
             pass
         else:
             self.unknown_commands += 1
+
+    def robot_config(self) -> arcos.RobotConfig:
+        """What the CONFIG packet reports: the identity, speed maxima and the watchdog in ms."""
+        return arcos.RobotConfig(
+            robot_type=self.robot_class, subtype=self.subclass, serial_number="EMU-0001",
+            rot_vel_top_deg_s=round(math.degrees(self.max_omega_rad_s)), trans_vel_top_mm_s=round(self.max_v_m_s * 1000.0),
+            rot_accel_top=round(math.degrees(self.rot_accel_rad_s2)), trans_accel_top=round(self.trans_accel_m_s2 * 1000.0),
+            pwm_max=1000, name=self.name, sip_cycle_ms=round(self.sip_period_s * 1000.0), host_baud_code=arcos.HOSTBAUD_CODES.get(self.baud, 0),
+            aux_baud_code=0, has_gripper=0, front_sonar=1, rear_sonar=1, low_battery_decivolts=110, rev_count=16570,
+            watchdog_ms=round(self.watchdog_s * 1000.0),
+        )
 
     def _check_watchdog(self) -> None:
         if self.is_open and not self.watchdog_tripped and self.t_s - self._last_command_t > self.watchdog_s:

@@ -1,0 +1,65 @@
+"""The tracker node's blind decision: silence from perception (no pose message at all) is a
+broken chain, undetected poses are an occlusion."""
+import pytest
+
+from services.tracker.ekf import TrackerConfig
+from services.tracker.service import TrackerNode
+from shared import config as configlib
+from shared.messages import Header, PoseMeasurement
+
+
+def pose(seq, t, detected=True):
+    return PoseMeasurement(Header(seq, t, t - 0.05), detected=detected, tx=0.0, ty=0.0, tz=1.5, yaw=0.0,
+                           weight=0.8 if detected else 0.0)
+
+
+def feed(node, seq, t, detected=True):
+    """A pose arriving at t (wall and monotonic clocks kept equal here)."""
+    ended = node.heard(t)
+    return ended, node.on_pose(pose(seq, t, detected), t)
+
+
+def test_silence_is_blind_at_once_an_occlusion_is_not():
+    node = TrackerNode(TrackerConfig(silent_after_s=0.25, lost_after_s=1.0))
+    assert not node.check_blind(100.0)  # nothing heard yet: nothing to miss
+    t = 10.0
+    for k in range(10):
+        feed(node, k, t)
+        t += 0.05
+    assert node.state(t).status == "tracking"
+    # occlusion: perception keeps answering "not detected" -> coast, then lost after 1 s
+    statuses = []
+    for k in range(30):
+        _, out = feed(node, 100 + k, t, detected=False)
+        assert out is None  # nothing fused
+        assert not node.check_blind(t + 0.01)
+        statuses.append(node.state(t + 0.01).status)
+        t += 0.05
+    assert statuses[5] == "predicting" and statuses[-1] == "lost" and "blind" not in statuses
+    assert node.counters.get("pose_silence_stops", 0) == 0
+    # back in sight, then perception falls silent: blind once the silence passes 0.25 s
+    for k in range(10):
+        feed(node, 200 + k, t)
+        t += 0.05
+    last = t - 0.05
+    assert node.blind_deadline() == pytest.approx(last + 0.25)
+    assert not node.check_blind(last + 0.24)
+    assert node.state(last + 0.24).status in ("tracking", "predicting")
+    assert node.check_blind(last + 0.26)
+    assert not node.check_blind(last + 0.4)  # one episode, counted once
+    assert node.counters["pose_silence_stops"] == 1 and node.blind_deadline() is None
+    blind = node.state(last + 0.3)
+    assert blind.status == "blind" and blind.tz == pytest.approx(1.5, abs=0.3)  # the coasting estimate
+    # any pose message, even "not detected", ends it
+    ended, _ = feed(node, 300, last + 0.9, detected=False)
+    assert ended == pytest.approx(0.9)
+    assert not node.blind and node.state(last + 0.9).status == "predicting"
+    assert node.counters["pose_gap_max_ms"] == 900
+
+
+def test_silent_after_s_is_configurable_and_checked():
+    cfg = configlib.section(TrackerConfig, {"silent_after_s": 0.4}, "tracker")
+    assert cfg.silent_after_s == 0.4 and TrackerConfig().silent_after_s == 0.3
+    for bad in (0.0, -1.0, 2.0):  # 2 s: beyond lost_after_s, it could never act first
+        with pytest.raises(configlib.ConfigError):
+            configlib.section(TrackerConfig, {"silent_after_s": bad}, "tracker")
