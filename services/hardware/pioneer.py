@@ -75,7 +75,9 @@ class PioneerConfig:
     sync_attempts: int = 6
     sip_timeout_s: float = 2.0
     reconnect_min_s: float = 0.1
-    reconnect_max_s: float = 2.0
+    #: a cable plugged back in is found within this (2 s cost a `follow sim` unplug about 1 s of
+    #: following; an attempt on a missing port is one failed open)
+    reconnect_max_s: float = 0.5
     enable_motors: bool = True
     limits: arcos.Limits = arcos.Limits()
     #: start a stop guardian (guard.py) for every connection: it stops the robot when this
