@@ -26,7 +26,8 @@ Life cycle:
    velocity becomes zero (``watchdog_stopped``), independently of the firmware's own
    watchdog (about 2 s);
 5. any link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session
-   (the guardian, if any, is dismissed quietly);
+   (the guardian, if any, is dismissed quietly; one that died during a session is
+   replaced and counted in ``guard_failures``);
    :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
    ``reconnect_max_s``) until :meth:`close`.
 
@@ -398,6 +399,13 @@ class PioneerDriver:
             now = time.monotonic()
             if now - self._last_sip_t > cfg.sip_timeout_s:
                 raise LinkLost(f"no SIP for {now - self._last_sip_t:.1f} s")
+            if self.guard is not None and self.guard.process.poll() is not None:
+                # someone killed the guardian: this session would be unguarded
+                self.guard_failures += 1
+                log.error("pioneer %s: stop guardian pid %d died (%s): starting another", self.port, self.guard.pid,
+                          self.guard.process.returncode)
+                self.guard = None
+                self._start_guard()
             self._tick(now)
             try:
                 await asyncio.wait_for(self._link_down.wait(), cfg.command_period_s)

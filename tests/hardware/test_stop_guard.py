@@ -120,6 +120,25 @@ async def test_driver_reads_the_firmware_watchdog_and_warns(tmp_path, caplog):
             assert "2000 ms" in warnings[0] and "ARCOScf" in warnings[0] and "WatchDog" in warnings[0]
 
 
+async def test_driver_replaces_a_dead_guardian_and_dismisses_it_on_close(tmp_path):
+    link = str(tmp_path / "p3at")
+    robot = PioneerEmulator(watchdog_s=30.0)
+    async with PtyEndpoint(robot, link):
+        driver = PioneerDriver(link, PioneerConfig(sync_timeout_s=0.5, stop_guard=True))
+        await driver.start()
+        try:
+            first = driver.guard
+            assert first is not None and driver.guard_spawns == 1
+            first.process.kill()
+            await until(lambda: driver.guard is not None and driver.guard is not first, what="a new guardian")
+            assert driver.guard_spawns == 2 and driver.guard_failures == 1
+            second = driver.guard
+        finally:
+            await driver.close()
+        assert driver.guard is None and second.wait(5.0) == 0  # dismissed: a clean exit
+        assert not robot.is_open and robot.watchdog_trips == 0
+
+
 async def test_sigkilled_hardware_service_is_stopped_by_its_guardian(tmp_path, hub_endpoint):
     """The real service on a real pty, SIGKILLed while driving: its guardian sends STOP, long
     before the (here 30 s) firmware watchdog, and exits."""

@@ -123,6 +123,16 @@ def test_arcos_command_and_sync_bodies_decode_or_raise_packet_error(body):
             pass
 
 
+@settings(max_examples=300, deadline=None)
+@given(body=st.one_of(st.binary(max_size=120), st.binary(max_size=120).map(lambda b: bytes([arcos.CONFIG_PACKET]) + b)))
+def test_arcos_config_bodies_parse_or_raise_packet_error(body):
+    try:
+        config = arcos.parse_config(body)
+    except arcos.PacketError:
+        return
+    assert 0 <= config.watchdog_ms <= 0xFFFF and config.watchdog_s == config.watchdog_ms / 1000.0
+
+
 # -- the PTU driver against a unit that answers one command with anything
 class _LyingUnit:
     """A PTU-D46 emulator whose reply to the ``lie_at``-th command is replaced by ``reply``."""
