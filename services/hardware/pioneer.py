@@ -407,8 +407,13 @@ class PioneerDriver:
                 self.guard = None
                 self._start_guard()
             self._tick(now)
+            # the next tick, or the moment the host watchdog expires if that comes first: a
+            # silent controller is stopped watchdog_s after its last command, not up to a tick later
+            wait = cfg.command_period_s
+            if self._wanted_stamp is not None and not self.watchdog_stopped:
+                wait = min(wait, max(0.001, self._wanted_stamp + cfg.watchdog_s + 0.001 - time.monotonic()))
             try:
-                await asyncio.wait_for(self._link_down.wait(), cfg.command_period_s)
+                await asyncio.wait_for(self._link_down.wait(), wait)
             except asyncio.TimeoutError:
                 pass
 
