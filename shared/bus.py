@@ -29,7 +29,8 @@ from typing import Callable, Generic, Optional, TypeVar
 
 import zenoh
 
-from shared.messages import Message, MessageError
+from shared.frame_ring import FrameRing, RingError, RingMissing, RingReaders, SlotOverwritten
+from shared.messages import Frame, FrameRef, Message, MessageError
 
 log = logging.getLogger("follow.bus")
 
@@ -144,16 +145,23 @@ class Latest(Generic[M]):
         return self.take()
 
 
+def full_frames_key(key: str) -> str:
+    """Where a frame publisher also puts whole frames while some subscriber cannot read its
+    ring (a remote peer). A verbatim ``@`` chunk: wildcard subscriptions (``follow/robot/**``)
+    never match it, so recorders and monitors do not make the publisher send frames twice."""
+    return f"{key}/@full"
+
+
 class Publisher:
     """Encodes and puts messages on one key, stamping ``header.seq`` when it is 0.
 
-    With ``shared_memory`` (frames), payloads go through a Zenoh shared-memory buffer,
-    which a subscriber in another local process maps instead of receiving over TCP
-    (about 0.8 ms less for a 640x480x3 frame on loopback, see README). Remote
-    subscribers still receive them over the network.
+    With ``shared_memory`` (frames), the pixels of a :class:`Frame` go into this process's
+    shared-memory ring (:mod:`shared.frame_ring`) and the key carries only a
+    :class:`FrameRef`; :class:`Bus` subscribers on this host copy the pixels out and get a
+    plain :class:`Frame`. Subscribers that cannot open the ring (another host) subscribe to
+    :func:`full_frames_key`, and while one does, every frame is also put there whole.
+    Without a usable ``/dev/shm`` the publisher puts whole frames on the key.
     """
-
-    SHM_POOL_BYTES = 32 * 1024 * 1024
 
     def __init__(self, bus: "Bus", key: str, shared_memory: bool = False) -> None:
         self._bus = bus
@@ -161,15 +169,17 @@ class Publisher:
         self._pub = bus.session.declare_publisher(key)
         self.seq = 0
         self.count = 0
-        self._shm = None
+        self._ring: Optional[FrameRing] = None
+        self._full = None
+        self._full_listener = None
+        self._full_wanted = False
         if shared_memory and bus.shared_memory:
-            try:
-                from zenoh import shm
+            self._full = bus.session.declare_publisher(full_frames_key(key))
+            self._full_listener = self._full.declare_matching_listener(self._on_full_matching)
+            self._full_wanted = self._full.matching_status.matching
 
-                self._shm = shm.ShmProvider.default_backend(self.SHM_POOL_BYTES)
-                self._shm_policy = shm.GarbageCollect()
-            except Exception as error:  # no /dev/shm, or a build without SHM: plain puts
-                log.info("shared memory unavailable for %s: %s", key, error)
+    def _on_full_matching(self, status: "zenoh.MatchingStatus") -> None:  # a zenoh thread
+        self._full_wanted = status.matching
 
     def put(self, msg: Message) -> None:
         self.seq += 1
@@ -179,28 +189,102 @@ class Publisher:
             msg.header.stamp = time.time()
         if msg.header.capture_stamp == 0.0:
             msg.header.capture_stamp = msg.header.stamp
-        payload = msg.encode()
-        if self._shm is not None:
-            try:
-                buf = self._shm.alloc(len(payload), policy=self._shm_policy)
-                buf[0 : len(payload)] = payload
-                self._pub.put(buf)
-                self.count += 1
-                return
-            except Exception:  # pool exhausted by slow readers: fall back to a copy
-                pass
-        self._pub.put(payload)
+        ref = self._to_ring(msg) if self._full is not None and isinstance(msg, Frame) else None
+        if ref is None:
+            self._pub.put(msg.encode())
+        else:
+            self._pub.put(ref.encode())
+            if self._full_wanted:  # a subscriber on another host
+                self._full.put(msg.encode())
         self.count += 1
+
+    def _to_ring(self, frame: Frame) -> Optional[FrameRef]:
+        """Copy the pixels into the ring; the descriptor, or None to send the frame whole."""
+        frame.validate()
+        if not isinstance(frame.data, (bytes, bytearray, memoryview)):
+            raise MessageError(f"frame.data: expected bytes, got {type(frame.data).__name__}")
+        nbytes = len(frame.data)
+        if self._ring is None or nbytes > self._ring.slot_bytes:
+            old = self._ring
+            try:
+                self._ring = FrameRing(nbytes)
+            except (OSError, RingError) as error:  # no /dev/shm (or full): whole frames from now on
+                log.warning("no shared-memory ring for %s (%s): sending whole frames", self.key, error)
+                self._undeclare_full()
+                self._ring = old
+                return None
+            if old is not None:
+                old.close()
+        slot, generation = self._ring.write(frame.data)
+        return FrameRef.of(frame, self._ring.name, slot, generation)
 
     def put_raw(self, payload: bytes) -> None:
         """Put bytes as they are (recording replay and fault injection only)."""
         self._pub.put(payload)
 
+    def _undeclare_full(self) -> None:
+        for entity in (self._full_listener, self._full):
+            try:
+                if entity is not None:
+                    entity.undeclare()
+            except Exception:  # already closed with the session
+                pass
+        self._full = self._full_listener = None
+        self._full_wanted = False
+
     def undeclare(self) -> None:
+        self._undeclare_full()
         try:
             self._pub.undeclare()
         except Exception:  # already closed with the session
             pass
+        if self._ring is not None:
+            self._ring.close()
+            self._ring = None
+
+
+REF_MAX_BYTES = 1024
+_NOT_A_REF = object()
+
+
+def _unfull(key: str) -> str:
+    return key[: -len("/@full")] if key.endswith("/@full") else key
+
+
+class _WholeFrames:
+    """One subscription's fallback: while the frame refs on a key name a ring this host
+    cannot open, also subscribe to :func:`full_frames_key` of it (``on_whole`` gets those
+    samples); once a ref on that key can be read again, stop. Declared from the loop."""
+
+    def __init__(self, bus: "Bus", on_whole: Callable[[zenoh.Sample], None]) -> None:
+        self.bus = bus
+        self.on_whole = on_whole
+        self.subscribers: dict[str, object] = {}
+
+    def want(self, key: str, wanted: bool) -> None:
+        if wanted != (key in self.subscribers):
+            try:
+                self.bus.loop.call_soon_threadsafe(self._set, key, wanted)
+            except RuntimeError:
+                pass
+
+    def _set(self, key: str, wanted: bool) -> None:
+        if self.bus._closed or wanted == (key in self.subscribers):
+            return
+        if wanted:
+            log.info("frames on %s come from another host: receiving them whole", key)
+            self.subscribers[key] = self.bus.session.declare_subscriber(full_frames_key(key), self.on_whole)
+        else:
+            log.info("frames on %s readable from shared memory again", key)
+            self.subscribers.pop(key).undeclare()
+
+    def undeclare(self) -> None:
+        for subscriber in self.subscribers.values():
+            try:
+                subscriber.undeclare()
+            except Exception:
+                pass
+        self.subscribers.clear()
 
 
 class Bus:
@@ -221,6 +305,9 @@ class Bus:
         self.rejected_by_key: dict[str, int] = {}
         self._last_reject_log = 0.0
         self._declared: list = []
+        self.frames_overwritten = 0  # frame refs whose ring slot was rewritten before we read it
+        self.frame_refs_unreadable = 0  # frame refs naming a ring not on this host
+        self._readers = RingReaders()
         self._lock = threading.Lock()
         self._closed = False
 
@@ -250,38 +337,111 @@ class Bus:
     def subscribe(self, key: str, msg_type: type[M], callback: Callable[[M], None]) -> None:
         """Call ``callback(msg)`` in the asyncio loop for every valid ``msg_type`` on ``key``.
 
-        Invalid payloads are counted in ``rejected`` and dropped.
+        Invalid payloads are counted in ``rejected`` and dropped. For :class:`Frame`, a
+        :class:`FrameRef` is resolved here (the pixels copied out of the publisher's ring)
+        and the callback gets the frame; see :class:`Publisher`.
         """
+        frames = msg_type is Frame
+        last = [None]  # (seq, stamp) of the last frame delivered: once by ref, never again whole
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            if self._closed:
-                return
-            sample_key = str(sample.key_expr)
-            try:
-                msg = msg_type.decode(sample.payload.to_bytes())
-            except MessageError as error:
-                self._reject(sample_key, error)
-                return
+        def deliver(msg: M) -> None:
+            if frames:
+                ident = (msg.header.seq, msg.header.stamp)
+                if ident == last[0]:
+                    return
+                last[0] = ident
             try:
                 self.loop.call_soon_threadsafe(callback, msg)
             except RuntimeError:  # loop closed during shutdown
                 pass
 
+        def on_sample(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
+            sample_key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            try:
+                msg = self._frame_from_ref(sample_key, payload, whole) if frames else _NOT_A_REF
+                if msg is _NOT_A_REF:
+                    msg = msg_type.decode(payload)
+            except MessageError as error:
+                self._reject(sample_key, error)
+                return
+            if msg is not None:
+                deliver(msg)
+
+        def on_whole(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
+            try:
+                msg = msg_type.decode(sample.payload.to_bytes())
+            except MessageError as error:
+                self._reject(_unfull(str(sample.key_expr)), error)
+                return
+            deliver(msg)
+
+        whole = _WholeFrames(self, on_whole) if frames else None
+        if whole is not None:
+            self._declared.append(whole)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """``callback(key, payload)`` in the loop for every sample, undecoded (recorders, monitors)."""
+        """``callback(key, payload)`` in the loop for every sample, undecoded (recorders, monitors).
+
+        A :class:`FrameRef` is the one exception: the callback gets the whole frame's
+        payload, as if it had been put whole."""
+
+        def deliver(sample_key: str, payload: bytes) -> None:
+            try:
+                self.loop.call_soon_threadsafe(callback, sample_key, payload)
+            except RuntimeError:
+                pass
 
         def on_sample(sample: zenoh.Sample) -> None:
             if self._closed:
                 return
-            item = (str(sample.key_expr), sample.payload.to_bytes())
+            sample_key, payload = str(sample.key_expr), sample.payload.to_bytes()
             try:
-                self.loop.call_soon_threadsafe(callback, *item)
-            except RuntimeError:
-                pass
+                frame = self._frame_from_ref(sample_key, payload, whole)
+            except MessageError:  # a malformed ref: raw consumers get it as it is
+                frame = _NOT_A_REF
+            if frame is not None:
+                deliver(sample_key, payload if frame is _NOT_A_REF else frame.encode())
 
+        def on_whole(sample: zenoh.Sample) -> None:
+            if not self._closed:
+                deliver(_unfull(str(sample.key_expr)), sample.payload.to_bytes())
+
+        whole = _WholeFrames(self, on_whole)
+        self._declared.append(whole)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def _frame_from_ref(self, sample_key: str, payload: bytes, whole: "_WholeFrames"):
+        """The :class:`Frame` a :class:`FrameRef` payload names; None when it cannot be had
+        here (counted; ``whole`` then asks for whole frames); ``_NOT_A_REF`` for any other
+        payload. A ref that does not fit its ring raises MessageError."""
+        if len(payload) > REF_MAX_BYTES or b"frame_ref" not in payload:
+            return _NOT_A_REF
+        try:
+            ref = FrameRef.decode(payload)
+        except MessageError:
+            return _NOT_A_REF  # e.g. a tiny frame whose source says "frame_ref": decoded as a frame
+        try:
+            with self._lock:
+                reader = self._readers.reader(ref.ring)
+            data = reader.read(ref.slot, ref.generation, ref.nbytes)
+        except RingMissing:  # the publisher is on another host (or gone)
+            with self._lock:
+                self.frame_refs_unreadable += 1
+            whole.want(sample_key, True)
+            return None
+        except SlotOverwritten:  # we came too late: a newer frame is on its way anyway
+            with self._lock:
+                self.frames_overwritten += 1
+            return None
+        except RingError as error:
+            raise MessageError(f"frame_ref: {error}") from None
+        whole.want(sample_key, False)
+        return ref.frame(data)
 
     def latest(self, key: str, msg_type: type[M]) -> Latest[M]:
         slot: Latest[M] = Latest()
@@ -322,6 +482,8 @@ class Bus:
             except Exception:
                 pass
         self._declared.clear()
+        with self._lock:
+            self._readers.close()
         try:
             self.session.close()
         except Exception as error:  # pragma: no cover

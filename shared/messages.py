@@ -113,12 +113,7 @@ class Message:
 
     @classmethod
     def from_dict(cls, raw: Any):
-        if not isinstance(raw, dict):
-            raise MessageError(f"{cls.TYPE}: payload is a {type(raw).__name__}, not a map")
-        if raw.get("v") != SCHEMA_VERSION:
-            raise MessageError(f"{cls.TYPE}: schema version {raw.get('v')!r}, expected {SCHEMA_VERSION}")
-        if raw.get("t") != cls.TYPE:
-            raise MessageError(f"expected a {cls.TYPE} message, got {raw.get('t')!r}")
+        _check_envelope(cls.TYPE, raw)
         hints = _hints(cls)
         names = {f.name for f in dataclasses.fields(cls)}
         extra = set(raw) - names - {"v", "t"}
@@ -134,6 +129,16 @@ class Message:
         return msg
 
 
+def _check_envelope(mtype: str, raw: Any) -> None:
+    """A decoded payload must be a map of this schema version and message type."""
+    if not isinstance(raw, dict):
+        raise MessageError(f"{mtype}: payload is a {type(raw).__name__}, not a map")
+    if raw.get("v") != SCHEMA_VERSION:
+        raise MessageError(f"{mtype}: schema version {raw.get('v')!r}, expected {SCHEMA_VERSION}")
+    if raw.get("t") != mtype:
+        raise MessageError(f"expected a {mtype} message, got {raw.get('t')!r}")
+
+
 _HINT_CACHE: dict[type, dict[str, Any]] = {}
 
 
@@ -141,6 +146,27 @@ def _hints(cls: type) -> dict[str, Any]:
     if cls not in _HINT_CACHE:
         _HINT_CACHE[cls] = typing.get_type_hints(cls)
     return _HINT_CACHE[cls]
+
+
+def _int(mtype: str, name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError(f"{mtype}.{name}: expected int, got {type(value).__name__}")
+    return value
+
+
+def _float(mtype: str, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(f"{mtype}.{name}: expected float, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise MessageError(f"{mtype}.{name}: not finite ({value})")
+    return value
+
+
+def _str(mtype: str, name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise MessageError(f"{mtype}.{name}: expected str, got {type(value).__name__}")
+    return value
 
 
 def _check(mtype: str, name: str, hint: Any, value: Any) -> Any:
@@ -165,20 +191,11 @@ def _check(mtype: str, name: str, hint: Any, value: Any) -> Any:
             raise MessageError(f"{where}: expected bool, got {type(value).__name__}")
         return value
     if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise MessageError(f"{where}: expected int, got {type(value).__name__}")
-        return value
+        return _int(mtype, name, value)
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise MessageError(f"{where}: expected float, got {type(value).__name__}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise MessageError(f"{where}: not finite ({value})")
-        return value
+        return _float(mtype, name, value)
     if hint is str:
-        if not isinstance(value, str):
-            raise MessageError(f"{where}: expected str, got {type(value).__name__}")
-        return value
+        return _str(mtype, name, value)
     if hint is bytes:
         if not isinstance(value, (bytes, bytearray)):
             raise MessageError(f"{where}: expected bytes, got {type(value).__name__}")
@@ -236,13 +253,97 @@ class Frame(Message):
         shape = (self.height, self.width, channels) if channels > 1 else (self.height, self.width)
         return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
 
+    def to_dict(self) -> dict:
+        out = super().to_dict()
+        if isinstance(out["data"], memoryview):  # from_image(copy=False): the bytes go on the wire
+            out["data"] = out["data"].tobytes()
+        return out
+
     @classmethod
-    def from_image(cls, image, header: Header, pan_rad: float = 0.0, tilt_rad: float = 0.0, source: str = "") -> "Frame":
+    def from_image(cls, image, header: Header, pan_rad: float = 0.0, tilt_rad: float = 0.0, source: str = "",
+                   copy: bool = True) -> "Frame":
+        """A frame of ``image`` (H, W, 3) BGR or (H, W) grey. With ``copy=False``, ``data`` is a
+        read-only view of ``image`` instead of a copy of its bytes (one 900 KB copy less on the
+        way to the bus, whose publisher copies the pixels out in ``put``): the caller must not
+        change ``image`` while the frame is in use."""
         import numpy as np
 
         image = np.ascontiguousarray(image, dtype=np.uint8)
         encoding = "bgr8" if image.ndim == 3 else "mono8"
-        return cls(header, int(image.shape[1]), int(image.shape[0]), encoding, image.tobytes(), pan_rad, tilt_rad, source)
+        data = image.tobytes() if copy else memoryview(image).cast("B").toreadonly()
+        return cls(header, int(image.shape[1]), int(image.shape[0]), encoding, data, pan_rad, tilt_rad, source)
+
+
+@dataclass
+class FrameRef(Message):
+    """A :class:`Frame` whose pixels wait in a local shared-memory ring (shared/frame_ring.py).
+
+    Only :mod:`shared.bus` makes and reads these: a frame publisher sends one instead of
+    the pixels, a subscriber copies the pixels out of ``ring`` slot ``slot`` if it still
+    holds write ``generation``, and hands the service a plain :class:`Frame`.
+    """
+
+    TYPE: ClassVar[str] = "frame_ref"
+
+    width: int = 0
+    height: int = 0
+    encoding: str = "bgr8"
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+    source: str = ""
+    ring: str = ""
+    slot: int = 0
+    generation: int = 0
+
+    @property
+    def nbytes(self) -> int:
+        return self.width * self.height * FRAME_ENCODINGS[self.encoding]
+
+    def validate(self) -> None:
+        from shared.frame_ring import valid_name  # here: importing the ring (numpy) costs tools 0.1 s at start
+
+        _require(self.encoding in FRAME_ENCODINGS, f"frame_ref: unknown encoding {self.encoding!r}")
+        _require(0 < self.width <= 4096 and 0 < self.height <= 4096, f"frame_ref: bad size {self.width}x{self.height}")
+        _require(valid_name(self.ring), f"frame_ref: not a ring name: {self.ring[:80]!r}")
+        _require(0 <= self.slot < 64, f"frame_ref: slot {self.slot} out of range")
+        _require(0 < self.generation < 2**63 and self.generation % 2 == 0, f"frame_ref: bad generation {self.generation}")
+
+    # Encoding and decoding check the fields by hand: the generic walk of Message (_check)
+    # costs about 80 us per frame on this path at 30 Hz (cold caches), a tenth of the budget.
+    def encode(self) -> bytes:
+        h = self.header
+        raw = {"v": SCHEMA_VERSION, "t": self.TYPE, "header": [h.seq, h.stamp, h.capture_stamp], "width": self.width,
+               "height": self.height, "encoding": self.encoding, "pan_rad": self.pan_rad, "tilt_rad": self.tilt_rad,
+               "source": self.source, "ring": self.ring, "slot": self.slot, "generation": self.generation}
+        self.from_dict(raw)  # the sender obeys the same rules as the receiver
+        return msgpack.packb(raw, use_bin_type=True)
+
+    @classmethod
+    def from_dict(cls, raw: Any) -> "FrameRef":
+        _check_envelope(cls.TYPE, raw)
+        if raw.keys() != _FRAME_REF_KEYS:
+            raise MessageError(f"{cls.TYPE}: fields {sorted(map(str, raw))}, expected {sorted(_FRAME_REF_KEYS)}")
+        header = _check(cls.TYPE, "header", Header, raw["header"])
+        width, height, slot, generation = (_int(cls.TYPE, n, raw[n]) for n in ("width", "height", "slot", "generation"))
+        pan, tilt = (_float(cls.TYPE, n, raw[n]) for n in ("pan_rad", "tilt_rad"))
+        encoding, source, ring = (_str(cls.TYPE, n, raw[n]) for n in ("encoding", "source", "ring"))
+        msg = cls(header, width, height, encoding, pan, tilt, source, ring, slot, generation)
+        msg.validate()
+        return msg
+
+    @classmethod
+    def of(cls, frame: Frame, ring: str, slot: int, generation: int) -> "FrameRef":
+        return cls(frame.header, frame.width, frame.height, frame.encoding, frame.pan_rad, frame.tilt_rad, frame.source,
+                   ring, slot, generation)
+
+    def frame(self, data: bytes) -> Frame:
+        """The frame this refers to, with its pixels ``data`` (validated)."""
+        frame = Frame(self.header, self.width, self.height, self.encoding, data, self.pan_rad, self.tilt_rad, self.source)
+        frame.validate()
+        return frame
+
+
+_FRAME_REF_KEYS = {"v", "t"} | {f.name for f in dataclasses.fields(FrameRef)}
 
 
 @dataclass

@@ -54,8 +54,8 @@ async def _child(endpoint: str, frames: int, rate: float, width: int, height: in
                     delay = start + i * period - time.perf_counter()
                     if delay > 0:
                         await asyncio.sleep(delay)
-                stamp = time.time()
-                pub.put(Frame(Header(0, stamp, stamp), width, height, "bgr8", image.tobytes(), source=phase))
+                stamp = time.time()  # as capture does: stamped, then made a Frame and put
+                pub.put(Frame.from_image(image, Header(0, stamp, stamp), source=phase, copy=False))
                 if not period and i % 8 == 0:
                     await asyncio.sleep(0)  # let zenoh's threads breathe, as a real service would
             await asyncio.sleep(0.3)
@@ -75,17 +75,21 @@ async def _parent(args: argparse.Namespace) -> dict:
     child = None
     try:
         latencies: dict[str, list[float]] = {"paced": [], "burst": []}
-        arrivals: dict[str, list[float]] = {"paced": [], "burst": []}
+        arrivals: dict[str, list[tuple[int, float]]] = {"paced": [], "burst": []}  # (slot.count, arrival)
         done = asyncio.Event()
         bar = progress(total=2 * args.frames, desc="bench bus", unit="frame")
+        # Received as perception receives them: a latest-value-wins slot, awaited by a task.
+        slot = bus.latest(bus.keys.frame, Frame)
 
-        def on_frame(msg: Frame) -> None:
-            now = time.time()
-            latencies[msg.source].append(now - msg.header.stamp)
-            arrivals[msg.source].append(now)
-            bar.update(1)
+        async def consume() -> None:
+            while True:
+                msg = await slot.wait_new()
+                now = time.time()
+                latencies[msg.source].append(now - msg.header.stamp)
+                arrivals[msg.source].append((slot.count, slot.received_at))
+                bar.update(1)
 
-        bus.subscribe(bus.keys.frame, Frame, on_frame)
+        consumer = asyncio.get_running_loop().create_task(consume())
         bus.subscribe_raw(bus.keys.root + "/bench/end", lambda k, p: done.set())
         ready = asyncio.Event()
         bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
@@ -109,6 +113,9 @@ async def _parent(args: argparse.Namespace) -> dict:
         except asyncio.TimeoutError:
             pass
         bar.close()
+        consumer.cancel()
+        counts = {"rejected": bus.rejected, "frames_overwritten": bus.frames_overwritten,
+                  "frame_refs_unreadable": bus.frame_refs_unreadable, "arrived": slot.count}
     finally:
         bus.close()
         if child is not None:
@@ -117,14 +124,18 @@ async def _parent(args: argparse.Namespace) -> dict:
             except subprocess.TimeoutExpired:
                 child.kill()
     paced = np.array(latencies["paced"]) * 1e3
-    burst_t = np.array(arrivals["burst"])
+    burst = arrivals["burst"]
     frame_bytes = args.width * args.height * 3
-    if paced.size == 0 or burst_t.size < 2:
+    if paced.size == 0 or len(burst) < 2:
         raise CliError("no frames arrived")
-    span = burst_t[-1] - burst_t[0]
-    fps = (burst_t.size - 1) / span if span > 0 else float("nan")
+    # Back to back, the slot keeps only the newest: count arrivals (slot.count), not takes.
+    span = burst[-1][1] - burst[0][1]
+    burst_received = burst[-1][0] - burst[0][0] + 1
+    fps = (burst_received - 1) / span if span > 0 else float("nan")
     return {
         "transport": "tcp" if args.no_shm else "shared-memory",
+        "frame_path": "whole frame over zenoh" if args.no_shm else "frame ring + descriptor over zenoh",
+        "received_at": "asyncio task awaiting a latest-value-wins slot (as perception)",
         "frame_size": [args.width, args.height, 3],
         "frame_bytes": frame_bytes,
         "frames_sent": args.frames,
@@ -136,8 +147,10 @@ async def _parent(args: argparse.Namespace) -> dict:
             "p99": float(np.percentile(paced, 99)),
             "max": float(paced.max()),
         },
+        "bus": counts,
         "throughput": {
-            "received": int(burst_t.size),
+            "received": int(burst_received),
+            "taken": len(burst),
             "fps": float(fps),
             "mb_s": float(fps * frame_bytes / 1e6),
             "burst_latency_p50_ms": float(np.percentile(np.array(latencies["burst"]) * 1e3, 50)),

@@ -173,7 +173,8 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if reason:
             refusals.refuse(reason)
         else:
-            publisher.put(Frame.from_image(image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, source="sim"))
+            publisher.put(Frame.from_image(image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, source="sim",
+                                             copy=False))
             ctx.count("frames_out")
             ctx.counters["target_blur_px"] = round(float((blur[0] ** 2 + blur[1] ** 2) ** 0.5), 2)
         await _sleep_until(ctx, next_t)
@@ -219,7 +220,8 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
                 else:
                     pan, tilt = 0.0, 0.0
                 image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
-                publisher.put(Frame.from_image(image, Header(0, now(), captured.stamp), pan, tilt, source=cfg.source))
+                publisher.put(Frame.from_image(image, Header(0, now(), captured.stamp), pan, tilt, source=cfg.source,
+                                             copy=False))
                 ctx.count("frames_out")
             if paced:
                 next_t += period

@@ -1,5 +1,6 @@
 """The bus between real OS processes over real Zenoh on loopback."""
 import asyncio
+import dataclasses
 import os
 import signal
 import subprocess
@@ -7,10 +8,11 @@ import sys
 from pathlib import Path
 
 import msgpack
+import numpy as np
 import pytest
 
 from shared.bus import Bus, BusConfig
-from shared.messages import PoseMeasurement, ServiceStatus, header
+from shared.messages import Frame, FrameRef, PoseMeasurement, ServiceStatus, header
 
 HERE = Path(__file__).parent
 REPO = HERE.parents[1]
@@ -98,3 +100,105 @@ async def test_latest_value_wins(hub_endpoint):
         assert await slot.wait_new(timeout=0.1) is None
     finally:
         bus.close()
+
+
+def _start_frames(endpoint: str, robot: str, **env) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_ROBOT": robot,
+           "FOLLOW_ZENOH_CONNECT": endpoint, "FOLLOW_ZENOH_LISTEN": "tcp/127.0.0.1:0", **env}
+    return subprocess.Popen([sys.executable, str(HERE / "frame_service.py")], env=env,
+                            stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _expected_image(seed: int) -> np.ndarray:  # frame_service.image_for
+    return np.random.default_rng(seed).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+
+
+async def _until(condition, timeout_s: float = 15.0) -> bool:
+    for _ in range(int(timeout_s / 0.05)):
+        if condition():
+            return True
+        await asyncio.sleep(0.05)
+    return condition()
+
+
+def _stop(child: subprocess.Popen) -> bytes:
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=20)
+    assert child.returncode == 0, err.decode()[-2000:]
+    return err
+
+
+async def test_frames_cross_processes_through_the_ring(hub_endpoint):
+    """capture -> perception as the services do it: the key carries a small FrameRef, the
+    pixels come out of the publisher's shared-memory ring into a latest-value-wins slot;
+    raw subscribers (recorders) still get whole frames; forged refs are refused."""
+    robot = "ringtest"
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub_endpoint]))
+    child = _start_frames(hub_endpoint, robot)
+    wire: list[bytes] = []
+    listening = [True]  # until the forging starts (our own puts arrive here too)
+    try:
+        slot = bus.latest(bus.keys.frame, Frame)
+        raw: list[bytes] = []
+        bus.subscribe_raw(bus.keys.everything, lambda key, payload: raw.append(payload) if key == bus.keys.frame else None)
+        # What travels on the key itself, seen by a plain Zenoh subscriber.
+        plain = bus.session.declare_subscriber(
+            bus.keys.frame, lambda sample: wire.append(sample.payload.to_bytes()) if listening[0] else None)
+        assert await _until(lambda: slot.count >= 5 and len(raw) >= 5), "no frames arrived"
+        frame = slot.take()
+        assert np.array_equal(frame.image(), _expected_image(int(frame.source)))
+        assert frame.header.seq == int(frame.source)  # the publisher numbered it
+        ref = FrameRef.decode(wire[-1])
+        assert len(wire[-1]) < 1024 and Path("/dev/shm", ref.ring).exists()
+        whole = Frame.decode(raw[-1])
+        assert np.array_equal(whole.image(), _expected_image(int(whole.source)))
+
+        forger = bus.publisher(bus.keys.frame)
+        await _until(lambda: slot.count >= 20)  # the ring (8 slots) has wrapped
+        listening[0] = False
+        ref = FrameRef.decode(wire[-1])  # the newest: forged refs differ from it in one field
+        forged = [
+            dataclasses.replace(ref, slot=63).encode(),  # no such slot
+            dataclasses.replace(ref, width=ref.width // 2).encode(),  # not the size written there
+            ref.encode().replace(b"frame_ref", b"frame_xxx"),
+        ]
+        overwritten_before = bus.frames_overwritten
+        forger.put_raw(dataclasses.replace(ref, generation=2).encode())  # long overwritten
+        forger.put_raw(dataclasses.replace(ref, ring="follow-frames-1-" + "0" * 32).encode())  # no such ring here
+        for junk in forged + GARBAGE:
+            forger.put_raw(junk)
+            await asyncio.sleep(0.01)
+        assert await _until(lambda: bus.rejected >= 3 + len(GARBAGE))
+        assert bus.frames_overwritten > overwritten_before
+        assert bus.frame_refs_unreadable >= 1
+        count = slot.count
+        assert await _until(lambda: slot.count > count + 3), "frames stopped after the forged refs"
+        frame = slot.take()
+        assert np.array_equal(frame.image(), _expected_image(int(frame.source)))
+        assert child.poll() is None
+        plain.undeclare()
+    finally:
+        bus.close()
+        _stop(child)
+    assert not Path("/dev/shm", ref.ring).exists(), "the ring outlived its publisher"
+
+
+async def test_a_subscriber_that_cannot_read_the_ring_gets_whole_frames(hub_endpoint, tmp_path):
+    """A peer on another host cannot open the ring: it asks for whole frames and gets them.
+    (The publisher's ring lives in a directory this process does not look in.)"""
+    robot = "ringremote"
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub_endpoint]))
+    child = _start_frames(hub_endpoint, robot, FOLLOW_FRAME_RING_DIR=str(tmp_path))
+    try:
+        frames: list[Frame] = []
+        bus.subscribe(bus.keys.frame, Frame, frames.append)
+        assert await _until(lambda: len(frames) >= 5), "no whole frames arrived"
+        assert bus.frame_refs_unreadable >= 1 and bus.rejected == 0
+        assert [p.name for p in tmp_path.iterdir()][0].startswith("follow-frames-")
+        for frame in frames[-3:]:
+            assert np.array_equal(frame.image(), _expected_image(int(frame.source)))
+        assert len({f.header.seq for f in frames}) == len(frames)  # each frame once
+    finally:
+        bus.close()
+        _stop(child)
+    assert not list(tmp_path.iterdir())

@@ -1,0 +1,179 @@
+"""The shared-memory frame ring (shared/frame_ring.py) and its descriptor (FrameRef)."""
+import dataclasses
+import os
+import subprocess
+import sys
+
+import msgpack
+import numpy as np
+import pytest
+
+from shared import frame_ring as fr
+from shared.messages import Frame, FrameRef, Header, MessageError
+
+
+@pytest.fixture
+def ring_dir(tmp_path):
+    return tmp_path
+
+
+def _image(i: int, shape=(48, 64, 3)) -> np.ndarray:
+    return np.random.default_rng(i).integers(0, 255, shape, dtype=np.uint8)
+
+
+def test_round_trip_and_unlink(ring_dir):
+    ring = fr.FrameRing(48 * 64 * 3, slots=3, directory=ring_dir)
+    readers = fr.RingReaders(directory=ring_dir)
+    try:
+        assert fr.valid_name(ring.name) and (ring_dir / ring.name).exists()
+        for i in range(7):  # more writes than slots: the ring wraps
+            image = _image(i)
+            slot, generation = ring.write(image.tobytes())
+            assert slot == i % 3 and generation == 2 * (i + 1)
+            data = readers.reader(ring.name).read(slot, generation, image.nbytes)
+            assert data == image.tobytes()
+        images = [_image(10 + i) for i in range(3)]  # full slots side by side do not overlap
+        refs = [ring.write(image.tobytes()) for image in images]
+        for image, (slot, generation) in zip(images, refs):
+            assert readers.reader(ring.name).read(slot, generation, image.nbytes) == image.tobytes()
+        small = _image(9, (8, 8))  # a smaller frame fits a slot too
+        slot, generation = ring.write(memoryview(small).cast("B"))
+        assert readers.reader(ring.name).read(slot, generation, small.nbytes) == small.tobytes()
+    finally:
+        readers.close()
+        ring.close()
+    assert not (ring_dir / ring.name).exists()
+
+
+def test_overwritten_slot_is_refused(ring_dir):
+    ring = fr.FrameRing(100, slots=2, directory=ring_dir)
+    reader = fr.RingReader(ring.name, ring_dir)
+    try:
+        old = ring.write(b"a" * 100)
+        ring.write(b"b" * 100)
+        ring.write(b"c" * 100)  # lands in the old frame's slot
+        with pytest.raises(fr.SlotOverwritten):
+            reader.read(*old, 100)
+        slot, generation = ring.write(b"d" * 100)
+        assert reader.read(slot, generation, 100) == b"d" * 100
+        with pytest.raises(fr.SlotOverwritten):  # a generation never written
+            reader.read(slot, generation + 2, 100)
+    finally:
+        reader.close()
+        ring.close()
+
+
+def test_slot_being_written_is_refused(ring_dir):
+    """A reader that finds the odd (being written) generation refuses the slot."""
+    ring = fr.FrameRing(64, slots=2, directory=ring_dir)
+    reader = fr.RingReader(ring.name, ring_dir)
+    try:
+        slot, generation = ring.write(b"x" * 64)
+        ring._words[fr._word(slot, ring._stride)] = generation + 1  # as the writer does before copying the next frame in
+        with pytest.raises(fr.SlotOverwritten):
+            reader.read(slot, generation, 64)
+    finally:
+        reader.close()
+        ring.close()
+
+
+def test_bad_descriptors_and_rings(ring_dir):
+    ring = fr.FrameRing(64, slots=2, directory=ring_dir)
+    reader = fr.RingReader(ring.name, ring_dir)
+    try:
+        slot, generation = ring.write(b"y" * 64)
+        for bad in [(2, generation, 64), (-1, generation, 64), (slot, generation, 65), (slot, generation, 0),
+                    (slot, generation, 32)]:  # out of range, or not the size that was written
+            with pytest.raises(fr.RingError):
+                reader.read(*bad)
+        with pytest.raises(fr.RingError):
+            ring.write(b"z" * 65)
+    finally:
+        reader.close()
+        ring.close()
+    for name in ["../../etc/passwd", "follow-frames-1-xyz", "follow-frames-1-" + "A" * 32, ""]:
+        with pytest.raises(fr.RingError):
+            fr.RingReader(name, ring_dir)
+    with pytest.raises(fr.RingMissing):
+        fr.RingReader("follow-frames-1-" + "0" * 32, ring_dir)
+    # A file with a ring's name but not a ring's content (or a token that is not its name's).
+    forged = ring_dir / ("follow-frames-%d-%s" % (os.getpid(), "1" * 32))
+    forged.write_bytes(b"\0" * 4096)
+    with pytest.raises(fr.RingError):
+        fr.RingReader(forged.name, ring_dir)
+    other = fr.FrameRing(64, slots=2, directory=ring_dir)
+    try:
+        stolen = ring_dir / ("follow-frames-%d-%s" % (os.getpid(), "2" * 32))
+        stolen.write_bytes((ring_dir / other.name).read_bytes())
+        with pytest.raises(fr.RingError):
+            fr.RingReader(stolen.name, ring_dir)
+    finally:
+        other.close()
+    with pytest.raises(fr.RingError):
+        fr.FrameRing(fr.MAX_RING_BYTES, slots=2, directory=ring_dir)  # memory stays bounded
+
+
+def test_rings_of_dead_processes_are_removed(ring_dir):
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = ring_dir / f"follow-frames-{int(child.stdout)}-{'3' * 32}"
+    dead.write_bytes(b"\0" * 128)
+    alive = ring_dir / f"follow-frames-{os.getpid()}-{'4' * 32}"
+    alive.write_bytes(b"\0" * 128)
+    unrelated = ring_dir / "other-file"
+    unrelated.write_bytes(b"")
+    ring = fr.FrameRing(64, slots=1, directory=ring_dir)  # a new writer cleans up
+    ring.close()
+    assert not dead.exists() and alive.exists() and unrelated.exists()
+
+
+def _ref(**changes) -> FrameRef:
+    ref = FrameRef(Header(3, 10.0, 9.5), 64, 48, "bgr8", 0.1, -0.2, "sim", "follow-frames-12-" + "ab" * 16, 5, 42)
+    return dataclasses.replace(ref, **changes)
+
+
+def test_frame_ref_round_trip_and_frame():
+    ref = _ref()
+    back = FrameRef.decode(ref.encode())
+    assert back == ref and back.nbytes == 64 * 48 * 3
+    image = _image(1)
+    frame = back.frame(image.tobytes())
+    assert np.array_equal(frame.image(), image) and frame.header == ref.header and frame.source == "sim"
+    with pytest.raises(MessageError):
+        back.frame(b"short")
+    assert FrameRef.decode(_ref(pan_rad=0).encode()).pan_rad == 0.0  # ints are fine floats
+
+
+@pytest.mark.parametrize("changes", [
+    dict(ring="../../dev/sda"), dict(ring="follow-frames-1-zz"), dict(slot=64), dict(slot=-1), dict(generation=0),
+    dict(generation=7), dict(width=0), dict(height=5000), dict(encoding="rgb16"), dict(pan_rad=float("nan")),
+    dict(tilt_rad=float("inf")), dict(width=True), dict(source=b"sim"), dict(header=Header(1.5, 1.0, 1.0)),
+])
+def test_frame_ref_refuses_bad_fields(changes):
+    bad = _ref(**changes)
+    with pytest.raises(MessageError):
+        bad.encode()
+    raw = msgpack.unpackb(_ref().encode())
+    for name, value in dataclasses.asdict(bad).items():
+        raw[name] = [value["seq"], value["stamp"], value["capture_stamp"]] if name == "header" else value
+    with pytest.raises(MessageError):
+        FrameRef.decode(msgpack.packb(raw, use_bin_type=True))
+
+
+@pytest.mark.parametrize("payload", [
+    b"", b"\xc1", msgpack.packb([1, "frame_ref"]), msgpack.packb({"v": 1, "t": "frame"}),
+    msgpack.packb({**msgpack.unpackb(_ref().encode()), "extra": 1}),
+    msgpack.packb({k: v for k, v in msgpack.unpackb(_ref().encode()).items() if k != "slot"}),
+    msgpack.packb({**msgpack.unpackb(_ref().encode()), "v": 2}),
+    msgpack.packb({**msgpack.unpackb(_ref().encode()), "header": [1, 2.0]}),
+])
+def test_frame_ref_refuses_garbage(payload):
+    with pytest.raises(MessageError):
+        FrameRef.decode(payload)
+
+
+def test_frame_from_image_without_copy():
+    image = _image(2)
+    frame = Frame.from_image(image, Header(1, 2.0, 2.0), copy=False)
+    assert frame == Frame.from_image(image, Header(1, 2.0, 2.0))
+    assert not frame.image().flags.writeable and np.shares_memory(frame.image(), image)
+    assert Frame.decode(frame.encode()) == frame  # whole on the wire, as bytes
