@@ -14,7 +14,13 @@ of a pipe whose write end only the service holds, then blocks reading the pipe:
   (a byte lost to line noise must not cost the stop), and exit;
 - the byte ``q`` -> exit quietly: the service let go of this port on purpose (a clean
   shutdown, which sends STOP and CLOSE itself, or a reconnection, whose old descriptor
-  is dead anyway).
+  is dead anyway);
+- **silence**: the driver writes a heartbeat byte (``.``) at every tick of its session
+  (at least every 50 ms). None for ``silence_s`` (0.4 s) means the service is alive but
+  not running: stopped (SIGSTOP), hung, or starved of the CPU. Write the same STOP once,
+  log it, and keep guarding; the next heartbeat re-arms the check. The driver's own
+  commands take over again when it runs, and its host watchdog zeroes the velocity then
+  unless fresh commands have come. ``silence_s`` 0 turns this off.
 
 The guardian runs in its own session, and ignores SIGINT and SIGHUP besides: a Ctrl-C in
 a terminal is the service's to handle (when it dies of it, the EOF follows). A SIGTERM
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -37,6 +44,7 @@ import time
 from services.hardware import arcos
 
 QUIT = b"q"
+BEAT = b"."
 #: what the guardian writes: zero set-points, then STOP (decelerate to zero, motors stay
 #: enabled so that the robot holds still rather than rolling)
 STOP_BYTES = arcos.velocity_commands(0.0, 0.0) + arcos.command(arcos.STOP)
@@ -60,10 +68,12 @@ def write_stop(fd: int) -> int:
     return written
 
 
-def guard(port_fd: int, pipe_fd: int, label: str = "") -> str:
-    """Block on ``pipe_fd``; on EOF or SIGTERM stop the robot on ``port_fd``. Returns why it
-    ended: ``quit``, ``parent gone`` or the signal's name."""
+def guard(port_fd: int, pipe_fd: int, label: str = "", silence_s: float = 0.0) -> str:
+    """Block on ``pipe_fd``; on EOF or SIGTERM/SIGABRT stop the robot on ``port_fd`` and
+    return why (``parent gone`` or the signal's name); on ``q`` return ``quit``. With
+    ``silence_s`` > 0, no byte for that long also sends STOP (once per silence)."""
     why = ["parent gone"]
+    silent = False
 
     def on_term(signum, frame):
         why[0] = signal.Signals(signum).name
@@ -75,11 +85,22 @@ def guard(port_fd: int, pipe_fd: int, label: str = "") -> str:
     signal.signal(signal.SIGHUP, signal.SIG_IGN)
     try:
         while True:
-            data = os.read(pipe_fd, 64)
+            if silence_s > 0 and not silent:
+                ready, _, _ = select.select([pipe_fd], [], [], silence_s)
+                if not ready:
+                    silent = True
+                    written = write_stop(port_fd)
+                    print(f"guard {label}: no heartbeat for {silence_s:.2f} s (the service is stopped or hung): "
+                          f"sent STOP ({written} bytes)", file=sys.stderr, flush=True)
+                    continue
+            data = os.read(pipe_fd, 4096)
             if not data:
                 break  # EOF: the service is gone
             if QUIT in data:
                 return "quit"
+            if silent:
+                silent = False
+                print(f"guard {label}: heartbeat back", file=sys.stderr, flush=True)
     except InterruptedError:
         pass
     for signum in STOP_SIGNALS:
@@ -102,12 +123,13 @@ class StopGuard:
         self._write_fd: int | None = write_fd
 
     @classmethod
-    def spawn(cls, port_fd: int, label: str = "") -> "StopGuard":
+    def spawn(cls, port_fd: int, label: str = "", silence_s: float = 0.0) -> "StopGuard":
         read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)  # a heartbeat must never block the driver's loop
         try:
             process = subprocess.Popen(
                 [sys.executable, "-m", "services.hardware.guard", "--fd", str(port_fd), "--pipe", str(read_fd),
-                 "--label", label],
+                 "--label", label, "--silence", str(silence_s)],
                 pass_fds=(port_fd, read_fd), stdin=subprocess.DEVNULL, close_fds=True,
                 start_new_session=True,  # a terminal's Ctrl-C or hangup is not for it
             )
@@ -122,13 +144,22 @@ class StopGuard:
     def pid(self) -> int:
         return self.process.pid
 
+    def beat(self) -> None:
+        """The heartbeat: the service is running (a full pipe means the guardian is behind, not
+        that the service stopped, so a dropped beat is harmless)."""
+        if self._write_fd is not None:
+            try:
+                os.write(self._write_fd, BEAT)
+            except (BlockingIOError, BrokenPipeError):
+                pass
+
     def dismiss(self) -> None:
         """Tell the guardian to exit without stopping anything (it exits as soon as it reads that)."""
         if self._write_fd is None:
             return
         try:
             os.write(self._write_fd, QUIT)
-        except OSError:
+        except OSError:  # a full pipe (cannot be: it reads all the time) or a dead guardian
             pass
         os.close(self._write_fd)
         self._write_fd = None
@@ -144,8 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fd", type=int, required=True, help="the serial port's descriptor (inherited)")
     parser.add_argument("--pipe", type=int, required=True, help="read end of the service's pipe (inherited)")
     parser.add_argument("--label", default="", help="the port's name, for the log line")
+    parser.add_argument("--silence", type=float, default=0.0, help="STOP after this long without a heartbeat (0: off)")
     args = parser.parse_args(argv)
-    guard(args.fd, args.pipe, args.label)
+    guard(args.fd, args.pipe, args.label, args.silence)
     return 0
 
 

@@ -84,6 +84,9 @@ class PioneerConfig:
     #: start a stop guardian (guard.py) for every connection: it stops the robot when this
     #: process dies without the chance to (SIGKILL, a crash)
     stop_guard: bool = False
+    #: the guardian also sends STOP when the driver's heartbeat (one byte per session tick)
+    #: pauses this long: the service is stopped or hung (0: only on its death)
+    guard_silence_s: float = 0.4
     #: the stop target: a firmware watchdog longer than this draws a warning at connect
     stop_target_s: float = 0.5
 
@@ -112,6 +115,8 @@ class PioneerDriver:
         self.packets_sent = 0
         self.guard_spawns = 0
         self.guard_failures = 0
+        self.beat_gap_max_s = 0.0  # the longest pause between two heartbeats (how near the guardian's limit)
+        self._last_beat_t: float | None = None
         self.guard: StopGuard | None = None
         self.robot_config: arcos.RobotConfig | None = None  # the CONFIG packet, once it came
         self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
@@ -317,7 +322,7 @@ class PioneerDriver:
         try:
             if fd is None:
                 raise OSError("the port has no file descriptor")
-            self.guard = StopGuard.spawn(fd, self.port)
+            self.guard = StopGuard.spawn(fd, self.port, self.config.guard_silence_s)
         except OSError as error:
             self.guard_failures += 1
             log.error("pioneer %s: no stop guardian (%s): a killed service leaves the robot to its firmware watchdog", self.port, error)
@@ -383,6 +388,7 @@ class PioneerDriver:
         if self.guard is not None:
             self.guard.dismiss()  # letting go on purpose: the guardian must not stop a new session
             self.guard = None
+        self._last_beat_t = None
         await close_link(self._pump_task, self._stream)
         self._pump_task = None
         self._stream = None
@@ -406,6 +412,11 @@ class PioneerDriver:
                           self.guard.process.returncode)
                 self.guard = None
                 self._start_guard()
+            if self.guard is not None:
+                if self._last_beat_t is not None:
+                    self.beat_gap_max_s = max(self.beat_gap_max_s, now - self._last_beat_t)
+                self._last_beat_t = now
+                self.guard.beat()
             self._tick(now)
             # the next tick, or the moment the host watchdog expires if that comes first: a
             # silent controller is stopped watchdog_s after its last command, not up to a tick later

@@ -10,7 +10,9 @@ Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
 ``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
 ``pan_sign``/``tilt_sign``, ``stop_guard`` (default true: a guardian process stops the robot
-when this service dies, even by SIGKILL; services/hardware/guard.py).
+when this service dies, even by SIGKILL; services/hardware/guard.py) and
+``stop_guard_silence_s`` (0.4 s: it also stops the robot when this service stops running,
+e.g. SIGSTOP; 0 turns that off).
 
 A velocity command whose stamp is older than ``watchdog_s`` (or more than 1 s in the
 future) is stale: counted, and the driver commands zero. No fresh command within
@@ -57,6 +59,8 @@ class HardwareConfig:
     tilt_sign: int = 1
     #: a stop guardian process per connection (guard.py): STOP when this service dies
     stop_guard: bool = True
+    #: ... and when the driver's heartbeat pauses this long (SIGSTOP, a hang; 0: off)
+    stop_guard_silence_s: float = 0.4
     limits: LimitsConfig = field(default_factory=LimitsConfig)
 
     def validate(self) -> None:
@@ -66,6 +70,8 @@ class HardwareConfig:
             raise ValueError(f"ptu_rate_hz {self.ptu_rate_hz} outside 0.5..50")
         if self.switch_baud and self.switch_baud not in arcos.HOSTBAUD_CODES:
             raise ValueError(f"switch_baud {self.switch_baud}: choose 0 or one of {sorted(arcos.HOSTBAUD_CODES)}")
+        if self.stop_guard_silence_s != 0 and not 0.15 <= self.stop_guard_silence_s <= 5.0:
+            raise ValueError(f"stop_guard_silence_s {self.stop_guard_silence_s}: 0 (off) or 0.15..5 s")
         if self.pan_sign not in (-1, 1) or self.tilt_sign not in (-1, 1):
             raise ValueError("pan_sign and tilt_sign must be 1 or -1")
 
@@ -152,12 +158,13 @@ def _pioneer(ctx, cfg: HardwareConfig):
             clamped_commands=driver.clamped_commands,
             guard_spawns=driver.guard_spawns,
             guard_failures=driver.guard_failures,
+            guard_beat_gap_max_ms=round(driver.beat_gap_max_s * 1000.0),
         )
         if driver.robot_config is not None:
             ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
     driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits,
-                                                        stop_guard=cfg.stop_guard), on_sip=on_sip)
+                                                        stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
         ctx.count("cmd_vel_in")

@@ -70,6 +70,27 @@ def test_guardian_stops_on_eof_and_on_sigterm(pty_pair, how):
     assert keeper.wait(5.0) == 0
 
 
+def test_guardian_stops_a_silent_service_once_and_keeps_guarding(pty_pair):
+    master, slave = pty_pair
+    keeper = StopGuard.spawn(slave, "pty", silence_s=1.0)  # long beside the 50 ms beats: no timing here
+    _wait_handlers(keeper.pid)
+    for _ in range(20):  # beating: nothing happens
+        keeper.beat()
+        assert read_all(master, 0.05) == b""
+    # the beats stop (the service is SIGSTOPped or hung): one STOP, however long it lasts
+    assert commands_in(read_all(master, 3.0)) == STOP_SEQUENCE
+    assert read_all(master, 0.8) == b""
+    # it runs again, then stops again: re-armed; then it dies: the EOF stop
+    for _ in range(5):
+        keeper.beat()
+        assert read_all(master, 0.05) == b""
+    assert commands_in(read_all(master, 3.0)) == STOP_SEQUENCE
+    os.close(keeper._write_fd)
+    keeper._write_fd = None
+    assert commands_in(read_all(master)) == STOP_SEQUENCE
+    assert keeper.wait(5.0) == 0
+
+
 def test_guardian_dismissed_quietly_ignores_sigint(pty_pair):
     master, slave = pty_pair
     keeper = StopGuard.spawn(slave, "pty")
@@ -203,7 +224,7 @@ async def test_clean_shutdown_dismisses_the_guardian(tmp_path, hub_endpoint):
             bus.close()
         assert child.returncode == 0, err.decode()[-2000:]
         await until(lambda: not robot.is_open, what="the service's CLOSE")
-        assert "sent STOP" not in err.decode()  # the guardian left quietly
+        assert "parent gone" not in err.decode() and "SIGTERM" not in err.decode()  # the guardian left quietly
         await until(lambda: not os.path.exists(f"/proc/{guardian_pid}") or _zombie(guardian_pid), what="the guardian to exit")
 
 
