@@ -66,10 +66,10 @@ def _faults(summary):
     return {f["fault"].split("@")[0]: f for f in summary["faults"]}
 
 
-def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
-    summary, seen = _run_sim(["--speed", "0.6", "--duration", "24", "--inject", "garbage@2", "--inject", "serial-noise@5",
+def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_hardware():
+    summary, seen = _run_sim(["--speed", "0.6", "--duration", "30", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",
-                              "--inject", "kill:tracker@18"],
+                              "--inject", "kill:tracker@18", "--inject", "stall:hardware@24"],
                                 inspect=lambda sup, services, tree: (sup, services, sockets_of(tree),
                                                                      {p for p in tree if _is_guardian(p)}))
     # Security default: every listening socket of the whole process tree is on loopback, no UDP at all.
@@ -83,7 +83,7 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
     assert not [s for s in sockets if s.pid in guardians]  # it holds the serial port only
 
     faults = _faults(summary)
-    assert set(faults) == {"garbage", "serial-noise", "stall:controller", "kill:controller", "kill:tracker"}
+    assert set(faults) == {"garbage", "serial-noise", "stall:controller", "kill:controller", "kill:tracker", "stall:hardware"}
     assert all(f["injected"] for f in faults.values())
     # Garbage on every key changes nothing: refused and counted by every service, no stop, no gap.
     garbage = faults["garbage"]
@@ -107,6 +107,10 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker():
     tracker = faults["kill:tracker"]
     assert tracker["moving_at_fault"] and tracker["stop_latency_s"] is not None
     assert tracker["stopped_by"] == "controller" and tracker["recovered"]
+    # A stalled hardware service (alive, silent): its stop guardian misses the heartbeat and sends STOP.
+    hardware = faults["stall:hardware"]
+    assert hardware["moving_at_fault"] and hardware["stop_latency_s"] is not None
+    assert hardware["stopped_by"] == "platform" and hardware["recovered"]
     # Serial noise is survived: bytes skipped and packets rejected by the driver, no stop.
     noise = faults["serial-noise"]
     assert noise["stop_latency_s"] is None and noise["recovered"]
