@@ -1,7 +1,7 @@
 """The stop guardian: a tiny process that stops the Pioneer when the hardware service dies.
 
 A SIGKILLed (or crashed) hardware service cannot send STOP, and the firmware watchdog
-(about 2 s) is slow. So when the driver opens the port it starts
+(about 2 s) is slow. So when the driver has connected (handshake done) it starts
 ``python -m services.hardware.guard --fd N --pipe M`` (:class:`StopGuard`; a fresh
 interpreter through ``subprocess``, never a fork of a process holding a Zenoh session).
 The guardian inherits a duplicate of the serial port's file descriptor and the read end
@@ -30,6 +30,10 @@ only the standard library and services/hardware/arcos.py (pure framing code), so
 starts in a few tens of milliseconds and holds no Zenoh session, no event loop and no
 other descriptor (``close_fds``). It does not CLOSE the server connection: the robot
 stays open, stopped, until the restarted driver finds it so and CLOSEs it.
+
+Hand-written: it is a pipe, a select and two writes; systemd's ``ExecStopPost`` runs only
+after the whole unit is down and not on a SIGSTOP, and ``PR_SET_PDEATHSIG`` would need
+``preexec_fn`` (unsafe in a threaded process, and Zenoh's threads are running).
 """
 from __future__ import annotations
 
