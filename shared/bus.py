@@ -15,6 +15,15 @@ payload there (cheap, and a malformed payload is rejected before it costs the
 loop anything) and hands the message to the asyncio loop with
 ``loop.call_soon_threadsafe``. Decoding failures raise no further: they are
 counted in :attr:`Bus.rejected` and logged (rate-limited).
+
+Frames (``publisher(key, shared_memory=True)``) between processes of one host do not
+travel through Zenoh: the publisher copies the pixels into its shared-memory ring
+(:mod:`shared.frame_ring`) and puts a 200-byte :class:`~shared.messages.FrameRef` on the
+key; a subscriber's callback copies the pixels out (refusing a slot that was rewritten
+meanwhile) and the service gets a plain :class:`~shared.messages.Frame`. Peers that
+cannot open the ring (another host) get whole frames on :func:`full_frames_key`; raw
+subscribers (recorders, monitors) get whole frames' payloads. Measurements and the
+reasons for this design: docs/bus.md.
 """
 from __future__ import annotations
 
@@ -161,6 +170,10 @@ class Publisher:
     plain :class:`Frame`. Subscribers that cannot open the ring (another host) subscribe to
     :func:`full_frames_key`, and while one does, every frame is also put there whole.
     Without a usable ``/dev/shm`` the publisher puts whole frames on the key.
+
+    The descriptor is put before the pixels are copied into the claimed slot, so that the
+    subscriber's wake-up overlaps the copy; the subscriber waits for the slot to be
+    complete (at most :data:`SLOT_WAIT_S`).
     """
 
     def __init__(self, bus: "Bus", key: str, shared_memory: bool = False) -> None:
@@ -189,17 +202,20 @@ class Publisher:
             msg.header.stamp = time.time()
         if msg.header.capture_stamp == 0.0:
             msg.header.capture_stamp = msg.header.stamp
-        ref = self._to_ring(msg) if self._full is not None and isinstance(msg, Frame) else None
+        ref = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
         if ref is None:
             self._pub.put(msg.encode())
         else:
+            # The descriptor leaves before the pixels are copied in: the subscriber's wake-up
+            # overlaps the copy (it waits for the slot to be complete, FrameRing.begin).
             self._pub.put(ref.encode())
+            self._ring.finish(msg.data)
             if self._full_wanted:  # a subscriber on another host
                 self._full.put(msg.encode())
         self.count += 1
 
-    def _to_ring(self, frame: Frame) -> Optional[FrameRef]:
-        """Copy the pixels into the ring; the descriptor, or None to send the frame whole."""
+    def _claim_slot(self, frame: Frame) -> Optional[FrameRef]:
+        """A ring slot for the frame's pixels and its descriptor, or None to send it whole."""
         frame.validate()
         if not isinstance(frame.data, (bytes, bytearray, memoryview)):
             raise MessageError(f"frame.data: expected bytes, got {type(frame.data).__name__}")
@@ -215,7 +231,7 @@ class Publisher:
                 return None
             if old is not None:
                 old.close()
-        slot, generation = self._ring.write(frame.data)
+        slot, generation = self._ring.begin(nbytes)
         return FrameRef.of(frame, self._ring.name, slot, generation)
 
     def put_raw(self, payload: bytes) -> None:
@@ -244,7 +260,12 @@ class Publisher:
 
 
 REF_MAX_BYTES = 1024
+SLOT_WAIT_S = 0.02  # a descriptor that arrives before its pixels: wait this long for the copy
 _NOT_A_REF = object()
+
+
+def _wake() -> None:
+    """Nothing: scheduling it wakes the loop."""
 
 
 def _unfull(key: str) -> str:
@@ -425,10 +446,14 @@ class Bus:
             ref = FrameRef.decode(payload)
         except MessageError:
             return _NOT_A_REF  # e.g. a tiny frame whose source says "frame_ref": decoded as a frame
+        try:  # wake the loop now: its wake-up (~0.1-0.3 ms here) overlaps the copy below
+            self.loop.call_soon_threadsafe(_wake)
+        except RuntimeError:  # loop closed during shutdown
+            pass
         try:
             with self._lock:
                 reader = self._readers.reader(ref.ring)
-            data = reader.read(ref.slot, ref.generation, ref.nbytes)
+            data = reader.read(ref.slot, ref.generation, ref.nbytes, wait_s=SLOT_WAIT_S)
         except RingMissing:  # the publisher is on another host (or gone)
             with self._lock:
                 self.frame_refs_unreadable += 1

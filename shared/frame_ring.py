@@ -16,10 +16,12 @@ File layout (``/dev/shm/follow-frames-<pid>-<token>``, little-endian)::
     header (64 bytes): magic "FLWRING1", u32 version, u32 slots, u64 slot_bytes, token (16 bytes)
     slot i (64 + slot_bytes bytes): u64 generation, u64 nbytes, 48 bytes pad, data
 
-Seqlock (per slot): the writer sets ``generation`` to an odd value, writes the data and
-``nbytes``, then sets it to the next even value, which the descriptor carries. A reader
-checks ``generation`` equals the descriptor's before and after copying the data out, so
-it never returns a slot that was overwritten meanwhile (:class:`SlotOverwritten`).
+Seqlock (per slot): the writer sets ``generation`` to an odd value (:meth:`FrameRing.begin`),
+writes the data and ``nbytes``, then sets it to the next even value (:meth:`FrameRing.finish`),
+which the descriptor carries (it may be sent between the two: a reader that finds the odd
+value just below its generation waits for the write to finish). A reader checks
+``generation`` equals the descriptor's before and after copying the data out, so it never
+returns a slot that was overwritten meanwhile (:class:`SlotOverwritten`).
 Generations grow with every write of the ring, so an old descriptor never matches a
 newer write. A slot is rewritten only ``slots - 1`` frames later, so a reader that
 copies within milliseconds of the descriptor's arrival practically always succeeds.
@@ -36,6 +38,7 @@ import mmap
 import os
 import re
 import struct
+import time
 from pathlib import Path
 from typing import Optional
 MAGIC = b"FLWRING1"
@@ -105,23 +108,42 @@ class FrameRing:
         self._words = self._bytes.cast("Q")  # native u64: one aligned store per generation update
         self._next = 0
         self._writes = 0
+        self._pending: Optional[tuple[int, int, int]] = None
 
-    def write(self, data) -> tuple[int, int]:
-        """Copy ``data`` (bytes-like, at most ``slot_bytes``) into the next slot."""
-        view = memoryview(data).cast("B")
-        n = view.nbytes
-        if n > self.slot_bytes:
-            raise RingError(f"{n} bytes do not fit a {self.slot_bytes}-byte slot")
+    def begin(self, nbytes: int) -> tuple[int, int]:
+        """Claim the next slot for ``nbytes``: it reads as being written (odd generation) from
+        now on. Returns ``(slot, generation)`` for the descriptor, which may be sent before
+        :meth:`finish` copies the data in (readers wait for it: :meth:`RingReader.read`)."""
+        if not 0 < nbytes <= self.slot_bytes:
+            raise RingError(f"{nbytes} bytes do not fit a {self.slot_bytes}-byte slot")
         slot = self._next
         self._next = (slot + 1) % self.slots
         self._writes += 1
         generation = 2 * self._writes
+        self._words[_word(slot, self._stride)] = generation - 1  # odd: being written
+        self._pending = (slot, generation, nbytes)
+        return slot, generation
+
+    def finish(self, data) -> None:
+        """Copy ``data`` (bytes-like, the size given to :meth:`begin`) into the claimed slot."""
+        if self._pending is None:
+            raise RingError("finish without begin")
+        slot, generation, nbytes = self._pending
+        self._pending = None
+        view = memoryview(data).cast("B")
+        if view.nbytes != nbytes:
+            raise RingError(f"{view.nbytes} bytes, {nbytes} were announced")
         word = _word(slot, self._stride)
         start = _data_start(slot, self._stride)
-        self._words[word] = generation - 1  # odd: being written
-        self._bytes[start:start + n] = view
-        self._words[word + 1] = n
-        self._words[word] = generation  # even: stable, the descriptor names it
+        self._bytes[start:start + nbytes] = view
+        self._words[word + 1] = nbytes
+        self._words[word] = generation  # even: stable
+
+    def write(self, data) -> tuple[int, int]:
+        """Copy ``data`` (bytes-like, at most ``slot_bytes``) into the next slot."""
+        view = memoryview(data).cast("B")
+        slot, generation = self.begin(view.nbytes)
+        self.finish(view)
         return slot, generation
 
     def close(self) -> None:
@@ -165,13 +187,20 @@ class RingReader:
         self._bytes = memoryview(self._map)
         self._words = self._bytes.cast("Q")
 
-    def read(self, slot: int, generation: int, nbytes: int) -> bytes:
-        """A copy of the slot's data if it still holds write ``generation``."""
+    def read(self, slot: int, generation: int, nbytes: int, wait_s: float = 0.0) -> bytes:
+        """A copy of the slot's data if it holds write ``generation``; while that write is
+        still being copied in (the descriptor travelled faster), wait up to ``wait_s``."""
         if not (0 <= slot < self.slots and 0 < nbytes <= self.slot_bytes):
             raise RingError(f"ring {self.name}: slot {slot} / {nbytes} bytes out of range")
         word = _word(slot, self._stride)
-        if self._words[word] != generation:
-            raise SlotOverwritten(f"slot {slot} holds generation {self._words[word]}, not {generation}")
+        current = self._words[word]
+        if current == generation - 1 and wait_s > 0:
+            deadline = time.monotonic() + wait_s
+            while current == generation - 1 and time.monotonic() < deadline:
+                time.sleep(0)  # lets the writer's process have the core; releases the GIL
+                current = self._words[word]
+        if current != generation:
+            raise SlotOverwritten(f"slot {slot} holds generation {current}, not {generation}")
         if self._words[word + 1] != nbytes:
             raise RingError(f"ring {self.name}: slot {slot} holds {self._words[word + 1]} bytes, not {nbytes}")
         start = _data_start(slot, self._stride)

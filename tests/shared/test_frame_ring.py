@@ -177,3 +177,28 @@ def test_frame_from_image_without_copy():
     assert frame == Frame.from_image(image, Header(1, 2.0, 2.0))
     assert not frame.image().flags.writeable and np.shares_memory(frame.image(), image)
     assert Frame.decode(frame.encode()) == frame  # whole on the wire, as bytes
+
+
+def test_a_reader_waits_for_an_announced_slot(ring_dir):
+    """The descriptor may leave before the pixels are in (Publisher.put): the reader waits
+    for that write to complete, and gives up (as overwritten) when it never does."""
+    import threading
+
+    ring = fr.FrameRing(100, slots=2, directory=ring_dir)
+    reader = fr.RingReader(ring.name, ring_dir)
+    try:
+        slot, generation = ring.begin(100)
+        timer = threading.Timer(0.05, ring.finish, args=(b"w" * 100,))
+        timer.start()
+        assert reader.read(slot, generation, 100, wait_s=5.0) == b"w" * 100
+        timer.join()
+        slot, generation = ring.begin(100)  # never finished (the publisher died)
+        with pytest.raises(fr.SlotOverwritten):
+            reader.read(slot, generation, 100, wait_s=0.05)
+        with pytest.raises(fr.SlotOverwritten):
+            reader.read(slot, generation, 100)  # no wait asked for
+        with pytest.raises(fr.RingError):
+            ring.finish(b"w" * 99)  # not what was announced
+    finally:
+        reader.close()
+        ring.close()
