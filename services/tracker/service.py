@@ -21,10 +21,11 @@ Config section ``[tracker]`` (:class:`services.tracker.ekf.TrackerConfig`).
   a pose arrives again, and the controller commands zero at once on it
   (``pose_silence_stops`` counts the episodes, each logged). A tick that comes late by more
   than ``silent_after_s`` (this process was itself stopped or starved) judges nothing:
-  the poses queued meanwhile get one tick to arrive.
+  the poses sent meanwhile get one tick (``1 / publish_rate_hz``) to arrive.
 Counters: ``poses_in``, ``poses_undetected``, ``samples_<verdict>`` (init, fused, gated,
 reset, refused), ``odom_in``, ``odom_refused``, ``states_out``, ``pose_silence_stops``,
-``pose_gap_max_ms`` (the longest gap between pose messages, blind episodes included).
+``pose_gap_max_ms`` (the longest gap between pose messages as this process saw them: blind
+episodes and its own stalls included).
 """
 from __future__ import annotations
 
@@ -161,20 +162,25 @@ async def main(ctx) -> None:
                  config.lost_after_s, config.silent_after_s, config.publish_rate_hz)
     period = 1.0 / config.publish_rate_hz
     last_tick = time.monotonic()
+    judge_from = last_tick  # no blindness judged before this (after our own stall: one tick of grace)
     while not ctx.stop.is_set():
         # wake at the next tick, or sooner when the silence would turn into blindness
         deadline = node.blind_deadline()
+        if deadline is not None:
+            deadline = max(deadline, judge_from)
         timeout = period if deadline is None else min(period, max(0.002, deadline - time.monotonic() + 0.001))
         try:
             await asyncio.wait_for(ctx.stop.wait(), timeout)
         except asyncio.TimeoutError:
             pass
         mono = time.monotonic()
-        late = mono - last_tick > config.silent_after_s  # we were stopped or starved ourselves
+        if mono - last_tick > config.silent_after_s:
+            # we were stopped or starved ourselves: the poses sent meanwhile get a tick to arrive
+            judge_from = mono + period
         last_tick = mono
         if node.tracker.last_measurement_t is None and node.seq == 0:
             continue  # nothing seen yet: the controller treats silence as stale
-        if not late and node.check_blind(mono):
+        if mono >= judge_from and node.check_blind(mono):
             ctx.log.warning("no pose message for %.2f s (perception or capture silent, not an occlusion): "
                             "blind, the controller stops now", mono - node.last_pose_at)
             publish(node.state(time.time()))
