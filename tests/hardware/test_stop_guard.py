@@ -11,7 +11,7 @@ import pytest
 from hw_helpers import until
 
 from services.hardware import arcos, guard
-from services.hardware.emulators import PioneerEmulator, PtyEndpoint
+from services.hardware.emulators import PioneerEmulator, PtyEndpoint, TcpEndpoint
 from services.hardware.guard import StopGuard
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from shared.bus import Bus, BusConfig
@@ -158,6 +158,24 @@ async def test_driver_replaces_a_dead_guardian_and_dismisses_it_on_close(tmp_pat
             await driver.close()
         assert driver.guard is None and second.wait(5.0) == 0  # dismissed: a clean exit
         assert not robot.is_open and robot.watchdog_trips == 0
+
+
+async def test_guardian_on_a_simulator_url_stops_over_tcp():
+    robot = PioneerEmulator(watchdog_s=30.0, trans_accel_m_s2=5.0)
+    async with TcpEndpoint(robot, port=0) as endpoint:
+        driver = PioneerDriver(endpoint.url, PioneerConfig(sync_timeout_s=0.5, stop_guard=True))
+        await driver.start()
+        try:
+            assert driver.guard is not None  # the socket's descriptor
+            driver.set_velocity(0.4, 0.0)
+            await until(lambda: robot.target_v_m_s == pytest.approx(0.4), what="VEL over TCP")
+            _wait_handlers(driver.guard.pid)
+            driver.guard.process.send_signal(signal.SIGTERM)  # as systemd would
+            await until(lambda: robot.commands_named("STOP"), what="the guardian's STOP over TCP")
+            assert robot.target_v_m_s == 0.0
+        finally:
+            driver.set_velocity(0.0, 0.0)
+            await driver.close()
 
 
 async def test_sigkilled_hardware_service_is_stopped_by_its_guardian(tmp_path, hub_endpoint):
