@@ -120,6 +120,7 @@ class PioneerDriver:
         self.guard: StopGuard | None = None
         self.robot_config: arcos.RobotConfig | None = None  # the CONFIG packet, once it came
         self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
+        self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
         self._reader_bytes = arcos.PacketReader()
         self._odometer: arcos.Odometer | None = None
@@ -298,6 +299,7 @@ class PioneerDriver:
             if self.config.enable_motors:
                 self._send(arcos.command(arcos.ENABLE, 1))
             self._send(arcos.command(arcos.CONFIG, 1))  # the reply (CONFIG packet) names the firmware watchdog
+            self._config_asked_t = time.monotonic()
             self._last_sip_t = time.monotonic()
             if self.sips == sips_before:  # the first SIP may already be in
                 try:
@@ -405,6 +407,10 @@ class PioneerDriver:
             now = time.monotonic()
             if now - self._last_sip_t > cfg.sip_timeout_s:
                 raise LinkLost(f"no SIP for {now - self._last_sip_t:.1f} s")
+            if self._config_asked_t is not None and now - self._config_asked_t > 2.0:
+                self._config_asked_t = None
+                log.warning("pioneer %s: no CONFIG packet in reply: the firmware watchdog is unknown (2 s as shipped); "
+                            "an unplugged cable leaves the robot driving until it fires", self.port)
             if self.guard is not None and self.guard.process.poll() is not None:
                 # someone killed the guardian: this session would be unguarded
                 self.guard_failures += 1
@@ -487,13 +493,13 @@ class PioneerDriver:
             self.parse_rejected += 1
             log.warning("pioneer %s: rejected CONFIG packet: %s", self.port, error)
             return
-        first = self.robot_config is None or self.robot_config.watchdog_ms != config.watchdog_ms
+        changed = self.robot_config is None or self.robot_config.watchdog_ms != config.watchdog_ms
         self.robot_config = config
         watchdog = config.watchdog_s
         if watchdog > 0:
             # every command resets the firmware watchdog: keep the link alive well inside it
             self._pulse_s = min(self.config.pulse_s, watchdog / 3.0)
-        if not first:
+        if not changed:
             return
         if watchdog <= 0:
             log.warning("pioneer %s: the firmware watchdog is off (WatchDog 0): an unplugged cable leaves the robot "
@@ -517,6 +523,7 @@ class PioneerDriver:
             return
         kind = body[0]
         if kind == arcos.CONFIG_PACKET:
+            self._config_asked_t = None
             self._on_config(body)
             return
         if kind not in arcos.SIP_TYPES:

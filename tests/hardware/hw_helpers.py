@@ -13,6 +13,19 @@ async def until(predicate, timeout=10.0, what="condition"):
         await asyncio.sleep(0.02)
 
 
+async def until_driving(driver, v_m_s, omega_rad_s, predicate, timeout=10.0, what="condition"):
+    """Keep commanding (v, omega) every 20 ms, as a controller would, until ``predicate`` holds:
+    one command alone is zeroed by the host watchdog after ``watchdog_s``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        driver.set_velocity(v_m_s, omega_rad_s)
+        if predicate():
+            return
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
 @contextlib.asynccontextmanager
 async def ptu_on(unit, link, **driver_kw):
     """A PtyEndpoint serving ``unit`` at ``link`` and an opened PtuD46 on it."""

@@ -4,7 +4,7 @@ import math
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
-from hw_helpers import until
+from hw_helpers import until, until_driving
 import serial_asyncio
 
 from services.hardware import arcos
@@ -107,8 +107,8 @@ async def test_every_sip_field_reaches_the_driver(link, subclass):
             assert s.estop
             robot.estop_pressed = False
             robot.stall_left = False
-            driver.set_velocity(0.4, 0.3)
-            await until(lambda: driver.state.v_m_s == pytest.approx(0.4, abs=0.01) and driver.state.omega_rad_s == pytest.approx(0.3, abs=0.01), what="speed")
+            await until_driving(driver, 0.4, 0.3, lambda: driver.state.v_m_s == pytest.approx(0.4, abs=0.01)
+                                and driver.state.omega_rad_s == pytest.approx(0.3, abs=0.01), what="speed")
             s = driver.state
             assert s.right_m_s > s.left_m_s and s.moving
             assert (s.left_m_s + s.right_m_s) / 2 == pytest.approx(0.4, abs=0.01)
