@@ -141,6 +141,28 @@ async def test_driver_reads_the_firmware_watchdog_and_warns(tmp_path, caplog):
             assert "2000 ms" in warnings[0] and "ARCOScf" in warnings[0] and "WatchDog" in warnings[0]
 
 
+class _NoConfigRobot(PioneerEmulator):
+    """A robot that ignores the CONFIG command (an older firmware or a simulator)."""
+
+    def _command(self, number, arg):
+        if number != arcos.CONFIG:
+            super()._command(number, arg)
+
+
+async def test_driver_warns_when_no_config_packet_answers(tmp_path, caplog):
+    link = str(tmp_path / "p3at")
+    async with PtyEndpoint(_NoConfigRobot(), link):
+        driver = PioneerDriver(link, FAST)
+        with caplog.at_level(logging.WARNING, logger="follow.hardware.pioneer"):
+            await driver.start()
+            try:
+                await until(lambda: any("no CONFIG packet" in r.getMessage() for r in caplog.records),
+                            what="the warning")
+                assert driver.robot_config is None and driver._pulse_s == FAST.pulse_s
+            finally:
+                await driver.close()
+
+
 async def test_driver_replaces_a_dead_guardian_and_dismisses_it_on_close(tmp_path):
     link = str(tmp_path / "p3at")
     robot = PioneerEmulator(watchdog_s=30.0)
