@@ -1,11 +1,16 @@
 """`follow bench bus`: latency and throughput of 640x480x3 frames between two OS processes.
 
 The bench process listens on a free loopback port (the hub) and spawns a child
-process (this module with ``--child``) that connects to it and publishes frames.
-Latency is measured where a service would see the message: in the asyncio loop
-after strict decoding, as ``time.time() - header.stamp`` (both processes read
-the same system clock). Two phases: a paced phase at ``--rate`` Hz (latency), and
-a back-to-back phase (throughput).
+process (this module with ``--child``) that connects to it and publishes frames as
+the capture service does (``Frame.from_image(..., copy=False)``, a frame publisher:
+the shared-memory ring of shared/bus.py unless ``--no-shm``). Latency is measured
+where perception sees a frame: an asyncio task awaiting the latest-value-wins slot
+``bus.latest(keys.frame, Frame)``, after strict decoding, as
+``time.time() - header.stamp`` (both processes read the same system clock). Two
+phases: a paced phase at ``--rate`` Hz (latency), and a back-to-back phase
+(throughput: frames that arrived; the slot keeps only the newest, and the ring
+refuses frames overwritten before they were read, counted in ``bus``).
+Figures and what they mean: docs/bus.md.
 """
 from __future__ import annotations
 
@@ -126,12 +131,12 @@ async def _parent(args: argparse.Namespace) -> dict:
     paced = np.array(latencies["paced"]) * 1e3
     burst = arrivals["burst"]
     frame_bytes = args.width * args.height * 3
-    if paced.size == 0 or len(burst) < 2:
+    if paced.size == 0 or not burst:
         raise CliError("no frames arrived")
     # Back to back, the slot keeps only the newest: count arrivals (slot.count), not takes.
     span = burst[-1][1] - burst[0][1]
     burst_received = burst[-1][0] - burst[0][0] + 1
-    fps = (burst_received - 1) / span if span > 0 else float("nan")
+    fps = (burst_received - 1) / span if span > 0 else float("nan")  # nan: all in one loop turn
     return {
         "transport": "tcp" if args.no_shm else "shared-memory",
         "frame_path": "whole frame over zenoh" if args.no_shm else "frame ring + descriptor over zenoh",
