@@ -7,7 +7,7 @@ every SIP (and once a second while the robot is unreachable), ``hardware/ptu_sta
 
 Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 ``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
-device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.5 s),
+device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.4 s: a command is stale well before the 0.5 s stop target, so a silent controller's stop lands inside it),
 ``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
 ``pan_sign``/``tilt_sign``, ``stop_guard`` (default true: a guardian process stops the robot
 when this service dies, even by SIGKILL; services/hardware/guard.py) and
@@ -53,7 +53,7 @@ class HardwareConfig:
     baud: int = 9600
     switch_baud: int = 0  # 0: stay at baud; 38400 is what the P3-AT parameters ask for
     ptu_baud: int = 9600
-    watchdog_s: float = 0.5
+    watchdog_s: float = 0.4  # inside the 0.5 s stop target, with room for scheduling delays
     ptu_rate_hz: float = 10.0
     pan_sign: int = 1
     tilt_sign: int = 1

@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_config_section_and_staleness():
     cfg = section(HardwareConfig, {"pioneer_port": "/dev/ttyS0", "limits": {"max_v_m_s": 0.7}}, "hardware")
-    assert cfg.limits.max_v_m_s == 0.7 and cfg.watchdog_s == 0.5
+    assert cfg.limits.max_v_m_s == 0.7 and cfg.watchdog_s == 0.4
     assert HardwareConfig.present("/dev/ttyS0") and not HardwareConfig.present("none") and not HardwareConfig.present("")
     with pytest.raises(ConfigError):
         section(HardwareConfig, {"watchdog_s": 0.0}, "hardware")
