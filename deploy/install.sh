@@ -61,7 +61,7 @@ if [ "$live" = 1 ]; then
     chgrp follow /etc/follow/tls
     systemctl daemon-reload
     if [ "$enable" = 1 ]; then
-        systemctl enable follow.target follow-bus.service follow@hardware.service follow@controller.service \
+        systemctl enable follow.target follow-bus.service follow-cpu-latency.service follow@hardware.service follow@controller.service \
             follow@tracker.service follow@perception.service follow@capture.service
         echo "enabled follow.target: systemctl start follow.target; journalctl -u 'follow*' -f"
     fi

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--no-shm", action="store_true", help="plain TCP, no Zenoh shared memory")
+    parser.add_argument("--cpu-latency-us", type=int, metavar="US",
+                        help="hold a PM QoS CPU wake-up latency request during the bench (root; 0: idle CPUs "
+                             "poll, as deploy/systemd/follow-cpu-latency.service does on the robot)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--child", help=argparse.SUPPRESS)
 
@@ -168,7 +171,14 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--frames must be at least 10")
     if args.rate <= 0:
         raise CliError("--rate must be positive")
-    result = _run(args)
+    from follow.cpu_latency import CpuLatencyError, hold
+
+    try:
+        with hold(args.cpu_latency_us):
+            result = _run(args)
+    except CpuLatencyError as error:
+        raise CliError(f"--cpu-latency-us: {error}") from None
+    result["cpu_latency_us"] = args.cpu_latency_us
     if args.json:
         emit_json(result)
     else:

@@ -1,6 +1,7 @@
 """deploy/: the install script, the systemd units (systemd-analyze verify), the notify/watchdog
 contract the units rely on, and the Zenoh files (loopback hub; TLS + access control for a
 remote monitor, checked on real sessions)."""
+import importlib.util
 import json
 import os
 import re
@@ -45,13 +46,13 @@ def test_install_stages_config_zenoh_files_and_units(staged):
 def test_units_cover_every_service_with_notify_watchdog_and_restart():
     target = (DEPLOY / "systemd" / "follow.target").read_text()
     wants = re.search(r"^Wants=(.*)$", target, re.M).group(1).split()
-    assert wants == ["follow-bus.service"] + [f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
+    assert wants == ["follow-bus.service", "follow-cpu-latency.service"] + [
+        f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
+    assert importlib.util.find_spec("follow.cpu_latency") is not None
     for name in ("follow-bus.service", "follow@.service"):
         text = (DEPLOY / "systemd" / name).read_text()
         for line in ("Type=notify", "WatchdogSec=5", "Restart=always", "NotifyAccess=main"):
             assert line in text.splitlines(), (name, line)
-    import importlib.util
-
     for service in config_schema.ROBOT_SERVICES:  # what ExecStart runs exists
         assert importlib.util.find_spec(f"services.{service}.__main__") is not None, service
 
@@ -61,7 +62,8 @@ def test_systemd_analyze_verify(staged):
     if analyze is None:
         pytest.skip("systemd-analyze not installed (apt-get install systemd)")
     units = staged / "etc" / "systemd" / "system"
-    names = ["follow-bus.service", "follow.target"] + [f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
+    names = ["follow-bus.service", "follow-cpu-latency.service", "follow.target"] + [
+        f"follow@{s}.service" for s in config_schema.ROBOT_SERVICES]
     proc = subprocess.run([analyze, "verify", *names], env={**os.environ, "SYSTEMD_UNIT_PATH": f"{units}:"},
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
