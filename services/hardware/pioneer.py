@@ -68,7 +68,7 @@ class PioneerConfig:
 
     baud: int = 9600
     switch_baud: int = 0  # 0: stay at ``baud``; else HOSTBAUD to this rate after OPEN (serial ports only)
-    watchdog_s: float = 0.5
+    watchdog_s: float = 0.4
     command_period_s: float = 0.05
     resend_s: float = 1.0
     pulse_s: float = 0.5

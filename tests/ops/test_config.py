@@ -53,7 +53,9 @@ def test_bad_configs_name_the_key(tmp_path, toml, key):
 
 def test_follow_run_refuses_a_bad_config_with_one_line(tmp_path, follow_cli):
     path = tmp_path / "bad.toml"
-    path.write_text((EXAMPLE.read_text()).replace("watchdog_s = 0.5", "watchdog_s = 0.5\nwatchdgo_s = 1.0"))
+    example = EXAMPLE.read_text()
+    assert "\nwatchdog_s = " in example  # the typo below goes next to the real key
+    path.write_text(example.replace("\nwatchdog_s = ", "\nwatchdgo_s = 1.0\nwatchdog_s = ", 1))
     proc = follow_cli("run", "--config", str(path), "--check")
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
