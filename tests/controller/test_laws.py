@@ -49,20 +49,21 @@ def test_unknown_law_is_refused():
         laws.make_law("zigzag")
 
 
-def closed_loop(name, duration=20.0, dt=1 / 12):
-    """Figure 3.28/3.32/3.33's disturbance: target offset tx = 0.5 m, tz = 0.5 m, alpha = 45 deg,
-    walking straight at 1 m/s; noise-free, the PTU centred. Returns final (range error,
-    cross-track, theta)."""
-    law = laws.make_law(name)
-    xt, yt, psi, vt = 1.5, -0.5, 0.0, 1.0  # 0.5 m too far, 0.5 m to the right
-    xr, yr, th = 0.0, 0.0, math.radians(45)  # platform turned 45 deg away
-    v = w = integral = 0.0
+def closed_loop(law, target, heading_rad, duration, dt=1 / 12):
+    """Noise-free kinematic loop with the PTU centred: the target (x, y, psi, speed) walks
+    straight along psi; the robot starts at the origin heading ``heading_rad``. Returns the
+    final Geometry and the largest bearing |alpha| seen on the way."""
+    xt, yt, psi, vt = target
+    xr = yr = v = w = integral = 0.0
+    th = heading_rad
+    largest_bearing = 0.0
     for _ in range(int(duration / dt)):
         dx, dy = xt - xr, yt - yr
         tz = dx * math.cos(th) + dy * math.sin(th)
         tx = dx * math.sin(th) - dy * math.cos(th)
         phi = laws.wrap(th - psi)
         g = law.geometry(tx, tz, phi)
+        largest_bearing = max(largest_bearing, abs(float(g.alpha_rad)))
         # the target's ground velocity in the base-aligned frame (what the ctrv tracker reports)
         vx, vz = -vt * math.sin(psi - th), vt * math.cos(psi - th)
         v_raw, w_raw = law(tx, tz, phi, integral, vx, vz, 0.0)
@@ -72,40 +73,26 @@ def closed_loop(name, duration=20.0, dt=1 / 12):
         yr += v * math.sin(th) * dt
         th = float(laws.wrap(th + w * dt))
         xt += vt * math.cos(psi) * dt
-    return float(g.range_error_m), float(g.cross_track_m), float(g.theta_rad)
+        yt += vt * math.sin(psi) * dt
+    return g, largest_bearing
 
 
 @pytest.mark.parametrize("name", laws.LAW_NAMES)
 def test_every_law_settles_behind_a_straight_walking_target(name):
-    range_error, cross, theta = closed_loop(name)
+    # figure 3.28/3.32/3.33's disturbance: the target 0.5 m too far and 0.5 m to the right,
+    # walking straight at 1 m/s, the platform turned 45 deg away
+    g, _ = closed_loop(laws.make_law(name), (1.5, -0.5, 0.0, 1.0), math.radians(45), 20.0)
     # 1 m/s under a PI with a slow integral: some lag remains, but bounded and behind
-    assert abs(range_error) < 0.7
-    assert abs(cross) < 0.1 and abs(theta) < math.radians(5)
+    assert abs(float(g.range_error_m)) < 0.7
+    assert abs(float(g.cross_track_m)) < 0.1 and abs(float(g.theta_rad)) < math.radians(5)
 
 
-def after_a_left_turn(gains, duration=12.0, dt=1 / 12):
+def after_a_left_turn(gains):
     """The `follow sim` turn scenario's moment of failure: the target has just turned 90 deg
     left and walks north at 1 m/s along x = 1.5 m; the robot, at the origin heading east, is
-    1.5 m to the left of that line. Direction-based law, noise-free, PTU centred. Returns the
-    largest bearing |alpha| seen and the final (cross-track, theta, range error)."""
-    law = laws.make_law("direction", gains)
-    xt, yt, psi, vt = 1.5, 0.3, math.pi / 2, 1.0
-    xr = yr = th = v = w = integral = 0.0
-    largest_bearing = 0.0
-    for _ in range(int(duration / dt)):
-        dx, dy = xt - xr, yt - yr
-        tz = dx * math.cos(th) + dy * math.sin(th)
-        tx = dx * math.sin(th) - dy * math.cos(th)
-        phi = laws.wrap(th - psi)
-        g = law.geometry(tx, tz, phi)
-        largest_bearing = max(largest_bearing, abs(float(g.alpha_rad)))
-        v_raw, w_raw = law(tx, tz, phi, integral)
-        integral = laws.integrate(integral, g.range_error_m, dt, v_raw)
-        v, w = (float(a) for a in laws.limit(v_raw, w_raw, v, w, dt))
-        xr += v * math.cos(th) * dt
-        yr += v * math.sin(th) * dt
-        th = float(laws.wrap(th + w * dt))
-        yt += vt * dt
+    1.5 m to the left of that line. Direction-based law. Returns the largest bearing |alpha|
+    seen and the final (cross-track, theta, range error)."""
+    g, largest_bearing = closed_loop(laws.make_law("direction", gains), (1.5, 0.3, math.pi / 2, 1.0), 0.0, 12.0)
     return largest_bearing, float(g.cross_track_m), float(g.theta_rad), float(g.range_error_m)
 
 
