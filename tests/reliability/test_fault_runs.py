@@ -66,6 +66,12 @@ def _faults(summary):
     return {f["fault"].split("@")[0]: f for f in summary["faults"]}
 
 
+def _assert_stopped_and_recovered(fault, by):
+    """The platform was moving, was stopped (by the ``controller`` or the ``platform`` side), and following resumed."""
+    assert fault["moving_at_fault"] and fault["stop_latency_s"] is not None, fault
+    assert fault["stopped_by"] == by and fault["recovered"], fault
+
+
 def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_hardware():
     summary, seen = _run_sim(["--speed", "0.6", "--duration", "30", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",
@@ -94,23 +100,15 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_h
     assert summary["rejected_messages"] == sum(rejected.values())
     assert summary["frames"] <= 1.1 * 20 * summary["duration_s"]  # garbage on the frame key is no frame
     # A stalled controller (alive, silent): the hardware service's command watchdog stops the platform.
-    stall = faults["stall:controller"]
-    assert stall["moving_at_fault"] and stall["stop_latency_s"] is not None
-    assert stall["stopped_by"] == "platform" and stall["recovered"]
-    # A dead controller: the hardware service stops the platform (liveliness, else its 0.5 s watchdog).
-    controller = faults["kill:controller"]
-    assert controller["moving_at_fault"] and controller["stop_latency_s"] is not None
-    assert controller["stopped_by"] == "platform" and controller["recovered"]
+    _assert_stopped_and_recovered(faults["stall:controller"], by="platform")
+    # A dead controller: the hardware service stops the platform (liveliness, else its 0.4 s watchdog).
+    _assert_stopped_and_recovered(faults["kill:controller"], by="platform")
     assert summary["counters"]["hardware"]["controller_gone_stops"] == 1  # the kill, not the stall
     assert summary["counters"]["hardware"]["watchdog_stops"] >= 2
     # A dead tracker: its states go stale and the controller commands zero (0.3 s).
-    tracker = faults["kill:tracker"]
-    assert tracker["moving_at_fault"] and tracker["stop_latency_s"] is not None
-    assert tracker["stopped_by"] == "controller" and tracker["recovered"]
+    _assert_stopped_and_recovered(faults["kill:tracker"], by="controller")
     # A stalled hardware service (alive, silent): its stop guardian misses the heartbeat and sends STOP.
-    hardware = faults["stall:hardware"]
-    assert hardware["moving_at_fault"] and hardware["stop_latency_s"] is not None
-    assert hardware["stopped_by"] == "platform" and hardware["recovered"]
+    _assert_stopped_and_recovered(faults["stall:hardware"], by="platform")
     # Serial noise is survived: bytes skipped and packets rejected by the driver, no stop.
     noise = faults["serial-noise"]
     assert noise["stop_latency_s"] is None and noise["recovered"]

@@ -1,4 +1,5 @@
 """The shared-memory frame ring (shared/frame_ring.py) and its descriptor (FrameRef)."""
+import contextlib
 import dataclasses
 import os
 import subprocess
@@ -15,6 +16,18 @@ from shared.messages import Frame, FrameRef, Header, MessageError
 @pytest.fixture
 def ring_dir(tmp_path):
     return tmp_path
+
+
+@contextlib.contextmanager
+def ring_and_reader(directory, slot_bytes, slots=2):
+    """A ring of ``slots`` slots and a reader of it, both closed afterwards."""
+    ring = fr.FrameRing(slot_bytes, slots=slots, directory=directory)
+    reader = fr.RingReader(ring.name, directory)
+    try:
+        yield ring, reader
+    finally:
+        reader.close()
+        ring.close()
 
 
 def _image(i: int, shape=(48, 64, 3)) -> np.ndarray:
@@ -46,9 +59,7 @@ def test_round_trip_and_unlink(ring_dir):
 
 
 def test_overwritten_slot_is_refused(ring_dir):
-    ring = fr.FrameRing(100, slots=2, directory=ring_dir)
-    reader = fr.RingReader(ring.name, ring_dir)
-    try:
+    with ring_and_reader(ring_dir, 100) as (ring, reader):
         old = ring.write(b"a" * 100)
         ring.write(b"b" * 100)
         ring.write(b"c" * 100)  # lands in the old frame's slot
@@ -58,29 +69,19 @@ def test_overwritten_slot_is_refused(ring_dir):
         assert reader.read(slot, generation, 100) == b"d" * 100
         with pytest.raises(fr.SlotOverwritten):  # a generation never written
             reader.read(slot, generation + 2, 100)
-    finally:
-        reader.close()
-        ring.close()
 
 
 def test_slot_being_written_is_refused(ring_dir):
     """A reader that finds the odd (being written) generation refuses the slot."""
-    ring = fr.FrameRing(64, slots=2, directory=ring_dir)
-    reader = fr.RingReader(ring.name, ring_dir)
-    try:
+    with ring_and_reader(ring_dir, 64) as (ring, reader):
         slot, generation = ring.write(b"x" * 64)
         ring._words[fr._word(slot, ring._stride)] = generation + 1  # as the writer does before copying the next frame in
         with pytest.raises(fr.SlotOverwritten):
             reader.read(slot, generation, 64)
-    finally:
-        reader.close()
-        ring.close()
 
 
 def test_bad_descriptors_and_rings(ring_dir):
-    ring = fr.FrameRing(64, slots=2, directory=ring_dir)
-    reader = fr.RingReader(ring.name, ring_dir)
-    try:
+    with ring_and_reader(ring_dir, 64) as (ring, reader):
         slot, generation = ring.write(b"y" * 64)
         for bad in [(2, generation, 64), (-1, generation, 64), (slot, generation, 65), (slot, generation, 0),
                     (slot, generation, 32)]:  # out of range, or not the size that was written
@@ -88,9 +89,6 @@ def test_bad_descriptors_and_rings(ring_dir):
                 reader.read(*bad)
         with pytest.raises(fr.RingError):
             ring.write(b"z" * 65)
-    finally:
-        reader.close()
-        ring.close()
     for name in ["../../etc/passwd", "follow-frames-1-xyz", "follow-frames-1-" + "A" * 32, ""]:
         with pytest.raises(fr.RingError):
             fr.RingReader(name, ring_dir)
@@ -184,9 +182,7 @@ def test_a_reader_waits_for_an_announced_slot(ring_dir):
     for that write to complete, and gives up (as overwritten) when it never does."""
     import threading
 
-    ring = fr.FrameRing(100, slots=2, directory=ring_dir)
-    reader = fr.RingReader(ring.name, ring_dir)
-    try:
+    with ring_and_reader(ring_dir, 100) as (ring, reader):
         slot, generation = ring.begin(100)
         timer = threading.Timer(0.05, ring.finish, args=(b"w" * 100,))
         timer.start()
@@ -199,6 +195,3 @@ def test_a_reader_waits_for_an_announced_slot(ring_dir):
             reader.read(slot, generation, 100)  # no wait asked for
         with pytest.raises(fr.RingError):
             ring.finish(b"w" * 99)  # not what was announced
-    finally:
-        reader.close()
-        ring.close()
