@@ -108,13 +108,18 @@ async def test_record_then_replay_preserves_counts_order_and_content(tmp_path, h
         assert result["messages"] == len(plan)
         assert result["frames"] == sum(1 for t, _ in plan if t == "camera/frame")
         assert [k for k, _ in received] == [f"follow/{ROBOT}/{t}" for t, _ in sent]
-        for (key, payload), (_, original) in zip(received, sent):
+        for (key, payload), (_, original), logged in zip(received, sent, stored):
             if original == GARBAGE:
                 assert payload == GARBAGE
                 continue
             got, want = decode_any(payload), decode_any(original)
             assert got.header.seq == want.header.seq
-            assert got.header.stamp >= replay_start > want.header.stamp  # restamped to look live
+            # restamped to look live: moved by (publish time now - recorded log time), so each message
+            # keeps the age it had when the recorder got it (on a loaded machine that can exceed the
+            # replay process's start-up, so compare against the start minus that age)
+            recorded_age_s = logged.log_time_ns / 1e9 - want.header.stamp
+            assert got.header.stamp >= replay_start - recorded_age_s and replay_start > want.header.stamp
+            assert got.header.stamp > want.header.stamp
             # the capture-to-stamp lag (what latency accounting measures) is kept
             assert got.header.stamp - got.header.capture_stamp == pytest.approx(want.header.stamp - want.header.capture_stamp, abs=1e-6)
             got.header = want.header
