@@ -76,11 +76,10 @@ async def test_world_and_capture_publish_agreeing_truth_and_frames(hub_endpoint,
         await ptu.open()
         try:
             first = max(truths.values(), key=lambda m: m.t_s)
-            driver.set_velocity(0.3, 0.0)
             await ptu.set_position(math.radians(10.0), 0.0)
-            await asyncio.sleep(1.5)
-            driver.set_velocity(0.3, 0.0)
-            await asyncio.sleep(0.5)
+            for _ in range(20):  # command as the controller does: the driver zeroes a command 0.4 s old
+                driver.set_velocity(0.3, 0.0)
+                await asyncio.sleep(0.1)
             last = max(truths.values(), key=lambda m: m.t_s)
             assert last.robot_x_m - first.robot_x_m > 0.2  # the truth shows the robot moving
             assert last.pan_rad == pytest.approx(math.radians(10.0), abs=0.01)  # and the PTU turned
