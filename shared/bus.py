@@ -18,7 +18,7 @@ counted in :attr:`Bus.rejected` and logged (rate-limited).
 
 Frames (``publisher(key, shared_memory=True)``) between processes of one host do not
 travel through Zenoh: the publisher copies the pixels into its shared-memory ring
-(:mod:`shared.frame_ring`) and puts a 200-byte :class:`~shared.messages.FrameRef` on the
+(:mod:`shared.frame_ring`) and puts a 116-byte :class:`~shared.messages.FrameRef` on the
 key; a subscriber's callback copies the pixels out (refusing a slot that was rewritten
 meanwhile) and the service gets a plain :class:`~shared.messages.Frame`. Peers that
 cannot open the ring (another host) get whole frames on :func:`full_frames_key`; raw
@@ -28,6 +28,7 @@ reasons for this design: docs/bus.md.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import os
@@ -39,7 +40,7 @@ from typing import Callable, Generic, Optional, TypeVar
 import zenoh
 
 from shared.frame_ring import FrameRing, RingError, RingMissing, RingReaders, SlotOverwritten
-from shared.messages import Frame, FrameRef, Message, MessageError
+from shared.messages import FRAME_REF_MAGIC, Frame, FrameRef, Message, MessageError
 
 log = logging.getLogger("follow.bus")
 
@@ -202,6 +203,15 @@ class Publisher:
             msg.header.stamp = time.time()
         if msg.header.capture_stamp == 0.0:
             msg.header.capture_stamp = msg.header.stamp
+        loan = getattr(msg, "_loan", None)  # only frames of FrameLoan.frame have one
+        if loan is not None and loan.is_pending():
+            # The pixels are in the slot already (the loan sized them): complete it, then send
+            # the descriptor, so that a subscriber never waits for them.
+            self._ring.finish()
+            self._pub.put(FrameRef.of(msg, self._ring.name, loan.slot, loan.generation).encode())
+            self._put_full(msg)
+            self.count += 1
+            return
         ref = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
         if ref is None:
             self._pub.put(msg.encode())
@@ -210,9 +220,36 @@ class Publisher:
             # overlaps the copy (it waits for the slot to be complete, FrameRing.begin).
             self._pub.put(ref.encode())
             self._ring.finish(msg.data)
-            if self._full_wanted:  # a subscriber on another host
-                self._full.put(msg.encode())
+            self._put_full(msg)
         self.count += 1
+
+    def _put_full(self, frame: Frame) -> None:
+        if self._full_wanted:  # a subscriber on another host
+            self._full.put(frame.encode())
+
+    def loan_frame(self, width: int, height: int, encoding: str = "bgr8") -> "FrameLoan":
+        """A frame's worth of pixels to write into, then publish with ``put(loan.frame(...))``.
+
+        With a shared-memory ring, ``loan.image`` is the next slot itself: a producer that
+        writes its pixels there (``cv2.VideoCapture.read(loan.image)``, ``dst=loan.image``)
+        saves the 900 KB copy ``put`` makes of an ordinary frame, which is on the latency
+        path (docs/bus.md). Without a ring it is an ordinary array. Taking a new loan
+        abandons an unpublished one (its slot reads as being written; nothing refers to it).
+        """
+        import numpy as np
+
+        from shared.messages import FRAME_ENCODINGS
+
+        if encoding not in FRAME_ENCODINGS or not (0 < width <= 4096 and 0 < height <= 4096):
+            raise MessageError(f"frame loan: bad size or encoding {width}x{height} {encoding!r}")
+        channels = FRAME_ENCODINGS[encoding]
+        shape = (height, width, channels) if channels > 1 else (height, width)
+        nbytes = width * height * channels
+        if self._full is None or not self._ensure_ring(nbytes):
+            return FrameLoan(self, None, 0, 0, np.empty(shape, np.uint8), encoding)
+        slot, generation = self._ring.begin(nbytes)
+        image = np.frombuffer(self._ring.view(), np.uint8).reshape(shape)
+        return FrameLoan(self, self._ring, slot, generation, image, encoding)
 
     def _claim_slot(self, frame: Frame) -> Optional[FrameRef]:
         """A ring slot for the frame's pixels and its descriptor, or None to send it whole."""
@@ -220,19 +257,27 @@ class Publisher:
         if not isinstance(frame.data, (bytes, bytearray, memoryview)):
             raise MessageError(f"frame.data: expected bytes, got {type(frame.data).__name__}")
         nbytes = len(frame.data)
-        if self._ring is None or nbytes > self._ring.slot_bytes:
-            old = self._ring
-            try:
-                self._ring = FrameRing(nbytes)
-            except (OSError, RingError) as error:  # no /dev/shm (or full): whole frames from now on
-                log.warning("no shared-memory ring for %s (%s): sending whole frames", self.key, error)
-                self._undeclare_full()
-                self._ring = old
-                return None
-            if old is not None:
-                old.close()
+        if not self._ensure_ring(nbytes):
+            return None
         slot, generation = self._ring.begin(nbytes)
         return FrameRef.of(frame, self._ring.name, slot, generation)
+
+    def _ensure_ring(self, nbytes: int) -> bool:
+        """A ring with slots of at least ``nbytes``; False (whole frames from now on) if none
+        can be had."""
+        if self._ring is not None and nbytes <= self._ring.slot_bytes:
+            return True
+        old = self._ring
+        try:
+            self._ring = FrameRing(nbytes)
+        except (OSError, RingError) as error:  # no /dev/shm (or full): whole frames from now on
+            log.warning("no shared-memory ring for %s (%s): sending whole frames", self.key, error)
+            self._undeclare_full()
+            self._ring = old
+            return False
+        if old is not None:
+            old.close()
+        return True
 
     def put_raw(self, payload: bytes) -> None:
         """Put bytes as they are (recording replay and fault injection only)."""
@@ -259,7 +304,30 @@ class Publisher:
             self._ring = None
 
 
-REF_MAX_BYTES = 1024
+class FrameLoan:
+    """Pixels lent by :meth:`Publisher.loan_frame`: write ``image``, then
+    ``publisher.put(loan.frame(header, ...))``. ``slot``/``generation`` name the ring slot
+    (``ring`` None: an ordinary array, put copies it like any frame)."""
+
+    def __init__(self, publisher: Publisher, ring: Optional[FrameRing], slot: int, generation: int, image, encoding: str) -> None:
+        self.publisher, self.ring, self.slot, self.generation = publisher, ring, slot, generation
+        self.image = image
+        self.encoding = encoding
+
+    def is_pending(self) -> bool:
+        """Whether this loan's slot is still the claimed, unpublished slot of its ring."""
+        ring = self.ring
+        return ring is not None and ring is self.publisher._ring and ring._pending is not None \
+            and ring._pending[:2] == (self.slot, self.generation)
+
+    def frame(self, header, pan_rad: float = 0.0, tilt_rad: float = 0.0, source: str = "") -> Frame:
+        """The frame of the pixels written into ``image`` (publish it with the lending publisher)."""
+        frame = Frame(header, int(self.image.shape[1]), int(self.image.shape[0]), self.encoding,
+                      memoryview(self.image).cast("B").toreadonly(), pan_rad, tilt_rad, source)
+        frame._loan = self
+        return frame
+
+
 SLOT_WAIT_S = 0.02  # a descriptor that arrives before its pixels: wait this long for the copy
 _NOT_A_REF = object()
 
@@ -355,12 +423,15 @@ class Bus:
         if should_log:
             log.warning("rejected payload on %s: %s (total rejected %d)", key, error, self.rejected)
 
-    def subscribe(self, key: str, msg_type: type[M], callback: Callable[[M], None]) -> None:
+    def subscribe(self, key: str, msg_type: type[M], callback: Callable[[M], None], copy: bool = True) -> None:
         """Call ``callback(msg)`` in the asyncio loop for every valid ``msg_type`` on ``key``.
 
         Invalid payloads are counted in ``rejected`` and dropped. For :class:`Frame`, a
-        :class:`FrameRef` is resolved here (the pixels copied out of the publisher's ring)
-        and the callback gets the frame; see :class:`Publisher`.
+        :class:`FrameRef` is resolved here and the callback gets the frame; see
+        :class:`Publisher`. Its pixels are copied out of the publisher's ring, or with
+        ``copy=False`` read in place: ``frame.data`` is then a read-only view of the ring
+        slot, which the publisher rewrites ``slots - 1`` frames later, so whoever reads it
+        checks ``frame.intact()`` afterwards and discards what it read if False.
         """
         frames = msg_type is Frame
         last = [None]  # (seq, stamp) of the last frame delivered: once by ref, never again whole
@@ -381,7 +452,7 @@ class Bus:
                 return
             sample_key, payload = str(sample.key_expr), sample.payload.to_bytes()
             try:
-                msg = self._frame_from_ref(sample_key, payload, whole) if frames else _NOT_A_REF
+                msg = self._frame_from_ref(sample_key, payload, whole, copy) if frames else _NOT_A_REF
                 if msg is _NOT_A_REF:
                     msg = msg_type.decode(payload)
             except MessageError as error:
@@ -436,24 +507,26 @@ class Bus:
         self._declared.append(whole)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
 
-    def _frame_from_ref(self, sample_key: str, payload: bytes, whole: "_WholeFrames"):
-        """The :class:`Frame` a :class:`FrameRef` payload names; None when it cannot be had
-        here (counted; ``whole`` then asks for whole frames); ``_NOT_A_REF`` for any other
-        payload. A ref that does not fit its ring raises MessageError."""
-        if len(payload) > REF_MAX_BYTES or b"frame_ref" not in payload:
+    def _frame_from_ref(self, sample_key: str, payload: bytes, whole: "_WholeFrames", copy: bool = True):
+        """The :class:`Frame` a :class:`FrameRef` payload names (its pixels copied, or with
+        ``copy=False`` in place); None when it cannot be had here (counted; ``whole`` then
+        asks for whole frames); ``_NOT_A_REF`` for any other payload. A ref that does not fit
+        its ring raises MessageError."""
+        if not payload.startswith(FRAME_REF_MAGIC):  # no msgpack payload starts so
             return _NOT_A_REF
-        try:
-            ref = FrameRef.decode(payload)
-        except MessageError:
-            return _NOT_A_REF  # e.g. a tiny frame whose source says "frame_ref": decoded as a frame
-        try:  # wake the loop now: its wake-up (~0.1-0.3 ms here) overlaps the copy below
-            self.loop.call_soon_threadsafe(_wake)
-        except RuntimeError:  # loop closed during shutdown
-            pass
+        ref = FrameRef.decode(payload)
+        if copy:
+            try:  # wake the loop now: its wake-up (~0.1-0.3 ms here) overlaps the copy below
+                self.loop.call_soon_threadsafe(_wake)
+            except RuntimeError:  # loop closed during shutdown
+                pass
         try:
             with self._lock:
                 reader = self._readers.reader(ref.ring)
-            data = reader.read(ref.slot, ref.generation, ref.nbytes, wait_s=SLOT_WAIT_S)
+            if copy:
+                data = reader.read(ref.slot, ref.generation, ref.nbytes, wait_s=SLOT_WAIT_S)
+            else:
+                data = reader.view(ref.slot, ref.generation, ref.nbytes, wait_s=SLOT_WAIT_S)
         except RingMissing:  # the publisher is on another host (or gone)
             with self._lock:
                 self.frame_refs_unreadable += 1
@@ -466,11 +539,12 @@ class Bus:
         except RingError as error:
             raise MessageError(f"frame_ref: {error}") from None
         whole.want(sample_key, False)
-        return ref.frame(data)
+        return ref.frame(data, None if copy else functools.partial(reader.holds, ref.slot, ref.generation))
 
-    def latest(self, key: str, msg_type: type[M]) -> Latest[M]:
+    def latest(self, key: str, msg_type: type[M], copy: bool = True) -> Latest[M]:
+        """A :class:`Latest` slot fed by :meth:`subscribe` (``copy`` as there, for frames)."""
         slot: Latest[M] = Latest()
-        self.subscribe(key, msg_type, slot._set)
+        self.subscribe(key, msg_type, slot._set, copy)
         return slot
 
     def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]):

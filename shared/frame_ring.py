@@ -1,5 +1,6 @@
 """A shared-memory ring of frame slots, so that a frame crosses between local processes
-with one copy in and one copy out, while the bus carries only a small descriptor
+with at most one copy in and one copy out (none when the producer writes into a claimed
+slot and the consumer reads it in place), while the bus carries only a small descriptor
 (:class:`shared.messages.FrameRef`). :mod:`shared.bus` uses it for frame publishers;
 services never see it.
 
@@ -124,18 +125,29 @@ class FrameRing:
         self._pending = (slot, generation, nbytes)
         return slot, generation
 
-    def finish(self, data) -> None:
-        """Copy ``data`` (bytes-like, the size given to :meth:`begin`) into the claimed slot."""
+    def view(self) -> memoryview:
+        """The claimed slot's bytes, writable: a producer that writes its frame here (a loan,
+        ``Publisher.loan_frame``) saves the copy :meth:`finish` would make."""
+        if self._pending is None:
+            raise RingError("view without begin")
+        slot, _, nbytes = self._pending
+        start = _data_start(slot, self._stride)
+        return self._bytes[start:start + nbytes]
+
+    def finish(self, data=None) -> None:
+        """Complete the claimed slot: copy ``data`` (bytes-like, the size given to
+        :meth:`begin`) into it, or with ``data=None`` take what was written into :meth:`view`."""
         if self._pending is None:
             raise RingError("finish without begin")
         slot, generation, nbytes = self._pending
         self._pending = None
-        view = memoryview(data).cast("B")
-        if view.nbytes != nbytes:
-            raise RingError(f"{view.nbytes} bytes, {nbytes} were announced")
         word = _word(slot, self._stride)
-        start = _data_start(slot, self._stride)
-        self._bytes[start:start + nbytes] = view
+        if data is not None:
+            view = memoryview(data).cast("B")
+            if view.nbytes != nbytes:
+                raise RingError(f"{view.nbytes} bytes, {nbytes} were announced")
+            start = _data_start(slot, self._stride)
+            self._bytes[start:start + nbytes] = view
         self._words[word + 1] = nbytes
         self._words[word] = generation  # even: stable
 
@@ -190,6 +202,16 @@ class RingReader:
     def read(self, slot: int, generation: int, nbytes: int, wait_s: float = 0.0) -> bytes:
         """A copy of the slot's data if it holds write ``generation``; while that write is
         still being copied in (the descriptor travelled faster), wait up to ``wait_s``."""
+        data = self.view(slot, generation, nbytes, wait_s).tobytes()
+        if not self.holds(slot, generation):  # rewritten while we copied: the copy may be torn
+            raise SlotOverwritten(f"slot {slot} was rewritten while being read")
+        return data
+
+    def view(self, slot: int, generation: int, nbytes: int, wait_s: float = 0.0) -> memoryview:
+        """The slot's data in place (read-only, no copy) if it holds write ``generation``,
+        waiting up to ``wait_s`` for a write still being copied in, as :meth:`read`. The
+        writer may rewrite the slot later (``slots - 1`` writes on): whoever reads the view
+        checks :meth:`holds` after reading it and discards what it read if not."""
         if not (0 <= slot < self.slots and 0 < nbytes <= self.slot_bytes):
             raise RingError(f"ring {self.name}: slot {slot} / {nbytes} bytes out of range")
         word = _word(slot, self._stride)
@@ -204,10 +226,13 @@ class RingReader:
         if self._words[word + 1] != nbytes:
             raise RingError(f"ring {self.name}: slot {slot} holds {self._words[word + 1]} bytes, not {nbytes}")
         start = _data_start(slot, self._stride)
-        data = self._bytes[start:start + nbytes].tobytes()
-        if self._words[word] != generation:  # rewritten while we copied: the copy may be torn
-            raise SlotOverwritten(f"slot {slot} was rewritten while being read")
-        return data
+        return self._bytes[start:start + nbytes]
+
+    def holds(self, slot: int, generation: int) -> bool:
+        """Whether the slot still holds write ``generation`` (False once this reader is closed)."""
+        if self._map is None:
+            return False
+        return self._words[_word(slot, self._stride)] == generation
 
     def close(self) -> None:
         if self._map is not None:

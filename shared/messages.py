@@ -21,7 +21,9 @@ raises :class:`MessageError`. Services catch it, count it and drop the payload.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import struct
 import time
 import typing
 from dataclasses import dataclass, field
@@ -240,10 +242,13 @@ class Frame(Message):
     source: str = ""
 
     def validate(self) -> None:
-        _require(self.encoding in FRAME_ENCODINGS, f"frame: unknown encoding {self.encoding!r}")
-        _require(0 < self.width <= 4096 and 0 < self.height <= 4096, f"frame: bad size {self.width}x{self.height}")
-        expected = self.width * self.height * FRAME_ENCODINGS[self.encoding]
-        _require(len(self.data) == expected, f"frame: {len(self.data)} bytes for {self.width}x{self.height} {self.encoding}")
+        # One condition, and the message formatted only on failure: this runs for every frame,
+        # on cold caches, where each f-string costs microseconds (docs/bus.md).
+        channels = FRAME_ENCODINGS.get(self.encoding)
+        if channels is None or not (0 < self.width <= 4096 and 0 < self.height <= 4096) \
+                or len(self.data) != self.width * self.height * channels:
+            raise MessageError(f"frame: {len(self.data)} bytes for {self.width}x{self.height} {self.encoding!r} "
+                               f"(sizes 1-4096, encodings {sorted(FRAME_ENCODINGS)})")
 
     def image(self):
         """The pixels as a numpy array (H, W, 3) or (H, W); a read-only view of ``data``."""
@@ -252,6 +257,14 @@ class Frame(Message):
         channels = FRAME_ENCODINGS[self.encoding]
         shape = (self.height, self.width, channels) if channels > 1 else (self.height, self.width)
         return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
+
+    def intact(self) -> bool:
+        """Whether ``data`` still holds this frame's pixels. Always True for a frame that owns
+        its bytes; a frame read in place from a publisher's shared-memory ring
+        (``bus.latest(key, Frame, copy=False)``) turns False once the publisher rewrites its
+        slot, and whatever was computed from it must then be discarded (it may be torn)."""
+        check = getattr(self, "_intact", None)
+        return True if check is None else bool(check())
 
     def to_dict(self) -> dict:
         out = super().to_dict()
@@ -274,13 +287,53 @@ class Frame(Message):
         return cls(header, int(image.shape[1]), int(image.shape[0]), encoding, data, pan_rad, tilt_rad, source)
 
 
+#: A frame ref starts with a byte msgpack never uses (0xc1), so it is never mistaken for a message.
+FRAME_REF_MAGIC = b"\xc1FRF"
+_FRAME_REF = struct.Struct("<4sBBHHBxQddddQQ16s32s")
+_ENCODING_NAMES = tuple(FRAME_ENCODINGS)
+
+
+def _finite_numbers(*values) -> bool:
+    try:
+        return math.isfinite(sum(values))  # nan or inf in any makes the sum so
+    except TypeError:
+        return False
+
+
+@functools.lru_cache(maxsize=16)
+def _ring_id(ring: str) -> tuple[int, bytes]:
+    """``follow-frames-<pid>-<32 hex>`` as (pid, 16 token bytes); MessageError if not such a name."""
+    from shared.frame_ring import NAME_RE  # here: importing the ring at start costs tools 0.1 s
+
+    match = NAME_RE.match(ring) if isinstance(ring, str) else None
+    if match is None:
+        raise MessageError(f"frame_ref: not a ring name: {str(ring)[:80]!r}")
+    return int(match.group(1)), bytes.fromhex(match.group(2))
+
+
+@functools.lru_cache(maxsize=16)
+def _ring_name(pid: int, token: bytes) -> str:
+    return f"follow-frames-{pid}-{token.hex()}"
+
+
 @dataclass
 class FrameRef(Message):
     """A :class:`Frame` whose pixels wait in a local shared-memory ring (shared/frame_ring.py).
 
     Only :mod:`shared.bus` makes and reads these: a frame publisher sends one instead of
-    the pixels, a subscriber copies the pixels out of ``ring`` slot ``slot`` if it still
-    holds write ``generation``, and hands the service a plain :class:`Frame`.
+    the pixels, a subscriber reads the pixels from ``ring`` slot ``slot`` if it still holds
+    write ``generation``, and hands the service a :class:`Frame`.
+
+    Unlike the other messages it is a fixed 116-byte little-endian struct, not msgpack: on
+    the frame path at 30 Hz every Python step runs on cold caches, and the msgpack encode
+    and strict decode cost about 200 us each there, against about 30 us for one
+    ``struct`` call (docs/bus.md). Layout: magic ``c1 'FRF'``, u8 schema version, u8
+    encoding (index in FRAME_ENCODINGS), u16 width, u16 height, u8 slot, pad, u64 seq,
+    f64 stamp, capture_stamp, pan_rad, tilt_rad, u64 generation, u64 ring pid, 16 bytes ring
+    token, 32 bytes source (UTF-8, zero-padded). Decoding is as strict as for the others:
+    exact size, magic, version, ranges, finite floats, UTF-8 source; anything else raises
+    :class:`MessageError`. The ring name is rebuilt from pid and token, so a ref cannot
+    name any other file.
     """
 
     TYPE: ClassVar[str] = "frame_ref"
@@ -300,50 +353,69 @@ class FrameRef(Message):
         return self.width * self.height * FRAME_ENCODINGS[self.encoding]
 
     def validate(self) -> None:
-        from shared.frame_ring import valid_name  # here: importing the ring (numpy) costs tools 0.1 s at start
+        h = self.header  # one condition, the message formatted only on failure (see Frame.validate)
+        if not (self.encoding in FRAME_ENCODINGS and 0 < self.width <= 4096 and 0 < self.height <= 4096
+                and 0 <= self.slot < 64 and 0 < self.generation < 2**63 and not self.generation & 1
+                and _finite_numbers(h.stamp, h.capture_stamp, self.pan_rad, self.tilt_rad)):
+            raise MessageError(f"frame_ref: a field is out of range (sizes 1-4096, slot 0-63, even generation, "
+                               f"finite stamps and angles): {self}")
 
-        _require(self.encoding in FRAME_ENCODINGS, f"frame_ref: unknown encoding {self.encoding!r}")
-        _require(0 < self.width <= 4096 and 0 < self.height <= 4096, f"frame_ref: bad size {self.width}x{self.height}")
-        _require(valid_name(self.ring), f"frame_ref: not a ring name: {self.ring[:80]!r}")
-        _require(0 <= self.slot < 64, f"frame_ref: slot {self.slot} out of range")
-        _require(0 < self.generation < 2**63 and self.generation % 2 == 0, f"frame_ref: bad generation {self.generation}")
-
-    # Encoding and decoding check the fields by hand: the generic walk of Message (_check)
-    # costs about 80 us per frame on this path at 30 Hz (cold caches), a tenth of the budget.
     def encode(self) -> bytes:
         h = self.header
-        raw = {"v": SCHEMA_VERSION, "t": self.TYPE, "header": [h.seq, h.stamp, h.capture_stamp], "width": self.width,
-               "height": self.height, "encoding": self.encoding, "pan_rad": self.pan_rad, "tilt_rad": self.tilt_rad,
-               "source": self.source, "ring": self.ring, "slot": self.slot, "generation": self.generation}
-        self.from_dict(raw)  # the sender obeys the same rules as the receiver
-        return msgpack.packb(raw, use_bin_type=True)
+        if not (type(self.width) is type(self.height) is type(self.slot) is type(self.generation) is type(h.seq) is int
+                and {type(h.stamp), type(h.capture_stamp), type(self.pan_rad), type(self.tilt_rad)} <= {float, int}
+                and type(self.source) is str and "\0" not in self.source):
+            raise MessageError(f"frame_ref: sizes, slot, generation and seq must be ints, stamps and angles "
+                               f"numbers, source a str: {self}")
+        self.validate()
+        pid, token = _ring_id(self.ring)
+        source = self.source.encode()
+        if len(source) > 32:  # struct would cut it short silently
+            raise MessageError(f"frame_ref.source: {len(source)} bytes, at most 32")
+        try:
+            return _FRAME_REF.pack(FRAME_REF_MAGIC, SCHEMA_VERSION, _ENCODING_NAMES.index(self.encoding), self.width,
+                                   self.height, self.slot, h.seq, h.stamp, h.capture_stamp, self.pan_rad, self.tilt_rad,
+                                   self.generation, pid, token, source)
+        except struct.error as error:  # seq out of range
+            raise MessageError(f"frame_ref: cannot encode: {error}") from None
+
+    @classmethod
+    def decode(cls, payload) -> "FrameRef":
+        if not isinstance(payload, (bytes, bytearray, memoryview)) or len(payload) != _FRAME_REF.size:
+            raise MessageError(f"frame_ref: expected {_FRAME_REF.size} bytes")
+        (magic, version, encoding, width, height, slot, seq, stamp, capture_stamp, pan, tilt, generation, pid, token,
+         source) = _FRAME_REF.unpack(payload)
+        if magic != FRAME_REF_MAGIC or version != SCHEMA_VERSION:
+            raise MessageError(f"frame_ref: bad magic or schema version {version}")
+        if encoding >= len(_ENCODING_NAMES) or not 0 < pid < 10**10:
+            raise MessageError(f"frame_ref: bad encoding {encoding} or ring pid {pid}")
+        try:
+            source = source.rstrip(b"\0").decode()
+        except UnicodeDecodeError:
+            raise MessageError("frame_ref: source is not UTF-8") from None
+        msg = cls(Header(seq, stamp, capture_stamp), width, height, _ENCODING_NAMES[encoding], pan, tilt, source,
+                  _ring_name(pid, token), slot, generation)
+        msg.validate()
+        return msg
 
     @classmethod
     def from_dict(cls, raw: Any) -> "FrameRef":
-        _check_envelope(cls.TYPE, raw)
-        if raw.keys() != _FRAME_REF_KEYS:
-            raise MessageError(f"{cls.TYPE}: fields {sorted(map(str, raw))}, expected {sorted(_FRAME_REF_KEYS)}")
-        header = _check(cls.TYPE, "header", Header, raw["header"])
-        width, height, slot, generation = (_int(cls.TYPE, n, raw[n]) for n in ("width", "height", "slot", "generation"))
-        pan, tilt = (_float(cls.TYPE, n, raw[n]) for n in ("pan_rad", "tilt_rad"))
-        encoding, source, ring = (_str(cls.TYPE, n, raw[n]) for n in ("encoding", "source", "ring"))
-        msg = cls(header, width, height, encoding, pan, tilt, source, ring, slot, generation)
-        msg.validate()
-        return msg
+        raise MessageError("frame_ref: a binary descriptor, never a map")
 
     @classmethod
     def of(cls, frame: Frame, ring: str, slot: int, generation: int) -> "FrameRef":
         return cls(frame.header, frame.width, frame.height, frame.encoding, frame.pan_rad, frame.tilt_rad, frame.source,
                    ring, slot, generation)
 
-    def frame(self, data: bytes) -> Frame:
-        """The frame this refers to, with its pixels ``data`` (validated)."""
+    def frame(self, data, intact=None) -> Frame:
+        """The frame this refers to, with its pixels ``data`` (validated). ``intact``: for
+        ``data`` read in place from the ring, a callable telling whether the slot still holds
+        them (``Frame.intact``)."""
         frame = Frame(self.header, self.width, self.height, self.encoding, data, self.pan_rad, self.tilt_rad, self.source)
         frame.validate()
+        if intact is not None:
+            frame._intact = intact
         return frame
-
-
-_FRAME_REF_KEYS = {"v", "t"} | {f.name for f in dataclasses.fields(FrameRef)}
 
 
 @dataclass

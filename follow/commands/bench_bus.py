@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--no-shm", action="store_true", help="plain TCP, no Zenoh shared memory")
+    parser.add_argument("--publish", choices=("loan", "copy"), default="loan",
+                        help="loan: the child writes each frame into a loaned ring slot, as capture does "
+                             "(default); copy: it puts an existing array, which put() copies into the ring")
+    parser.add_argument("--receive", choices=("view", "copy"), default="view",
+                        help="view: frames read in place from the ring, as perception does (default); "
+                             "copy: copied out into the receiver's own bytes")
     parser.add_argument("--cpu-latency-us", type=int, metavar="US",
                         help="hold a PM QoS CPU wake-up latency request during the bench (root; 0: idle CPUs "
                              "poll, as deploy/systemd/follow-cpu-latency.service does on the robot)")
@@ -40,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--child", help=argparse.SUPPRESS)
 
 
-async def _child(endpoint: str, frames: int, rate: float, width: int, height: int, shm: bool) -> None:
+async def _child(endpoint: str, frames: int, rate: float, width: int, height: int, shm: bool, publish: str) -> None:
     from shared.bus import Bus, BusConfig
     from shared.messages import Frame, Header
 
@@ -62,8 +68,14 @@ async def _child(endpoint: str, frames: int, rate: float, width: int, height: in
                     delay = start + i * period - time.perf_counter()
                     if delay > 0:
                         await asyncio.sleep(delay)
-                stamp = time.time()  # as capture does: stamped, then made a Frame and put
-                pub.put(Frame.from_image(image, Header(0, stamp, stamp), source=phase, copy=False))
+                if publish == "loan":  # as capture does: the frame is written into the slot, stamped, put
+                    loan = pub.loan_frame(width, height)
+                    np.copyto(loan.image, image)  # the camera's decode or the renderer's last step
+                    stamp = time.time()
+                    pub.put(loan.frame(Header(0, stamp, stamp), source=phase))
+                else:  # a frame that exists already: put() copies it into the ring
+                    stamp = time.time()
+                    pub.put(Frame.from_image(image, Header(0, stamp, stamp), source=phase, copy=False))
                 if not period and i % 8 == 0:
                     await asyncio.sleep(0)  # let zenoh's threads breathe, as a real service would
             await asyncio.sleep(0.3)
@@ -87,12 +99,16 @@ async def _parent(args: argparse.Namespace) -> dict:
         done = asyncio.Event()
         bar = progress(total=2 * args.frames, desc="bench bus", unit="frame")
         # Received as perception receives them: a latest-value-wins slot, awaited by a task.
-        slot = bus.latest(bus.keys.frame, Frame)
+        slot = bus.latest(bus.keys.frame, Frame, copy=args.receive == "copy")
+        torn = [0]
 
         async def consume() -> None:
             while True:
                 msg = await slot.wait_new()
                 now = time.time()
+                if not msg.intact():  # read in place and already rewritten (cannot happen at 30 Hz)
+                    torn[0] += 1
+                    continue
                 latencies[msg.source].append(now - msg.header.stamp)
                 arrivals[msg.source].append((slot.count, slot.received_at))
                 bar.update(1)
@@ -103,7 +119,7 @@ async def _parent(args: argparse.Namespace) -> dict:
         bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
         child = subprocess.Popen(
             [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
-             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height)]
+             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish]
             + (["--no-shm"] if args.no_shm else []),
             stdin=subprocess.DEVNULL,
         )
@@ -123,7 +139,7 @@ async def _parent(args: argparse.Namespace) -> dict:
         bar.close()
         consumer.cancel()
         counts = {"rejected": bus.rejected, "frames_overwritten": bus.frames_overwritten,
-                  "frame_refs_unreadable": bus.frame_refs_unreadable, "arrived": slot.count}
+                  "frame_refs_unreadable": bus.frame_refs_unreadable, "arrived": slot.count, "rewritten_in_use": torn[0]}
     finally:
         bus.close()
         if child is not None:
@@ -143,6 +159,8 @@ async def _parent(args: argparse.Namespace) -> dict:
     return {
         "transport": "tcp" if args.no_shm else "shared-memory",
         "frame_path": "whole frame over zenoh" if args.no_shm else "frame ring + descriptor over zenoh",
+        "publish": args.publish,
+        "receive": args.receive,
         "received_at": "asyncio task awaiting a latest-value-wins slot (as perception)",
         "frame_size": [args.width, args.height, 3],
         "frame_bytes": frame_bytes,
@@ -197,7 +215,7 @@ def _child_main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(argv)
-    asyncio.run(_child(args.child, args.frames, args.rate, args.width, args.height, not args.no_shm))
+    asyncio.run(_child(args.child, args.frames, args.rate, args.width, args.height, not args.no_shm, args.publish))
 
 
 if __name__ == "__main__":

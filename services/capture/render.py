@@ -355,10 +355,10 @@ class Lens:
         map_y = (ideal[..., 1] + margin_y).astype(np.float32)
         self.maps = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
 
-    def apply(self, canvas: np.ndarray) -> np.ndarray:
+    def apply(self, canvas: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
         if self.identity:
             return canvas
-        return cv2.remap(canvas, self.maps[0], self.maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return cv2.remap(canvas, self.maps[0], self.maps[1], cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_REPLICATE)
 
 
 # --------------------------------------------------------------------------------------
@@ -485,8 +485,9 @@ class Renderer:
 
     def render(self, R: np.ndarray, t: np.ndarray, T_world_camera: Optional[np.ndarray] = None, *,
                target_blur_px=(0.0, 0.0), background_blur_px=(0.0, 0.0), noise_std: float = 0.0,
-               distort: bool = True, background: bool = True) -> tuple[np.ndarray, RenderInfo]:
-        """One BGR uint8 frame of ``camera`` size and what was drawn.
+               distort: bool = True, background: bool = True, out: Optional[np.ndarray] = None) -> tuple[np.ndarray, RenderInfo]:
+        """One BGR uint8 frame of ``camera`` size and what was drawn. With ``out`` (an array of
+        that shape, e.g. a loaned bus slot), the frame is written there and ``out`` returned.
 
         ``R, t``: plane pose in the camera optical frame. ``T_world_camera``: the camera's world
         pose for the background (default: at the origin, 1.2 m up, looking along world x).
@@ -536,9 +537,12 @@ class Renderer:
                 alpha = layer[..., 3:4] * (1.0 / 255.0)
                 region = canvas[y0:y1, x0:x1]
                 region[:] = np.clip(region * (1.0 - alpha) + layer[..., :3], 0, 255).astype(np.uint8)
-        frame = self.lens.apply(canvas) if distort else canvas
+        frame = self.lens.apply(canvas, None if noise_std > 0 else out) if distort else canvas
         if noise_std > 0:
-            frame = cv2.add(frame, self._noise(frame.shape, noise_std), dtype=cv2.CV_8U)
+            frame = cv2.add(frame, self._noise(frame.shape, noise_std), dst=out, dtype=cv2.CV_8U)
+        if out is not None and frame is not out:  # the last step could not write there (no lens, no noise)
+            np.copyto(out, frame)
+            frame = out
         return frame, RenderInfo(corners_px - offset, level, visible)
 
 

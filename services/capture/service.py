@@ -23,6 +23,7 @@ import asyncio
 import collections
 import concurrent.futures
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
 
@@ -125,6 +126,14 @@ async def main(ctx) -> None:
         executor.shutdown(wait=True)
 
 
+def _frame(loan, image, header: Header, pan: float, tilt: float, source: str) -> Frame:
+    """The frame to put: the loan's, when ``image`` was written into it; else one of ``image``
+    (which the publisher copies into its ring)."""
+    if loan is not None and image is loan.image:
+        return loan.frame(header, pan, tilt, source)
+    return Frame.from_image(image, header, pan, tilt, source=source, copy=False)
+
+
 async def _sleep_until(ctx, deadline: float) -> None:
     delay = deadline - asyncio.get_running_loop().time()
     if delay > 0:
@@ -163,8 +172,10 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if truth.header.seq == last_seq:
             ctx.count("truth_repeated")
         last_seq = truth.header.seq
+        # Rendered straight into the bus's next ring slot: no copy of the frame on its way out.
+        loan = publisher.loan_frame(cfg.width, cfg.height)
         try:
-            image, blur = await loop.run_in_executor(executor, sim.render, truth, previous)
+            image, blur = await loop.run_in_executor(executor, functools.partial(sim.render, truth, previous, out=loan.image))
         except Exception as error:  # noqa: BLE001 - a truth the renderer cannot draw costs one frame, not the service
             refusals.refuse(f"render failed: {type(error).__name__}: {error}")
             await _sleep_until(ctx, next_t)
@@ -173,8 +184,7 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if reason:
             refusals.refuse(reason)
         else:
-            publisher.put(Frame.from_image(image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, source="sim",
-                                             copy=False))
+            publisher.put(_frame(loan, image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, "sim"))
             ctx.count("frames_out")
             ctx.counters["target_blur_px"] = round(float((blur[0] ** 2 + blur[1] ** 2) ** 0.5), 2)
         await _sleep_until(ctx, next_t)
@@ -202,9 +212,12 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     period = 1.0 / cfg.fps
     next_t = loop.time()
     ctx.log.info("source %s %s at %s", cfg.source, cfg.path or cfg.device, f"{cfg.fps:.1f} fps" if paced else "camera rate")
+    decodes_into_loans = isinstance(source, (CameraSource, VideoSource))  # cv2.VideoCapture.read(out)
     try:
         while not ctx.stop.is_set():
-            captured = await loop.run_in_executor(executor, source.read)
+            # A camera or video decodes straight into the bus's next ring slot (no copy on the way out).
+            loan = publisher.loan_frame(cfg.width, cfg.height) if decodes_into_loans else None
+            captured = await loop.run_in_executor(executor, source.read, *(() if loan is None else (loan.image,)))
             if captured is None:
                 ctx.log.info("end of %s %s after %d frames", cfg.source, cfg.path, int(ctx.counters.get("frames_out", 0)))
                 return
@@ -220,8 +233,7 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
                 else:
                     pan, tilt = 0.0, 0.0
                 image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
-                publisher.put(Frame.from_image(image, Header(0, now(), captured.stamp), pan, tilt, source=cfg.source,
-                                             copy=False))
+                publisher.put(_frame(loan, image, Header(0, now(), captured.stamp), pan, tilt, cfg.source))
                 ctx.count("frames_out")
             if paced:
                 next_t += period

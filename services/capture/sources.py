@@ -99,8 +99,9 @@ class CameraSource:
         cap.set(cv2.CAP_PROP_FPS, self.fps)
         return cap
 
-    def read(self) -> Optional[Captured]:
-        ok, image = self._cap.read()
+    def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
+        """The next image; decoded into ``out`` (a loaned bus slot) when it has the frame's shape."""
+        ok, image = self._cap.read(out)
         stamp = time.time()
         if ok:
             self.failures = 0
@@ -137,12 +138,13 @@ class VideoSource:
             raise SourceError(f"video {path!r}: OpenCV cannot decode it")
         self.index = 0
 
-    def read(self) -> Optional[Captured]:
-        ok, image = self._cap.read()
+    def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
+        """The next image; decoded into ``out`` (a loaned bus slot) when it has the frame's shape."""
+        ok, image = self._cap.read(out)
         if not ok and self.loop and self.index > 0:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
             self.index = 0
-            ok, image = self._cap.read()
+            ok, image = self._cap.read(out)
         if not ok:
             return None
         self.index += 1
@@ -262,8 +264,9 @@ class SimSource:
         R, t = render.plane_in_camera(T, render.torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
         return T, R, t
 
-    def render(self, truth: SimTruth, previous: Optional[SimTruth] = None) -> tuple[np.ndarray, tuple[float, float]]:
-        """The frame for ``truth`` and the target smear (pixels) used."""
+    def render(self, truth: SimTruth, previous: Optional[SimTruth] = None,
+               out: Optional[np.ndarray] = None) -> tuple[np.ndarray, tuple[float, float]]:
+        """The frame for ``truth`` (written into ``out`` if given) and the target smear (pixels) used."""
         T, R, t = self.view(truth)
         target_blur = background_blur = (0.0, 0.0)
         if previous is not None and 0.0 < truth.t_s - previous.t_s < 0.5:
@@ -273,7 +276,7 @@ class SimSource:
             pitch_rate = (truth.tilt_rad - previous.tilt_rad) / dt
             target_blur, background_blur = render.blur_vectors(self.camera, R0, t0, R, t, yaw_rate, pitch_rate, dt, self.exposure_s)
         image, _ = self.renderer.render(R, t, T, target_blur_px=target_blur, background_blur_px=background_blur,
-                                        noise_std=self.noise_std, distort=self.distort)
+                                        noise_std=self.noise_std, distort=self.distort, out=out)
         return image, target_blur
 
 

@@ -19,7 +19,9 @@ the render), ``template_box`` ([x, y, w, h] or empty),
 ``max_frame_age_s``.
 
 Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_frames``
-(overwritten before processing), ``stale_frames``, ``bad_frames``, ``published``.
+(overwritten before processing), ``stale_frames``, ``bad_frames``, ``frames_rewritten``
+(read in place from capture's ring and rewritten before the copy out was complete: dropped),
+``published``.
 """
 from __future__ import annotations
 
@@ -27,11 +29,13 @@ import asyncio
 import concurrent.futures
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import cv2
+import numpy as np
 
 from services.perception.pipeline import Detection, Perception, PerceptionConfig, build_template
-from services.perception.template import TemplateError, read_image
+from services.perception.template import TemplateError, as_gray, read_image
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.config import ConfigError
 from shared.messages import Frame, MessageError, PoseMeasurement, header, now
@@ -94,6 +98,23 @@ def build_perception(cfg: PerceptionServiceConfig) -> Perception:
         raise ConfigError(f"perception.template: {error}") from None
 
 
+def process_in_place(perception: Perception, frame: Frame, image: np.ndarray) -> Optional[Detection]:
+    """``perception.process`` of a frame read in place from the publisher's ring
+    (``bus.latest(..., copy=False)``): its pixels are converted to gray in memory of our own
+    first (the one copy out of the ring, a conversion perception makes anyway), and if the
+    publisher rewrote the slot meanwhile (``frame.intact()`` False) the frame is dropped
+    (None). A frame that owns its bytes is always intact."""
+    try:
+        gray = as_gray(image)
+    except TemplateError:
+        return perception.process(image, frame.header.capture_stamp)  # refused there, as a bad frame
+    if np.may_share_memory(gray, image):  # already gray: as_gray returned the slot itself
+        gray = gray.copy()
+    if not frame.intact():
+        return None
+    return perception.process(gray, frame.header.capture_stamp)
+
+
 def to_message(d: Detection, frame: Frame, seq: int) -> PoseMeasurement:
     """The bus message of a detection; pose fields zero unless detected with a finite pose."""
     msg = PoseMeasurement(
@@ -122,9 +143,12 @@ async def main(ctx) -> None:
     ctx.log.info("template %dx%d px, %.3f m wide, matcher=%s pose=%s ideal_features=%d threads=%d",
                  *perception.template.size, perception.template.width_m, cfg.matcher, cfg.pose_method,
                  perception.ideal_features, threads)
-    for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "published"):
+    for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "frames_rewritten", "published"):
         ctx.counters.setdefault(name, 0)
-    slot = ctx.bus.latest(ctx.keys.frame, Frame)
+    # Frames are read in place from capture's shared-memory ring (no copy of 900 KB on the
+    # bus's latency path); process_in_place makes the one copy perception needs and drops
+    # a frame whose slot was rewritten meanwhile.
+    slot = ctx.bus.latest(ctx.keys.frame, Frame, copy=False)
     publisher = ctx.bus.publisher(ctx.keys.pose)
     loop = asyncio.get_running_loop()
     # One worker thread: OpenCV releases the GIL, so the event loop keeps receiving
@@ -148,7 +172,10 @@ async def main(ctx) -> None:
                 ctx.count("bad_frames")
                 ctx.log.warning("bad frame %d: %s", frame.header.seq, error)
                 continue
-            detection = await loop.run_in_executor(executor, perception.process, image, frame.header.capture_stamp)
+            detection = await loop.run_in_executor(executor, process_in_place, perception, frame, image)
+            if detection is None:  # its ring slot was rewritten while we read it: what we read may be torn
+                ctx.count("frames_rewritten")
+                continue
             if detection.reason.startswith("bad frame"):
                 ctx.count("bad_frames")
             ctx.count("processed")

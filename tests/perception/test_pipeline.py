@@ -124,3 +124,37 @@ def test_ecc_refinement_gives_sub_degree_pose(yaw, enrolment, camera, render):
     assert d.detected, d.reason
     assert abs(math.degrees(d.pose.angles[2]) - yaw) < 0.6
     assert abs(d.pose.tz - 2.5) < 0.005 and abs(d.pose.tx - 0.1) < 0.003
+
+
+@pytest.mark.parametrize("encoding", ["bgr8", "mono8"])
+def test_a_frame_read_in_place_is_copied_out_then_checked(encoding, enrolment, camera, render):
+    """The service reads frames in place from capture's ring (process_in_place): it works on a
+    gray copy of its own, and drops a frame whose slot was rewritten while it was copied."""
+    import cv2
+
+    from services.perception.service import process_in_place
+    from shared.messages import FrameRef, Header
+
+    image, _, _ = render(yaw_deg=20, tz=1.8)
+    if encoding == "mono8":
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    slot = bytearray(image.tobytes())  # stands for the ring slot the frame is read from
+    ref = FrameRef(Header(1, 5.0, 4.9), image.shape[1], image.shape[0], encoding, 0.0, 0.0, "sim",
+                   "follow-frames-1-" + "0" * 32, 0, 2)
+    seen = []
+
+    def process(gray, stamp):
+        seen.append(gray)
+        return Perception.process(perception, gray, stamp)
+
+    perception = make(enrolment, camera, matcher="sift")
+    perception.process = process
+    intact = [True]
+    frame = ref.frame(memoryview(slot), lambda: intact[0])
+    detection = process_in_place(perception, frame, frame.image())
+    assert detection.detected and detection.timestamp == 4.9
+    assert not np.shares_memory(seen[-1], np.frombuffer(slot, np.uint8))  # a copy of its own
+    slot[:] = bytes(len(slot))  # the publisher rewrites the slot: the copy already taken is unchanged
+    assert seen[-1].any()
+    intact[0] = False
+    assert process_in_place(perception, frame, frame.image()) is None and len(seen) == 1

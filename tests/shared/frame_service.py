@@ -1,5 +1,6 @@
 """A capture-like service for the bus tests: frames of seeded noise (seed = ``source``) on
-``camera/frame`` through the frame publisher, as services/capture publishes them."""
+``camera/frame`` through the frame publisher, as services/capture publishes them (odd
+seeds written into a loaned slot, even ones copied in by ``put``)."""
 import asyncio
 
 import numpy as np
@@ -19,8 +20,14 @@ async def main(ctx):
     seed = 0
     while not ctx.stop.is_set():
         seed += 1
-        stamp = now()
-        publisher.put(Frame.from_image(image_for(seed), Header(0, stamp, stamp), source=str(seed), copy=False))
+        if seed % 2:  # as capture does: written straight into a loaned ring slot
+            loan = publisher.loan_frame(SHAPE[1], SHAPE[0])
+            loan.image[:] = image_for(seed)
+            stamp = now()
+            publisher.put(loan.frame(Header(0, stamp, stamp), source=str(seed)))
+        else:  # an array that exists already: put copies it into the ring
+            stamp = now()
+            publisher.put(Frame.from_image(image_for(seed), Header(0, stamp, stamp), source=str(seed), copy=False))
         ctx.count("frames_out")
         try:
             await asyncio.wait_for(ctx.stop.wait(), 0.02)

@@ -139,6 +139,7 @@ async def test_frames_cross_processes_through_the_ring(hub_endpoint):
     listening = [True]  # until the forging starts (our own puts arrive here too)
     try:
         slot = bus.latest(bus.keys.frame, Frame)
+        in_place = bus.latest(bus.keys.frame, Frame, copy=False)  # as perception reads them
         raw: list[bytes] = []
         bus.subscribe_raw(bus.keys.everything, lambda key, payload: raw.append(payload) if key == bus.keys.frame else None)
         # What travels on the key itself, seen by a plain Zenoh subscriber.
@@ -152,6 +153,13 @@ async def test_frames_cross_processes_through_the_ring(hub_endpoint):
         assert len(wire[-1]) < 1024 and Path("/dev/shm", ref.ring).exists()
         whole = Frame.decode(raw[-1])
         assert np.array_equal(whole.image(), _expected_image(int(whole.source)))
+        assert await _until(lambda: in_place.count >= 5)
+        viewed = in_place.take()
+        assert viewed.intact() and not viewed.image().flags.writeable
+        assert np.array_equal(viewed.image(), _expected_image(int(viewed.source)))
+        assert await _until(lambda: in_place.count >= 5 + 9), "the ring did not wrap"
+        assert not viewed.intact()  # its slot was rewritten: what was read from it is discarded
+        assert {int(Frame.decode(p).source) % 2 for p in raw[-4:]} == {0, 1}  # loaned and copied frames
 
         forger = bus.publisher(bus.keys.frame)
         await _until(lambda: slot.count >= 20)  # the ring (8 slots) has wrapped
@@ -160,7 +168,7 @@ async def test_frames_cross_processes_through_the_ring(hub_endpoint):
         forged = [
             dataclasses.replace(ref, slot=63).encode(),  # no such slot
             dataclasses.replace(ref, width=ref.width // 2).encode(),  # not the size written there
-            ref.encode().replace(b"frame_ref", b"frame_xxx"),
+            ref.encode()[:4] + b"\x09" + ref.encode()[5:],  # an unknown schema version
         ]
         overwritten_before = bus.frames_overwritten
         forger.put_raw(dataclasses.replace(ref, generation=2).encode())  # long overwritten

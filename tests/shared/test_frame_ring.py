@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from shared import frame_ring as fr
-from shared.messages import Frame, FrameRef, Header, MessageError
+from shared.messages import _FRAME_REF, FRAME_REF_MAGIC, Frame, FrameRef, Header, MessageError
 
 
 @pytest.fixture
@@ -144,29 +144,46 @@ def test_frame_ref_round_trip_and_frame():
 @pytest.mark.parametrize("changes", [
     dict(ring="../../dev/sda"), dict(ring="follow-frames-1-zz"), dict(slot=64), dict(slot=-1), dict(generation=0),
     dict(generation=7), dict(width=0), dict(height=5000), dict(encoding="rgb16"), dict(pan_rad=float("nan")),
-    dict(tilt_rad=float("inf")), dict(width=True), dict(source=b"sim"), dict(header=Header(1.5, 1.0, 1.0)),
+    dict(tilt_rad=float("inf")), dict(width=True), dict(source=b"sim"), dict(source="s" * 33), dict(source="a\0b"),
+    dict(header=Header(1.5, 1.0, 1.0)), dict(header=Header(-1, 1.0, 1.0)), dict(header=Header(1, "now", 1.0)),
 ])
 def test_frame_ref_refuses_bad_fields(changes):
-    bad = _ref(**changes)
     with pytest.raises(MessageError):
-        bad.encode()
-    raw = msgpack.unpackb(_ref().encode())
-    for name, value in dataclasses.asdict(bad).items():
-        raw[name] = [value["seq"], value["stamp"], value["capture_stamp"]] if name == "header" else value
-    with pytest.raises(MessageError):
-        FrameRef.decode(msgpack.packb(raw, use_bin_type=True))
+        _ref(**changes).encode()
+
+
+def _packed(**fields) -> bytes:
+    """A descriptor packed without the sender's checks (what a forger could send)."""
+    values = dict(magic=FRAME_REF_MAGIC, version=1, encoding=0, width=64, height=48, slot=5, seq=3, stamp=10.0,
+                  capture_stamp=9.5, pan=0.1, tilt=-0.2, generation=42, pid=12, token=b"\xab" * 16, source=b"sim")
+    values.update(fields)
+    return _FRAME_REF.pack(*values.values())
+
+
+def test_a_packed_descriptor_decodes_like_an_encoded_one():
+    assert _packed() == _ref().encode() and FrameRef.decode(_packed()) == _ref()
 
 
 @pytest.mark.parametrize("payload", [
-    b"", b"\xc1", msgpack.packb([1, "frame_ref"]), msgpack.packb({"v": 1, "t": "frame"}),
-    msgpack.packb({**msgpack.unpackb(_ref().encode()), "extra": 1}),
-    msgpack.packb({k: v for k, v in msgpack.unpackb(_ref().encode()).items() if k != "slot"}),
-    msgpack.packb({**msgpack.unpackb(_ref().encode()), "v": 2}),
-    msgpack.packb({**msgpack.unpackb(_ref().encode()), "header": [1, 2.0]}),
+    b"", b"\xc1", b"\xc1FRF", msgpack.packb([1, "frame_ref"]), msgpack.packb({"v": 1, "t": "frame_ref"}),
+    _packed()[:-1], _packed() + b"\0", _packed(magic=b"\xc1FRX"), _packed(version=2), _packed(encoding=2),
+    _packed(width=0), _packed(height=4097), _packed(slot=64), _packed(generation=0), _packed(generation=43),
+    _packed(pid=0), _packed(pid=10**10), _packed(stamp=float("nan")), _packed(pan=float("inf")),
+    _packed(source=b"\xff\xfe"),
 ])
 def test_frame_ref_refuses_garbage(payload):
     with pytest.raises(MessageError):
         FrameRef.decode(payload)
+
+
+def test_no_msgpack_message_looks_like_a_frame_ref():
+    """The bus tells refs from whole frames by the first bytes: msgpack never starts with 0xc1."""
+    frame = Frame.from_image(_image(3), Header(1, 2.0, 2.0), source="frame_ref")
+    assert not frame.encode().startswith(FRAME_REF_MAGIC)
+    with pytest.raises(MessageError):
+        FrameRef.decode(frame.encode())
+    with pytest.raises(MessageError):
+        Frame.decode(_ref().encode())
 
 
 def test_frame_from_image_without_copy():
@@ -195,3 +212,27 @@ def test_a_reader_waits_for_an_announced_slot(ring_dir):
             reader.read(slot, generation, 100)  # no wait asked for
         with pytest.raises(fr.RingError):
             ring.finish(b"w" * 99)  # not what was announced
+
+
+def test_a_loaned_slot_is_read_in_place(ring_dir):
+    """A producer writes into the claimed slot (no copy in), a reader views it (no copy
+    out) and learns from ``holds`` when the writer has since rewritten it."""
+    with ring_and_reader(ring_dir, 100, slots=2) as (ring, reader):
+        slot, generation = ring.begin(100)
+        ring.view()[:] = b"a" * 100
+        with pytest.raises(fr.SlotOverwritten):
+            reader.view(slot, generation, 100)  # not complete yet
+        ring.finish()
+        view = reader.view(slot, generation, 100)
+        assert view.readonly and bytes(view) == b"a" * 100 and reader.holds(slot, generation)
+        for i in range(2):  # the ring wraps: the viewed slot is rewritten
+            ring.write(bytes([i]) * 100)
+        assert not reader.holds(slot, generation) and bytes(view) == b"\x01" * 100
+        with pytest.raises(fr.SlotOverwritten):
+            reader.view(slot, generation, 100)
+        with pytest.raises(fr.RingError):
+            ring.view()  # nothing claimed
+        slot, generation = ring.write(b"z" * 100)
+        kept = reader.view(slot, generation, 100)
+    assert not reader.holds(slot, generation)  # a closed reader holds nothing
+    assert bytes(kept) == b"z" * 100  # the mapping lives as long as a view of it
