@@ -60,11 +60,13 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True  # large payloads (frames) between local processes skip the TCP copy
     zenoh_config_file: str = ""  # a full Zenoh JSON5 config (TLS, access control) replaces the above
+    cpus: list[int] = field(default_factory=list)  # pin each service's bus threads here (pin_bus_threads); [] = no pin
 
     @classmethod
     def from_env(cls, base: Optional["BusConfig"] = None) -> "BusConfig":
         """Apply FOLLOW_ROBOT, FOLLOW_ZENOH_CONNECT, FOLLOW_ZENOH_LISTEN (comma-separated),
-        FOLLOW_ZENOH_CONFIG (a Zenoh config file) on top of ``base``."""
+        FOLLOW_ZENOH_CONFIG (a Zenoh config file), FOLLOW_BUS_CPUS (comma-separated, empty for
+        none) on top of ``base``."""
         cfg = base or cls()
         env = os.environ
         if env.get("FOLLOW_ROBOT"):
@@ -75,6 +77,11 @@ class BusConfig:
             cfg.listen = [e for e in env["FOLLOW_ZENOH_LISTEN"].split(",") if e]
         if env.get("FOLLOW_ZENOH_CONFIG"):
             cfg.zenoh_config_file = env["FOLLOW_ZENOH_CONFIG"]
+        if env.get("FOLLOW_BUS_CPUS") is not None:
+            try:
+                cfg.cpus = [int(c) for c in env["FOLLOW_BUS_CPUS"].split(",") if c.strip()]
+            except ValueError:
+                log.warning("FOLLOW_BUS_CPUS=%r refused: not a comma-separated list of CPU numbers", env["FOLLOW_BUS_CPUS"])
         return cfg
 
     def env(self) -> dict[str, str]:
@@ -86,6 +93,7 @@ class BusConfig:
         }
         if self.zenoh_config_file:
             out["FOLLOW_ZENOH_CONFIG"] = self.zenoh_config_file
+        out["FOLLOW_BUS_CPUS"] = ",".join(map(str, self.cpus))
         return out
 
 
@@ -103,7 +111,43 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 def open_session(cfg: BusConfig) -> zenoh.Session:
     """Open a Zenoh session in *this* process (sessions do not survive fork)."""
+    if cfg.cpus:
+        pin_bus_threads(cfg.cpus)
     return zenoh.open(zenoh_config(cfg))
+
+
+_PROCESS_CPUS: Optional[set[int]] = None  # the CPUs this process had before pin_bus_threads
+
+
+def pin_bus_threads(cpus) -> bool:
+    """Run the calling thread (the asyncio loop) and the threads Zenoh starts after this (at
+    session open) on ``cpus`` only.
+
+    Why: a message between two processes is handed from thread to thread four times
+    (publisher's loop, Zenoh's send and receive threads, subscriber's loop). On the
+    development VM each hand-off to another vCPU that was idle costs about 0.1 ms (the host
+    must wake it), so a frame descriptor took 0.94-1.01 ms unpinned and 0.78-0.83 ms with
+    every process's bus threads on one CPU (docs/bus.md). Heavy work stays free:
+    :func:`unpin_this_thread` gives a compute thread (capture's renderer, perception's
+    worker) every CPU back. CPUs the process may not use are refused with a warning and
+    nothing is pinned; returns whether it pinned."""
+    global _PROCESS_CPUS
+    available = os.sched_getaffinity(0) if _PROCESS_CPUS is None else _PROCESS_CPUS
+    wanted = set(cpus)
+    if not wanted or not wanted <= available:
+        log.warning("bus cpus %s refused: this process may only use CPUs %s; bus threads not pinned",
+                    sorted(wanted), sorted(available))
+        return False
+    _PROCESS_CPUS = available
+    os.sched_setaffinity(0, wanted)
+    return True
+
+
+def unpin_this_thread() -> None:
+    """Give the calling thread every CPU the process had before :func:`pin_bus_threads`
+    (the initializer of compute thread pools; nothing if nothing was pinned)."""
+    if _PROCESS_CPUS is not None:
+        os.sched_setaffinity(0, _PROCESS_CPUS)
 
 
 class Latest(Generic[M]):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import concurrent.futures
 import logging
 import os
 import signal
@@ -29,7 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Optional
 
 from shared import config as configlib
-from shared.bus import Bus, BusConfig
+from shared.bus import Bus, BusConfig, unpin_this_thread
 from shared.keys import Keys
 from shared.messages import ServiceStatus, header
 
@@ -107,6 +108,12 @@ def common_parser(name: str) -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, help="OpenCV thread count for this process")
     parser.add_argument("--log-level", default=os.environ.get("FOLLOW_LOG_LEVEL", "info"))
     return parser
+
+
+def compute_executor(name: str, workers: int = 1) -> concurrent.futures.ThreadPoolExecutor:
+    """A thread pool for a service's heavy work (rendering, perception): its threads may use
+    every CPU of the process, also when the bus threads are pinned (``[bus] cpus``)."""
+    return concurrent.futures.ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name, initializer=unpin_this_thread)
 
 
 def bus_config(raw: dict[str, Any], args: argparse.Namespace) -> BusConfig:

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from follow.commands.common import CliError, emit_json, progress
+from follow.commands.common import CliError, emit_json, parse_cpus, progress
 from follow.supervisor import free_port
 
 
@@ -42,15 +42,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpu-latency-us", type=int, metavar="US",
                         help="hold a PM QoS CPU wake-up latency request during the bench (root; 0: idle CPUs "
                              "poll, as deploy/systemd/follow-cpu-latency.service does on the robot)")
+    parser.add_argument("--bus-cpus", default="", metavar="LIST",
+                        help="pin both processes' bus threads (asyncio loop and Zenoh's) to these CPUs, as "
+                             "[bus] cpus does for the services (e.g. 0); default: no pinning")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--child", help=argparse.SUPPRESS)
 
 
-async def _child(endpoint: str, frames: int, rate: float, width: int, height: int, shm: bool, publish: str) -> None:
+async def _child(endpoint: str, frames: int, rate: float, width: int, height: int, shm: bool, publish: str,
+                 cpus: list[int]) -> None:
     from shared.bus import Bus, BusConfig
     from shared.messages import Frame, Header
 
-    bus = Bus.open(BusConfig(robot="bench", connect=[endpoint], listen=["tcp/127.0.0.1:0"], shared_memory=shm))
+    bus = Bus.open(BusConfig(robot="bench", connect=[endpoint], listen=["tcp/127.0.0.1:0"], shared_memory=shm, cpus=cpus))
     try:
         pub = bus.publisher(bus.keys.frame, shared_memory=shm)
         go = asyncio.Event()
@@ -91,7 +95,8 @@ async def _parent(args: argparse.Namespace) -> dict:
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    bus = Bus.open(BusConfig(robot="bench", connect=[], listen=[endpoint], shared_memory=not args.no_shm))
+    bus = Bus.open(BusConfig(robot="bench", connect=[], listen=[endpoint], shared_memory=not args.no_shm,
+                             cpus=parse_cpus(args.bus_cpus, "--bus-cpus")))
     child = None
     try:
         latencies: dict[str, list[float]] = {"paced": [], "burst": []}
@@ -119,7 +124,7 @@ async def _parent(args: argparse.Namespace) -> dict:
         bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
         child = subprocess.Popen(
             [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
-             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish]
+             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish, "--bus-cpus", args.bus_cpus]
             + (["--no-shm"] if args.no_shm else []),
             stdin=subprocess.DEVNULL,
         )
@@ -160,6 +165,7 @@ async def _parent(args: argparse.Namespace) -> dict:
         "transport": "tcp" if args.no_shm else "shared-memory",
         "frame_path": "whole frame over zenoh" if args.no_shm else "frame ring + descriptor over zenoh",
         "publish": args.publish,
+        "bus_cpus": args.bus_cpus,
         "receive": args.receive,
         "received_at": "asyncio task awaiting a latest-value-wins slot (as perception)",
         "frame_size": [args.width, args.height, 3],
@@ -189,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--frames must be at least 10")
     if args.rate <= 0:
         raise CliError("--rate must be positive")
+    parse_cpus(args.bus_cpus, "--bus-cpus")  # a bad list is refused before anything starts
     from follow.cpu_latency import CpuLatencyError, hold
 
     try:
@@ -215,7 +222,8 @@ def _child_main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(argv)
-    asyncio.run(_child(args.child, args.frames, args.rate, args.width, args.height, not args.no_shm, args.publish))
+    asyncio.run(_child(args.child, args.frames, args.rate, args.width, args.height, not args.no_shm, args.publish,
+                       parse_cpus(args.bus_cpus, "--bus-cpus")))
 
 
 if __name__ == "__main__":

@@ -52,3 +52,18 @@ def progress(iterable: Iterable | None = None, total: int | None = None, desc: s
     if not sys.stderr.isatty():
         kw.setdefault("mininterval", 5.0)  # a log file gets a line every few seconds, not a flood
     return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False, **kw)
+
+
+def parse_cpus(text: str, option: str) -> list[int]:
+    """``"0,1"`` as [0, 1] (``""``: none), or CliError naming ``option`` when it is not a list of
+    CPUs this process may use."""
+    import os
+
+    try:
+        cpus = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise CliError(f"{option}: {text!r} is not a comma-separated list of CPU numbers") from None
+    available = os.sched_getaffinity(0)
+    if not set(cpus) <= available:
+        raise CliError(f"{option}: CPUs {sorted(set(cpus) - available)} are not available (this machine: {sorted(available)})")
+    return cpus

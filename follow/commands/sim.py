@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, parse_cpus
 
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=20.0, help="camera frame rate (default 20)")
     parser.add_argument("--pioneer-watchdog", type=float, default=2.0, metavar="S",
                         help="the emulated P3-AT's firmware watchdog (default 2 s, as shipped)")
+    parser.add_argument("--bus-cpus", default="", metavar="LIST",
+                        help="pin every service's bus threads to these CPUs (e.g. 0; compute threads keep all; "
+                             "[bus] cpus, docs/bus.md); default: no pinning")
     parser.add_argument("--json", action="store_true")
 
 
@@ -48,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(error)) from None
     if not 0.1 <= args.pioneer_watchdog <= 10.0:
         raise CliError("--pioneer-watchdog must be between 0.1 and 10 s")
+    bus_cpus = parse_cpus(args.bus_cpus, "--bus-cpus")
     if args.plot is not None and not args.plot.parent.exists():
         raise CliError(f"--plot: folder {args.plot.parent} does not exist")
     if args.record is not None and not args.record.parent.exists():
@@ -55,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
-                      run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog)
+                      run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog,
+                      bus_cpus=bus_cpus)
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import concurrent.futures
 import dataclasses
 import functools
 import time
@@ -35,6 +34,7 @@ from services.capture.sources import (SOURCES, CameraSource, ImagesSource, Repla
 from shared import config as configlib
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.messages import Frame, Header, PtuState, SimTruth, now
+from shared.runner import compute_executor
 
 PTU_STATE_FRESH_S = 0.5
 
@@ -116,7 +116,7 @@ async def main(ctx) -> None:
         cv2.setNumThreads(1)  # one core for rendering/decoding; perception needs the other
     cfg = capture_config(ctx)
     publisher = ctx.bus.publisher(ctx.keys.frame, shared_memory=True)
-    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture")
+    executor = compute_executor("capture")  # its thread keeps every CPU when the bus threads are pinned
     try:
         if cfg.source == "sim":
             await run_sim(ctx, cfg, publisher, executor)

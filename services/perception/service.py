@@ -26,7 +26,6 @@ Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_fr
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -39,6 +38,7 @@ from services.perception.template import TemplateError, as_gray, read_image
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.config import ConfigError
 from shared.messages import Frame, MessageError, PoseMeasurement, header, now
+from shared.runner import compute_executor
 
 
 @dataclass
@@ -139,7 +139,17 @@ async def main(ctx) -> None:
     cfg: PerceptionServiceConfig = ctx.section(PerceptionServiceConfig, "perception")
     threads = getattr(ctx.args, "threads", None) or cfg.threads
     cv2.setNumThreads(threads)
-    perception = build_perception(cfg)
+    loop = asyncio.get_running_loop()
+    # One worker thread: OpenCV releases the GIL, so the event loop keeps receiving
+    # (and overwriting) frames while one is processed. It also builds the pipeline: OpenCV's
+    # own threads start with its first parallel call and take that thread's CPUs (all of
+    # them, even when the bus threads are pinned).
+    executor = compute_executor("perception")
+    try:
+        perception = await loop.run_in_executor(executor, build_perception, cfg)
+    except BaseException:
+        executor.shutdown(wait=False, cancel_futures=True)
+        raise
     ctx.log.info("template %dx%d px, %.3f m wide, matcher=%s pose=%s ideal_features=%d threads=%d",
                  *perception.template.size, perception.template.width_m, cfg.matcher, cfg.pose_method,
                  perception.ideal_features, threads)
@@ -150,10 +160,6 @@ async def main(ctx) -> None:
     # a frame whose slot was rewritten meanwhile.
     slot = ctx.bus.latest(ctx.keys.frame, Frame, copy=False)
     publisher = ctx.bus.publisher(ctx.keys.pose)
-    loop = asyncio.get_running_loop()
-    # One worker thread: OpenCV releases the GIL, so the event loop keeps receiving
-    # (and overwriting) frames while one is processed.
-    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="perception")
     seen, seq = 0, 0
     try:
         while not ctx.stop.is_set():
