@@ -114,8 +114,8 @@ class SimOptions:
     progress: bool = True
     #: the emulated P3-AT's firmware watchdog (2 s as the real one ships; ARCOScf can lower it)
     pioneer_watchdog_s: float = 2.0
-    #: pin the services' bus threads to these CPUs ([bus] cpus; [] = no pinning)
-    bus_cpus: list[int] = field(default_factory=list)
+    #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
+    bus_cpus: str = "auto"
 
 
 class Recorder:
@@ -233,8 +233,8 @@ async def simulate(opts: SimOptions) -> dict:
     robot = "sim"
     hub = f"tcp/127.0.0.1:{free_port()}"
     config_path = _write_run_files(opts, run_dir)
-    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub]))
-    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=list(opts.bus_cpus))
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=opts.bus_cpus))
+    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=opts.bus_cpus)
     env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
     threads = {"perception": 2, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))

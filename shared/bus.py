@@ -60,13 +60,12 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True  # large payloads (frames) between local processes skip the TCP copy
     zenoh_config_file: str = ""  # a full Zenoh JSON5 config (TLS, access control) replaces the above
-    cpus: list[int] = field(default_factory=list)  # pin each service's bus threads here (pin_bus_threads); [] = no pin
+    cpus: str = "auto"  # the CPUs of this process's bus threads: auto, none or "0,1" (pin_bus_threads)
 
     @classmethod
     def from_env(cls, base: Optional["BusConfig"] = None) -> "BusConfig":
         """Apply FOLLOW_ROBOT, FOLLOW_ZENOH_CONNECT, FOLLOW_ZENOH_LISTEN (comma-separated),
-        FOLLOW_ZENOH_CONFIG (a Zenoh config file), FOLLOW_BUS_CPUS (comma-separated, empty for
-        none) on top of ``base``."""
+        FOLLOW_ZENOH_CONFIG (a Zenoh config file), FOLLOW_BUS_CPUS (as ``cpus``) on top of ``base``."""
         cfg = base or cls()
         env = os.environ
         if env.get("FOLLOW_ROBOT"):
@@ -78,10 +77,7 @@ class BusConfig:
         if env.get("FOLLOW_ZENOH_CONFIG"):
             cfg.zenoh_config_file = env["FOLLOW_ZENOH_CONFIG"]
         if env.get("FOLLOW_BUS_CPUS") is not None:
-            try:
-                cfg.cpus = [int(c) for c in env["FOLLOW_BUS_CPUS"].split(",") if c.strip()]
-            except ValueError:
-                log.warning("FOLLOW_BUS_CPUS=%r refused: not a comma-separated list of CPU numbers", env["FOLLOW_BUS_CPUS"])
+            cfg.cpus = env["FOLLOW_BUS_CPUS"]  # checked where it is used (pin_bus_threads)
         return cfg
 
     def env(self) -> dict[str, str]:
@@ -93,7 +89,7 @@ class BusConfig:
         }
         if self.zenoh_config_file:
             out["FOLLOW_ZENOH_CONFIG"] = self.zenoh_config_file
-        out["FOLLOW_BUS_CPUS"] = ",".join(map(str, self.cpus))
+        out["FOLLOW_BUS_CPUS"] = self.cpus
         return out
 
 
@@ -111,17 +107,42 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 def open_session(cfg: BusConfig) -> zenoh.Session:
     """Open a Zenoh session in *this* process (sessions do not survive fork)."""
-    if cfg.cpus:
-        pin_bus_threads(cfg.cpus)
+    pin_bus_threads(cfg.cpus)
     return zenoh.open(zenoh_config(cfg))
 
 
-_PROCESS_CPUS: Optional[set[int]] = None  # the CPUs this process had before pin_bus_threads
+def allowed_cpus() -> set[int]:
+    """Every CPU this process may run on (its cgroup's), also when it inherited a pinned mask."""
+    current = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))  # the kernel keeps only the allowed ones
+        return os.sched_getaffinity(0)
+    finally:
+        os.sched_setaffinity(0, current)
 
 
-def pin_bus_threads(cpus) -> bool:
+def bus_cpu_set(spec: str, available: set[int]) -> set[int]:
+    """The CPUs a ``[bus] cpus`` value names: ``"auto"`` the lowest of ``available`` when there
+    are two or more (one CPU has nothing to gain), ``""``/``"none"`` none (no pinning),
+    ``"0"``/``"0,2"`` those. ValueError for anything else or CPUs not in ``available``."""
+    text = str(spec).strip().lower()
+    if text == "auto":
+        return {min(available)} if len(available) >= 2 else set()
+    if text in ("", "none"):
+        return set()
+    try:
+        cpus = {int(part) for part in text.split(",") if part.strip()}
+    except ValueError:
+        raise ValueError(f"{spec!r} is not auto, none or a comma-separated list of CPU numbers") from None
+    if not cpus <= available:
+        raise ValueError(f"CPUs {sorted(cpus - available)} are not available (this process may use {sorted(available)})")
+    return cpus
+
+
+def pin_bus_threads(spec: str) -> set[int]:
     """Run the calling thread (the asyncio loop) and the threads Zenoh starts after this (at
-    session open) on ``cpus`` only.
+    session open) on the CPUs ``spec`` names (:func:`bus_cpu_set`); returns them (empty:
+    not pinned).
 
     Why: a message between two processes is handed from thread to thread four times
     (publisher's loop, Zenoh's send and receive threads, subscriber's loop). On the
@@ -129,25 +150,21 @@ def pin_bus_threads(cpus) -> bool:
     must wake it), so a frame descriptor took 0.94-1.01 ms unpinned and 0.78-0.83 ms with
     every process's bus threads on one CPU (docs/bus.md). Heavy work stays free:
     :func:`unpin_this_thread` gives a compute thread (capture's renderer, perception's
-    worker) every CPU back. CPUs the process may not use are refused with a warning and
-    nothing is pinned; returns whether it pinned."""
-    global _PROCESS_CPUS
-    available = os.sched_getaffinity(0) if _PROCESS_CPUS is None else _PROCESS_CPUS
-    wanted = set(cpus)
-    if not wanted or not wanted <= available:
-        log.warning("bus cpus %s refused: this process may only use CPUs %s; bus threads not pinned",
-                    sorted(wanted), sorted(available))
-        return False
-    _PROCESS_CPUS = available
-    os.sched_setaffinity(0, wanted)
-    return True
+    worker) every allowed CPU back. A bad ``spec`` is refused with a warning (nothing pinned)."""
+    try:
+        cpus = bus_cpu_set(spec, allowed_cpus())
+    except ValueError as error:
+        log.warning("[bus] cpus refused: %s; bus threads not pinned", error)
+        return set()
+    if cpus:
+        os.sched_setaffinity(0, cpus)
+    return cpus
 
 
 def unpin_this_thread() -> None:
-    """Give the calling thread every CPU the process had before :func:`pin_bus_threads`
-    (the initializer of compute thread pools; nothing if nothing was pinned)."""
-    if _PROCESS_CPUS is not None:
-        os.sched_setaffinity(0, _PROCESS_CPUS)
+    """Let the calling thread run on every CPU the process may use (the initializer of
+    compute thread pools, whose threads would otherwise inherit the bus threads' pin)."""
+    os.sched_setaffinity(0, range(os.cpu_count() or 1))
 
 
 class Latest(Generic[M]):

@@ -54,16 +54,13 @@ def progress(iterable: Iterable | None = None, total: int | None = None, desc: s
     return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False, **kw)
 
 
-def parse_cpus(text: str, option: str) -> list[int]:
-    """``"0,1"`` as [0, 1] (``""``: none), or CliError naming ``option`` when it is not a list of
-    CPUs this process may use."""
-    import os
+def parse_cpus(text: str, option: str) -> str:
+    """``text`` if it is a valid ``[bus] cpus`` value here (auto, none, "0,1"), else CliError
+    naming ``option``."""
+    from shared.bus import allowed_cpus, bus_cpu_set
 
     try:
-        cpus = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise CliError(f"{option}: {text!r} is not a comma-separated list of CPU numbers") from None
-    available = os.sched_getaffinity(0)
-    if not set(cpus) <= available:
-        raise CliError(f"{option}: CPUs {sorted(set(cpus) - available)} are not available (this machine: {sorted(available)})")
-    return cpus
+        bus_cpu_set(text, allowed_cpus())
+    except ValueError as error:
+        raise CliError(f"{option}: {error}") from None
+    return text

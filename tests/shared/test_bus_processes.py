@@ -210,3 +210,38 @@ async def test_a_subscriber_that_cannot_read_the_ring_gets_whole_frames(hub_endp
         bus.close()
         _stop(child)
     assert not list(tmp_path.iterdir())
+
+
+def test_bus_cpus_are_named_checked_and_pinned_per_thread():
+    """[bus] cpus: auto pins the bus threads to the first allowed CPU (when there are two or
+    more), bad values are refused (nothing pinned), compute threads get every CPU back."""
+    import os
+    import threading
+
+    from shared.bus import allowed_cpus, bus_cpu_set, pin_bus_threads, unpin_this_thread
+
+    everything = allowed_cpus()
+    assert bus_cpu_set("auto", {0, 1}) == {0} and bus_cpu_set("auto", {3}) == set()
+    assert bus_cpu_set("none", {0, 1}) == bus_cpu_set("", {0, 1}) == set() and bus_cpu_set(" 1,0 ", {0, 1}) == {0, 1}
+    for bad in ("x", "0;1", "2", "-1"):
+        with pytest.raises(ValueError):
+            bus_cpu_set(bad, {0, 1})
+    seen = {}
+
+    def thread_cpus(name, unpin=False):
+        if unpin:
+            unpin_this_thread()
+        seen[name] = os.sched_getaffinity(0)
+
+    try:
+        assert pin_bus_threads("99") == set() and os.sched_getaffinity(0) == everything  # refused, nothing pinned
+        pinned = pin_bus_threads("auto")
+        assert os.sched_getaffinity(0) == (pinned or everything)
+        for name, unpin in (("bus", False), ("compute", True)):
+            worker = threading.Thread(target=thread_cpus, args=(name, unpin))
+            worker.start()
+            worker.join()
+        assert seen["bus"] == (pinned or everything) and seen["compute"] == everything
+        assert allowed_cpus() == everything  # also from a pinned thread
+    finally:
+        unpin_this_thread()
