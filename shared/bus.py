@@ -17,10 +17,12 @@ loop anything) and hands the message to the asyncio loop with
 counted in :attr:`Bus.rejected` and logged (rate-limited).
 
 Frames (``publisher(key, shared_memory=True)``) between processes of one host do not
-travel through Zenoh: the publisher copies the pixels into its shared-memory ring
-(:mod:`shared.frame_ring`) and puts a 116-byte :class:`~shared.messages.FrameRef` on the
-key; a subscriber's callback copies the pixels out (refusing a slot that was rewritten
-meanwhile) and the service gets a plain :class:`~shared.messages.Frame`. Peers that
+travel through Zenoh: the pixels go into the publisher's shared-memory ring
+(:mod:`shared.frame_ring`; written there directly through :meth:`Publisher.loan_frame`, or
+copied in by ``put``) and the key carries a 116-byte :class:`~shared.messages.FrameRef`; a
+subscriber's callback copies the pixels out (refusing a slot that was rewritten meanwhile),
+or with ``copy=False`` hands the service a view of the slot whose ``frame.intact()`` it
+checks after reading. Peers that
 cannot open the ring (another host) get whole frames on :func:`full_frames_key`; raw
 subscribers (recorders, monitors) get whole frames' payloads. Measurements and the
 reasons for this design: docs/bus.md.
