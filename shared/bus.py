@@ -153,6 +153,8 @@ def pin_bus_threads(spec: str) -> set[int]:
     every process's bus threads on one CPU (docs/bus.md). Heavy work stays free:
     :func:`unpin_this_thread` gives a compute thread (capture's renderer, perception's
     worker) every allowed CPU back. A bad ``spec`` is refused with a warning (nothing pinned)."""
+    if not hasattr(os, "sched_setaffinity"):  # not Linux: nothing to pin with
+        return set()
     try:
         cpus = bus_cpu_set(spec, allowed_cpus())
     except ValueError as error:
@@ -166,7 +168,8 @@ def pin_bus_threads(spec: str) -> set[int]:
 def unpin_this_thread() -> None:
     """Let the calling thread run on every CPU the process may use (the initializer of
     compute thread pools, whose threads would otherwise inherit the bus threads' pin)."""
-    os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
 
 
 class Latest(Generic[M]):
