@@ -17,6 +17,9 @@ end to end; equal to ``stamp`` for messages that descend from no frame).
 Decoding is strict: anything that is not exactly a message of the expected type
 and schema version, with every field present, of the right type and finite,
 raises :class:`MessageError`. Services catch it, count it and drop the payload.
+
+One message is not msgpack: :class:`FrameRef`, the bus's local frame descriptor, is a fixed
+``struct`` (same version, header and strictness) because it is on every frame's latency path.
 """
 from __future__ import annotations
 
