@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+from shared.cpus import every_cpu
+
 log = logging.getLogger("follow.supervisor")
 
 
@@ -132,14 +134,15 @@ class Supervisor:
         spec = running.spec
         if running.log_file is None:
             running.log_file = open(self.log_dir / f"{spec.name}.log", "ab")
-        running.process = await asyncio.create_subprocess_exec(
-            *spec.command(),
-            env={**self.env, **spec.env},
-            stdin=asyncio.subprocess.DEVNULL,
-            stdout=running.log_file,
-            stderr=running.log_file,
-            start_new_session=True,  # a terminal's Ctrl-C goes to us; we stop the children in order
-        )
+        with every_cpu():  # a child inherits our thread's CPUs: not our bus threads' pin
+            running.process = await asyncio.create_subprocess_exec(
+                *spec.command(),
+                env={**self.env, **spec.env},
+                stdin=asyncio.subprocess.DEVNULL,
+                stdout=running.log_file,
+                stderr=running.log_file,
+                start_new_session=True,  # a terminal's Ctrl-C goes to us; we stop the children in order
+            )
         running.starts += 1
         running.started_at = time.monotonic()
         self.events.append((time.time(), spec.name, f"started pid {running.process.pid}"))

@@ -41,6 +41,7 @@ from typing import Callable, Generic, Optional, TypeVar
 
 import zenoh
 
+from shared.cpus import pin_this_thread
 from shared.frame_ring import FrameRing, RingError, RingMissing, RingReaders, SlotOverwritten
 from shared.messages import FRAME_REF_MAGIC, Frame, FrameRef, Message, MessageError
 
@@ -62,7 +63,7 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True  # large payloads (frames) between local processes skip the TCP copy
     zenoh_config_file: str = ""  # a full Zenoh JSON5 config (TLS, access control) replaces the above
-    cpus: str = "auto"  # the CPUs of this process's bus threads: auto, none or "0,1" (pin_bus_threads)
+    cpus: str = "auto"  # the CPUs of this process's bus threads: auto, none or "0,1" (shared/cpus.py)
 
     @classmethod
     def from_env(cls, base: Optional["BusConfig"] = None) -> "BusConfig":
@@ -79,7 +80,7 @@ class BusConfig:
         if env.get("FOLLOW_ZENOH_CONFIG"):
             cfg.zenoh_config_file = env["FOLLOW_ZENOH_CONFIG"]
         if env.get("FOLLOW_BUS_CPUS") is not None:
-            cfg.cpus = env["FOLLOW_BUS_CPUS"]  # checked where it is used (pin_bus_threads)
+            cfg.cpus = env["FOLLOW_BUS_CPUS"]  # checked where it is used (cpus.pin_this_thread)
         return cfg
 
     def env(self) -> dict[str, str]:
@@ -108,68 +109,12 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 
 def open_session(cfg: BusConfig) -> zenoh.Session:
-    """Open a Zenoh session in *this* process (sessions do not survive fork)."""
-    pin_bus_threads(cfg.cpus)
+    """Open a Zenoh session in *this* process (sessions do not survive fork). The calling
+    thread (the asyncio loop's) and the threads Zenoh starts are pinned to ``cfg.cpus``
+    first (shared/cpus.py: why). Zenoh starts its runtime threads with the first session of
+    a process, so a later session's ``cpus`` does not move them."""
+    pin_this_thread(cfg.cpus)
     return zenoh.open(zenoh_config(cfg))
-
-
-def allowed_cpus() -> set[int]:
-    """Every CPU this process may run on (its cgroup's), also when it inherited a pinned mask."""
-    current = os.sched_getaffinity(0)
-    try:
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))  # the kernel keeps only the allowed ones
-        return os.sched_getaffinity(0)
-    finally:
-        os.sched_setaffinity(0, current)
-
-
-def bus_cpu_set(spec: str, available: set[int]) -> set[int]:
-    """The CPUs a ``[bus] cpus`` value names: ``"auto"`` the lowest of ``available`` when there
-    are two or more (one CPU has nothing to gain), ``""``/``"none"`` none (no pinning),
-    ``"0"``/``"0,2"`` those. ValueError for anything else or CPUs not in ``available``."""
-    text = str(spec).strip().lower()
-    if text == "auto":
-        return {min(available)} if len(available) >= 2 else set()
-    if text in ("", "none"):
-        return set()
-    try:
-        cpus = {int(part) for part in text.split(",") if part.strip()}
-    except ValueError:
-        raise ValueError(f"{spec!r} is not auto, none or a comma-separated list of CPU numbers") from None
-    if not cpus <= available:
-        raise ValueError(f"CPUs {sorted(cpus - available)} are not available (this process may use {sorted(available)})")
-    return cpus
-
-
-def pin_bus_threads(spec: str) -> set[int]:
-    """Run the calling thread (the asyncio loop) and the threads Zenoh starts after this (at
-    session open) on the CPUs ``spec`` names (:func:`bus_cpu_set`); returns them (empty:
-    not pinned).
-
-    Why: a message between two processes is handed from thread to thread four times
-    (publisher's loop, Zenoh's send and receive threads, subscriber's loop). On the
-    development VM each hand-off to another vCPU that was idle costs about 0.1 ms (the host
-    must wake it), so a frame descriptor took 0.94-1.01 ms unpinned and 0.78-0.83 ms with
-    every process's bus threads on one CPU (docs/bus.md). Heavy work stays free:
-    :func:`unpin_this_thread` gives a compute thread (capture's renderer, perception's
-    worker) every allowed CPU back. A bad ``spec`` is refused with a warning (nothing pinned)."""
-    if not hasattr(os, "sched_setaffinity"):  # not Linux: nothing to pin with
-        return set()
-    try:
-        cpus = bus_cpu_set(spec, allowed_cpus())
-    except ValueError as error:
-        log.warning("[bus] cpus refused: %s; bus threads not pinned", error)
-        return set()
-    if cpus:
-        os.sched_setaffinity(0, cpus)
-    return cpus
-
-
-def unpin_this_thread() -> None:
-    """Let the calling thread run on every CPU the process may use (the initializer of
-    compute thread pools, whose threads would otherwise inherit the bus threads' pin)."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))
 
 
 class Latest(Generic[M]):
@@ -253,6 +198,7 @@ class Publisher:
         self._full = None
         self._full_listener = None
         self._full_wanted = False
+        self._warned_whole = False
         if shared_memory and bus.shared_memory:
             self._full = bus.session.declare_publisher(full_frames_key(key))
             self._full_listener = self._full.declare_matching_listener(self._on_full_matching)
@@ -270,24 +216,38 @@ class Publisher:
         if msg.header.capture_stamp == 0.0:
             msg.header.capture_stamp = msg.header.stamp
         loan = getattr(msg, "_loan", None)  # only frames of FrameLoan.frame have one
-        if loan is not None and loan.is_pending():
+        if loan is not None and loan.publisher is self and loan.is_pending():
             # The pixels are in the slot already (the loan sized them): complete it, then send
             # the descriptor, so that a subscriber never waits for them.
             self._ring.finish()
-            self._pub.put(FrameRef.of(msg, self._ring.name, loan.slot, loan.generation).encode())
-            self._put_full(msg)
+            ref = self._ref_payload(msg, loan.slot, loan.generation)
+            self._pub.put(msg.encode() if ref is None else ref)
+            if ref is not None:
+                self._put_full(msg)
             self.count += 1
             return
-        ref = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
-        if ref is None:
+        claimed = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
+        ref = None if claimed is None else self._ref_payload(msg, *claimed)
+        if ref is None:  # no ring, not a frame, or a frame no descriptor can carry: whole
             self._pub.put(msg.encode())
         else:
             # The descriptor leaves before the pixels are copied in: the subscriber's wake-up
             # overlaps the copy (it waits for the slot to be complete, FrameRing.begin).
-            self._pub.put(ref.encode())
+            self._pub.put(ref)
             self._ring.finish(msg.data)
             self._put_full(msg)
         self.count += 1
+
+    def _ref_payload(self, frame: Frame, slot: int, generation: int) -> Optional[bytes]:
+        """The encoded descriptor of ``frame`` in ``slot``, or None (logged) when a descriptor
+        cannot carry it (e.g. a source over 32 bytes): the frame then goes whole."""
+        try:
+            return FrameRef.of(frame, self._ring.name, slot, generation).encode()
+        except MessageError as error:
+            if not self._warned_whole:
+                self._warned_whole = True
+                log.warning("frame on %s sent whole, not by reference: %s", self.key, error)
+            return None
 
     def _put_full(self, frame: Frame) -> None:
         if self._full_wanted:  # a subscriber on another host
@@ -317,16 +277,16 @@ class Publisher:
         image = np.frombuffer(self._ring.view(), np.uint8).reshape(shape)
         return FrameLoan(self, self._ring, slot, generation, image, encoding)
 
-    def _claim_slot(self, frame: Frame) -> Optional[FrameRef]:
-        """A ring slot for the frame's pixels and its descriptor, or None to send it whole."""
+    def _claim_slot(self, frame: Frame) -> Optional[tuple[int, int]]:
+        """A ring slot (slot, generation) for the frame's pixels, announced (its descriptor
+        leaves before the copy), or None to send it whole."""
         frame.validate()
         if not isinstance(frame.data, (bytes, bytearray, memoryview)):
             raise MessageError(f"frame.data: expected bytes, got {type(frame.data).__name__}")
         nbytes = len(frame.data)
         if not self._ensure_ring(nbytes):
             return None
-        slot, generation = self._ring.begin(nbytes)
-        return FrameRef.of(frame, self._ring.name, slot, generation)
+        return self._ring.begin(nbytes, announced=True)
 
     def _ensure_ring(self, nbytes: int) -> bool:
         """A ring with slots of at least ``nbytes``; False (whole frames from now on) if none

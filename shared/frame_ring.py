@@ -15,7 +15,7 @@ readers with its resource tracker, which unlinks the segment when a reader exits
 File layout (``/dev/shm/follow-frames-<pid>-<token>``, little-endian)::
 
     header (64 bytes): magic "FLWRING1", u32 version, u32 slots, u64 slot_bytes, token (16 bytes)
-    slot i (64 + slot_bytes bytes): u64 generation, u64 nbytes, 48 bytes pad, data
+    slot i (64 + slot_bytes bytes): u64 generation, u64 nbytes, u64 announced, 40 bytes pad, data
 
 Seqlock (per slot): the writer sets ``generation`` to an odd value (:meth:`FrameRing.begin`),
 writes the data and ``nbytes``, then sets it to the next even value (:meth:`FrameRing.finish`),
@@ -111,17 +111,21 @@ class FrameRing:
         self._writes = 0
         self._pending: Optional[tuple[int, int, int]] = None
 
-    def begin(self, nbytes: int) -> tuple[int, int]:
+    def begin(self, nbytes: int, announced: bool = False) -> tuple[int, int]:
         """Claim the next slot for ``nbytes``: it reads as being written (odd generation) from
-        now on. Returns ``(slot, generation)`` for the descriptor, which may be sent before
-        :meth:`finish` copies the data in (readers wait for it: :meth:`RingReader.read`)."""
+        now on. Returns ``(slot, generation)`` for the descriptor. With ``announced`` the
+        descriptor may be sent before :meth:`finish` copies the data in, and readers wait for
+        it (:meth:`RingReader.read`); otherwise a reader never waits on this slot, so a forged
+        descriptor naming a slot being written cannot make it spin."""
         if not 0 < nbytes <= self.slot_bytes:
             raise RingError(f"{nbytes} bytes do not fit a {self.slot_bytes}-byte slot")
         slot = self._next
         self._next = (slot + 1) % self.slots
         self._writes += 1
         generation = 2 * self._writes
-        self._words[_word(slot, self._stride)] = generation - 1  # odd: being written
+        word = _word(slot, self._stride)
+        self._words[word + 2] = int(announced)  # before the odd generation a reader checks first
+        self._words[word] = generation - 1  # odd: being written
         self._pending = (slot, generation, nbytes)
         return slot, generation
 
@@ -216,7 +220,7 @@ class RingReader:
             raise RingError(f"ring {self.name}: slot {slot} / {nbytes} bytes out of range")
         word = _word(slot, self._stride)
         current = self._words[word]
-        if current == generation - 1 and wait_s > 0:
+        if current == generation - 1 and wait_s > 0 and self._words[word + 2]:  # announced early by its writer
             deadline = time.monotonic() + wait_s
             while current == generation - 1 and time.monotonic() < deadline:
                 time.sleep(0)  # lets the writer's process have the core; releases the GIL
@@ -230,14 +234,15 @@ class RingReader:
 
     def holds(self, slot: int, generation: int) -> bool:
         """Whether the slot still holds write ``generation`` (False once this reader is closed)."""
-        if self._map is None:
+        try:
+            return self._map is not None and self._words[_word(slot, self._stride)] == generation
+        except ValueError:  # closed meanwhile by another thread (its views released)
             return False
-        return self._words[_word(slot, self._stride)] == generation
 
     def close(self) -> None:
-        if self._map is not None:
-            _unmap(self._map, self._words, self._bytes)
-            self._map = None
+        mapping, self._map = self._map, None  # first: a concurrent holds() then answers False
+        if mapping is not None:
+            _unmap(mapping, self._words, self._bytes)
 
 
 class RingReaders:

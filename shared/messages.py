@@ -292,7 +292,7 @@ class Frame(Message):
 
 #: A frame ref starts with a byte msgpack never uses (0xc1), so it is never mistaken for a message.
 FRAME_REF_MAGIC = b"\xc1FRF"
-_FRAME_REF = struct.Struct("<4sBBHHBxQddddQQ16s32s")
+_FRAME_REF = struct.Struct("<4sBBHHBBQddddQQ16s32s")
 _ENCODING_NAMES = tuple(FRAME_ENCODINGS)
 
 
@@ -331,7 +331,7 @@ class FrameRef(Message):
     the frame path at 30 Hz every Python step runs on cold caches, and the msgpack encode
     and strict decode cost about 200 us each there, against about 30 us for one
     ``struct`` call (docs/bus.md). Layout: magic ``c1 'FRF'``, u8 schema version, u8
-    encoding (index in FRAME_ENCODINGS), u16 width, u16 height, u8 slot, pad, u64 seq,
+    encoding (index in FRAME_ENCODINGS), u16 width, u16 height, u8 slot, u8 zero, u64 seq,
     f64 stamp, capture_stamp, pan_rad, tilt_rad, u64 generation, u64 ring pid, 16 bytes ring
     token, 32 bytes source (UTF-8, zero-padded). Decoding is as strict as for the others:
     exact size, magic, version, ranges, finite floats, UTF-8 source; anything else raises
@@ -365,11 +365,13 @@ class FrameRef(Message):
 
     def encode(self) -> bytes:
         h = self.header
-        if not (type(self.width) is type(self.height) is type(self.slot) is type(self.generation) is type(h.seq) is int
-                and {type(h.stamp), type(h.capture_stamp), type(self.pan_rad), type(self.tilt_rad)} <= {float, int}
-                and type(self.source) is str and "\0" not in self.source):
+        ints = (self.width, self.height, self.slot, self.generation, h.seq)
+        numbers = (h.stamp, h.capture_stamp, self.pan_rad, self.tilt_rad)
+        if not (all(isinstance(v, int) and not isinstance(v, bool) for v in ints)
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in numbers)
+                and isinstance(self.source, str) and "\0" not in self.source and isinstance(self.ring, str)):
             raise MessageError(f"frame_ref: sizes, slot, generation and seq must be ints, stamps and angles "
-                               f"numbers, source a str: {self}")
+                               f"numbers, source and ring str: {self}")
         self.validate()
         pid, token = _ring_id(self.ring)
         source = self.source.encode()
@@ -377,25 +379,28 @@ class FrameRef(Message):
             raise MessageError(f"frame_ref.source: {len(source)} bytes, at most 32")
         try:
             return _FRAME_REF.pack(FRAME_REF_MAGIC, SCHEMA_VERSION, _ENCODING_NAMES.index(self.encoding), self.width,
-                                   self.height, self.slot, h.seq, h.stamp, h.capture_stamp, self.pan_rad, self.tilt_rad,
-                                   self.generation, pid, token, source)
-        except struct.error as error:  # seq out of range
+                                   self.height, self.slot, 0, h.seq, *map(float, numbers), self.generation, pid, token,
+                                   source)
+        except (struct.error, OverflowError) as error:  # seq or a stamp out of range
             raise MessageError(f"frame_ref: cannot encode: {error}") from None
 
     @classmethod
     def decode(cls, payload) -> "FrameRef":
         if not isinstance(payload, (bytes, bytearray, memoryview)) or len(payload) != _FRAME_REF.size:
             raise MessageError(f"frame_ref: expected {_FRAME_REF.size} bytes")
-        (magic, version, encoding, width, height, slot, seq, stamp, capture_stamp, pan, tilt, generation, pid, token,
-         source) = _FRAME_REF.unpack(payload)
-        if magic != FRAME_REF_MAGIC or version != SCHEMA_VERSION:
-            raise MessageError(f"frame_ref: bad magic or schema version {version}")
+        (magic, version, encoding, width, height, slot, pad, seq, stamp, capture_stamp, pan, tilt, generation, pid,
+         token, source) = _FRAME_REF.unpack(payload)
+        if magic != FRAME_REF_MAGIC or version != SCHEMA_VERSION or pad:
+            raise MessageError(f"frame_ref: bad magic, schema version {version} or padding")
         if encoding >= len(_ENCODING_NAMES) or not 0 < pid < 10**10:
             raise MessageError(f"frame_ref: bad encoding {encoding} or ring pid {pid}")
+        source = source.rstrip(b"\0")
         try:
-            source = source.rstrip(b"\0").decode()
+            source = source.decode()
         except UnicodeDecodeError:
             raise MessageError("frame_ref: source is not UTF-8") from None
+        if "\0" in source:
+            raise MessageError("frame_ref: a NUL inside the source")
         msg = cls(Header(seq, stamp, capture_stamp), width, height, _ENCODING_NAMES[encoding], pan, tilt, source,
                   _ring_name(pid, token), slot, generation)
         msg.validate()

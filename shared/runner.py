@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Optional
 
 from shared import config as configlib
-from shared.bus import Bus, BusConfig, unpin_this_thread
+from shared.bus import Bus, BusConfig
+from shared.cpus import unpin_this_thread
 from shared.keys import Keys
 from shared.messages import ServiceStatus, header
 

@@ -36,6 +36,6 @@ def _every_cpu_after_each_test():
     """A test that opens a bus in this process pins its main thread ([bus] cpus = auto): give
     the next test every CPU back, as a process that does not use the bus would have."""
     yield
-    from shared.bus import unpin_this_thread
+    from shared.cpus import unpin_this_thread
 
     unpin_this_thread()

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from follow.commands.common import CliError, emit_json, parse_cpus, progress
+from shared.cpus import every_cpu
 from follow.supervisor import free_port
 
 
@@ -123,12 +124,13 @@ async def _parent(args: argparse.Namespace) -> dict:
         bus.subscribe_raw(bus.keys.root + "/bench/end", lambda k, p: done.set())
         ready = asyncio.Event()
         bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
-        child = subprocess.Popen(
-            [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
-             "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish, "--bus-cpus", args.bus_cpus]
-            + (["--no-shm"] if args.no_shm else []),
-            stdin=subprocess.DEVNULL,
-        )
+        with every_cpu():  # it pins its own bus threads, as a service does
+            child = subprocess.Popen(
+                [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
+                 "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish, "--bus-cpus", args.bus_cpus]
+                + (["--no-shm"] if args.no_shm else []),
+                stdin=subprocess.DEVNULL,
+            )
         try:
             await asyncio.wait_for(ready.wait(), 20)
         except asyncio.TimeoutError:

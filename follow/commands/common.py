@@ -57,10 +57,12 @@ def progress(iterable: Iterable | None = None, total: int | None = None, desc: s
 def parse_cpus(text: str, option: str) -> str:
     """``text`` if it is a valid ``[bus] cpus`` value here (auto, none, "0,1"), else CliError
     naming ``option``."""
-    from shared.bus import allowed_cpus, bus_cpu_set
+    from shared.cpus import allowed_cpus, parse_cpu_spec, supported
 
+    if not supported():
+        return text  # nothing is pinned here anyway
     try:
-        bus_cpu_set(text, allowed_cpus())
+        parse_cpu_spec(text, allowed_cpus())
     except ValueError as error:
         raise CliError(f"{option}: {error}") from None
     return text

@@ -97,7 +97,7 @@ def hub_bus_config(cfg: config_schema.RobotConfig):
 
     bus = cfg.bus
     return BusConfig(robot=bus.robot, connect=[], listen=list(bus.connect), multicast_scouting=bus.multicast_scouting,
-                     shared_memory=bus.shared_memory, zenoh_config_file=cfg.run.hub_zenoh_config)
+                     shared_memory=bus.shared_memory, zenoh_config_file=cfg.run.hub_zenoh_config, cpus=bus.cpus)
 
 
 async def _watchdog(stop: asyncio.Event) -> None:

@@ -46,6 +46,7 @@ import sys
 import time
 
 from services.hardware import arcos
+from shared.cpus import every_cpu
 
 QUIT = b"q"
 BEAT = b"."
@@ -131,12 +132,13 @@ class StopGuard:
         read_fd, write_fd = os.pipe()
         os.set_blocking(write_fd, False)  # a heartbeat must never block the driver's loop
         try:
-            process = subprocess.Popen(
-                [sys.executable, "-m", "services.hardware.guard", "--fd", str(port_fd), "--pipe", str(read_fd),
-                 "--label", label, "--silence", str(silence_s)],
-                pass_fds=(port_fd, read_fd), stdin=subprocess.DEVNULL, close_fds=True,
-                start_new_session=True,  # a terminal's Ctrl-C or hangup is not for it
-            )
+            with every_cpu():  # not on the pinned CPU of the threads it must outlive (shared/cpus.py)
+                process = subprocess.Popen(
+                    [sys.executable, "-m", "services.hardware.guard", "--fd", str(port_fd), "--pipe", str(read_fd),
+                     "--label", label, "--silence", str(silence_s)],
+                    pass_fds=(port_fd, read_fd), stdin=subprocess.DEVNULL, close_fds=True,
+                    start_new_session=True,  # a terminal's Ctrl-C or hangup is not for it
+                )
         except BaseException:
             os.close(write_fd)
             raise

@@ -22,7 +22,8 @@ SERVICES = {"sim", "hardware", "capture", "perception", "tracker", "controller"}
 
 def _run_sim(args, inspect=None, timeout=240):
     """Run `follow sim --json ARGS`; ``inspect(supervisor_pid, service_pids, all_pids)`` is called once
-    while all six services (and their Zenoh sessions) are up. Returns (summary, inspect's result)."""
+    while all six services (and their Zenoh sessions) are up, again until it returns something other
+    than None. Returns (summary, inspect's result)."""
     env = {**os.environ, "FOLLOW_PROGRESS": "0"}
     proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
@@ -35,7 +36,7 @@ def _run_sim(args, inspect=None, timeout=240):
             services = [p for p in kids if _is_service(p)]
             listening = [s for s in sockets_of(services) if s.listening and s.proto.startswith("tcp")]
             if len(services) >= len(SERVICES) and len({s.pid for s in listening}) >= len(SERVICES):
-                seen = inspect(proc.pid, services, [proc.pid, *kids])
+                seen = inspect(proc.pid, services, [proc.pid, *kids])  # None: not everything is up yet
         out, err = proc.communicate(timeout=timeout)
     finally:
         if proc.poll() is None:
@@ -72,12 +73,18 @@ def _assert_stopped_and_recovered(fault, by):
     assert fault["stopped_by"] == by and fault["recovered"], fault
 
 
+def _sockets_once_the_guardian_runs(supervisor, services, tree):
+    """What the security check looks at, once the hardware service has started its stop guardian
+    (it does so after opening the serial port, a moment after its session is up)."""
+    guardians = {p for p in tree if _is_guardian(p)}
+    return (supervisor, services, sockets_of(tree), guardians) if guardians else None
+
+
 def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_hardware():
     summary, seen = _run_sim(["--speed", "0.6", "--duration", "30", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",
                               "--inject", "kill:tracker@18", "--inject", "stall:hardware@24"],
-                                inspect=lambda sup, services, tree: (sup, services, sockets_of(tree),
-                                                                     {p for p in tree if _is_guardian(p)}))
+                                inspect=_sockets_once_the_guardian_runs)
     # Security default: every listening socket of the whole process tree is on loopback, no UDP at all.
     assert seen, "the services' sockets were never seen"
     supervisor, services, sockets, guardians = seen

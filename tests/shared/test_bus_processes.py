@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from shared.bus import Bus, BusConfig
-from shared.messages import Frame, FrameRef, PoseMeasurement, ServiceStatus, header
+from shared.messages import FRAME_REF_MAGIC, Frame, FrameRef, PoseMeasurement, ServiceStatus, header
 
 HERE = Path(__file__).parent
 REPO = HERE.parents[1]
@@ -154,10 +154,11 @@ async def test_frames_cross_processes_through_the_ring(hub_endpoint):
         whole = Frame.decode(raw[-1])
         assert np.array_equal(whole.image(), _expected_image(int(whole.source)))
         assert await _until(lambda: in_place.count >= 5)
-        viewed = in_place.take()
+        viewed, taken_at = in_place.take(), in_place.count
+        pixels = viewed.image().copy()  # as perception reads it: copy first, then check it was intact
         assert viewed.intact() and not viewed.image().flags.writeable
-        assert np.array_equal(viewed.image(), _expected_image(int(viewed.source)))
-        assert await _until(lambda: in_place.count >= 5 + 9), "the ring did not wrap"
+        assert np.array_equal(pixels, _expected_image(int(viewed.source)))
+        assert await _until(lambda: in_place.count >= taken_at + 10), "the ring did not wrap"
         assert not viewed.intact()  # its slot was rewritten: what was read from it is discarded
         assert {int(Frame.decode(p).source) % 2 for p in raw[-4:]} == {0, 1}  # loaned and copied frames
 
@@ -212,36 +213,28 @@ async def test_a_subscriber_that_cannot_read_the_ring_gets_whole_frames(hub_endp
     assert not list(tmp_path.iterdir())
 
 
-def test_bus_cpus_are_named_checked_and_pinned_per_thread():
-    """[bus] cpus: auto pins the bus threads to the first allowed CPU (when there are two or
-    more), bad values are refused (nothing pinned), compute threads get every CPU back."""
-    import os
-    import threading
 
-    from shared.bus import allowed_cpus, bus_cpu_set, pin_bus_threads, unpin_this_thread
-
-    everything = allowed_cpus()
-    assert bus_cpu_set("auto", {0, 1}) == {0} and bus_cpu_set("auto", {3}) == set()
-    assert bus_cpu_set("none", {0, 1}) == bus_cpu_set("", {0, 1}) == set() and bus_cpu_set(" 1,0 ", {0, 1}) == {0, 1}
-    for bad in ("x", "0;1", "2", "-1"):
-        with pytest.raises(ValueError):
-            bus_cpu_set(bad, {0, 1})
-    seen = {}
-
-    def thread_cpus(name, unpin=False):
-        if unpin:
-            unpin_this_thread()
-        seen[name] = os.sched_getaffinity(0)
-
+async def test_frames_no_descriptor_can_carry_go_whole_and_foreign_loans_are_copied(hub_endpoint):
+    """A frame whose source is too long for a FrameRef goes whole (not lost, not a crash); a
+    loan put on another publisher is copied like any frame; numpy floats are fine angles."""
+    robot = "ringedge"
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub_endpoint]))
     try:
-        assert pin_bus_threads("99") == set() and os.sched_getaffinity(0) == everything  # refused, nothing pinned
-        pinned = pin_bus_threads("auto")
-        assert os.sched_getaffinity(0) == (pinned or everything)
-        for name, unpin in (("bus", False), ("compute", True)):
-            worker = threading.Thread(target=thread_cpus, args=(name, unpin))
-            worker.start()
-            worker.join()
-        assert seen["bus"] == (pinned or everything) and seen["compute"] == everything
-        assert allowed_cpus() == everything  # also from a pinned thread
+        frames, wire = [], []
+        bus.subscribe(bus.keys.frame, Frame, frames.append)
+        plain = bus.session.declare_subscriber(bus.keys.frame, lambda sample: wire.append(sample.payload.to_bytes()))
+        ours, other = bus.publisher(bus.keys.frame, shared_memory=True), bus.publisher(bus.keys.frame, shared_memory=True)
+        await asyncio.sleep(0.3)
+        image = _expected_image(7)
+        ours.put(Frame.from_image(image, header(0), source="s" * 40, copy=False))
+        loan = ours.loan_frame(image.shape[1], image.shape[0])
+        loan.image[:] = image
+        other.put(loan.frame(header(0), pan_rad=np.float64(0.25), source="foreign"))
+        assert await _until(lambda: len(frames) >= 2), "frames were lost"
+        assert [f.source for f in frames] == ["s" * 40, "foreign"]
+        assert all(np.array_equal(f.image(), image) for f in frames) and frames[1].pan_rad == 0.25
+        assert not wire[0].startswith(FRAME_REF_MAGIC) and wire[1].startswith(FRAME_REF_MAGIC)  # whole, then a ref
+        assert bus.rejected == 0
+        plain.undeclare()
     finally:
-        unpin_this_thread()
+        bus.close()

@@ -154,7 +154,7 @@ def test_frame_ref_refuses_bad_fields(changes):
 
 def _packed(**fields) -> bytes:
     """A descriptor packed without the sender's checks (what a forger could send)."""
-    values = dict(magic=FRAME_REF_MAGIC, version=1, encoding=0, width=64, height=48, slot=5, seq=3, stamp=10.0,
+    values = dict(magic=FRAME_REF_MAGIC, version=1, encoding=0, width=64, height=48, slot=5, pad=0, seq=3, stamp=10.0,
                   capture_stamp=9.5, pan=0.1, tilt=-0.2, generation=42, pid=12, token=b"\xab" * 16, source=b"sim")
     values.update(fields)
     return _FRAME_REF.pack(*values.values())
@@ -169,7 +169,7 @@ def test_a_packed_descriptor_decodes_like_an_encoded_one():
     _packed()[:-1], _packed() + b"\0", _packed(magic=b"\xc1FRX"), _packed(version=2), _packed(encoding=2),
     _packed(width=0), _packed(height=4097), _packed(slot=64), _packed(generation=0), _packed(generation=43),
     _packed(pid=0), _packed(pid=10**10), _packed(stamp=float("nan")), _packed(pan=float("inf")),
-    _packed(source=b"\xff\xfe"),
+    _packed(source=b"\xff\xfe"), _packed(pad=1), _packed(source=b"a\0b"),
 ])
 def test_frame_ref_refuses_garbage(payload):
     with pytest.raises(MessageError):
@@ -195,17 +195,25 @@ def test_frame_from_image_without_copy():
 
 
 def test_a_reader_waits_for_an_announced_slot(ring_dir):
-    """The descriptor may leave before the pixels are in (Publisher.put): the reader waits
-    for that write to complete, and gives up (as overwritten) when it never does."""
+    """The descriptor may leave before the pixels are in (Publisher.put, an announced write):
+    the reader waits for that write to complete, and gives up (as overwritten) when it never
+    does. A write that was not announced is never waited for."""
     import threading
 
     with ring_and_reader(ring_dir, 100) as (ring, reader):
-        slot, generation = ring.begin(100)
+        slot, generation = ring.begin(100, announced=True)
         timer = threading.Timer(0.05, ring.finish, args=(b"w" * 100,))
         timer.start()
         assert reader.read(slot, generation, 100, wait_s=5.0) == b"w" * 100
         timer.join()
-        slot, generation = ring.begin(100)  # never finished (the publisher died)
+        slot, generation = ring.begin(100)  # not announced (a loan): a ref naming it is forged or early
+        timer = threading.Timer(1.0, ring.finish, args=(b"v" * 100,))
+        timer.start()
+        with pytest.raises(fr.SlotOverwritten):
+            reader.read(slot, generation, 100, wait_s=5.0)  # refused at once, not waited for
+        timer.cancel()
+        ring.finish(b"v" * 100)
+        slot, generation = ring.begin(100, announced=True)  # never finished (the publisher died)
         with pytest.raises(fr.SlotOverwritten):
             reader.read(slot, generation, 100, wait_s=0.05)
         with pytest.raises(fr.SlotOverwritten):
