@@ -3,8 +3,8 @@
 Why: a message between two processes is handed from thread to thread four times (the
 publisher's asyncio loop, Zenoh's send thread, Zenoh's receive thread in the subscriber,
 the subscriber's loop). On the development VM each hand-off to a vCPU that was idle costs
-about 0.1 ms, because the host must wake it. A frame descriptor took 0.88-0.95 ms with no
-pinning and 0.78-0.84 ms with every process's bus threads on one CPU, which is awake
+about 0.1 ms, because the host must wake it. A frame took 0.81-0.95 ms with no
+pinning and 0.72-0.84 ms with every process's bus threads on one CPU, which is awake
 already. Zenoh's own floor for 116 bytes went from 0.71-0.74 to 0.49-0.52 ms (docs/bus.md).
 Heavy work must not be confined with them: compute thread pools (capture's renderer,
 perception's worker and OpenCV's threads started from it) call :func:`unpin_this_thread`,
