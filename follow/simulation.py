@@ -114,8 +114,8 @@ class SimOptions:
     progress: bool = True
     #: the emulated P3-AT's firmware watchdog (2 s as the real one ships; ARCOScf can lower it)
     pioneer_watchdog_s: float = 2.0
-    #: the CPUs of the services' bus threads ([bus] cpus: none, auto, "0,1")
-    bus_cpus: str = "none"
+    #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
+    bus_cpus: str = "auto"
 
 
 class Recorder:

@@ -63,7 +63,7 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True  # large payloads (frames) between local processes skip the TCP copy
     zenoh_config_file: str = ""  # a full Zenoh JSON5 config (TLS, access control) replaces the above
-    cpus: str = "none"  # the CPUs of this process's bus threads: none, auto or "0,1" (shared/cpus.py)
+    cpus: str = "auto"  # the CPUs of this process's bus threads: auto, none or "0,1" (shared/cpus.py)
 
     @classmethod
     def from_env(cls, base: Optional["BusConfig"] = None) -> "BusConfig":

@@ -11,11 +11,12 @@ perception's worker and OpenCV's threads started from it) call :func:`unpin_this
 and processes are started under :func:`every_cpu`, because a child inherits the mask of
 the thread that starts it.
 
-``[bus] cpus`` (:func:`parse_cpu_spec`): ``"none"`` (the default) no pinning, ``"auto"`` the
-first allowed CPU when there are two or more, and ``"0,2"`` those CPUs. It is off by default.
-In seven `follow sim` pairs, pinning moved perception's per-frame p50 by -1.6 to +9.9 ms
-(mean +2.4 ms), because compute then contends for the CPUs without the bus threads. That
-is too much to pay for 0.1 ms on the bus, and the bus is under 1 ms without it. Linux only;
+``[bus] cpus`` (:func:`parse_cpu_spec`): ``"auto"`` (the default) is the first allowed CPU
+when there are two or more, ``"none"`` no pinning, and ``"0,2"`` those CPUs. It has a cost.
+In seven `follow sim` pairs on two cores, pinning moved the per-frame latency p50 by -1.6 to
++9.9 ms (mean +2.4 ms) and the p95 by -4.1 to +9.5 ms (mean +1.0 ms). Fps, following and
+estimation errors did not change. Without pinning, the bus median was over 1 ms in 3 of 16
+runs; with it, in none of 13 (docs/bus.md). Linux only;
 elsewhere nothing is pinned. Linux affinity is per thread: :func:`pin_this_thread` pins the
 calling thread, and the threads it starts afterwards inherit the pin.
 """

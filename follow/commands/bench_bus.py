@@ -43,9 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpu-latency-us", type=int, metavar="US",
                         help="hold a PM QoS CPU wake-up latency request during the bench (root; 0: idle CPUs "
                              "poll, as deploy/systemd/follow-cpu-latency.service does on the robot)")
-    parser.add_argument("--bus-cpus", default="none", metavar="CPUS",
+    parser.add_argument("--bus-cpus", default="auto", metavar="CPUS",
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
-                             "none (default), auto (the first CPU, when there are two or more) or a list such as 0; "
+                             "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--child", help=argparse.SUPPRESS)

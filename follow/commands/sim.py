@@ -30,9 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=20.0, help="camera frame rate (default 20)")
     parser.add_argument("--pioneer-watchdog", type=float, default=2.0, metavar="S",
                         help="the emulated P3-AT's firmware watchdog (default 2 s, as shipped)")
-    parser.add_argument("--bus-cpus", default="none", metavar="CPUS",
+    parser.add_argument("--bus-cpus", default="auto", metavar="CPUS",
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
-                             "none (default), auto (the first CPU, when there are two or more) or a list such as 0; "
+                             "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
     parser.add_argument("--json", action="store_true")
 

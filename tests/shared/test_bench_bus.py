@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.e2e
 
 
-@pytest.mark.parametrize("options", [[], ["--publish", "copy", "--receive", "copy", "--bus-cpus", "auto"]])
+@pytest.mark.parametrize("options", [[], ["--publish", "copy", "--receive", "copy", "--bus-cpus", "none"]])
 def test_bench_bus_carries_every_paced_frame(options):
     out = subprocess.run([sys.executable, "-m", "follow", "bench", "bus", "--frames", "40", "--rate", "25", "--json", *options],
                          cwd=REPO, capture_output=True, text=True, timeout=120)
