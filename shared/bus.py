@@ -343,8 +343,7 @@ class FrameLoan:
     def is_pending(self) -> bool:
         """Whether this loan's slot is still the claimed, unpublished slot of its ring."""
         ring = self.ring
-        return ring is not None and ring is self.publisher._ring and ring._pending is not None \
-            and ring._pending[:2] == (self.slot, self.generation)
+        return ring is not None and ring is self.publisher._ring and ring.claimed(self.slot, self.generation)
 
     def frame(self, header, pan_rad: float = 0.0, tilt_rad: float = 0.0, source: str = "") -> Frame:
         """The frame of the pixels written into ``image`` (publish it with the lending publisher)."""

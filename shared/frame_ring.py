@@ -129,6 +129,10 @@ class FrameRing:
         self._pending = (slot, generation, nbytes)
         return slot, generation
 
+    def claimed(self, slot: int, generation: int) -> bool:
+        """Whether ``slot`` is claimed for write ``generation`` and not finished yet."""
+        return self._pending is not None and self._pending[:2] == (slot, generation)
+
     def view(self) -> memoryview:
         """The claimed slot's bytes, writable: a producer that writes its frame here (a loan,
         ``Publisher.loan_frame``) saves the copy :meth:`finish` would make."""
