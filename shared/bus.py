@@ -33,6 +33,7 @@ import asyncio
 import functools
 import json
 import logging
+import math
 import os
 import threading
 import time
@@ -43,7 +44,7 @@ import zenoh
 
 from shared.cpus import pin_this_thread
 from shared.frame_ring import FrameRing, RingError, RingMissing, RingReaders, SlotOverwritten
-from shared.messages import FRAME_REF_MAGIC, Frame, FrameRef, Message, MessageError
+from shared.messages import FRAME_ENCODINGS, FRAME_REF_MAGIC, Frame, FrameRef, Message, MessageError, frame_shape
 
 log = logging.getLogger("follow.bus")
 
@@ -217,24 +218,22 @@ class Publisher:
             msg.header.capture_stamp = msg.header.stamp
         loan = getattr(msg, "_loan", None)  # only frames of FrameLoan.frame have one
         if loan is not None and loan.publisher is self and loan.is_pending():
-            # The pixels are in the slot already (the loan sized them): complete it, then send
-            # the descriptor, so that a subscriber never waits for them.
+            # The pixels are in the slot already (the loan sized them): complete it before the
+            # descriptor leaves, so that a subscriber never waits for them.
             self._ring.finish()
-            ref = self._ref_payload(msg, loan.slot, loan.generation)
-            self._pub.put(msg.encode() if ref is None else ref)
-            if ref is not None:
-                self._put_full(msg)
-            self.count += 1
-            return
-        claimed = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
+            claimed, copy_in = (loan.slot, loan.generation), None
+        else:
+            claimed = self._claim_slot(msg) if self._full is not None and isinstance(msg, Frame) else None
+            copy_in = None if claimed is None else msg.data
         ref = None if claimed is None else self._ref_payload(msg, *claimed)
         if ref is None:  # no ring, not a frame, or a frame no descriptor can carry: whole
             self._pub.put(msg.encode())
         else:
-            # The descriptor leaves before the pixels are copied in: the subscriber's wake-up
-            # overlaps the copy (it waits for the slot to be complete, FrameRing.begin).
             self._pub.put(ref)
-            self._ring.finish(msg.data)
+            if copy_in is not None:
+                # The descriptor left before the pixels are copied in: the subscriber's wake-up
+                # overlaps the copy (it waits for the announced slot, FrameRing.begin).
+                self._ring.finish(copy_in)
             self._put_full(msg)
         self.count += 1
 
@@ -264,13 +263,10 @@ class Publisher:
         """
         import numpy as np
 
-        from shared.messages import FRAME_ENCODINGS
-
         if encoding not in FRAME_ENCODINGS or not (0 < width <= 4096 and 0 < height <= 4096):
             raise MessageError(f"frame loan: bad size or encoding {width}x{height} {encoding!r}")
-        channels = FRAME_ENCODINGS[encoding]
-        shape = (height, width, channels) if channels > 1 else (height, width)
-        nbytes = width * height * channels
+        shape = frame_shape(width, height, encoding)
+        nbytes = math.prod(shape)
         if self._full is None or not self._ensure_ring(nbytes):
             return FrameLoan(self, None, 0, 0, np.empty(shape, np.uint8), encoding)
         slot, generation = self._ring.begin(nbytes)

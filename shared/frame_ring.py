@@ -19,8 +19,9 @@ File layout (``/dev/shm/follow-frames-<pid>-<token>``, little-endian)::
 
 Seqlock (per slot): the writer sets ``generation`` to an odd value (:meth:`FrameRing.begin`),
 writes the data and ``nbytes``, then sets it to the next even value (:meth:`FrameRing.finish`),
-which the descriptor carries (it may be sent between the two: a reader that finds the odd
-value just below its generation waits for the write to finish). A reader checks
+which the descriptor carries. A write begun as ``announced`` (its descriptor leaves before
+the copy) sets ``announced``, and only then does a reader that finds the odd value just below
+its generation wait for the write to finish. A reader checks
 ``generation`` equals the descriptor's before and after copying the data out, so it never
 returns a slot that was overwritten meanwhile (:class:`SlotOverwritten`).
 Generations grow with every write of the ring, so an old descriptor never matches a
@@ -80,6 +81,17 @@ def valid_name(name: str) -> bool:
     return bool(NAME_RE.match(name))
 
 
+def ring_name(pid: int, token: bytes) -> str:
+    """The file name of the ring of process ``pid`` with the 16-byte ``token``."""
+    return f"follow-frames-{pid}-{token.hex()}"
+
+
+def parse_ring_name(name) -> Optional[tuple[int, bytes]]:
+    """``(pid, token)`` of a ring name (:func:`ring_name`), or None if ``name`` is not one."""
+    match = NAME_RE.match(name) if isinstance(name, str) else None
+    return None if match is None else (int(match.group(1)), bytes.fromhex(match.group(2)))
+
+
 class FrameRing:
     """The writing side: ``write(data) -> (slot, generation)``. One writer per ring."""
 
@@ -90,8 +102,8 @@ class FrameRing:
         remove_dead_rings(self.directory)
         self.slots = slots
         self.slot_bytes = slot_bytes
-        self.token = os.urandom(16).hex()
-        self.name = f"follow-frames-{os.getpid()}-{self.token}"
+        token = os.urandom(16)
+        self.name = ring_name(os.getpid(), token)
         self.path = self.directory / self.name
         self._stride = _layout(slot_bytes)
         size = HEADER_BYTES + slots * self._stride
@@ -104,7 +116,7 @@ class FrameRing:
             raise
         finally:
             os.close(fd)
-        self._map[:HEADER_BYTES] = _HEADER.pack(MAGIC, VERSION, slots, slot_bytes, bytes.fromhex(self.token)).ljust(HEADER_BYTES, b"\0")
+        self._map[:HEADER_BYTES] = _HEADER.pack(MAGIC, VERSION, slots, slot_bytes, token).ljust(HEADER_BYTES, b"\0")
         self._bytes = memoryview(self._map)
         self._words = self._bytes.cast("Q")  # native u64: one aligned store per generation update
         self._next = 0
@@ -181,8 +193,9 @@ class RingReader:
     """The reading side of one ring, opened by name (read-only)."""
 
     def __init__(self, name: str, directory: Optional[Path] = None) -> None:
-        if not valid_name(name):
-            raise RingError(f"not a ring name: {name[:80]!r}")
+        parsed = parse_ring_name(name)
+        if parsed is None:
+            raise RingError(f"not a ring name: {str(name)[:80]!r}")
         self.name = name
         try:
             fd = os.open((Path(directory) if directory is not None else ring_directory()) / name, os.O_RDONLY)
@@ -198,7 +211,7 @@ class RingReader:
         finally:
             os.close(fd)
         magic, version, slots, slot_bytes, token = _HEADER.unpack_from(self._map, 0)
-        if magic != MAGIC or version != VERSION or token.hex() != NAME_RE.match(name).group(2):
+        if magic != MAGIC or version != VERSION or token != parsed[1]:
             raise RingError(f"ring {name}: bad header")
         if not (1 <= slots <= 64 and 0 < slot_bytes and size == HEADER_BYTES + slots * _layout(slot_bytes)):
             raise RingError(f"ring {name}: header does not match its size")

@@ -34,6 +34,8 @@ from typing import Any, ClassVar, Optional
 
 import msgpack
 
+from shared import frame_ring
+
 SCHEMA_VERSION = 1
 
 #: Largest payload accepted for any message (a 1280x960 BGR frame fits).
@@ -46,6 +48,12 @@ FRAME_ENCODINGS = {"bgr8": 3, "mono8": 1}
 
 class MessageError(ValueError):
     """A payload that is not a valid message of the expected type."""
+
+
+def frame_shape(width: int, height: int, encoding: str) -> tuple[int, ...]:
+    """The array shape of a frame's pixels: (height, width, 3) for bgr8, (height, width) for mono8."""
+    channels = FRAME_ENCODINGS[encoding]
+    return (height, width, channels) if channels > 1 else (height, width)
 
 
 @dataclass
@@ -257,9 +265,7 @@ class Frame(Message):
         """The pixels as a numpy array (H, W, 3) or (H, W); a read-only view of ``data``."""
         import numpy as np
 
-        channels = FRAME_ENCODINGS[self.encoding]
-        shape = (self.height, self.width, channels) if channels > 1 else (self.height, self.width)
-        return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
+        return np.frombuffer(self.data, dtype=np.uint8).reshape(frame_shape(self.width, self.height, self.encoding))
 
     def intact(self) -> bool:
         """Whether ``data`` still holds this frame's pixels. Always True for a frame that owns
@@ -305,18 +311,15 @@ def _finite_numbers(*values) -> bool:
 
 @functools.lru_cache(maxsize=16)
 def _ring_id(ring: str) -> tuple[int, bytes]:
-    """``follow-frames-<pid>-<32 hex>`` as (pid, 16 token bytes); MessageError if not such a name."""
-    from shared.frame_ring import NAME_RE  # here: importing the ring at start costs tools 0.1 s
-
-    match = NAME_RE.match(ring) if isinstance(ring, str) else None
-    if match is None:
+    """(pid, token) of a ring name (cached: one publisher's ring for many frames); MessageError
+    if ``ring`` is not one."""
+    parsed = frame_ring.parse_ring_name(ring)
+    if parsed is None:
         raise MessageError(f"frame_ref: not a ring name: {str(ring)[:80]!r}")
-    return int(match.group(1)), bytes.fromhex(match.group(2))
+    return parsed
 
 
-@functools.lru_cache(maxsize=16)
-def _ring_name(pid: int, token: bytes) -> str:
-    return f"follow-frames-{pid}-{token.hex()}"
+_ring_name = functools.lru_cache(maxsize=16)(frame_ring.ring_name)
 
 
 @dataclass
