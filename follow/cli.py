@@ -28,9 +28,11 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
         "ibvs": ("experiments.ibvs", "IBVS simulations (thesis 3.1.1)"),
     },
     "match": ("follow.commands.match", "match a template against one image"),
+    "track": ("follow.commands.track", "the perception pipeline over a video, image folder or MCAP"),
     "bench": {
         "bus": ("follow.commands.bench_bus", "frame latency and throughput between two processes"),
         "perception": ("follow.commands.bench_perception", "perception speed on 640x480 frames"),
+        "track": ("follow.commands.bench_track", "the pipeline vs plain OpenCV SIFT on a real clip with ground truth"),
     },
     "drive": ("follow.commands.drive", "drive a Pioneer and print odometry"),
     "ptu": ("follow.commands.ptu", "query and move a PTU-D46"),

@@ -72,6 +72,18 @@ class CameraModel:
         K[1] *= sy
         return CameraModel(width, height, K, self.dist)
 
+    def for_size(self, width: int, height: int, aspect_tolerance: float = 0.01) -> "CameraModel":
+        """This calibration for frames of ``width`` x ``height``: itself at its own size, scaled
+        (:meth:`scaled`) when only the resolution differs, CameraFileError when the aspect
+        ratio differs (a cropped or stretched picture: its intrinsics cannot be derived)."""
+        if (width, height) == (self.width, self.height):
+            return self
+        ours, theirs = self.width / self.height, width / height
+        if abs(ours / theirs - 1.0) > aspect_tolerance:
+            raise CameraFileError(f"calibration is {self.width}x{self.height}, frames are {width}x{height}: another aspect "
+                                  "ratio (cropped or stretched), calibrate at the frames' size (follow calibrate)")
+        return self.scaled(width, height)
+
     def to_dict(self) -> dict:
         return {"width": self.width, "height": self.height, "K": self.K.tolist(), "dist": self.dist.tolist()}
 

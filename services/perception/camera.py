@@ -3,7 +3,8 @@
 ``cv2.initUndistortRectifyMap`` once per frame size, ``cv2.remap`` per frame; the
 undistorted image keeps the camera matrix K (newCameraMatrix = K), so the pose code
 uses the calibrated K unchanged. A frame of another size than the calibration gets
-the model scaled to it (CameraModel.scaled).
+the model scaled to it when the aspect ratio is the same, else CameraFileError
+(CameraModel.for_size): a stretched lens model gives wrong poses without a word.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ class Undistorter:
     def _entry(self, width: int, height: int):
         key = (width, height)
         if key not in self._maps:
-            cam = self.base if (width, height) == (self.base.width, self.base.height) else self.base.scaled(width, height)
+            cam = self.base.for_size(width, height)
             if np.any(cam.dist != 0):
                 map1, map2 = cv2.initUndistortRectifyMap(cam.K, cam.dist, None, cam.K, (width, height), cv2.CV_16SC2)
             else:

@@ -20,13 +20,17 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from services.perception.alignment import align_to_template, template_levels
 from services.perception.camera import Undistorter
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
 from services.perception.matchers.base import Correspondences
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
 from services.perception.template import Template, TemplateError, as_gray
-from shared.camera import CameraModel
+from shared.camera import CameraFileError, CameraModel
+
+
+REFINEMENTS = ("none", "lk", "ecc")
 
 
 @dataclass
@@ -53,9 +57,10 @@ class PerceptionConfig:
     klt_min_tracks: int = 20
     klt_reseed_fraction: float = 0.5
     max_range_m: float = 30.0
-    #: homography refinement before the pose: "none", or "ecc" (photometric alignment of the
-    #: template on the target, homography.refine_homography_ecc: sub-pixel, costs 5-20 ms)
-    refine: str = "none"
+    #: homography refinement before the pose: "none"; "lk" (sparse Lucas-Kanade alignment of the
+    #: template's corners on the target, alignment.py: sub-pixel, drift-free, a few ms); or "ecc"
+    #: (dense photometric alignment, homography.refine_homography_ecc: sub-pixel, costs 5-20 ms)
+    refine: str = "lk"
     ecc_iterations: int = 30
 
     def validate(self) -> None:
@@ -65,8 +70,8 @@ class PerceptionConfig:
             raise ValueError(f"pose_method {self.pose_method!r}: use one of {', '.join(POSE_METHODS)}")
         if self.ideal_features < 0 or self.max_features < 10 or self.min_inliers < 4:
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
-        if self.refine not in ("none", "ecc") or not 1 <= self.ecc_iterations <= 500:
-            raise ValueError(f"refine {self.refine!r}: use none or ecc (ecc_iterations 1..500)")
+        if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
+            raise ValueError(f"refine {self.refine!r}: use one of {', '.join(REFINEMENTS)} (ecc_iterations 1..500)")
         if not (0 <= self.roi_grow <= 4 and self.roi_max_pixels >= 64 * 48 and self.threshold_px > 0):
             raise ValueError("roi_grow in [0, 4], roi_max_pixels >= 3072 and threshold_px > 0 required")
 
@@ -124,6 +129,7 @@ class Perception:
         self.ideal_features = self.config.ideal_features or max(base_count, 1)
         self.undistort = Undistorter(camera) if camera is not None else None
         self.klt = KltTracker() if self.config.matcher == "klt" else None
+        self.levels = template_levels(template.image) if self.config.refine == "lk" else []
         self.roi: tuple[int, int, int, int] | None = None
         self.prior_R: np.ndarray | None = None
 
@@ -142,7 +148,10 @@ class Perception:
             return self._finish(Detection(False, f"bad frame: {error}"), start, stamp)
         camera = None
         if self.undistort is not None:
-            gray, camera = self.undistort(gray)
+            try:
+                gray, camera = self.undistort(gray)
+            except CameraFileError as error:
+                return self._finish(Detection(False, f"camera: {error}"), start, stamp)
         height, width = gray.shape
         detection = None
         if self.klt is not None and self.klt.active:
@@ -191,6 +200,8 @@ class Perception:
         if not detection.detected or detection.inliers < self.config.klt_min_tracks or detection.inliers / max(1, detection.matches) < self.config.klt_min_inlier_ratio:
             return None
         self.klt.keep(detection.extra.pop("inlier_mask"))
+        if self.config.refine == "lk":  # tracks re-anchored on the template-aligned H: no drift
+            self.klt.points = project(detection.H, self.klt.template_pts).astype(np.float32)
         if len(self.klt.points) < self.config.klt_reseed_fraction * self.klt.seeded:
             self.klt.seed(self.template, gray, detection.H)
         return detection
@@ -221,6 +232,10 @@ class Perception:
         if cfg.refine == "ecc":
             H = self._refine(H, gray)
             image_pts = project(H, template_pts)  # the refined homography's own correspondences
+        elif cfg.refine == "lk":
+            aligned = align_to_template(self.levels, gray, H)
+            if aligned is not None:
+                H, template_pts, image_pts = aligned.H, aligned.template_pts, aligned.image_pts
         corners = project(H, self.template.corners)
         u, v = project(H, self.template.centre[None, :])[0]
         pose, pan, tilt = None, 0.0, 0.0
@@ -243,7 +258,7 @@ class Perception:
             True, "", H, pose, n_i, len(corr),
             certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
-            pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers},
+            pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts},
         )
 
 

@@ -163,6 +163,35 @@ def make_view(gray: np.ndarray, tilt: float, phi_deg: float) -> View:
     return View(rotated, A, mask, float(tilt), float(phi_deg))
 
 
+def rectify_quad(image: np.ndarray, quad) -> np.ndarray:
+    """The planar region whose corners ``quad`` (top-left, top-right, bottom-right, bottom-left;
+    image pixels) are seen in ``image``, warped to a fronto-parallel view: width and height the
+    means of the quad's opposite sides, so that the print keeps about the resolution it was seen
+    at. TemplateError for a quad that is not a convex, clockwise (in y-down axes) quadrilateral of
+    at least MIN_TEMPLATE_SIDE_PX a side, or one reaching outside the image."""
+    try:
+        q = np.asarray(quad, dtype=np.float64).reshape(4, 2)
+    except (TypeError, ValueError):
+        raise TemplateError(f"quad must be 4 corners x1,y1,...,x4,y4, not {quad!r}") from None
+    if not np.all(np.isfinite(q)):
+        raise TemplateError("quad has non-finite corners")
+    H_img, W_img = image.shape[:2]
+    if q[:, 0].min() < -0.5 or q[:, 1].min() < -0.5 or q[:, 0].max() > W_img - 0.5 or q[:, 1].max() > H_img - 0.5:
+        raise TemplateError(f"quad reaches outside the {W_img}x{H_img} image")
+    edges = np.roll(q, -1, axis=0) - q
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    if np.any(turns <= 0):
+        raise TemplateError("quad is not convex in the order top-left, top-right, bottom-right, bottom-left")
+    side = np.linalg.norm(edges, axis=1)
+    w, h = int(round((side[0] + side[2]) / 2.0)), int(round((side[1] + side[3]) / 2.0))
+    if min(w, h) < MIN_TEMPLATE_SIDE_PX:
+        raise TemplateError(f"quad of {w}x{h} px is too small (at least {MIN_TEMPLATE_SIDE_PX} px a side)")
+    # Pixel centres at integers: the template's own corners are at -0.5 and w - 0.5 (Template.corners).
+    target = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    H = cv2.getPerspectiveTransform(q.astype(np.float32), target.astype(np.float32))
+    return cv2.warpPerspective(image, H, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def enrol(
     image: np.ndarray,
     box: tuple[int, int, int, int] | None = None,

@@ -1,0 +1,114 @@
+"""Sub-pixel, drift-free refinement of a homography against the enrolled template
+(sparse inverse alignment; hand-written on OpenCV's pyramidal Lucas-Kanade, since OpenCV
+offers dense ECC (homography.refine_homography_ecc) but nothing sparse of this kind).
+
+Given H (template -> image) from features or frame-to-frame tracks, the image is warped
+back into template pixels, W(x) = I(H x) (cv2.warpPerspective, WARP_INVERSE_MAP). Where H
+is right, W equals the template; where it is off by a small correction C (template ->
+template), W(x) ~ T(C^-1 x). Lucas-Kanade flow from the template to W at the template's
+own corners (Shi-Tomasi, detected once at enrolment) measures that residual point by point:
+template point p sits at p' in W, i.e. at H p' in the image. The refined H is the robust
+fit of p -> H p' (cv2.findHomography, MAGSAC++). Every correspondence is anchored to the
+template, never to the previous frame, so errors do not accumulate (no template drift,
+Matthews, Ishikawa & Baker 2004). Feature positions carry about a pixel of localisation
+noise each; LK on the template's intensity patterns measures to a tenth of one.
+
+Pays when the target is seen at roughly the template's resolution or finer; when it is
+seen much smaller, the warped image is an upsampled blur and the template is aligned at a
+coarser level of its own pyramid (``level``: every level halves it), where the two match.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.perception.homography import estimate_homography, project
+
+#: LK window (px) and pyramid levels; the residual after features is a few pixels at most.
+WINDOW_PX, LEVELS = 21, 2
+
+
+@dataclass
+class TemplateLevel:
+    """The template at one pyramid level: ``image`` (gray), ``points`` its corners (level pixels),
+    ``scale`` = level pixels per template pixel."""
+
+    image: np.ndarray
+    points: np.ndarray
+    scale: float
+
+
+def template_levels(gray: np.ndarray, max_points: int = 300, levels: int = 4) -> list[TemplateLevel]:
+    """The template's pyramid with Shi-Tomasi corners at each level (computed once per template)."""
+    out, image, scale = [], gray, 1.0
+    for _ in range(levels):
+        if min(image.shape) < 32:
+            break
+        pts = cv2.goodFeaturesToTrack(image, maxCorners=max_points, qualityLevel=0.01, minDistance=max(4, int(8 * scale)), blockSize=5)
+        pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
+        margin = WINDOW_PX // 2
+        h, w = image.shape
+        inside = (pts[:, 0] >= margin) & (pts[:, 0] < w - margin) & (pts[:, 1] >= margin) & (pts[:, 1] < h - margin)
+        out.append(TemplateLevel(image, pts[inside], scale))
+        image, scale = cv2.pyrDown(image), scale / 2.0
+    return out
+
+
+def apparent_scale(H: np.ndarray, template_size: tuple[int, int]) -> float:
+    """Image pixels per template pixel at the template's centre (sqrt of the Jacobian determinant)."""
+    w, h = template_size
+    c = np.array([[w / 2.0, h / 2.0], [w / 2.0 + 1.0, h / 2.0], [w / 2.0, h / 2.0 + 1.0]])
+    p = project(H, c)
+    J = np.c_[p[1] - p[0], p[2] - p[0]]
+    return float(np.sqrt(abs(np.linalg.det(J))))
+
+
+def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
+    """The finest level not finer than the target's apparent scale (at most one octave coarser)."""
+    for level in levels:
+        if level.scale <= max(scale, 1e-6) * 1.5:
+            return level
+    return levels[-1]
+
+
+@dataclass
+class Alignment:
+    H: np.ndarray
+    template_pts: np.ndarray  # template pixels of the aligned points (inliers)
+    image_pts: np.ndarray     # their image pixels
+    tracked: int              # points LK followed (before the robust fit)
+
+
+def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndarray, min_points: int = 12,
+                      fb_max_px: float = 0.5, threshold_px: float = 1.0) -> Alignment | None:
+    """H refined against the template (module docstring), or None when too few points align
+    (the caller keeps the unrefined H). ``image`` gray, full frame."""
+    if not levels:
+        return None
+    template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
+    level = pick_level(levels, apparent_scale(H, template_size))
+    if len(level.points) < min_points:
+        return None
+    s = level.scale
+    # Level pixel x -> template pixel (x + 0.5) / s - 0.5 -> image; the pyramid keeps pixel centres.
+    from_level = np.array([[1.0 / s, 0.0, 0.5 / s - 0.5], [0.0, 1.0 / s, 0.5 / s - 0.5], [0.0, 0.0, 1.0]]) if s != 1.0 else np.eye(3)
+    H_level = H @ from_level
+    h, w = level.image.shape
+    warped = cv2.warpPerspective(image, H_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=LEVELS, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    p0 = level.points.reshape(-1, 1, 2)
+    p1, status, _ = cv2.calcOpticalFlowPyrLK(level.image, warped, p0, None, **params)
+    back, status_b, _ = cv2.calcOpticalFlowPyrLK(warped, level.image, p1, None, **params)
+    p1, back = p1.reshape(-1, 2), back.reshape(-1, 2)
+    good = (status.ravel() == 1) & (status_b.ravel() == 1) & (np.linalg.norm(back - level.points, axis=1) < fb_max_px)
+    good &= np.all(np.isfinite(p1), axis=1) & (p1[:, 0] >= 0) & (p1[:, 0] < w) & (p1[:, 1] >= 0) & (p1[:, 1] < h)
+    if good.sum() < min_points:
+        return None
+    template_pts = project(from_level, level.points[good])
+    image_pts = project(H_level, p1[good])
+    fit = estimate_homography(template_pts, image_pts, "magsac", threshold_px, min_inliers=min_points)
+    if fit is None:
+        return None
+    return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))
