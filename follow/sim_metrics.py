@@ -30,11 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.geometry import wrap_angle as wrap  # the one angle wrap
+
 LOSS_LIMIT_S = 2.0
-
-
-def wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def rms(values) -> float | None:

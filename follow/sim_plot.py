@@ -14,7 +14,7 @@ def plot_run(opts, recorder, start: float, summary: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     from follow import sim_metrics
-    from services.capture import render
+    from shared.geometry import camera_pose
 
     truth = np.array([t[:11] for t in recorder.truth if t[0] >= start]) if recorder.truth else np.zeros((0, 11))
     fig = plt.figure(figsize=(12, 7), constrained_layout=True)
@@ -34,7 +34,7 @@ def plot_run(opts, recorder, start: float, summary: dict, path: Path) -> None:
 
     axes = [fig.add_subplot(grid[i, 1]) for i in range(3)]
     if truth.shape[0] >= 2:
-        cams = np.array([render.camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in truth])
+        cams = np.array([camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in truth])
         tr = sim_metrics.Truth(truth[:, 0], truth[:, 1], truth[:, 2], truth[:, 3], cams[:, 0], cams[:, 1], truth[:, 6], truth[:, 7])
         rel = tr.relative(truth[:, 0])
         t = truth[:, 0] - start

@@ -470,7 +470,7 @@ def _fault_outcomes(faults, reports, recorder: Recorder, supervisor: Supervisor,
 
 
 def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted: Optional[str]) -> dict:
-    from services.capture import render
+    from shared.geometry import camera_pose
 
     in_run = lambda t: start <= t <= end  # noqa: E731
     poses = [p for p in rec.poses if in_run(p[0])]
@@ -493,7 +493,7 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
     following = None
     if len(truth_rows) >= 2:
         arr = np.array(truth_rows)
-        cams = np.array([render.camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in arr])
+        cams = np.array([camera_pose(r[4], r[5], r[6], r[7], r[8])[:3, 3] for r in arr])
         truth = sim_metrics.Truth(t=arr[:, 0], person_x=arr[:, 1], person_y=arr[:, 2], person_heading=arr[:, 3],
                                   camera_x=cams[:, 0], camera_y=cams[:, 1], robot_theta=arr[:, 6], pan=arr[:, 7])
         states = [s for s in rec.states if in_run(s[0]) and s[2] not in ("lost", "blind")]  # blind: upstream silent

@@ -2,7 +2,7 @@
 
     python deploy/bench/make_frames.py bench/ [--frames 8]
 
-Renders the simulated target (services/capture/render.py: the textured torso plane, the
+Renders the simulated target (services/capture/render/: the textured torso plane, the
 sim camera's lens) walking about 1.9-2.1 m ahead into ``bench/frames/*.png`` and its
 fronto-parallel enrolment view at 1.5 m into ``bench/template.png``; prints the template's
 physical width (``[perception] template_width_m``). The capture service plays the folder
@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # run from a checkout without installing
 
 from services.capture import render  # noqa: E402
+from shared.geometry import rot_y  # noqa: E402
 
 
 def make(out: Path, frames: int = 8) -> float:
@@ -29,7 +30,7 @@ def make(out: Path, frames: int = 8) -> float:
     cv2.imwrite(str(out / "template.png"), template.image)
     for i in range(frames):
         t = np.array([0.1 * np.sin(0.8 * i), 0.0, 1.9 + 0.03 * i])
-        cv2.imwrite(str(out / "frames" / f"{i:03d}.png"), render.render_view(render.rot_y(0.05 * np.sin(i)), t))
+        cv2.imwrite(str(out / "frames" / f"{i:03d}.png"), render.render_view(rot_y(0.05 * np.sin(i)), t))
     return float(template.image.shape[1] * template.plane_from_pixel[0, 0])
 
 

@@ -1,6 +1,6 @@
 """`follow bench perception`: perception speed on 640x480 frames of the simulated target.
 
-Frames come from the capture renderer (services/capture/render.py): the textured torso
+Frames come from the capture renderer (services/capture/render/): the textured torso
 plane (a photograph from matplotlib's sample data) over the procedural background, lens
 distortion and sensor noise, along a smooth walk (range 1.2-2.6 m, lateral +-0.3 m,
 yaw +-45 deg, a little roll/pitch, 30 frames per second). They are rendered before timing.

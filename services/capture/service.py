@@ -33,6 +33,7 @@ from services.capture.sources import (SOURCES, CameraSource, ImagesSource, Repla
                                       VideoSource, check_image)
 from shared import config as configlib
 from shared.camera import CameraFileError, CameraModel, sim_camera
+from shared.geometry import CameraMount
 from shared.messages import Frame, Header, PtuState, SimTruth, now
 from shared.runner import compute_executor
 
@@ -84,6 +85,15 @@ def capture_config(ctx) -> CaptureConfig:
     except ValueError as error:
         raise configlib.ConfigError(f"capture: {error}") from None
     return cfg
+
+
+def sim_camera_mount(sim_section) -> CameraMount:
+    """The sim camera's mount from the ``[sim]`` table (its ``camera_height_m``: the world and the
+    sim camera share that one setting; the world process validates the rest of the table)."""
+    height = (sim_section or {}).get("camera_height_m", CameraMount.height_m) if isinstance(sim_section, dict) else None
+    if isinstance(height, bool) or not isinstance(height, (int, float)) or not 0.2 <= height <= 2.5:
+        raise configlib.ConfigError(f"sim.camera_height_m must be a number in [0.2, 2.5], not {height!r}")
+    return CameraMount(height_m=float(height))
 
 
 def camera_model(cfg: CaptureConfig) -> CameraModel:
@@ -144,9 +154,7 @@ async def _sleep_until(ctx, deadline: float) -> None:
 
 
 async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
-    from services.sim.world import SimConfig  # the world's camera height, one setting for both
-
-    mount = render.CameraMount(height_m=ctx.section(SimConfig, "sim").camera_height_m)
+    mount = sim_camera_mount(ctx.config.get("sim"))
     loop = asyncio.get_running_loop()
     sim = await loop.run_in_executor(executor, lambda: SimSource(camera_model(cfg), mount, noise_std=cfg.noise_std,
                                                                  exposure_s=cfg.exposure_s, distort=cfg.distort, seed=cfg.seed))

@@ -4,7 +4,7 @@ No bus, no asyncio: each source is a small class with a blocking ``read()`` (the
 calls it from a worker thread) returning a :class:`Captured` image, or ``None`` at the
 end of the stream, and ``close()``. Decoding and device access are OpenCV's
 (``cv2.VideoCapture``, ``cv2.imread``); the sim source renders with
-services/capture/render.py.
+services/capture/render/ (world geometry: shared/geometry.py).
 
 Every image a source yields passes :func:`check_image` in the service before it becomes
 a :class:`~shared.messages.Frame`: the wrong size, type or channel count, or an empty
@@ -13,7 +13,6 @@ image, is refused, counted and logged, never published and never resized silentl
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from services.capture import render
 from shared.camera import CameraModel
+from shared.geometry import CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import SimTruth
 
 log = logging.getLogger("follow.capture.sources")
@@ -249,7 +249,7 @@ class SimSource:
 
     name = "sim"
 
-    def __init__(self, camera: CameraModel, mount: render.CameraMount = render.CameraMount(), *, noise_std: float = 2.0,
+    def __init__(self, camera: CameraModel, mount: CameraMount = CameraMount(), *, noise_std: float = 2.0,
                  exposure_s: float = render.DEFAULT_EXPOSURE_S, distort: bool = True, seed: int = 0):
         self.camera = camera
         self.mount = mount
@@ -260,8 +260,8 @@ class SimSource:
 
     def view(self, truth: SimTruth):
         """(T_world_camera, R, t): the camera pose and the torso plane in the camera frame."""
-        T = render.camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
-        R, t = render.plane_in_camera(T, render.torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
+        T = camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
+        R, t = plane_in_camera(T, torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
         return T, R, t
 
     def render(self, truth: SimTruth, previous: Optional[SimTruth] = None,
@@ -272,14 +272,10 @@ class SimSource:
         if previous is not None and 0.0 < truth.t_s - previous.t_s < 0.5:
             dt = truth.t_s - previous.t_s
             _, R0, t0 = self.view(previous)
-            yaw_rate = _angle_diff(truth.robot_theta_rad + truth.pan_rad, previous.robot_theta_rad + previous.pan_rad) / dt
+            yaw_rate = wrap_angle(truth.robot_theta_rad + truth.pan_rad - previous.robot_theta_rad - previous.pan_rad) / dt
             pitch_rate = (truth.tilt_rad - previous.tilt_rad) / dt
             target_blur, background_blur = render.blur_vectors(self.camera, R0, t0, R, t, yaw_rate, pitch_rate, dt, self.exposure_s)
         image, _ = self.renderer.render(R, t, T, target_blur_px=target_blur, background_blur_px=background_blur,
                                         noise_std=self.noise_std, distort=self.distort, out=out)
         return image, target_blur
 
-
-def _angle_diff(a: float, b: float) -> float:
-    d = a - b
-    return math.atan2(math.sin(d), math.cos(d))

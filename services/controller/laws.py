@@ -63,6 +63,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from shared.geometry import wrap_angle as wrap  # the one angle wrap; experiments use it as laws.wrap
+
 # -- thesis constants (tables 3.2, 3.3; section 3.6) ---------------------------------------
 #: Table 3.2: forward proportional gain (thesis sign convention).
 THESIS_K1 = -1.5
@@ -169,11 +171,6 @@ class Geometry(NamedTuple):
     yaw_rad: np.ndarray  # phi_c: yaw measured by the centred camera
     cross_track_m: np.ndarray  # robot left of the target's line: positive
     along_m: np.ndarray  # distance of the robot behind the target along its facing direction
-
-
-def wrap(angle):
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def geometry(tx, tz, phi, desired_range_m: float = DESIRED_RANGE_M) -> Geometry:

@@ -499,11 +499,6 @@ def _s16(value: int) -> int:
     return max(-32768, min(32767, int(value)))
 
 
-def wrap_angle(theta: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (theta + math.pi) % (2.0 * math.pi) - math.pi
-
-
 @dataclass
 class Odometer:
     """Unwraps the SIP's 15-bit positions into continuous odometry in metres.
@@ -536,6 +531,8 @@ class Odometer:
             self._x_units += self._step(self._raw[0], sip.xpos)
             self._y_units += self._step(self._raw[1], sip.ypos)
         self._raw = (sip.xpos, sip.ypos)
+        from shared.geometry import wrap_angle  # the one angle wrap; imported here: the stop guard imports arcos, never numpy
+
         scale = self.params.dist_conv / 1000.0
         return self._x_units * scale, self._y_units * scale, wrap_angle(sip.thpos * self.params.angle_conv)
 

@@ -11,7 +11,7 @@ camera is ``start_distance_m`` behind the torso plane (the enrolled template's d
 with the PTU tilted to centre the torso. The person stands there until :meth:`World.start`
 (``follow sim`` starts the walk once the pipeline has locked on; ``autostart`` walks at
 once); scenario time counts from that start. Geometry of the camera and torso:
-services/capture/render.py (its docstring documents the frames).
+shared/geometry.py (its docstring documents the frames).
 """
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
 import numpy as np
 
-from services.capture.render import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
+from shared.geometry import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import Header, SimTruth
 
 if TYPE_CHECKING:  # the emulators package also holds the asyncio pty hosts; the core needs only the cores
@@ -178,7 +178,7 @@ def target_truth(truth: SimTruth, mount: CameraMount = CameraMount()) -> TargetT
     dx, dy = truth.person_x_m - T_cam[0, 3], truth.person_y_m - T_cam[1, 3]
     bearing = math.atan2(dy, dx) - truth.robot_theta_rad
     return TargetTruth(float(t[0]), float(t[1]), float(t[2]), math.atan2(R[0, 2], R[2, 2]), math.hypot(dx, dy),
-                       math.atan2(math.sin(bearing), math.cos(bearing)))
+                       wrap_angle(bearing))
 
 
 class World:

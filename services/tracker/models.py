@@ -38,10 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def wrap(angle: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+from shared.geometry import wrap_angle as wrap  # the one angle wrap; ekf and tests use it as models.wrap
 
 
 @dataclass(frozen=True)

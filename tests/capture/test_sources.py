@@ -10,6 +10,7 @@ from services.capture.sources import (CameraSource, ImagesSource, ReplaySource, 
                                       check_image)
 from services.capture.service import CaptureConfig
 from shared.camera import sim_camera
+from shared.geometry import project_plane_points
 from shared.messages import Header, SimTruth
 
 
@@ -138,7 +139,7 @@ def test_sim_source_agrees_with_the_truth_and_blurs_with_relative_motion():
     assert blur == (0.0, 0.0)
     # The torso centre lands where the truth projects it (the image is mostly the shirt there).
     _, R, t = source.view(truth_at(1.0, 1.5, 0.0))
-    centre = render.project_plane_points(sim_camera(), R, t, np.zeros((1, 2)))[0]
+    centre = project_plane_points(sim_camera(), R, t, np.zeros((1, 2)))[0]
     assert np.allclose(centre, [319.5, 239.5], atol=1.0)
     # The person stepping sideways at 1.5 m/s: smear = fx * (1.5 / 1.5 rad/s) * exposure, to the right
     # (moving to the robot's right is +x in the image).

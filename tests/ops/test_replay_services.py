@@ -21,7 +21,8 @@ N_FRAMES = 20
 def recorded(tmp_path_factory):
     """A recording of rendered frames of the sim target walking about, 10 Hz, plus odometry;
     and a robot config whose template is the target's enrolment view."""
-    render = pytest.importorskip("services.capture.render")
+    from services.capture import render
+    from shared.geometry import rot_y
     from shared.messages import Frame, Odometry, Header
 
     folder = tmp_path_factory.mktemp("replay")
@@ -33,7 +34,7 @@ def recorded(tmp_path_factory):
     for i in range(N_FRAMES):
         stamp = start + 0.1 * i
         t = np.array([0.15 * np.sin(0.3 * i), 0.0, 1.6 + 0.02 * i])
-        image = render.render_view(render.rot_y(0.1 * np.sin(0.2 * i)), t)
+        image = render.render_view(rot_y(0.1 * np.sin(0.2 * i)), t)
         frame = Frame.from_image(image, Header(i + 1, stamp, stamp), source="test")
         rec.write(f"follow/{ROBOT}/camera/frame", frame.encode(), int((stamp + 0.002) * 1e9))
         odom = Odometry(Header(i + 1, stamp + 0.05, stamp + 0.05), x_m=0.01 * i)

@@ -167,3 +167,26 @@ def test_the_cores_import_neither_asyncio_nor_zenoh():
             "print(sorted(m for m in ('asyncio', 'zenoh') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def _imported_modules(folder: str) -> set[str]:
+    """Every module named by an import statement (also inside functions) in the folder's sources."""
+    import ast
+    from pathlib import Path
+
+    names = set()
+    for path in (Path(__file__).resolve().parents[2] / folder).rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("folder,forbidden", [("services/capture", "services.sim"), ("services/sim", "services.capture"),
+                                              ("shared", "services")])
+def test_the_sim_camera_and_the_world_share_only_shared_geometry(folder, forbidden):
+    """Capture renders the world and the world moves it; neither imports the other (both use
+    shared.geometry), and shared/ imports no service."""
+    assert not {m for m in _imported_modules(folder) if m == forbidden or m.startswith(forbidden + ".")}

@@ -30,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from services.hardware import arcos
+from shared.geometry import wrap_angle
 
 
 @dataclass
@@ -136,7 +137,7 @@ class PioneerEmulator:
 
     def set_pose(self, x_m: float, y_m: float, theta_rad: float) -> None:
         """Teleport the robot (odometry in later SIPs follows, like a real encoder reset)."""
-        self.x_m, self.y_m, self.theta_rad = float(x_m), float(y_m), arcos.wrap_angle(float(theta_rad))
+        self.x_m, self.y_m, self.theta_rad = float(x_m), float(y_m), wrap_angle(float(theta_rad))
 
     @property
     def rejected_packets(self) -> int:
@@ -271,7 +272,7 @@ class PioneerEmulator:
         heading = self.theta_rad + 0.5 * w * dt  # midpoint rule
         self.x_m += v * math.cos(heading) * dt
         self.y_m += v * math.sin(heading) * dt
-        self.theta_rad = arcos.wrap_angle(self.theta_rad + w * dt)
+        self.theta_rad = wrap_angle(self.theta_rad + w * dt)
 
     def _sip(self) -> bytes:
         p = self.params

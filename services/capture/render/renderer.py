@@ -1,0 +1,173 @@
+"""The sim camera's renderer: the textured torso plane over the background, through the lens, with sensor noise.
+
+Pure numpy/OpenCV (no bus, no asyncio). Everything OpenCV provides is used from OpenCV
+(``warpPerspective`` for the plane and the floor, ``remap`` for the lens, ``warpAffine`` /
+``blur`` for motion blur, saturating ``add`` for sensor noise); hand-written here is only
+the glue. Frames and poses: shared/geometry.py.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from services.capture.render.background import Background
+from services.capture.render.lens import Lens, smear, smear_reach
+from services.capture.render.textures import load_texture
+from shared.camera import CameraModel, sim_camera
+from shared.geometry import TORSO_SIZE_M, camera_pose, plane_corners_m, plane_homography
+
+
+@dataclass
+class RenderInfo:
+    """What the renderer drew: ideal-pinhole corners of the plane in the output frame (before
+    distortion), the mipmap level used, and whether any of the plane was in view."""
+
+    corners_px: np.ndarray
+    mip_level: int
+    visible: bool
+
+
+class Renderer:
+    """Renders frames of ``camera``: the torso plane (``texture``, ``size_m``) at a pose in the
+    camera optical frame, over the background seen from the camera's world pose.
+
+    Order (like a real camera): background (smeared by camera rotation), the plane (its own
+    smear, alpha-composited so that its edges smear into the background), the lens
+    (distortion remap), then sensor noise (seeded by ``seed``).
+    """
+
+    def __init__(self, camera: Optional[CameraModel] = None, texture: Optional[np.ndarray] = None,
+                 size_m=TORSO_SIZE_M, background: Optional[Background] = None, seed: int = 0):
+        self.camera = camera or sim_camera()
+        self.size_m = (float(size_m[0]), float(size_m[1]))
+        texture = load_texture(self.size_m) if texture is None else texture
+        if texture.ndim != 3 or texture.shape[2] != 3 or texture.dtype != np.uint8:
+            raise ValueError("texture must be a BGR uint8 image")
+        # Mipmaps (BGRA, alpha 255) so that minified texture does not alias.
+        self.mips = self._mipmaps(texture)
+        # Seen from the front, the shirt shows no print: a plain cloth of the print's mean colour.
+        front = np.empty_like(texture)
+        front[:] = texture.reshape(-1, 3).mean(axis=0)
+        self.front_mips = self._mipmaps(front)
+        self.lens = Lens(self.camera)
+        self.background = background if background is not None else Background(self.camera.fx, seed=seed)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self._noise_bank: Optional[np.ndarray] = None
+
+    _NOISE_MARGIN = 64
+
+    @staticmethod
+    def _mipmaps(texture: np.ndarray) -> list[np.ndarray]:
+        level = cv2.cvtColor(np.ascontiguousarray(texture), cv2.COLOR_BGR2BGRA)
+        mips = [level]
+        while min(level.shape[:2]) > 16:
+            level = cv2.pyrDown(level)
+            mips.append(level)
+        return mips
+
+    def _noise(self, shape: tuple[int, ...], std: float) -> np.ndarray:
+        """Gaussian sensor noise (float32) of ``std`` grey levels: a window at a random offset into
+        a bank of unit noise drawn once (drawing 0.9 M normals per frame costs 3 ms; a window
+        costs nothing and still differs from frame to frame)."""
+        m = self._NOISE_MARGIN
+        if self._noise_bank is None or self._noise_bank.shape[0] < shape[0] + m or self._noise_bank.shape[1] < shape[1] + m:
+            self._noise_bank = self.rng.standard_normal((shape[0] + m, shape[1] + m) + tuple(shape[2:]), dtype=np.float32)
+        y, x = (int(v) for v in self.rng.integers(0, m, size=2))
+        window = self._noise_bank[y:y + shape[0], x:x + shape[1]]
+        return window * np.float32(std)
+
+    def _mip(self, K: np.ndarray, t: np.ndarray) -> int:
+        """The level where one texel covers between half and one image pixel at the plane's depth."""
+        z = max(float(t[2]), 1e-3)
+        px_per_texel = K[0, 0] * (self.size_m[0] / self.mips[0].shape[1]) / z
+        level = int(math.floor(math.log2(1.0 / px_per_texel))) if px_per_texel < 1.0 else 0
+        return min(max(level, 0), len(self.mips) - 1)
+
+    def render(self, R: np.ndarray, t: np.ndarray, T_world_camera: Optional[np.ndarray] = None, *,
+               target_blur_px=(0.0, 0.0), background_blur_px=(0.0, 0.0), noise_std: float = 0.0,
+               distort: bool = True, background: bool = True, out: Optional[np.ndarray] = None) -> tuple[np.ndarray, RenderInfo]:
+        """One BGR uint8 frame of ``camera`` size and what was drawn. With ``out`` (an array of
+        that shape, e.g. a loaned bus slot), the frame is written there and ``out`` returned.
+
+        ``R, t``: plane pose in the camera optical frame. ``T_world_camera``: the camera's world
+        pose for the background (default: at the origin, 1.2 m up, looking along world x).
+        ``distort=False`` renders the ideal pinhole image (what perception sees after
+        undistortion); ``background=False`` draws on mid grey.
+        """
+        R = np.asarray(R, float)
+        t = np.asarray(t, float)
+        K = self.lens.canvas_K if distort else self.camera.K
+        size = self.lens.canvas_size if distort else (self.camera.width, self.camera.height)
+        if background:
+            if T_world_camera is None:
+                T_world_camera = camera_pose(0.0, 0.0, 0.0, 0.0, 0.0)
+            canvas = self.background.view(T_world_camera, K, size)
+            if math.hypot(*background_blur_px) >= 0.5:
+                # Camera rotation is mostly yaw: a box along each image axis is the fast smear.
+                kx = max(1, int(round(abs(background_blur_px[0]))))
+                ky = max(1, int(round(abs(background_blur_px[1]))))
+                canvas = cv2.blur(canvas, (kx, ky))
+        else:
+            canvas = np.full((size[1], size[0], 3), 128, np.uint8)
+        offset = np.array([K[0, 2] - self.camera.cx, K[1, 2] - self.camera.cy])
+        corners = plane_homography(K, R, t) @ np.column_stack([plane_corners_m(self.size_m), np.ones(4)]).T
+        in_front = bool(np.all(corners[2] > 1e-6))
+        corners_px = (corners[:2] / np.where(np.abs(corners[2]) < 1e-12, 1e-12, corners[2])).T
+        level = self._mip(K, t)
+        visible = False
+        if in_front:
+            pad = 2 + smear_reach(*target_blur_px)
+            x0 = max(0, int(math.floor(corners_px[:, 0].min())) - pad)
+            y0 = max(0, int(math.floor(corners_px[:, 1].min())) - pad)
+            x1 = min(size[0], int(math.ceil(corners_px[:, 0].max())) + pad + 1)
+            y1 = min(size[1], int(math.ceil(corners_px[:, 1].max())) + pad + 1)
+            if x1 > x0 and y1 > y0:
+                visible = True
+                from_behind = float(R[:, 2] @ t) > 0.0  # the normal points away: we see the back
+                mip = (self.mips if from_behind else self.front_mips)[level]
+                texel = self.size_m[0] / mip.shape[1]
+                plane_from_texel = np.array([[texel, 0.0, -self.size_m[0] / 2 + 0.5 * texel],
+                                             [0.0, self.size_m[1] / mip.shape[0], -self.size_m[1] / 2 + 0.5 * self.size_m[1] / mip.shape[0]],
+                                             [0.0, 0.0, 1.0]])
+                H = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ plane_homography(K, R, t) @ plane_from_texel
+                layer = cv2.warpPerspective(mip, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
+                                            borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+                # The warp with a zero border yields premultiplied colour: out = bg (1 - a) + layer.
+                layer = smear(layer, *target_blur_px).astype(np.float32, copy=False)
+                alpha = layer[..., 3:4] * (1.0 / 255.0)
+                region = canvas[y0:y1, x0:x1]
+                region[:] = np.clip(region * (1.0 - alpha) + layer[..., :3], 0, 255).astype(np.uint8)
+        frame = self.lens.apply(canvas, None if noise_std > 0 else out) if distort else canvas
+        if noise_std > 0:
+            frame = cv2.add(frame, self._noise(frame.shape, noise_std), dst=out, dtype=cv2.CV_8U)
+        if out is not None and frame is not out:  # the last step could not write there (no lens, no noise)
+            np.copyto(out, frame)
+            frame = out
+        return frame, RenderInfo(corners_px - offset, level, visible)
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_renderer(camera_key: tuple) -> Renderer:
+    width, height, K, dist = camera_key
+    return Renderer(CameraModel(width, height, np.array(K).reshape(3, 3), np.array(dist)))
+
+
+def cached_renderer(camera: Optional[CameraModel] = None) -> Renderer:
+    """A shared :class:`Renderer` (default texture and background, seed 0) for ``camera``
+    (default ``sim_camera()``); building one costs about half a second."""
+    camera = camera or sim_camera()
+    return _cached_renderer((camera.width, camera.height, tuple(camera.K.ravel()), tuple(camera.dist)))
+
+
+def render_view(R: np.ndarray, t: np.ndarray, camera: Optional[CameraModel] = None, **options) -> np.ndarray:
+    """Render one frame of the torso plane at pose ``(R, t)`` (camera optical frame) with
+    ``camera`` (default ``sim_camera()``); ``options`` are those of :meth:`Renderer.render`
+    (``T_world_camera``, ``target_blur_px``, ``background_blur_px``, ``noise_std``,
+    ``distort``, ``background``)."""
+    return cached_renderer(camera).render(R, t, **options)[0]
