@@ -3,6 +3,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Hypothesis is deterministic unless asked otherwise: the same examples every run and no
+# example database, so a red run means a regression, not an unlucky draw. To explore new
+# examples locally: HYPOTHESIS_PROFILE=explore (falsifying ones found then get an @example).
+settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 REPO = Path(__file__).resolve().parents[1]
 GRAF = (REPO / ".." / "shared" / "data" / "graf").resolve()

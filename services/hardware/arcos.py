@@ -1,7 +1,10 @@
-"""ARCOS client-server protocol of the Pioneer P3-AT: framing, commands, SIP parsing.
+"""ARCOS client-server protocol of the Pioneer P3-AT: what the robot sends (SIPs, CONFIG), its
+parameters, and the protocol's one namespace.
 
-Pure code (no I/O, no asyncio): the async driver (``pioneer.py``) and the
-emulator (``emulators/pioneer.py``) both build on it.
+Pure code (no I/O, no asyncio): the async driver (``pioneer.py``) and the emulator
+(``emulators/pioneer.py``) both build on it. The framing (``arcos_framing.py``) and the
+client's commands (``arcos_commands.py``) live beside it; their names are re-exported here
+so that callers speak of ``arcos.command``, ``arcos.PacketReader``, ``arcos.SIP_MOVING``.
 
 Hand-written: no maintained Python package implements the ARCOS protocol
 (AriaCoda is C++ and GPL, the ROS p2os driver is C++ and its checksum check has
@@ -9,62 +12,23 @@ an operator-precedence bug that makes it accept every packet). The facts below
 come from the public AriaCoda sources (ArRobotPacket, ArCommands, ArRobotParams,
 params/p3at.p) and are summarised in shared/docs/protocols.md.
 
-Packet framing::
-
-    FA FB  LEN  ID  args...  CKhi CKlo
-
-``LEN`` counts every byte after itself, checksum included, so
-``LEN = 1 + len(args) + 2``. The checksum runs over ``ID .. last arg``:
-
-    ck = sum of big-endian 16-bit words (b[0] << 8 | b[1]) + ..., masked to 0xFFFF;
-    an odd final byte is XORed into ck.
-
-Integers inside packets are little-endian. Command arguments are typed:
-0x3B positive int, 0x1B negative int (the magnitude follows as u16), 0x2B string
-(length byte, then characters).
-
-Worked examples (tests check them byte for byte):
-ENABLE 1 = ``FA FB 06 04 3B 01 00 05 3B``; VEL 300 = ``FA FB 06 0B 3B 2C 01 37 3C``;
-SYNC0 = ``FA FB 03 00 00 00``.
+Integers inside packets are little-endian.
 """
 from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Optional
 
-HEADER = b"\xFA\xFB"
-#: Largest LEN byte accepted. ArRobotPacket holds at most 200 bytes.
-MAX_LEN = 200
-MIN_LEN = 3  # an ID and the two checksum bytes
-
-# --- command numbers (ArCommands.h) ---------------------------------------------
-PULSE = 0
-OPEN = 1
-CLOSE = 2
-SYNC0, SYNC1, SYNC2 = 0, 1, 2  # during the handshake the same numbers mean SYNC0..2
-ENABLE = 4
-VEL = 11
-CONFIG = 18
-RVEL = 21
-SONAR = 28
-STOP = 29
-VEL2 = 32
-HOSTBAUD = 50
-E_STOP = 55
-
-COMMAND_NAMES = {
-    PULSE: "PULSE", OPEN: "OPEN", CLOSE: "CLOSE", ENABLE: "ENABLE", VEL: "VEL",
-    CONFIG: "CONFIG", RVEL: "RVEL", SONAR: "SONAR", STOP: "STOP", VEL2: "VEL2",
-    HOSTBAUD: "HOSTBAUD", E_STOP: "E_STOP",
-}
-
-#: HOSTBAUD argument for each host baud rate (ArCommands.h: 0 = 9600 ... 4 = 115200).
-HOSTBAUD_CODES = {9600: 0, 19200: 1, 38400: 2, 57600: 3, 115200: 4}
-
-ARG_INT_POS = 0x3B
-ARG_INT_NEG = 0x1B
-ARG_STR = 0x2B
+from services.hardware.arcos_commands import (  # noqa: F401  re-exported: the protocol's one namespace
+    ARG_INT_NEG, ARG_INT_POS, ARG_STR, CLOSE, COMMAND_NAMES, CONFIG, E_STOP, ENABLE, HOSTBAUD, HOSTBAUD_CODES,
+    NO_ARGUMENT, OPEN, PULSE, RVEL, SONAR, STOP, SYNC0, SYNC1, SYNC2, VEL, VEL2, command, command_body_fault,
+    decode_command, int_arg, split_vel2, str_arg, vel2_command,
+)
+from services.hardware.arcos_framing import (  # noqa: F401  re-exported
+    HEADER, MAX_LEN, MIN_LEN, PacketError, PacketReader, checksum, frame,
+)
 
 # --- server packet types ---------------------------------------------------------
 SIP_STOPPED = 0x32
@@ -73,177 +37,6 @@ SIP_TYPES = (SIP_STOPPED, SIP_MOVING)
 CONFIG_PACKET = 0x20
 ENCODER_PACKET = 0x90
 IO_PACKET = 0xF0
-
-
-class PacketError(ValueError):
-    """A packet body that cannot be what it claims to be (too short, bad field)."""
-
-
-# =============================================================================
-# Framing
-# =============================================================================
-
-
-def checksum(body: bytes) -> int:
-    """ARCOS checksum of ``body`` (ID and arguments; header, LEN and checksum excluded).
-
-    ck = (sum over i of (b[2i] << 8 | b[2i+1])) & 0xFFFF, then ck ^= b[-1] when len(body) is odd.
-    """
-    n = len(body)
-    total = 0
-    for i in range(0, n - 1, 2):
-        total = (total + ((body[i] << 8) | body[i + 1])) & 0xFFFF
-    if n % 2:
-        total ^= body[-1]
-    return total
-
-
-def frame(body: bytes) -> bytes:
-    """Wrap a body (ID + args) into a complete packet: header, LEN, body, checksum (big-endian)."""
-    body = bytes(body)
-    if not 1 <= len(body) <= MAX_LEN - 2:
-        raise ValueError(f"ARCOS body of {len(body)} bytes (1..{MAX_LEN - 2})")
-    return HEADER + bytes([len(body) + 2]) + body + struct.pack(">H", checksum(body))
-
-
-def int_arg(value: int) -> bytes:
-    """A typed integer argument: 0x3B/0x1B then the magnitude as u16 little-endian."""
-    value = int(value)
-    magnitude = abs(value)
-    if magnitude > 0xFFFF:
-        raise ValueError(f"ARCOS integer argument {value} does not fit 16 bits")
-    return bytes([ARG_INT_NEG if value < 0 else ARG_INT_POS]) + struct.pack("<H", magnitude)
-
-
-def str_arg(text: str | bytes) -> bytes:
-    raw = text.encode("ascii") if isinstance(text, str) else bytes(text)
-    if len(raw) > 0xFF:
-        raise ValueError("ARCOS string argument longer than 255 bytes")
-    return bytes([ARG_STR, len(raw)]) + raw
-
-
-def command(number: int, arg: int | str | None = None) -> bytes:
-    """A complete command packet: ``command(VEL, 300)``, ``command(PULSE)``."""
-    if not 0 <= number <= 0xFF:
-        raise ValueError(f"command number {number}")
-    if arg is None:
-        args = b""
-    elif isinstance(arg, str):
-        args = str_arg(arg)
-    else:
-        args = int_arg(arg)
-    return frame(bytes([number]) + args)
-
-
-def vel2_command(left_units: int, right_units: int) -> bytes:
-    """VEL2: left wheel in the high byte, right wheel in the low byte, each a signed byte in
-    Vel2Divisor units (AriaCoda com2Bytes sends them as one positive-typed int)."""
-    for name, v in (("left", left_units), ("right", right_units)):
-        if not -128 <= v <= 127:
-            raise ValueError(f"VEL2 {name} {v} outside a signed byte")
-    packed = ((left_units & 0xFF) << 8) | (right_units & 0xFF)
-    return frame(bytes([VEL2, ARG_INT_POS]) + struct.pack("<H", packed))
-
-
-def decode_command(body: bytes) -> tuple[int, int | bytes | None]:
-    """Split a client command body into (number, argument): int, raw string bytes, or None.
-
-    VEL2's argument comes back as the packed u16 (see :func:`split_vel2`).
-    """
-    if not body:
-        raise PacketError("empty command")
-    number = body[0]
-    if len(body) == 1:
-        return number, None
-    kind = body[1]
-    if kind in (ARG_INT_POS, ARG_INT_NEG):
-        if len(body) < 4:
-            raise PacketError(f"command {number}: truncated integer argument")
-        (magnitude,) = struct.unpack_from("<H", body, 2)
-        return number, -magnitude if kind == ARG_INT_NEG else magnitude
-    if kind == ARG_STR:
-        if len(body) < 3 or len(body) < 3 + body[2]:
-            raise PacketError(f"command {number}: truncated string argument")
-        return number, bytes(body[3 : 3 + body[2]])
-    raise PacketError(f"command {number}: unknown argument type 0x{kind:02X}")
-
-
-def split_vel2(packed: int) -> tuple[int, int]:
-    """The packed VEL2 argument as (left, right) signed bytes."""
-    def signed(b: int) -> int:
-        return b - 256 if b >= 128 else b
-
-    return signed((packed >> 8) & 0xFF), signed(packed & 0xFF)
-
-
-@dataclass
-class PacketReader:
-    """Resynchronising packet reader: bytes in, checksum-verified bodies (ID + payload) out.
-
-    Survives noise, truncated packets and bad checksums without losing a valid packet
-    that follows them: on any failure it discards only the first header byte and
-    searches again, so a header-like pair inside noise (or a truncated packet whose LEN
-    swallows the start of the next one) delays but never hides the valid packet behind it.
-
-    Every rejection is counted in ``rejected``, broken down in ``rejected_by_reason``,
-    and described in ``errors`` (the caller logs and clears them; at most 100 are kept).
-    Bytes skipped while hunting for a header are counted in ``skipped_bytes`` (not as
-    packets).
-    """
-
-    rejected: int = 0
-    accepted: int = 0
-    skipped_bytes: int = 0
-    errors: list[str] = field(default_factory=list)
-    rejected_by_reason: dict[str, int] = field(default_factory=dict)
-    _buffer: bytearray = field(default_factory=bytearray, repr=False)
-
-    def _reject(self, reason: str, detail: str) -> None:
-        self.rejected += 1
-        self.rejected_by_reason[reason] = self.rejected_by_reason.get(reason, 0) + 1
-        if len(self.errors) < 100:
-            self.errors.append(detail)
-        del self._buffer[:1]  # drop the 0xFA only: a real packet may start right after it
-
-    def feed(self, data: bytes) -> list[bytes]:
-        """Add bytes; return every complete valid body now available, in order."""
-        self._buffer += data
-        out: list[bytes] = []
-        buf = self._buffer
-        while True:
-            start = buf.find(HEADER)
-            if start < 0:
-                # keep a trailing 0xFA: it may be the first half of a header
-                keep = 1 if buf.endswith(HEADER[:1]) else 0
-                self.skipped_bytes += len(buf) - keep
-                del buf[: len(buf) - keep]
-                return out
-            if start:
-                self.skipped_bytes += start
-                del buf[:start]
-            if len(buf) < 3:
-                return out
-            length = buf[2]
-            if not MIN_LEN <= length <= MAX_LEN:
-                self._reject("length", f"LEN byte {length} outside {MIN_LEN}..{MAX_LEN}")
-                continue
-            if len(buf) < 3 + length:
-                return out  # wait for the rest
-            body = bytes(buf[3 : 1 + length])
-            (received,) = struct.unpack_from(">H", buf, 1 + length)
-            expected = checksum(body)
-            if received != expected:
-                self._reject(
-                    "checksum",
-                    f"packet 0x{body[0]:02X} LEN {length}: checksum 0x{received:04X}, expected 0x{expected:04X}",
-                )
-                continue
-            del buf[: 3 + length]
-            self.accepted += 1
-            out.append(body)
-
-    def clear(self) -> None:
-        self._buffer.clear()
 
 
 # =============================================================================
@@ -354,16 +147,50 @@ class RawSip:
         return bool(self.flags & 0x0020)
 
 
+def _sip_fault(body: bytes) -> Optional[str]:
+    """Why ``body`` is not a standard SIP (None: it is one)."""
+    if not body or body[0] not in SIP_TYPES:
+        return "not a standard SIP"
+    if len(body) < _SIP_FIXED_END:
+        return f"SIP of {len(body)} bytes, at least {_SIP_FIXED_END} needed"
+    n_sonar = body[_SIP_FIXED_END - 1]
+    if len(body) < _SIP_FIXED_END + 3 * n_sonar:
+        return f"SIP claims {n_sonar} sonar readings but has room for {(len(body) - _SIP_FIXED_END) // 3}"
+    return None
+
+
+def server_body_fault(body: bytes) -> Optional[str]:
+    """Why no robot sends this body to a client that sends only the driver's commands, or
+    None when one may: the handshake's echoes (SYNC0 and SYNC1 alone, SYNC2 with its three
+    strings), a standard SIP (0x32/0x33) with room for its fixed fields and its sonar
+    readings, the CONFIG, ENCODER and IO packets. Any other type, or a SIP too short for
+    what it claims, is refused by the reader (arcos_framing.PacketReader) like a bad
+    checksum: a one-byte ``0xFA`` "packet" made of noise must not swallow the next header."""
+    if not body:
+        return "empty packet"
+    kind = body[0]
+    if kind in (SYNC0, SYNC1):
+        return None if len(body) == 1 else f"SYNC{kind} echo of {len(body)} bytes"
+    if kind == SYNC2:
+        try:
+            parse_sync2(body)
+        except PacketError as error:
+            return str(error)
+        return None
+    if kind in SIP_TYPES:
+        return _sip_fault(body)
+    if kind in (CONFIG_PACKET, ENCODER_PACKET, IO_PACKET):
+        return None
+    return f"unknown packet type 0x{kind:02X}"
+
+
 def parse_sip(body: bytes) -> RawSip:
     """Decode a standard SIP body (type 0x32/0x33). Raises PacketError on a malformed one."""
-    if not body or body[0] not in SIP_TYPES:
-        raise PacketError("not a standard SIP")
-    if len(body) < _SIP_FIXED_END:
-        raise PacketError(f"SIP of {len(body)} bytes, at least {_SIP_FIXED_END} needed")
+    fault = _sip_fault(body)
+    if fault is not None:
+        raise PacketError(fault)
     (xpos, ypos, th, lvel, rvel, batt, stall, control, flags, compass, n_sonar) = _SIP_FIXED.unpack_from(body, 1)
     offset = _SIP_FIXED_END
-    if len(body) < offset + 3 * n_sonar:
-        raise PacketError(f"SIP claims {n_sonar} sonar readings but has room for {(len(body) - offset) // 3}")
     sonars = []
     for _ in range(n_sonar):
         number, rng = struct.unpack_from("<BH", body, offset)

@@ -31,8 +31,9 @@ Life cycle:
    :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
    ``reconnect_max_s``) until :meth:`close`.
 
-The reader resynchronises through noise, truncated and bad-checksum packets
-(:class:`arcos.PacketReader`); every rejected packet is counted in
+The reader resynchronises through noise, truncated and bad-checksum packets and bodies
+no robot sends (:class:`arcos.PacketReader` with :func:`arcos.server_body_fault`); every
+rejected packet is counted in
 ``rejected_packets`` and logged. Nothing the device sends can raise out of the driver.
 """
 from __future__ import annotations
@@ -122,7 +123,7 @@ class PioneerDriver:
         self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
         self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
-        self._reader_bytes = arcos.PacketReader()
+        self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
         self._odometer: arcos.Odometer | None = None
         self._wanted = (0.0, 0.0)
         self._wanted_stamp: float | None = None  # monotonic time of the last fresh set_velocity
@@ -143,6 +144,12 @@ class PioneerDriver:
     @property
     def rejected_packets(self) -> int:
         return self._reader_bytes.rejected + self.parse_rejected
+
+    @property
+    def rejected_by_reason(self) -> dict[str, int]:
+        """Rejected packets by reason: the reader's (``length``, ``checksum``, ``body``) and
+        ``parse`` (a CONFIG packet or SIP that framed well but did not decode)."""
+        return {**self._reader_bytes.rejected_by_reason, "parse": self.parse_rejected}
 
     @property
     def skipped_bytes(self) -> int:

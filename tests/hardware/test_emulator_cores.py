@@ -8,7 +8,7 @@ from services.hardware.emulators import PioneerEmulator, PtuEmulator
 
 
 def bodies(data: bytes) -> list[bytes]:
-    return arcos.PacketReader().feed(data)
+    return arcos.PacketReader(arcos.server_body_fault).feed(data)
 
 
 def opened(**kw) -> PioneerEmulator:

@@ -206,7 +206,7 @@ async def test_noise_drops_and_bad_packets_are_survived_and_counted(link):
             for _ in range(10):
                 driver.set_velocity(0.3, 0.0)
                 await asyncio.sleep(0.1)
-            assert driver.parse_rejected >= 1
+            assert driver.rejected_by_reason["body"] >= 1  # the short SIP: no robot sends one
             assert driver.rejected_packets >= 2
             assert driver.sips > sips_before + 5  # SIPs kept flowing through the noise
             assert robot.target_v_m_s == pytest.approx(0.3)

@@ -22,7 +22,7 @@ FAST = PioneerConfig(sync_timeout_s=0.5, reconnect_min_s=0.05, reconnect_max_s=0
 
 
 def commands_in(data: bytes) -> list[tuple[int, object]]:
-    return [arcos.decode_command(body) for body in arcos.PacketReader().feed(data)]
+    return [arcos.decode_command(body) for body in arcos.PacketReader(arcos.command_body_fault).feed(data)]
 
 
 def read_all(fd: int, timeout_s: float = 3.0) -> bytes:
@@ -106,7 +106,7 @@ def test_guardian_dismissed_quietly_ignores_sigint(pty_pair):
 def test_config_packet_round_trip_and_refusals():
     robot = PioneerEmulator(watchdog_s=0.4)
     packet = arcos.build_config(robot.robot_config())
-    (body,) = arcos.PacketReader().feed(packet)
+    (body,) = arcos.PacketReader(arcos.server_body_fault).feed(packet)
     config = arcos.parse_config(body)
     assert config == robot.robot_config()
     assert config.watchdog_ms == 400 and config.watchdog_s == 0.4 and config.subtype == "p3at"

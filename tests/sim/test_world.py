@@ -139,7 +139,7 @@ def test_noisy_line_corrupts_packets_only_while_noise_is_on():
     robot = PioneerEmulator()
     line = NoisyLine(robot, byte_error_rate=0.05, seed=3)
     open_and_drive(robot, 0, 0)
-    reader = arcos.PacketReader()
+    reader = arcos.PacketReader(arcos.server_body_fault)
     line.advance(1.0)
     clean = reader.feed(line.poll_output())
     assert len(clean) == 10 and reader.rejected == 0  # ten SIPs, all intact

@@ -99,7 +99,7 @@ class PioneerEmulator:
         self.bad_commands = 0
         self.received: deque[ReceivedCommand] = deque(maxlen=2000)
 
-        self._reader = arcos.PacketReader()
+        self._reader = arcos.PacketReader(arcos.command_body_fault)
         self._out = bytearray()
         self._last_command_t = 0.0
         self._next_sip_t = 0.0
