@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -44,6 +45,8 @@ def open_source(path: str):
     from services.capture.sources import ImagesSource, ReplaySource, SourceError, VideoSource
 
     p = Path(path)
+    # FFmpeg's own log lines ("moov atom not found") would precede our one line on stderr.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     try:
         if p.is_dir():
             source = ImagesSource(str(p))

@@ -1,0 +1,66 @@
+"""Sparse template alignment (services/perception/alignment.py) and rectification of a quad."""
+import cv2
+import numpy as np
+import pytest
+
+from services.perception.alignment import align_to_template, apparent_scale, template_levels
+from services.perception.homography import project
+from services.perception.template import TemplateError, rectify_quad
+
+
+@pytest.fixture(scope="module")
+def scene(enrolment):
+    """A template and a frame that shows it under a known homography."""
+    template = cv2.cvtColor(enrolment[0], cv2.COLOR_BGR2GRAY)
+    h, w = template.shape
+    H = np.array([[0.9, 0.08, 150.0], [-0.05, 0.95, 60.0], [2e-4, -1e-4, 1.0]])
+    frame = cv2.warpPerspective(template, H, (640, 480), borderValue=90)
+    return template, frame, H
+
+
+def corner_error(H, truth, size):
+    w, h = size
+    c = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    return float(np.abs(project(H, c) - project(truth, c)).max())
+
+
+def test_alignment_pulls_a_homography_a_few_pixels_off_back_to_sub_pixel(scene):
+    template, frame, truth = scene
+    off = np.array([[1.0, 0.0, 2.5], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]]) @ truth  # 2-3 px off
+    size = template.shape[::-1]
+    assert corner_error(off, truth, size) > 2.0
+    aligned = align_to_template(template_levels(template), frame, off)
+    assert aligned is not None and len(aligned.template_pts) >= 50
+    assert corner_error(aligned.H, truth, size) < 0.3
+
+
+def test_alignment_gives_up_on_a_frame_without_the_target(scene):
+    template, _, truth = scene
+    blank = np.full((480, 640), 90, np.uint8)
+    assert align_to_template(template_levels(template), blank, truth) is None
+
+
+def test_apparent_scale_of_a_zoom():
+    assert apparent_scale(np.diag([0.5, 0.5, 1.0]), (100, 80)) == pytest.approx(0.5)
+
+
+def test_rectify_quad_undoes_a_perspective_view(scene):
+    template, frame, H = scene
+    h, w = template.shape
+    quad = project(H, np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]))
+    flat = rectify_quad(frame, quad)
+    assert abs(flat.shape[1] - w) < 0.15 * w and abs(flat.shape[0] - h) < 0.15 * h
+    again = cv2.resize(flat, (w, h), interpolation=cv2.INTER_AREA)
+    assert np.corrcoef(again.ravel().astype(float), template.ravel().astype(float))[0, 1] > 0.9
+
+
+@pytest.mark.parametrize("quad,message", [
+    ([[10, 10], [100, 10], [10, 100], [100, 100]], "convex"),           # corners out of order
+    ([[10, 10], [100, 10], [100, 100], [10, 100]][::-1], "convex"),     # counter-clockwise
+    ([[10, 10], [20, 10], [20, 20], [10, 20]], "too small"),
+    ([[10, 10], [900, 10], [900, 100], [10, 100]], "outside"),
+    ([1, 2, 3], "4 corners"),
+])
+def test_rectify_quad_refuses_bad_quads(scene, quad, message):
+    with pytest.raises(TemplateError, match=message):
+        rectify_quad(scene[1], quad)
