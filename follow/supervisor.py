@@ -7,7 +7,10 @@ environment variables. A service that exits unexpectedly is restarted with
 exponential backoff; every start and exit is logged, and each service's stderr
 goes to ``<log_dir>/<name>.log``.
 
-Restart policy: after an unexpected exit wait ``backoff_s`` (0.5 s, doubling to 8 s;
+Restart policy: exit status 2 (``EXIT_CONFIG``: a bad config, file or device, which the
+service names in its log) is never restarted, as under systemd: the same start would fail
+the same way; :meth:`Supervisor.failures` gives that service's error line. After any other
+unexpected exit wait ``backoff_s`` (0.5 s, doubling to 8 s;
 back to the first delay once a run lasted more than 10 s), then start again; the hardware
 service's first delay is 0.05 s (``FIRST_RESTART_S``). Memory: every
 ``rss_period_s`` the resident set size of every running child (``VmRSS`` in
@@ -18,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import re
 import signal
 import socket
 import sys
@@ -29,6 +33,21 @@ from typing import Optional
 from shared.cpus import every_cpu
 
 log = logging.getLogger("follow.supervisor")
+
+#: The exit status of a service refusing its config, a file or a device (shared/runner.py).
+EXIT_CONFIG = 2
+_LOGFMT_MSG = re.compile(r'msg="((?:[^"\\]|\\.)*)"')
+
+
+def error_line(log_text: str) -> str:
+    """The line that says why a service stopped, from its log: the message of its last
+    ``level=error`` record (logfmt, shared/runner.py), else its last non-empty line."""
+    lines = [line for line in log_text.splitlines() if line.strip()]
+    for line in reversed(lines):
+        if "level=error" in line:
+            found = _LOGFMT_MSG.search(line)
+            return found.group(1).replace('\\"', '"') if found else line.strip()
+    return lines[-1].strip() if lines else "(nothing in its log)"
 
 
 def free_port() -> int:
@@ -81,6 +100,8 @@ class _Running:
     backoff_s: float = 0.5
     started_at: float = 0.0
     log_file: Optional[object] = None
+    log_offset: int = 0  # where this start's lines begin in its log
+    failure: Optional[str] = None  # exited EXIT_CONFIG: its error line; not restarted
 
 
 class Supervisor:
@@ -133,7 +154,9 @@ class Supervisor:
     async def _spawn(self, running: _Running) -> None:
         spec = running.spec
         if running.log_file is None:
-            running.log_file = open(self.log_dir / f"{spec.name}.log", "ab")
+            running.log_file = open(self.log_path(spec.name), "ab")
+        running.log_file.flush()
+        running.log_offset = self.log_path(spec.name).stat().st_size
         with every_cpu():  # a child inherits our thread's CPUs: not our bus threads' pin
             running.process = await asyncio.create_subprocess_exec(
                 *spec.command(),
@@ -156,7 +179,12 @@ class Supervisor:
             if self._stopping:
                 return
             self.events.append((time.time(), running.spec.name, f"exited {code}"))
-            log.warning("%s exited with %d (log: %s)", running.spec.name, code, self.log_dir / f"{running.spec.name}.log")
+            if code == EXIT_CONFIG:
+                running.failure = self.last_error(running.spec.name)
+                # info: the caller reports failures() (follow run and replay exit 2 with the line)
+                log.info("%s exited with %d, not restarted: %s", running.spec.name, code, running.failure)
+                return
+            log.warning("%s exited with %d (log: %s)", running.spec.name, code, self.log_path(running.spec.name))
             if not (self.restart and running.spec.restart):
                 return
             if time.monotonic() - running.started_at > 10.0:
@@ -167,6 +195,22 @@ class Supervisor:
             if self._stopping:
                 return
             await self._spawn(running)
+
+    def log_path(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
+    def last_error(self, name: str) -> str:
+        """:func:`error_line` of the latest start of service ``name``."""
+        try:
+            with open(self.log_path(name), "rb") as log_file:
+                log_file.seek(self.services[name].log_offset)
+                return error_line(log_file.read().decode(errors="replace"))
+        except OSError as error:
+            return f"(its log is unreadable: {error.strerror or error})"
+
+    def failures(self) -> dict[str, str]:
+        """Services that exited ``EXIT_CONFIG`` (never restarted) -> their error line."""
+        return {name: r.failure for name, r in self.services.items() if r.failure is not None}
 
     def pids(self) -> dict[str, int]:
         return {name: r.process.pid for name, r in self.services.items() if r.process is not None}

@@ -631,7 +631,8 @@ class ServiceStatus(Message):
     """Heartbeat of a service, published about once a second by the runner.
 
     ``counters`` are cumulative (e.g. ``frames_in``, ``poses_out``); ``rejected``
-    counts malformed bus payloads dropped since start.
+    counts malformed bus payloads dropped since start; ``notes``: counter name -> the latest
+    reason behind it (``frames_refused``: "size 1280x720, expected 640x480").
     """
 
     TYPE: ClassVar[str] = "service_status"
@@ -641,6 +642,7 @@ class ServiceStatus(Message):
     uptime_s: float = 0.0
     rejected: int = 0
     counters: dict[str, float] = field(default_factory=dict)
+    notes: dict[str, str] = field(default_factory=dict)
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (

@@ -36,6 +36,7 @@ from shared.keys import Keys
 from shared.messages import ServiceStatus, header
 
 HEARTBEAT_S = 1.0
+NOTE_MAX_CHARS = 300  # a heartbeat note (a refusal reason) is one line, not a log
 
 
 class LogfmtFormatter(logging.Formatter):
@@ -88,6 +89,8 @@ class ServiceContext:
     stop: asyncio.Event
     args: argparse.Namespace
     counters: dict[str, float] = field(default_factory=dict)
+    #: counter name -> the latest reason behind it (why frames are refused), in the heartbeat
+    notes: dict[str, str] = field(default_factory=dict)
     started: float = field(default_factory=time.monotonic)
 
     def section(self, cls, name: Optional[str] = None):
@@ -141,6 +144,7 @@ async def _heartbeat(ctx: ServiceContext) -> None:
             uptime_s=time.monotonic() - ctx.started,
             rejected=ctx.bus.rejected,
             counters={k: float(v) for k, v in ctx.counters.items()},
+            notes={k: v[:NOTE_MAX_CHARS] for k, v in ctx.notes.items()},
         )
         try:
             pub.put(status)

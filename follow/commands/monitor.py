@@ -7,6 +7,12 @@ Every ``--interval`` seconds (1 s) it prints a compact table (stdout; redrawn in
 terminal), or with ``--json`` one JSON object per refresh on its own line; ``--duration S``
 stops after S seconds and ends with a summary object (``"final": true``).
 
+Also shown: the robot's odometry pose, and every non-zero ``*_refused`` counter of a
+service's heartbeat with its reason (capture's ``frames_refused``: "size 1280x720, expected
+640x480"). When nothing at all arrives for the robot, each refresh and the summary carry
+``nothing_seen``: one line naming ``follow/<robot>/**``, the endpoint and the robot names
+that were seen there (follow/bus_presence.py).
+
 Per key: rate (messages/s over the last interval) and latency ``now - header.capture_stamp``
 (p50 and max over the interval, milliseconds: capture to this monitor, so it includes the
 clock offset between machines when the monitor runs on another one). A payload that is not
@@ -23,12 +29,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from follow.bus_presence import BusPresence
 from follow.commands.common import CliError, emit_json
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
 from shared.keys import TOPICS
 from shared.messages import (
     MessageError,
+    Odometry,
     PlatformStatus,
     PtuCommand,
     PtuState,
@@ -82,6 +90,10 @@ class MonitorState:
     def on_alive(self, service: str, alive: bool) -> None:
         self.alive[service] = alive
 
+    def seen_anything(self) -> bool:
+        """Whether anything of this robot showed up: a message (valid or not) or a service."""
+        return bool(self.total_counts or self.rejected or self.alive or self.diag)
+
     def _latest(self, cls, now: float) -> tuple[Optional[float], Optional[object]]:
         for at, msg in self.latest.values():
             if isinstance(msg, cls):
@@ -111,6 +123,10 @@ class MonitorState:
         age, ptu_state = self._latest(PtuState, now)
         out["ptu_state"] = None if ptu_state is None else {
             "connected": ptu_state.connected, "pan_rad": ptu_state.pan_rad, "tilt_rad": ptu_state.tilt_rad, "age_s": age}
+        age, odom = self._latest(Odometry, now)
+        out["odom"] = None if odom is None else {
+            "x_m": odom.x_m, "y_m": odom.y_m, "theta_rad": odom.theta_rad, "v_m_s": odom.v_m_s,
+            "omega_rad_s": odom.omega_rad_s, "age_s": age}
         age, status = self._latest(PlatformStatus, now)
         out["battery_v"] = None if status is None else status.battery_v
         out["platform"] = None if status is None else {
@@ -122,7 +138,7 @@ class MonitorState:
             if name in self.diag:
                 at, beat = self.diag[name]
                 entry.update(heartbeat_age_s=now - at, pid=beat.pid, uptime_s=beat.uptime_s, rejected=beat.rejected,
-                             counters=dict(beat.counters))
+                             counters=dict(beat.counters), notes=dict(beat.notes), refused=refusals(beat))
                 entry["stale"] = now - at > HEARTBEAT_STALE_S
             services[name] = entry
         out["services"] = services
@@ -149,6 +165,13 @@ class MonitorState:
         }
 
 
+def refusals(beat: ServiceStatus) -> dict[str, dict]:
+    """The refusal counters of a heartbeat (``*_refused``, e.g. capture's ``frames_refused``)
+    that are not zero: name -> {count, reason} (reason: the service's note, or null)."""
+    return {name: {"count": int(n), "reason": beat.notes.get(name)}
+            for name, n in sorted(beat.counters.items()) if name.endswith("_refused") and n > 0}
+
+
 def render_table(snap: dict, robot: str) -> str:
     """The compact terminal view of one snapshot."""
     lines = [f"follow monitor: robot {robot}   {time.strftime('%H:%M:%S', time.localtime(snap['t']))}"]
@@ -168,6 +191,10 @@ def render_table(snap: dict, robot: str) -> str:
                  f"v {cmd['v_m_s']:+.2f} m/s  omega {np.degrees(cmd['omega_rad_s']):+.0f} deg/s  {cmd['law']} {cmd['reason']}"))
     ptu = snap["ptu_cmd"]
     lines.append("ptu      " + ("-" if ptu is None else f"pan {np.degrees(ptu['pan_rad']):+.0f} deg  tilt {np.degrees(ptu['tilt_rad']):+.0f} deg"))
+    odom = snap.get("odom")
+    lines.append("odom     " + ("-" if odom is None else
+                 f"x {odom['x_m']:+.2f} m  y {odom['y_m']:+.2f} m  theta {np.degrees(odom['theta_rad']):+.0f} deg  "
+                 f"v {odom['v_m_s']:+.2f} m/s"))
     pl = snap["platform"]
     lines.append("platform " + ("-" if pl is None else
                  f"battery {snap['battery_v']:.1f} V  {'connected' if pl['connected'] else 'DISCONNECTED'}"
@@ -177,6 +204,12 @@ def render_table(snap: dict, robot: str) -> str:
         state = "alive" if s["alive"] and not s.get("stale") else ("stale" if s["alive"] else "DOWN")
         cells.append(f"{name}:{state}")
     lines.append("services " + ("  ".join(cells) or "-") + (f"   rejected {snap['rejected']}" if snap["rejected"] else ""))
+    for name, s in snap["services"].items():
+        for counter, refused in s.get("refused", {}).items():
+            what = counter.removesuffix("_refused").replace("_", " ")
+            lines.append(f"REFUSED  {name}: {refused['count']} {what} refused" + (f": {refused['reason']}" if refused["reason"] else ""))
+    if snap.get("nothing_seen"):
+        lines.append(snap["nothing_seen"])
     return "\n".join(lines)
 
 
@@ -213,7 +246,10 @@ async def _main(args: argparse.Namespace) -> int:
     deadline = None if args.duration is None else time.monotonic() + args.duration
     tty = sys.stdout.isatty() and not args.json
     alive_sub = None
+    presence = None
+    hint = None
     try:
+        presence = BusPresence(bus, cfg)
         for expr in monitored_keys(bus.keys, args.no_frames):
             bus.subscribe_raw(expr, state.on_sample)
         alive_sub = watch_alive(bus, bus.keys.alive("*"), state.on_alive)
@@ -226,7 +262,9 @@ async def _main(args: argparse.Namespace) -> int:
                     pass
             if stop.is_set():
                 break
+            hint = None if state.seen_anything() else presence.hint()
             snap = state.snapshot()
+            snap["nothing_seen"] = hint
             if args.json:
                 emit_json(snap)
             else:
@@ -235,7 +273,11 @@ async def _main(args: argparse.Namespace) -> int:
                 sys.stdout.flush()
             if deadline is not None and time.monotonic() >= deadline - 1e-3:
                 break
+        if not state.seen_anything():  # the last word, also when stopped before the first refresh
+            hint = presence.hint()
     finally:
+        if presence is not None:
+            presence.close()
         if alive_sub is not None:
             try:
                 alive_sub.undeclare()
@@ -243,10 +285,14 @@ async def _main(args: argparse.Namespace) -> int:
                 pass
         bus.close()
     final = state.summary()
+    final["nothing_seen"] = hint
+    if hint:
+        print(f"follow monitor: {hint}", file=sys.stderr)
     if args.json:
         emit_json(final)
     else:
-        print(f"monitored {final['duration_s']:.1f} s: " + ", ".join(f"{t} {n}" for t, n in final["messages"].items()))
+        counts = ", ".join(f"{t} {n}" for t, n in final["messages"].items())
+        print(f"monitored {final['duration_s']:.1f} s: " + (counts or "no messages"))
     return 0
 
 

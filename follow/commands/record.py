@@ -3,7 +3,9 @@
 Records every sample under ``follow/<robot>/**`` by default, or the key expressions
 given with ``--keys`` (relative ones are taken under ``follow/<robot>/``: ``--keys
 camera/frame perception/pose``). Stops on Ctrl-C/SIGTERM, after ``--duration`` seconds,
-or after ``--count`` messages, and closes the file properly (summary and index).
+or after ``--count`` messages, and closes the file properly (summary and index). A recording
+of nothing says why on stderr: nothing on those keys at the endpoint, and the robot names
+seen there (follow/bus_presence.py).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from follow.bus_presence import BusPresence
 from follow.commands.common import CliError, emit_json, progress
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from follow.recording import COMPRESSIONS, Recorder, RecordingError
@@ -76,10 +79,19 @@ async def _main(args: argparse.Namespace) -> dict:
     stop = stop_event(args.duration)
     print(f"follow record: recording {', '.join(exprs)} to {args.file} (Ctrl-C stops)", file=sys.stderr)
     started = time.monotonic()
+    presence = None
+    hint = None
     try:
+        presence = BusPresence(bus, cfg)
         recorder = await record(bus, Path(args.file), exprs, stop, args.compression, args.count)
+        if recorder.messages == 0:
+            hint = presence.hint(exprs)
     finally:
+        if presence is not None:
+            presence.close()
         bus.close()
+    if hint:
+        print(f"follow record: {hint}", file=sys.stderr)
     return {
         "file": str(args.file),
         "keys": exprs,
@@ -88,6 +100,7 @@ async def _main(args: argparse.Namespace) -> dict:
         "undecodable": recorder.undecodable,
         "duration_s": time.monotonic() - started,
         "counts": dict(sorted(recorder.counts.items())),
+        "nothing_seen": hint,
     }
 
 

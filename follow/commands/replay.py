@@ -12,7 +12,9 @@ robot's or simulation's hub) and leaves out the velocity and PTU commands unless
 free loopback port, launches those services (follow/supervisor.py, one OS process each,
 ``--config`` passed on), waits until they are alive and subscribed, and publishes only the
 keys the launched services do not publish themselves (so perception and tracker run on
-recorded frames, odometry, PTU states). The summary counts what the launched services
+recorded frames, odometry, PTU states). A launched service that exits before it is ready
+ends the wait at once with its error line (exit 2). Its logs go to ``--log-dir``, else to a
+temporary folder removed at the end. The summary counts what the launched services
 produced (``poses``: pose messages from the launched perception, ``detections``: those
 with the target detected, ``states``: tracker states, ``pose_latency_ms``: capture stamp
 to the pose's arrival here, i.e. perception's processing plus two bus hops).
@@ -70,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ready-timeout", type=float, default=30.0, help="with --only: how long to wait for the services to start (s)")
     parser.add_argument("--wait", type=float, default=5.0,
                         help="without --only: wait up to S s for a subscriber of a replayed key before starting (default 5)")
-    parser.add_argument("--log-dir", help="with --only: service logs (default: a temporary folder)")
+    parser.add_argument("--log-dir", help="with --only: keep the service logs there (default: a temporary folder, removed)")
     parser.add_argument("--json", action="store_true")
     add_bus_arguments(parser)
 
@@ -148,6 +150,10 @@ async def _wait_ready(bus, outputs: _Outputs, only: list[str], robot: str, repla
     try:
         while True:
             dead = [s for s in only if not supervisor.alive(s) and supervisor.services[s].exits]
+            if dead:  # started once (restart=False): waiting longer cannot help
+                name = dead[0]
+                raise CliError(f"{name} exited with {supervisor.services[name].exits[-1]} before it was ready: "
+                               f"{supervisor.last_error(name)}")
             missing = [s for s in only if s not in alive]
             waiting = []
             for s in only:
@@ -157,9 +163,8 @@ async def _wait_ready(bus, outputs: _Outputs, only: list[str], robot: str, repla
             if not missing and not waiting:
                 return
             if time.monotonic() > deadline:
-                exits = {s: supervisor.services[s].exits for s in dead}
-                raise CliError(f"services not ready after {timeout_s:.0f} s: not alive {missing or '-'}, "
-                               f"not subscribed {waiting or '-'}; exits {exits or '-'} (logs: {supervisor.log_dir})")
+                raise CliError(f"services not ready after {timeout_s:.0f} s: not alive: {', '.join(missing) or 'none'}; "
+                               f"not subscribed: {', '.join(waiting) or 'none'}")
             await asyncio.sleep(0.1)
     finally:
         sub.undeclare()
@@ -221,6 +226,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
     robot = args.robot or (cfg.robot if cfg.robot != "robot" or not meta.robot else meta.robot)
     cfg.robot = robot
     supervisor = None
+    temporary = None
     if only:
         threads = {}
         if args.config:  # validated before any session opens: a bad key is one line, nothing started
@@ -235,7 +241,11 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
             argv = (["--threads", str(threads[name])] if name in threads else []) + (
                 ["--config", str(Path(args.config).resolve())] if args.config else [])
             specs.append(ServiceSpec(name, argv))
-        log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="follow-replay-"))
+        if args.log_dir:
+            log_dir = Path(args.log_dir)
+        else:  # the logs only matter while it runs: a failing service's line is printed, then it goes
+            temporary = tempfile.TemporaryDirectory(prefix="follow-replay-")
+            log_dir = Path(temporary.name)
         supervisor = Supervisor(specs, child_bus.env(), log_dir, restart=False)
     else:
         bus = Bus.open(cfg)
@@ -297,6 +307,8 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         if supervisor is not None:
             await supervisor.stop()
         bus.close()
+        if temporary is not None:
+            temporary.cleanup()
     lat = np.asarray(pose_latency) * 1e3
     result = {
         "file": str(args.file),
@@ -320,8 +332,16 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
     }
     if supervisor is not None:
         result["exits"] = {n: r.exits for n, r in supervisor.services.items()}
-        result["log_dir"] = str(supervisor.log_dir)
+        result["log_dir"] = str(supervisor.log_dir) if temporary is None else None  # a temporary one is gone
     return result
+
+
+def counts_sentence(counts: dict[str, int]) -> str:
+    """``{"perception/pose": 20, "tracker/state": 80}`` -> "20 perception/pose and 80 tracker/state"."""
+    items = [f"{n} {topic}" for topic, n in counts.items()]
+    if not items:
+        return "nothing"
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -352,7 +372,9 @@ def run(args: argparse.Namespace) -> int:
         emit_json(result)
     else:
         print(f"replayed {result['messages']} messages ({result['frames']} frames) in {result['duration_s']:.1f} s"
-              + (f"; {', '.join(only)} produced {result['produced']}" if only else ""))
-        if result.get("exits") and any(result["exits"].values()):
-            print(f"service exits: {result['exits']} (logs: {result['log_dir']})", file=sys.stderr)
+              + (f"; {', '.join(only)} produced {counts_sentence(result['produced'])}" if only else ""))
+        failed = {n: codes for n, codes in result.get("exits", {}).items() if any(codes)}
+        if failed:
+            print("follow replay: " + "; ".join(f"{n} exited with {', '.join(map(str, codes))}" for n, codes in failed.items())
+                  + (f" (logs: {result['log_dir']})" if result["log_dir"] else " (--log-dir keeps the logs)"), file=sys.stderr)
     return 0

@@ -7,7 +7,9 @@
    endpoints (or on ``[run] hub_zenoh_config``), which every service connects to.
 3. Starts ``[run] services`` (default hardware, controller, tracker, perception, capture),
    each ``python -m services.<name> --config FILE [--set ...] --threads N`` as its own OS
-   process (follow/supervisor.py: restarts with backoff, logs in ``[run] log_dir``).
+   process (follow/supervisor.py: restarts with backoff, logs in ``[run] log_dir``). A service
+   that exits 2 (its config, a file or a device is wrong) is not restarted: every service is
+   stopped and ``follow run`` exits 2 with that service's error line.
 4. Runs until Ctrl-C/SIGTERM (or ``--duration``), then stops the services in reverse order
    and closes the hub.
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import importlib.util
+import json
 import os
 import sys
 import time
@@ -43,9 +46,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
+    """The validated config, ``--services`` standing in for ``[run] services`` (only the
+    services started must have what they need)."""
+    overrides = list(args.set)
+    if args.services is not None:
+        overrides.append(f"run.services={json.dumps(parse_services(args.services))}")
     try:
-        cfg = config_schema.load(args.config, args.set) if args.config else config_schema.validate(
-            config_schema.configlib.apply_overrides({}, args.set), "defaults")
+        cfg = config_schema.load(args.config, overrides) if args.config else config_schema.validate(
+            config_schema.configlib.apply_overrides({}, overrides), "defaults")
     except ConfigError as error:
         raise CliError(str(error)) from None
     # The hub alone (the follow-bus unit) must come up whatever a service lacks: that
@@ -60,8 +68,6 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
 
 def check_hub_file(cfg: config_schema.RobotConfig) -> None:
     """The hub's Zenoh file must parse and listen where the services connect."""
-    import json
-
     import zenoh
 
     path = cfg.run.hub_zenoh_config
@@ -77,14 +83,17 @@ def check_hub_file(cfg: config_schema.RobotConfig) -> None:
                        f"run.hub_zenoh_config ({path}: {', '.join(endpoints) or 'none'})")
 
 
-def services_to_start(cfg: config_schema.RobotConfig, only: str | None) -> list[str]:
+def parse_services(text: str) -> list[str]:
+    """``--services a,b``: known service names, or CliError naming the unknown ones."""
+    wanted = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in config_schema.ROBOT_SERVICES]
+    if unknown or not wanted:
+        raise CliError(f"--services: unknown service(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(config_schema.ROBOT_SERVICES)}")
+    return wanted
+
+
+def services_to_start(cfg: config_schema.RobotConfig) -> list[str]:
     names = list(cfg.run.services)
-    if only is not None:
-        wanted = [n.strip() for n in only.split(",") if n.strip()]
-        unknown = [n for n in wanted if n not in config_schema.ROBOT_SERVICES]
-        if unknown or not wanted:
-            raise CliError(f"--services: unknown service(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(config_schema.ROBOT_SERVICES)}")
-        names = wanted
     missing = [n for n in names if importlib.util.find_spec(f"services.{n}.__main__") is None]
     if missing:
         raise CliError(f"service(s) {', '.join(missing)} not installed (no services/<name>/__main__.py)")
@@ -147,6 +156,11 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
                 await asyncio.wait_for(stop.wait(), 1.0)
             except asyncio.TimeoutError:
                 pass
+            failures = supervisor.failures() if supervisor is not None else {}
+            if failures:
+                name, line = next(iter(failures.items()))
+                raise CliError(f"{name} exited with 2, not restarted: {line} (log: {supervisor.log_path(name)}); "
+                               "every service stopped")
             if names and not announced and all(alive.get(n) for n in names):
                 announced = True
                 print(f"follow run: all services alive after {time.monotonic() - started:.1f} s", file=sys.stderr)
@@ -176,6 +190,12 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     return result
 
 
+def restarts_sentence(restarts: dict[str, int]) -> str:
+    """``{"capture": 2, "hardware": 0}`` -> "restarted capture 2 times"."""
+    done = [f"{name} {n} time{'s' if n != 1 else ''}" for name, n in restarts.items() if n]
+    return f"restarted {', '.join(done)}" if done else "no service restarted"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise CliError("--duration must be positive")
@@ -191,10 +211,10 @@ def run(args: argparse.Namespace) -> int:
             for name, source in config_schema.section_sources().items():
                 print(f"  [{name}] {source}")
         return 0
-    names = [] if args.hub_only else services_to_start(cfg, args.services)
+    names = [] if args.hub_only else services_to_start(cfg)
     result = asyncio.run(_main(args, cfg, names))
     if args.json:
         emit_json(result)
     else:
-        print(f"stopped after {result['duration_s']:.1f} s" + (f"; restarts {result['restarts']}" if names else ""))
+        print(f"stopped after {result['duration_s']:.1f} s" + (f"; {restarts_sentence(result['restarts'])}" if names else ""))
     return 0

@@ -13,9 +13,13 @@ Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
   time; pan/tilt (except replay's) come from the newest ``hardware/ptu_state`` when it
   is fresh, else 0.
 
-Images that are empty or of the wrong size or type are refused (counter
-``frames_refused``, a rate-limited warning) and never published. At the end of a video
-or image folder the service logs it and exits 0.
+Frame size: ``width``/``height`` 0 (the default) take the source's own size (a camera's
+default mode, a video's, the first image's or recorded frame's; sim: 640x480). A size
+that is configured and differs from what the source delivers is a config error at start
+(exit 2) naming both sizes. Images that are empty or of another size or type later on are
+refused (counter ``frames_refused``, a rate-limited warning, the reason in the heartbeat's
+``notes`` for ``follow monitor``) and never published. At the end of a video or image
+folder the service logs it and exits 0.
 """
 from __future__ import annotations
 
@@ -37,14 +41,15 @@ from shared.messages import Frame, Header, PtuState, SimTruth, now
 from shared.runner import compute_executor
 
 PTU_STATE_FRESH_S = 0.5
+SIM_SIZE = (640, 480)  # the simulated camera's (shared.camera.sim_camera)
 
 
 @dataclass
 class CaptureConfig:
     source: str = "sim"
     fps: float = 20.0
-    width: int = 640
-    height: int = 480
+    width: int = 0  # 0: the source's own size (sim: SIM_SIZE)
+    height: int = 0
     device: str = "0"  # camera index or URL
     path: str = ""  # video file, image folder or recording
     loop: bool = False
@@ -60,8 +65,8 @@ class CaptureConfig:
             raise ValueError(f"unknown source {self.source!r}; choose one of {', '.join(SOURCES)}")
         if not 0.1 <= self.fps <= 240.0:
             raise ValueError(f"fps must be in [0.1, 240], not {self.fps}")
-        if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
-            raise ValueError(f"bad frame size {self.width}x{self.height}")
+        if (self.width, self.height) != (0, 0) and not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
+            raise ValueError(f"bad frame size {self.width}x{self.height} (both 0: the source's own size)")
         if self.source in ("video", "images", "replay") and not self.path:
             raise ValueError(f"source {self.source!r} needs path")
         if not (0.0 <= self.noise_std <= 50.0 and 0.0 <= self.exposure_s <= 0.2 and self.truth_timeout_s > 0):
@@ -83,7 +88,26 @@ def capture_config(ctx) -> CaptureConfig:
         cfg.validate()
     except ValueError as error:
         raise configlib.ConfigError(f"capture: {error}") from None
+    if cfg.source == "sim" and (cfg.width, cfg.height) == (0, 0):
+        cfg = dataclasses.replace(cfg, width=SIM_SIZE[0], height=SIM_SIZE[1])
     return cfg
+
+
+def frame_size(cfg: CaptureConfig, source) -> tuple[int, int]:
+    """The size of the frames to publish: the source's own unless configured; a configured
+    size the source does not deliver is a ConfigError naming both."""
+    configured = (cfg.width, cfg.height)
+    native = source.frame_size
+    where = f"{cfg.source} {cfg.path or cfg.device}"
+    if configured == (0, 0):
+        if native is None:
+            raise configlib.ConfigError(f"capture: {where}: cannot tell its frame size; set [capture] width and height")
+        return native
+    if native is not None and native != configured:
+        raise configlib.ConfigError(
+            f"capture: configured size {configured[0]}x{configured[1]} differs from the source's {native[0]}x{native[1]} "
+            f"({where}); remove [capture] width and height to take the source's size")
+    return configured
 
 
 def camera_model(cfg: CaptureConfig) -> CameraModel:
@@ -97,7 +121,8 @@ def camera_model(cfg: CaptureConfig) -> CameraModel:
 
 
 class Refusals:
-    """Counts refused frames and logs them at most once a second."""
+    """Counts refused frames, keeps the last reason in the heartbeat's notes and logs them at
+    most once a second."""
 
     def __init__(self, ctx) -> None:
         self.ctx = ctx
@@ -105,6 +130,7 @@ class Refusals:
 
     def refuse(self, reason: str, name: str = "") -> None:
         self.ctx.count("frames_refused")
+        self.ctx.notes["frames_refused"] = reason
         if time.monotonic() - self._last_log > 1.0:
             self._last_log = time.monotonic()
             self.ctx.log.warning("frame refused%s: %s (refused so far: %d)", f" ({name})" if name else "", reason,
@@ -206,12 +232,18 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         source = await loop.run_in_executor(executor, open_source, cfg)
     except SourceError as error:
         raise configlib.ConfigError(str(error)) from None
+    try:
+        cfg = dataclasses.replace(cfg, **dict(zip(("width", "height"), frame_size(cfg, source))))
+    except configlib.ConfigError:
+        source.close()
+        raise
     ptu = ctx.bus.latest(ctx.keys.ptu_state, PtuState)
     refusals = Refusals(ctx)
     paced = cfg.source in ("video", "images")  # a camera delivers at its own rate
     period = 1.0 / cfg.fps
     next_t = loop.time()
-    ctx.log.info("source %s %s at %s", cfg.source, cfg.path or cfg.device, f"{cfg.fps:.1f} fps" if paced else "camera rate")
+    ctx.log.info("source %s %s, %dx%d, at %s", cfg.source, cfg.path or cfg.device, cfg.width, cfg.height,
+                 f"{cfg.fps:.1f} fps" if paced else "camera rate")
     decodes_into_loans = isinstance(source, (CameraSource, VideoSource))  # cv2.VideoCapture.read(out)
     try:
         while not ctx.stop.is_set():

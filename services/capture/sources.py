@@ -9,6 +9,9 @@ services/capture/render.py.
 Every image a source yields passes :func:`check_image` in the service before it becomes
 a :class:`~shared.messages.Frame`: the wrong size, type or channel count, or an empty
 image, is refused, counted and logged, never published and never resized silently.
+Each source reports the size it delivers (``frame_size``, width x height, None when it
+cannot tell before reading), which the service takes as the frame size unless the config
+sets one.
 """
 from __future__ import annotations
 
@@ -81,6 +84,7 @@ class CameraSource:
     name = "camera"
 
     def __init__(self, device: str, width: int, height: int, fps: float, reopen_after: int = 30):
+        """``width``/``height`` 0: the camera's own size."""
         self.device = device
         self.width, self.height, self.fps = width, height, fps
         self.reopen_after = reopen_after
@@ -94,9 +98,11 @@ class CameraSource:
         if not cap.isOpened():
             cap.release()
             raise SourceError(f"camera {self.device!r}: cannot open (no such device or URL)")
-        cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
-        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        if self.width and self.height:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
         cap.set(cv2.CAP_PROP_FPS, self.fps)
+        self.frame_size = _reported_size(cap)
         return cap
 
     def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
@@ -136,6 +142,7 @@ class VideoSource:
         self._cap = cv2.VideoCapture(path)
         if not self._cap.isOpened():
             raise SourceError(f"video {path!r}: OpenCV cannot decode it")
+        self.frame_size = _reported_size(self._cap)
         self.index = 0
 
     def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
@@ -169,6 +176,7 @@ class ImagesSource:
             raise SourceError(f"images {folder!r}: no image files ({', '.join(IMAGE_SUFFIXES)})")
         self.loop = loop
         self.index = 0
+        self.frame_size = next((_image_size(image) for image in map(_imread, self.files) if image is not None), None)
 
     def read(self) -> Optional[Captured]:
         if self.index >= len(self.files):
@@ -177,7 +185,7 @@ class ImagesSource:
             self.index = 0
         path = self.files[self.index]
         self.index += 1
-        return Captured(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), time.time(), name=path.name)
+        return Captured(_imread(path), time.time(), name=path.name)
 
     def close(self) -> None:
         pass
@@ -203,7 +211,23 @@ class ReplaySource:
         if not self.keys:
             raise SourceError(f"replay {path!r}: the recording holds no camera frames")
         self.path, self.loop, self.speed = path, loop, speed
+        self.frame_size = self._first_frame_size()
         self._start()
+
+    def _first_frame_size(self) -> Optional[tuple[int, int]]:
+        from shared.messages import Frame, MessageError
+
+        samples = self._recording.read(self.path, self.keys)
+        try:
+            for sample in samples:
+                try:
+                    frame = Frame.decode(sample.payload)
+                except MessageError:
+                    continue
+                return frame.width, frame.height
+        finally:
+            samples.close()
+        return None
 
     def _start(self) -> None:
         self._samples = self._recording.read(self.path, self.keys)
@@ -234,6 +258,20 @@ class ReplaySource:
         close = getattr(self._samples, "close", None)
         if close:
             close()
+
+
+def _reported_size(cap) -> Optional[tuple[int, int]]:
+    """The frame size a ``cv2.VideoCapture`` reports, or None when it reports none."""
+    size = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    return size if min(size) > 0 else None
+
+
+def _imread(path: Path):
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
+def _image_size(image: np.ndarray) -> tuple[int, int]:
+    return int(image.shape[1]), int(image.shape[0])
 
 
 # --------------------------------------------------------------------------------------

@@ -88,3 +88,61 @@ def test_no_frames_subscribes_to_everything_but_the_camera():
     subset = monitored_keys(k, no_frames=True)
     assert "follow/m/camera/frame" not in subset
     assert {"follow/m/tracker/state", "follow/m/controller/cmd_vel", "follow/m/hardware/status", "follow/m/diag/*"} <= set(subset)
+
+
+async def test_monitor_shows_capture_refusing_frames_and_why(hub_endpoint, tmp_path):
+    """Issue 18.1: a real capture process refusing frames (images of another size than the
+    first) and a real `follow monitor`: the refusals and their reason are in the JSON and the
+    table, not only in capture.log."""
+    import cv2
+
+    robot = "opsrefuse"
+    images = tmp_path / "images"
+    images.mkdir()
+    cv2.imwrite(str(images / "a.png"), np.full((72, 128, 3), 90, np.uint8))  # sets the size: 128x72
+    for i in range(3):
+        cv2.imwrite(str(images / f"b{i}.png"), np.full((48, 64, 3), 30, np.uint8))
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub_endpoint]))  # the hub
+    capture = subprocess.Popen([sys.executable, "-m", "services.capture", "--source", "images", "--path", str(images),
+                                "--fps", "20", "--set", "capture.loop=true"],
+                               env={**env, "FOLLOW_ROBOT": robot, "FOLLOW_ZENOH_CONNECT": hub_endpoint,
+                                    "FOLLOW_ZENOH_LISTEN": "tcp/127.0.0.1:0"},
+                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "capture.log", "wb"))
+    try:
+        monitor = [sys.executable, "-m", "follow", "monitor", "--duration", "4", "--interval", "1", "--no-frames",
+                   "--connect", hub_endpoint, "--robot", robot]
+        as_json = await run_tool(monitor + ["--json"], env)
+        table = await run_tool(monitor, env)
+    finally:
+        capture.terminate()
+        capture.wait(10)
+        bus.close()
+    assert as_json.returncode == 0 and table.returncode == 0, as_json.stderr + table.stderr
+    snapshots = [json.loads(line) for line in as_json.stdout.strip().splitlines()][:-1]
+    refused = [s["services"]["capture"]["refused"]["frames_refused"] for s in snapshots
+               if s["services"].get("capture", {}).get("refused")]
+    assert refused, snapshots[-1]
+    assert refused[-1]["count"] >= 3 and refused[-1]["reason"] == "size 64x48, expected 128x72"
+    assert "REFUSED  capture:" in table.stdout and "frames refused: size 64x48, expected 128x72" in table.stdout
+
+
+async def run_tool(argv, env) -> subprocess.CompletedProcess:
+    """Run a CLI as its own process without blocking this test's loop (the hub's)."""
+    proc = await asyncio.create_subprocess_exec(*argv, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                                stderr=subprocess.PIPE)
+    out, err = await asyncio.wait_for(proc.communicate(), 60)
+    return subprocess.CompletedProcess(argv, proc.returncode, out.decode(), err.decode())
+
+
+def test_monitor_core_shows_where_the_robot_is():
+    """Issue 18.7: the odometry pose, not only its rate."""
+    from follow.commands.monitor import render_table
+    from shared.messages import Odometry
+
+    state = MonitorState("follow/r")
+    state.on_sample("follow/r/hardware/odom", Odometry(header(1), x_m=1.25, y_m=-0.5, theta_rad=np.radians(30), v_m_s=0.4).encode())
+    snap = state.snapshot()
+    assert snap["odom"]["x_m"] == 1.25 and snap["odom"]["y_m"] == -0.5
+    assert "odom     x +1.25 m  y -0.50 m  theta +30 deg  v +0.40 m/s" in render_table(snap, "r")
+    assert "odom     -" in render_table(MonitorState("follow/r").snapshot(), "r")

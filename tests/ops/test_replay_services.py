@@ -72,3 +72,35 @@ def test_replay_only_perception_and_tracker_on_recorded_frames(recorded, tmp_pat
     assert result["detections"] > 0, logs
     assert result["states"] > 0, logs
     assert result["exits"] == {"perception": [0], "tracker": [0]}
+
+
+def _replay(args, tmp_path) -> subprocess.CompletedProcess:
+    """`follow replay` as its own process, its temporary files in a folder of the test's own."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir(exist_ok=True)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0", "TMPDIR": str(tmp)}
+    return subprocess.run([sys.executable, "-m", "follow", "replay", *args], env=env, capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+
+
+def test_replay_only_stops_waiting_when_a_launched_service_exits(recorded, tmp_path):
+    """Issue 18.4: perception without a template exits 2 at once; replay used to wait the whole
+    ready timeout (30 s) for it. Here the timeout is 600 s and the process limit 120 s: only a
+    replay that stops waiting when the service exits passes. Nothing is left in TMPDIR (18.7)."""
+    path, _config = recorded
+    proc = _replay([str(path), "--only", "perception,tracker", "--robot", ROBOT, "--ready-timeout", "600"], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert errors == ["follow replay: error: perception exited with 2 before it was ready: "
+                      "config: perception: template: set the template image file"], proc.stderr
+    assert list((tmp_path / "tmp").iterdir()) == []  # no follow-replay-* folder left behind
+
+
+def test_replay_only_leaves_no_temporary_logs_and_says_what_was_produced(recorded, tmp_path):
+    path, config = recorded
+    proc = _replay([str(path), "--only", "perception", "--config", str(config)], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert list((tmp_path / "tmp").iterdir()) == []
+    summary = proc.stdout.strip().splitlines()[-1]
+    assert summary.startswith(f"replayed {2 * N_FRAMES} messages ({N_FRAMES} frames) in ") and "; perception produced " in summary
+    assert "{" not in summary and summary.endswith(" perception/pose")  # a sentence, not a Python dict

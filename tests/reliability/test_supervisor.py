@@ -73,3 +73,30 @@ def test_hardware_is_restarted_sooner_than_the_rest(tmp_path):
 def test_rss_of_this_process_and_of_a_missing_one():
     assert rss_mb() > 5.0
     assert rss_mb(2**22 + 12345) is None  # above pid_max on Linux: never a process
+
+
+async def test_exit_2_is_not_restarted_and_its_error_line_is_kept(tmp_path):
+    """Issue 18.3: a service refusing its config (exit 2) is started once, not five times, and
+    the supervisor has the line that says why, from this start's part of the log only."""
+    env = {"PYTHONPATH": str(HERE)}
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "bad.log").write_text('ts=old level=error service=bad msg="an older run\'s error"\n')
+    bad = ServiceSpec("bad", [], module="crasher", env={"CRASHER_STATUS": "2", "CRASHER_ERROR": "config: perception.template: not an image"})
+    flaky = ServiceSpec("flaky", [], module="crasher", env={"CRASHER_STATUS": "3", "CRASHER_ERROR": "boom"})
+    sup = Supervisor([bad, flaky], env, tmp_path / "logs", rss_period_s=0, backoff_min_s=0.05, backoff_max_s=0.05)
+    await sup.start()
+    try:
+        await _until(lambda: sup.services["flaky"].starts >= 4, 30, "restarts of the exit-3 service")
+        assert sup.services["bad"].starts == 1 and sup.services["bad"].exits == [2]
+        assert sup.failures() == {"bad": "config: perception.template: not an image"}
+    finally:
+        await sup.stop()
+    assert "flaky" not in sup.failures()
+
+
+def test_error_line_of_a_log():
+    from follow.supervisor import error_line
+
+    assert error_line('ts=1 level=info msg="a"\nts=2 level=error msg="config: x: bad"\nts=3 level=info msg="stopped"\n') == "config: x: bad"
+    assert error_line("capture: config error: robot.toml: not valid TOML\n\n") == "capture: config error: robot.toml: not valid TOML"
+    assert error_line("") == "(nothing in its log)"
