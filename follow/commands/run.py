@@ -2,7 +2,9 @@
 
 1. Reads and validates the whole config (follow/config_schema.py): an unknown section or
    key, a wrong type, a missing calibration/template file or serial device is refused
-   before anything starts, with one line naming the key.
+   before anything starts, with one line naming the key; then opens the started services'
+   files (follow/preflight.py: the video or images and their size, the template, the
+   calibrations), refusing what the service would refuse.
 2. Opens the hub: this process's own Zenoh session listening on the ``[bus] connect``
    endpoints (or on ``[run] hub_zenoh_config``), which every service connects to.
 3. Starts ``[run] services`` (default hardware, controller, tracker, perception, capture),
@@ -59,6 +61,10 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
     # The hub alone (the follow-bus unit) must come up whatever a service lacks: that
     # service's own unit fails and says why, and monitoring keeps working.
     problems = [] if args.hub_only else config_schema.missing_files(cfg)
+    if not problems and not args.hub_only:
+        from follow import preflight
+
+        problems = preflight.problems(cfg)
     if problems:
         raise CliError(f"{cfg.source}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
     if cfg.run.hub_zenoh_config:

@@ -95,3 +95,64 @@ def test_the_hub_alone_starts_when_a_service_lacks_its_files(tmp_path, follow_cl
     proc = follow_cli("run", "--config", str(path), "--hub-only", "--duration", "0.5", "--json")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1])["hub"] == [hub_endpoint]
+
+
+@pytest.fixture
+def files(tmp_path):
+    """A real 1280x720 video, a folder of images, a real template, and wrong files in their places."""
+    import cv2
+    import numpy as np
+
+    from services.capture.render import fronto_parallel_template
+
+    writer = cv2.VideoWriter(str(tmp_path / "hd.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10, (1280, 720))
+    for i in range(3):
+        writer.write(np.full((720, 1280, 3), 50 * i, np.uint8))
+    writer.release()
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "0.png"), np.zeros((480, 640, 3), np.uint8))
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "readme.txt").write_text("no images here")
+    cv2.imwrite(str(tmp_path / "template.png"), fronto_parallel_template(1.5).image)
+    (tmp_path / "template.txt").write_text("this is text, not a picture")
+    (tmp_path / "not-a-video.mp4").write_text("this is text, not a video")
+    (tmp_path / "camera.json").write_text("{not json")
+    return tmp_path
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    (["capture.source=video", "capture.path=nothere.mp4"], "capture.path: video 'nothere.mp4': no such file"),
+    (["capture.source=video", "capture.path={d}/not-a-video.mp4"], "capture.path: video '{d}/not-a-video.mp4': OpenCV cannot decode it"),
+    (["capture.source=images", "capture.path={d}/notes"], "capture.path: images '{d}/notes': no image files"),
+    (["capture.source=video", "capture.path={d}/hd.avi", "capture.width=640", "capture.height=480"],
+     "capture: configured size 640x480 differs from the source's 1280x720 (video {d}/hd.avi)"),
+    (["capture.source=images", "capture.path={d}/images", "capture.camera_file={d}/camera.json"], "capture.camera_file: "),
+    (["perception.template={d}/template.txt"], "perception.template: not a readable image: {d}/template.txt"),
+    (["perception.template={d}/template.png", "perception.camera={d}/camera.json"], "perception.camera: "),
+])
+def test_check_opens_the_files_it_names(files, follow_cli, overrides, expected):
+    """Issue 18.3: these passed --check and then crash-looped in `follow run`."""
+    base = ["capture.source=images", f"capture.path={files}/images", f"perception.template={files}/template.png"]
+    sets = [a for o in base + overrides for a in ("--set", o.format(d=files))]
+    proc = follow_cli("run", "--services", "capture,perception", *sets, "--check")
+    assert proc.returncode == 2, proc.stdout
+    assert len(proc.stderr.strip().splitlines()) == 1 and expected.format(d=files) in proc.stderr, proc.stderr
+
+
+def test_check_passes_good_files_at_the_sources_own_size(files, follow_cli):
+    proc = follow_cli("run", "--services", "capture,perception", "--set", "capture.source=video",
+                      "--set", f"capture.path={files}/hd.avi", "--set", f"perception.template={files}/template.png", "--check")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("defaults: valid")
+
+
+def test_check_validates_the_services_option(follow_cli, tmp_path):
+    proc = follow_cli("run", "--services", "hardware,percepton", "--check")
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == ("follow run: error: --services: unknown service(s) percepton; "
+                                   "known: hardware, controller, tracker, perception, capture")
+    # only the services started need their files: perception's missing template does not matter here
+    proc = follow_cli("run", "--services", "tracker", "--check")
+    assert proc.returncode == 0, proc.stderr
+    proc = follow_cli("run", "--services", "tracker,perception", "--check")
+    assert proc.returncode == 2 and "perception: template: set the template image file" in proc.stderr
