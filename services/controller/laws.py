@@ -52,8 +52,9 @@ Laws (REP-103 signs, gains from tables 3.2/3.3)
   both are available by name.
 - ``fov``: this project's controller (added with the Monte Carlo, see docs/tracking-control.md).
 
-Limits: :func:`limit` clips speeds to the platform (|v| <= 2 m/s,
-|omega| <= pi/2 rad/s) and rates to the acceleration limits.
+Limits: :func:`limit` clips speeds to the platform's (shared/platform.py; the thesis's
+design maxima are |v| <= 2 m/s, |omega| <= pi/2 rad/s, section 3.6.3) and rates to the
+acceleration limits.
 """
 from __future__ import annotations
 
@@ -62,6 +63,8 @@ from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 import numpy as np
+
+from shared.platform import DESIGN_OMEGA_MAX_RAD_S, DESIGN_V_MAX_M_S, SpeedLimits
 
 # -- thesis constants (tables 3.2, 3.3; section 3.6) ---------------------------------------
 #: Table 3.2: forward proportional gain (thesis sign convention).
@@ -81,9 +84,9 @@ DESIGN_RATE_HZ = 12.0
 DESIGN_DT_S = 1.0 / DESIGN_RATE_HZ
 #: Eq. 3.6.4: linearisation point.
 LINEARISATION_POINT = {"tx_m": 0.0, "tz_m": 1.0, "theta_rad": 0.0, "v_m_s": 0.75, "omega_rad_s": 0.0}
-#: Section 3.6.3: platform limits.
-V_MAX_M_S = 2.0
-OMEGA_MAX_RAD_S = math.pi / 2
+#: Section 3.6.3: platform limits (the design maxima, shared/platform.py).
+V_MAX_M_S = DESIGN_V_MAX_M_S
+OMEGA_MAX_RAD_S = DESIGN_OMEGA_MAX_RAD_S
 #: Desired following distance (the template's enrolment distance; eq. 3.6.4's tz = 1 m).
 DESIRED_RANGE_M = 1.0
 
@@ -139,20 +142,16 @@ DEFAULT_GAINS = Gains()
 
 
 @dataclass(frozen=True)
-class Limits:
-    """Platform speed limits (section 3.6.3) and this project's acceleration limits."""
+class Limits(SpeedLimits):
+    """The platform's speed limits (shared/platform.py) and this project's acceleration limits."""
 
-    v_max_m_s: float = V_MAX_M_S
-    v_reverse_max_m_s: float = 0.5  # backing away from a too-close target, slowly
-    omega_max_rad_s: float = OMEGA_MAX_RAD_S
     accel_m_s2: float = 2.0
     decel_m_s2: float = 3.0
     angular_accel_rad_s2: float = 6.0
 
     def validate(self) -> None:
-        values = (self.v_max_m_s, self.v_reverse_max_m_s, self.omega_max_rad_s, self.accel_m_s2, self.decel_m_s2,
-                  self.angular_accel_rad_s2)
-        if any(v < 0 for v in values):
+        super().validate()
+        if any(v < 0 for v in (self.accel_m_s2, self.decel_m_s2, self.angular_accel_rad_s2)):
             raise ValueError("limits must not be negative")
 
 

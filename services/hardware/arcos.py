@@ -605,27 +605,8 @@ def sip_state(sip: RawSip, odometer: Odometer) -> SipState:
 
 
 # =============================================================================
-# Velocity limits and unit conversion at the edge
+# Velocity unit conversion at the edge (the limits: shared/platform.py)
 # =============================================================================
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Command limits in SI units (design maxima: 2 m/s forward, pi/2 rad/s turning)."""
-
-    max_v_m_s: float = 2.0
-    max_reverse_m_s: float = 2.0
-    max_omega_rad_s: float = math.pi / 2.0
-
-    def clamp(self, v_m_s: float, omega_rad_s: float) -> tuple[float, float, bool]:
-        """(v, omega, clamped?) with non-finite inputs treated as zero (and reported clamped)."""
-        clamped = False
-        if not (math.isfinite(v_m_s) and math.isfinite(omega_rad_s)):
-            return 0.0, 0.0, True
-        v = min(max(v_m_s, -self.max_reverse_m_s), self.max_v_m_s)
-        w = min(max(omega_rad_s, -self.max_omega_rad_s), self.max_omega_rad_s)
-        clamped = v != v_m_s or w != omega_rad_s
-        return v, w, clamped
 
 
 def velocity_commands(v_m_s: float, omega_rad_s: float) -> bytes:

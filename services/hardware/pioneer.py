@@ -50,6 +50,7 @@ import serial_asyncio
 from services.hardware import arcos
 from services.hardware.guard import StopGuard
 from services.hardware.link import close_link
+from shared.platform import SpeedLimits
 
 log = logging.getLogger("follow.hardware.pioneer")
 
@@ -80,7 +81,7 @@ class PioneerConfig:
     #: following; an attempt on a missing port is one failed open)
     reconnect_max_s: float = 0.5
     enable_motors: bool = True
-    limits: arcos.Limits = arcos.Limits()
+    limits: SpeedLimits = SpeedLimits()
     #: start a stop guardian (guard.py) for every connection: it stops the robot when this
     #: process dies without the chance to (SIGKILL, a crash)
     stop_guard: bool = False

@@ -8,7 +8,7 @@ every SIP (and once a second while the robot is unreachable), ``hardware/ptu_sta
 Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 ``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
 device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.4 s: a command is stale well before the 0.5 s stop target, so a silent controller's stop lands inside it),
-``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
+``limits`` (``v_max_m_s``, ``v_reverse_max_m_s``, ``omega_max_rad_s``: shared.platform.SpeedLimits), ``ptu_rate_hz``,
 ``pan_sign``/``tilt_sign``, ``stop_guard`` (default true: a guardian process stops the robot
 when this service dies, even by SIGKILL; services/hardware/guard.py) and
 ``stop_guard_silence_s`` (0.4 s: it also stops the robot when this service stops running,
@@ -24,26 +24,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
 from dataclasses import dataclass, field
 
 from services.hardware import arcos
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
 from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
+from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
-
-
-@dataclass
-class LimitsConfig:
-    max_v_m_s: float = 2.0
-    max_reverse_m_s: float = 2.0
-    max_omega_rad_s: float = math.pi / 2.0
-
-    def validate(self) -> None:
-        if min(self.max_v_m_s, self.max_reverse_m_s, self.max_omega_rad_s) < 0:
-            raise ValueError("limits must not be negative")
 
 
 @dataclass
@@ -61,7 +50,7 @@ class HardwareConfig:
     stop_guard: bool = True
     #: ... and when the driver's heartbeat pauses this long (SIGSTOP, a hang; 0: off)
     stop_guard_silence_s: float = 0.4
-    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    limits: SpeedLimits = field(default_factory=SpeedLimits)
 
     def validate(self) -> None:
         if not 0.05 <= self.watchdog_s <= 10.0:
@@ -119,7 +108,6 @@ async def main(ctx) -> None:
 
 def _pioneer(ctx, cfg: HardwareConfig):
     """The driver, wired to the bus, and the function that publishes its PlatformStatus."""
-    limits = arcos.Limits(cfg.limits.max_v_m_s, cfg.limits.max_reverse_m_s, cfg.limits.max_omega_rad_s)
     odom_pub = ctx.bus.publisher(ctx.keys.odom)
     status_pub = ctx.bus.publisher(ctx.keys.status)
     driver: PioneerDriver
@@ -163,7 +151,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
         if driver.robot_config is not None:
             ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
-    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits,
+    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=cfg.limits,
                                                         stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:

@@ -1,23 +1,22 @@
-"""The target tracker: the thesis's filter (section 3.5) or a constant-turn-rate EKF, on filterpy.
+"""The target tracker: a motion model (models.py: the thesis's, section 3.5, or CTRV) behind one
+gate, on filterpy's Kalman update.
 
-Both models share the measurement handling of section 3.5:
+Measurement handling (section 3.5), whatever the model:
 
 - measurement noise ``R_k = w * diag(sigma^2)``, sigma = one third of the typical pose
   variation in straight-line walking (``typical_variation``), w = 1 - n_i / n_t the
   inlier weight of the PoseMeasurement (floored at ``min_weight`` so that a perfect
-  consensus does not make R singular);
-- prediction noise ``Q_k = diag(sigma^2) / 2`` per frame interval (half the measurement
-  uncertainty without the weighting), for the thesis model;
-- update (eqs. 3.5.3-3.5.6, D.1.3-D.1.6): y = z - h(x), S = H P H^T + R,
-  K = P H^T S^-1, x += K y, P = (I - K H) P  (filterpy ``KalmanFilter.update`` /
-  ``ExtendedKalmanFilter.update``; the predictions are this module's, see models.py).
+  consensus does not make R singular); the model moves z and R into its own frame;
+- update (eqs. 3.5.3-3.5.6, D.1.3-D.1.6): y = z - H x_prior, S = H P_prior H^T + R,
+  K = P H^T S^-1, x += K y, P = (I - K H) P  (:func:`models.correct`).
 
 Robustness (hand-written, filterpy has none of it):
 
-- a Mahalanobis gate: a measurement with y^T S^-1 y above the chi-square quantile
+- :func:`mahalanobis_gate`: a measurement with y^T S^-1 y above the chi-square quantile
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
   filter re-initialises on the measurement (the target really moved, or the filter drifted);
-- non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older than the last fused one (time going backwards) and
+- non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
+  than the last fused one (time going backwards) and, for a model that uses odometry,
   samples with a capture time in the future beyond ``max_future_s`` are refused and counted;
 - a gap longer than ``lost_after_s`` makes the state ``lost``; the next measurement
   re-initialises the filter (no extrapolation across a huge gap);
@@ -27,19 +26,17 @@ Robustness (hand-written, filterpy has none of it):
 from __future__ import annotations
 
 import math
-from bisect import bisect_left
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from scipy.stats import chi2
 
 from services.tracker import models
-from services.tracker.models import PoseSample, wrap
+from services.tracker.models import PoseSample
+from services.tracker.odometry import OdometryHistory
 
-MODELS = ("thesis", "ctrv")
+MODELS = tuple(models.MODELS)
 
 
 @dataclass(frozen=True)
@@ -71,9 +68,8 @@ class TrackerConfig:
     publish_rate_hz: float = 20.0  # service: state rate while predicting
     #: service: no pose message at all (detected or not) for this long while running means the
     #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:
-    #: the state says ``blind`` and the controller commands zero at once. Perception answers
-    #: every frame: 50 ms apart at the sim's 20 fps, p99 161 ms and at most 189 ms apart in a
-    #: `follow sim` run on 2 loaded cores (load 4.5), so 0.3 s is no slow frame but a silence
+    #: the state says ``blind`` and the controller commands zero at once (how 0.3 s was
+    #: chosen from measured pose gaps: docs/tracking-control.md, "Blind")
     silent_after_s: float = 0.3
 
     def validate(self) -> None:
@@ -88,6 +84,13 @@ class TrackerConfig:
 
     def sigma(self) -> np.ndarray:
         return np.array([self.typical_variation_tx_m, self.typical_variation_tz_m, self.typical_variation_phi_rad]) / 3.0
+
+    def model_options(self) -> dict:
+        """The motion models' own parameters (each model takes those it knows)."""
+        return {"max_ratio": self.max_ratio, "nominal_rate_hz": self.nominal_rate_hz,
+                "sigma_accel_m_s2": self.sigma_accel_m_s2, "sigma_yaw_accel_rad_s2": self.sigma_yaw_accel_rad_s2,
+                "torso_sway_rad": self.torso_sway_rad, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
+                "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s}
 
 
 @dataclass
@@ -114,41 +117,15 @@ class Counters:
     resets: int = 0
 
 
-class _Odometry:
-    """A short history of odometry poses, interpolated at capture times."""
+def mahalanobis_gate(y: np.ndarray, S: np.ndarray, threshold: float) -> bool:
+    """True when the residual ``y`` (innovation covariance ``S``) passes the gate:
+    y^T S^-1 y <= ``threshold`` (a chi-square quantile for len(y) degrees of freedom)."""
+    return float(y @ np.linalg.solve(S, y)) <= threshold
 
-    def __init__(self, horizon_s: float = 5.0):
-        self.samples: deque[tuple[float, float, float, float, float, float]] = deque()
-        self.times: deque[float] = deque()  # the samples' times, for bisection
-        self.horizon_s = horizon_s
 
-    def add(self, t: float, x: float, y: float, theta: float, v: float = 0.0, omega: float = 0.0) -> bool:
-        if not all(math.isfinite(a) for a in (t, x, y, theta, v, omega)):
-            return False
-        if self.samples and t < self.samples[-1][0]:
-            return False
-        self.samples.append((t, x, y, theta, v, omega))
-        self.times.append(t)
-        while self.times[0] < t - self.horizon_s:
-            self.samples.popleft()
-            self.times.popleft()
-        return True
-
-    def pose(self, t: float) -> tuple[float, float, float]:
-        """Robot pose at ``t``: interpolated inside the history, extrapolated (<= 0.5 s) after it."""
-        if not self.samples:
-            return (0.0, 0.0, 0.0)
-        i = len(self.times) if t > self.times[-1] else bisect_left(self.times, t)
-        if i == 0:
-            return self.samples[0][1:4]
-        if i >= len(self.samples):
-            t0, x, y, th, v, om = self.samples[-1]
-            dt = min(max(t - t0, 0.0), 0.5)
-            return (x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, wrap(th + om * dt))
-        t0, x0, y0, th0 = self.samples[i - 1][:4]
-        t1, x1, y1, th1 = self.samples[i][:4]
-        a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
-        return (x0 + a * (x1 - x0), y0 + a * (y1 - y0), wrap(th0 + a * wrap(th1 - th0)))
+def gate_threshold(probability: float, dof: int = 3) -> float:
+    """The chi-square quantile a gate with acceptance ``probability`` uses."""
+    return float(chi2.ppf(probability, dof))
 
 
 class Tracker:
@@ -157,10 +134,11 @@ class Tracker:
     def __init__(self, config: TrackerConfig = TrackerConfig()):
         self.config = config
         self.counters = Counters()
-        self.odometry = _Odometry()
-        self._gate = float(chi2.ppf(config.gate_probability, 3))
+        self.odometry = OdometryHistory()
+        self._gate = gate_threshold(config.gate_probability)
         self._sigma2 = config.sigma() ** 2
         self._R_unit = np.diag(self._sigma2)
+        self._model_class = models.MODELS[config.model]
         self._reset_state()
 
     # -- inputs -----------------------------------------------------------------------------
@@ -181,24 +159,20 @@ class Tracker:
             self.counters.refused += 1  # time going backwards, or a duplicate
             return "refused"
         newest_odom = self.odometry.samples[-1][0] if self.odometry.samples else None
-        if newest_odom is not None and sample.t > newest_odom + c.max_future_s and c.model == "ctrv":
+        if self._model_class.uses_odometry and newest_odom is not None and sample.t > newest_odom + c.max_future_s:
             self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight
         if self._t_last is None or sample.t - self._t_last > c.lost_after_s:
-            self._init(sample, R)
+            self._init(sample)
             return "init"
-        if c.model == "thesis":
-            verdict = self._update_thesis(sample, R)
-        else:
-            verdict = self._update_ctrv(sample, R)
-        if verdict == "gated":
+        if not self._fuse(sample, R):
             self.counters.gated += 1
             self._gated_in_a_row += 1
             if self._gated_in_a_row >= c.max_gated:
                 self.counters.resets += 1
-                self._init(sample, R)
+                self._init(sample)
                 return "reset"
             return "gated"
         self._gated_in_a_row = 0
@@ -219,21 +193,12 @@ class Tracker:
         if gap > c.lost_after_s:
             return Estimate(t, "lost", since_measurement_s=gap)
         status = "tracking" if gap <= 1.5 / c.nominal_rate_hz else "predicting"
-        horizon = max(gap, 0.0)  # never predict backwards: a stale query gets the posterior
-        if c.model == "thesis":
-            p, P = self._thesis_prior(self._t_last + horizon) if horizon > 0 else (self._p1, self._P1)
-            return Estimate(t, status, float(p[0]), float(p[1]), float(p[2]), P.copy(), since_measurement_s=gap)
-        x, P = self._ctrv_prior(horizon)
-        robot = self.odometry.pose(t)
-        out, jac = models.odom_to_base(x[:3], robot)
-        cov = jac @ P[:3, :3] @ jac.T
-        heading_rel = x[2] - robot[2]  # target heading in the base frame
-        speed = float(x[3])
-        return Estimate(
-            t, status, float(out[0]), float(out[1]), float(out[2]), cov,
-            vx=-speed * math.sin(heading_rel), vz=speed * math.cos(heading_rel), omega=float(x[4]),
-            since_measurement_s=gap,
-        )
+        # never predict backwards: a stale query gets the posterior
+        model = self.model
+        x, P = model.predict(gap) if gap > 0 else (model.x, model.P)
+        out = model.output(x, P, self.odometry.pose(t))
+        return Estimate(t, status, float(out.pose[0]), float(out.pose[1]), float(out.pose[2]), out.covariance,
+                        vx=out.vx, vz=out.vz, omega=out.omega, since_measurement_s=gap)
 
     @property
     def last_measurement_t(self) -> Optional[float]:
@@ -243,99 +208,24 @@ class Tracker:
     def _reset_state(self) -> None:
         self._t_last: Optional[float] = None
         self._gated_in_a_row = 0
-        # thesis: two previous posteriors and the interval between them
-        self._p1 = self._P1 = self._p2 = self._P2 = None
-        self._dt_prev: Optional[float] = None
-        self._kf: Optional[KalmanFilter] = None
-        self._ekf: Optional[ExtendedKalmanFilter] = None
+        self.model = None  # a models.MODELS class, made on the first measurement
 
-    def _q_thesis(self) -> np.ndarray:
-        return np.diag(self._sigma2 / 2.0)
-
-    def _init(self, sample: PoseSample, R: np.ndarray) -> None:
-        c = self.config
+    def _init(self, sample: PoseSample) -> None:
         self._reset_state()
         self._t_last = sample.t
-        z = sample.vector()
-        if c.model == "thesis":
-            self._kf = KalmanFilter(dim_x=3, dim_z=3)
-            self._kf.H = np.eye(3)
-            self._p1, self._P1 = z.copy(), np.diag(self._sigma2)
-            return
-        zw, jac = models.base_to_odom(z, self.odometry.pose(sample.t))
-        ekf = ExtendedKalmanFilter(dim_x=5, dim_z=3)
-        ekf.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0])
-        P = np.zeros((5, 5))
-        P[:3, :3] = jac @ np.diag(self._sigma2) @ jac.T
-        P[3, 3] = c.initial_speed_sigma_m_s**2
-        P[4, 4] = c.initial_turn_sigma_rad_s**2
-        ekf.P = P
-        self._ekf = ekf
+        self.model = self._model_class(sample.vector(), self._sigma2, self.odometry.pose(sample.t),
+                                       **self.config.model_options())
 
-    # thesis model ----------------------------------------------------------------------------
-    def _thesis_prior(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        dt = t - self._t_last
-        if self._p2 is None or not self._dt_prev:
-            return self._p1.copy(), self._P1 + self._q_thesis()
-        ratio = min(dt / self._dt_prev, self.config.max_ratio)
-        return models.thesis_extrapolate(self._p1, self._P1, self._p2, self._P2, ratio, self._q_thesis())
-
-    def _update_thesis(self, sample: PoseSample, R: np.ndarray) -> str:
-        p, P = self._thesis_prior(sample.t)
-        z = sample.vector()
-        y = z - p
-        y[2] = wrap(y[2])
-        S = P + R
-        if float(y @ np.linalg.solve(S, y)) > self._gate:
-            return "gated"
-        kf = self._kf
-        kf.x, kf.P = p.reshape(3, 1), P
-        # filterpy's update with the wrapped residual: shift z so that z - x == y
-        kf.update((p + y).reshape(3, 1), R=R)
-        post = kf.x.reshape(3).copy()
-        post[2] = wrap(post[2])
-        self._p2, self._P2 = self._p1, self._P1
-        self._p1, self._P1 = post, kf.P.copy()
-        self._dt_prev = sample.t - self._t_last
+    def _fuse(self, sample: PoseSample, R: np.ndarray) -> bool:
+        """Predict to the sample, gate, correct; False (nothing changed) when gated."""
+        model = self.model
+        dt = sample.t - self._t_last
+        z, R = model.measurement(sample.vector(), R, self.odometry.pose(sample.t))
+        x, P = model.predict(dt)
+        y = models.residual(z, x, model.H)
+        S = model.H @ P @ model.H.T + R
+        if not mahalanobis_gate(y, S, self._gate):
+            return False
+        model.correct(x, P, y, R, dt)
         self._t_last = sample.t
-        return "fused"
-
-    # ctrv model ------------------------------------------------------------------------------
-    def _ctrv_prior(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        c = self.config
-        x = self._ekf.x.reshape(5)
-        P = self._ekf.P
-        # integrate in frame-sized steps so the linearisation stays good over a gap
-        steps = max(1, int(math.ceil(dt * c.nominal_rate_hz)))
-        h = dt / steps
-        for _ in range(steps):
-            q = models.ctrv_process_noise(x, h, c.sigma_accel_m_s2, c.sigma_yaw_accel_rad_s2)
-            x, F = models.ctrv_predict(x, h)
-            P = F @ P @ F.T + q
-        return x, P
-
-    def _update_ctrv(self, sample: PoseSample, R: np.ndarray) -> str:
-        zw, jac = models.base_to_odom(sample.vector(), self.odometry.pose(sample.t))
-        R = R.copy()
-        R[2, 2] += self.config.torso_sway_rad**2
-        Rw = jac @ R @ jac.T
-        x, P = self._ctrv_prior(sample.t - self._t_last)
-        H = np.zeros((3, 5))
-        H[0, 0] = H[1, 1] = H[2, 2] = 1.0
-        y = zw - x[:3]
-        y[2] = wrap(y[2])
-        S = H @ P @ H.T + Rw
-        if float(y @ np.linalg.solve(S, y)) > self._gate:
-            return "gated"
-        ekf = self._ekf
-        ekf.x, ekf.P = x.reshape(5, 1), P
-
-        def residual(a, b):
-            r = a - b
-            r[2] = wrap(r[2])
-            return r
-
-        ekf.update(zw.reshape(3, 1), HJacobian=lambda _x: H, Hx=lambda s: H @ s, R=Rw, residual=residual)
-        ekf.x[2, 0] = wrap(ekf.x[2, 0])
-        self._t_last = sample.t
-        return "fused"
+        return True

@@ -14,29 +14,42 @@ Frames
 - *Odometry frame*: the platform's dead-reckoned world frame (x, y, theta), in which the
   constant-turn-rate model lives so that the robot's own motion is removed.
 
-Models
-------
-- :class:`ThesisModel` (``thesis``): p = [tx, tz, phi] in the base-aligned frame,
-  predicted from the two previous estimates (eqs. 3.5.1, 3.5.2)::
+Models (one class each, filterpy's names: ``x``, ``P`` the posterior, ``F`` the state
+transition's Jacobian, ``Q`` the process noise, ``R`` the measurement noise, ``H`` the
+measurement matrix; both measurements are linear in their own frame, z = H x)
+-----------------------------------------------------------------------------------------
+- :class:`ThesisModel` (``thesis``): x = p = [tx, tz, phi] in the base-aligned frame,
+  predicted from the two previous posteriors (eqs. 3.5.1, 3.5.2)::
 
       p_k|k-1 = (1 + r) p_k-1|k-1 - r p_k-2|k-2,          r = dt_k / dt_k-1
       P_k|k-1 = (1 + r)^2 P_k-1|k-1 + r^2 P_k-2|k-2 + Q_k
 
+  i.e. F = [(1 + r) I, -r I] on the stacked [x; x_prev] with blockdiag(P, P_prev) (the
+  thesis neglects the cross-covariance); H = I (eq. 3.5.3).
 - :class:`CtrvModel` (``ctrv``, this project's): the person walks with constant speed and
   turn rate, x = [px, py, psi, v, omega] in the odometry frame::
 
       px += v / omega (sin(psi + omega dt) - sin psi),  py += v / omega (cos psi - cos(psi + omega dt))
       psi += omega dt,  v, omega constant (white acceleration noise sigma_a, sigma_alpha)
+      P <- F P F^T + Q   (F = d f / d x, Q = G diag(sigma_a^2, sigma_alpha^2) G^T)
 
   A measurement is converted to the odometry frame with the robot pose at capture
-  (ego-motion compensation), where the model's measurement is linear: z = [px, py, psi].
+  (ego-motion compensation), where the model's measurement is linear: z = [px, py, psi],
+  H = [I 0].
+
+Both share the update of eqs. 3.5.3-3.5.6 (:func:`correct`, filterpy's ``update``) with the
+heading residual wrapped, and the interface the tracker (ekf.py) uses without knowing which
+model it holds: ``measurement`` (z, R in the model's frame), ``predict`` (a non-committing
+prior at dt after the posterior), ``correct`` and ``output`` (the base-aligned estimate).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from filterpy.kalman import update as kalman_update
 
 
 def wrap(angle: float) -> float:
@@ -149,3 +162,151 @@ def thesis_extrapolate(p1: np.ndarray, P1: np.ndarray, p2: np.ndarray, P2: np.nd
     p[2] = wrap(p[2])
     P = (1 + ratio) ** 2 * P1 + ratio**2 * P2 + Q
     return p, P
+
+
+def residual(z: np.ndarray, x: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """y = z - H x with the heading (index 2 of both measurements) wrapped (eq. 3.5.3)."""
+    y = np.asarray(z, dtype=float) - H @ x
+    y[2] = wrap(y[2])
+    return y
+
+
+def correct(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. 3.5.3-3.5.6 (filterpy's ``update``, Joseph form): S = H P H^T + R, K = P H^T S^-1,
+    x + K y, (I - K H) P (I - K H)^T + K R K^T; the residual ``y`` given (already wrapped),
+    so filterpy sees z = H x + y. The heading of the posterior is wrapped."""
+    x_post, P_post = kalman_update(x, P, H @ x + y, R, H)
+    x_post = np.asarray(x_post, dtype=float).reshape(-1)
+    x_post[2] = wrap(x_post[2])
+    return x_post, P_post
+
+
+class Output(NamedTuple):
+    """A model's estimate in the base-aligned frame: pose, its covariance, target velocity."""
+
+    pose: np.ndarray  # tx, tz, phi
+    covariance: np.ndarray  # 3x3, of the pose
+    vx: float = 0.0  # target ground velocity, base-aligned frame (right)
+    vz: float = 0.0  # (forward)
+    omega: float = 0.0  # target turn rate (rad/s, counter-clockwise)
+
+
+class ThesisModel:
+    """Eqs. 3.5.1-3.5.6: the two-step extrapolation of the pose in the base-aligned frame.
+
+    ``Q = diag(sigma^2) / 2`` (half the unweighted measurement uncertainty, section 3.5),
+    ``H = I``; the initial ``P = diag(sigma^2)``. Needs no odometry.
+    """
+
+    name = "thesis"
+    uses_odometry = False
+    H = np.eye(3)
+
+    def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], max_ratio: float = 4.0, **_):
+        self.Q = np.diag(sigma2 / 2.0)
+        self.x = np.array(z, dtype=float)
+        self.P = np.diag(sigma2)
+        self.x_prev: np.ndarray | None = None  # p_k-2|k-2
+        self.P_prev: np.ndarray | None = None
+        self.dt_prev: float | None = None  # dt_k-1
+        self.max_ratio = max_ratio
+
+    def ratio(self, dt: float) -> float:
+        """r = dt_k / dt_k-1 of eq. 3.5.1, capped at ``max_ratio`` (a long gap must not
+        multiply one step's noise without bound)."""
+        return min(dt / self.dt_prev, self.max_ratio)
+
+    def F(self, dt: float) -> np.ndarray:
+        """[(1 + r) I, -r I]: the transition of eq. 3.5.1 on the stacked [x; x_prev]."""
+        r = self.ratio(dt)
+        return np.hstack([(1 + r) * np.eye(3), -r * np.eye(3)])
+
+    def measurement(self, z: np.ndarray, R: np.ndarray, robot) -> tuple[np.ndarray, np.ndarray]:
+        """The measurement is the state's own frame: z, R unchanged."""
+        return np.asarray(z, dtype=float), R
+
+    def predict(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Eqs. 3.5.1, 3.5.2 (x_prior, P_prior) at ``dt`` after the posterior; with a single
+        posterior so far, the pose held and P + Q."""
+        if self.x_prev is None or not self.dt_prev:
+            return self.x.copy(), self.P + self.Q
+        return thesis_extrapolate(self.x, self.P, self.x_prev, self.P_prev, self.ratio(dt), self.Q)
+
+    def correct(self, x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, dt: float) -> None:
+        """Commit the posterior of eqs. 3.5.3-3.5.6; the old one becomes p_k-2."""
+        self.x_prev, self.P_prev = self.x, self.P
+        self.x, self.P = correct(x, P, y, R, self.H)
+        self.dt_prev = dt
+
+    def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
+        """The state is the output (the model has no velocity)."""
+        return Output(np.asarray(x, dtype=float), P.copy())
+
+
+class CtrvModel:
+    """Constant turn rate and velocity of the person in the odometry frame (this project's).
+
+    ``F``, ``Q`` from :func:`ctrv_predict` and :func:`ctrv_process_noise`, integrated in
+    frame-sized steps (1 / ``nominal_rate_hz``) so that the linearisation holds over a gap;
+    ``H = [I 0]``; ``R`` rotated into the odometry frame with the robot pose at capture,
+    plus the torso sway (1 sigma, ``torso_sway_rad``) on the heading. The initial ``P``: the
+    measurement's (rotated) and ``initial_speed_sigma``, ``initial_turn_sigma``.
+    """
+
+    name = "ctrv"
+    uses_odometry = True
+    H = np.hstack([np.eye(3), np.zeros((3, 2))])
+
+    def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], *,
+                 nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 2.0,
+                 torso_sway_rad: float = math.radians(5.0), initial_speed_sigma_m_s: float = 1.0,
+                 initial_turn_sigma_rad_s: float = 1.0, **_):
+        self.nominal_rate_hz = nominal_rate_hz
+        self.sigma_accel = sigma_accel_m_s2
+        self.sigma_yaw_accel = sigma_yaw_accel_rad_s2
+        self.torso_sway_rad = torso_sway_rad
+        zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
+        self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0])
+        self.P = np.zeros((5, 5))
+        self.P[:3, :3] = jac @ np.diag(sigma2) @ jac.T
+        self.P[3, 3] = initial_speed_sigma_m_s**2
+        self.P[4, 4] = initial_turn_sigma_rad_s**2
+
+    def F(self, x: np.ndarray, dt: float) -> np.ndarray:
+        return ctrv_predict(x, dt)[1]
+
+    def Q(self, x: np.ndarray, dt: float) -> np.ndarray:
+        return ctrv_process_noise(x, dt, self.sigma_accel, self.sigma_yaw_accel)
+
+    def measurement(self, z: np.ndarray, R: np.ndarray, robot) -> tuple[np.ndarray, np.ndarray]:
+        """Base-aligned z, R -> the odometry frame at the capture pose ``robot``."""
+        zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
+        R = R.copy()
+        R[2, 2] += self.torso_sway_rad**2
+        return zw, jac @ R @ jac.T
+
+    def predict(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """x = f(x), P = F P F^T + Q, in ceil(dt * nominal_rate_hz) steps (at least one)."""
+        x, P = self.x, self.P
+        steps = max(1, int(math.ceil(dt * self.nominal_rate_hz)))
+        h = dt / steps
+        for _ in range(steps):
+            Q = self.Q(x, h)
+            x, F = ctrv_predict(x, h)
+            P = F @ P @ F.T + Q
+        return x, P
+
+    def correct(self, x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, dt: float) -> None:
+        self.x, self.P = correct(x, P, y, R, self.H)
+
+    def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
+        """The person's pose at the robot pose ``robot`` (base-aligned), and its ground velocity."""
+        pose, jac = odom_to_base(x[:3], robot)
+        heading_rel = x[2] - robot[2]  # target heading in the base frame
+        speed = float(x[3])
+        return Output(pose, jac @ P[:3, :3] @ jac.T, -speed * math.sin(heading_rel), speed * math.cos(heading_rel),
+                      float(x[4]))
+
+
+#: the motion models by their config name ([tracker] model)
+MODELS = {model.name: model for model in (ThesisModel, CtrvModel)}

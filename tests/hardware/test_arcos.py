@@ -50,14 +50,6 @@ def test_velocity_commands_convert_si_to_mm_s_and_deg_s():
     assert data == arcos.command(arcos.VEL, 300) + arcos.command(arcos.RVEL, -15)
 
 
-def test_limits_clamp_and_refuse_non_finite():
-    limits = arcos.Limits(max_v_m_s=1.0, max_reverse_m_s=0.5, max_omega_rad_s=1.0)
-    assert limits.clamp(2.0, -3.0) == (1.0, -1.0, True)
-    assert limits.clamp(-2.0, 0.5) == (-0.5, 0.5, True)
-    assert limits.clamp(0.2, 0.1) == (0.2, 0.1, False)
-    assert limits.clamp(float("nan"), 0.1) == (0.0, 0.0, True)
-
-
 def _sip(**kw) -> arcos.RawSip:
     base = dict(moving=True, xpos=1234, ypos=0x7FF0, thpos=1024, left_vel=-250, right_vel=310, battery_decivolts=127,
                 stall_bumpers=0x0100 | (0b10101 << 9) | 0x0001 | (0b11 << 1), control=1000, flags=0x0021, compass=45,

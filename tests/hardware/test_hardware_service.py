@@ -19,8 +19,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_config_section_and_staleness():
-    cfg = section(HardwareConfig, {"pioneer_port": "/dev/ttyS0", "limits": {"max_v_m_s": 0.7}}, "hardware")
-    assert cfg.limits.max_v_m_s == 0.7 and cfg.watchdog_s == 0.4
+    cfg = section(HardwareConfig, {"pioneer_port": "/dev/ttyS0", "limits": {"v_max_m_s": 0.7}}, "hardware")
+    assert cfg.limits.v_max_m_s == 0.7 and cfg.watchdog_s == 0.4
     assert HardwareConfig.present("/dev/ttyS0") and not HardwareConfig.present("none") and not HardwareConfig.present("")
     with pytest.raises(ConfigError):
         section(HardwareConfig, {"watchdog_s": 0.0}, "hardware")
@@ -53,7 +53,7 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             sys.executable, "-m", "services.hardware", "--robot", robot_name,
             "--connect", hub_endpoint, "--listen", "tcp/127.0.0.1:0",
             "--set", f'hardware.pioneer_port="{p3at_link}"', "--set", f'hardware.ptu_port="{ptu_link}"',
-            "--set", "hardware.watchdog_s=0.5", "--set", "hardware.limits.max_v_m_s=0.5",
+            "--set", "hardware.watchdog_s=0.5", "--set", "hardware.limits.v_max_m_s=0.5",
             env=env, stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
         )
         try:

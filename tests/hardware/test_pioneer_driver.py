@@ -10,6 +10,7 @@ import serial_asyncio
 from services.hardware import arcos
 from services.hardware.emulators import PioneerEmulator, PtyEndpoint, TcpEndpoint
 from services.hardware.pioneer import PioneerConfig, PioneerDriver, PioneerError
+from shared.platform import SpeedLimits
 
 FAST = PioneerConfig(sync_timeout_s=0.5, reconnect_min_s=0.05, reconnect_max_s=0.4)
 
@@ -125,7 +126,7 @@ async def test_every_sip_field_reaches_the_driver(link, subclass):
 
 async def test_commands_are_clamped_to_limits(link):
     robot = PioneerEmulator()
-    limits = arcos.Limits(max_v_m_s=0.8, max_reverse_m_s=0.3, max_omega_rad_s=1.0)
+    limits = SpeedLimits(v_max_m_s=0.8, v_reverse_max_m_s=0.3, omega_max_rad_s=1.0)
     async with PtyEndpoint(robot, link):
         driver = PioneerDriver(link, PioneerConfig(limits=limits))
         await driver.start()

@@ -24,7 +24,7 @@ def test_example_robot_config_is_valid_against_the_services_schemas():
         assert type(cfg.sections[name]).__name__ == cls and type(cfg.sections[name]).__module__ == module
     assert cfg.sections["capture"].source == "camera"
     assert cfg.sections["controller"].gains.k1 == -1.5
-    assert cfg.sections["hardware"].limits.max_v_m_s == 0.7
+    assert cfg.sections["hardware"].limits.v_max_m_s == 0.7
     # On this machine the serial devices and calibration files do not exist: named, key first.
     problems = config_schema.missing_files(cfg)
     assert "hardware.pioneer_port: no such device: /dev/ttyUSB0" in problems
@@ -35,7 +35,7 @@ def test_example_robot_config_is_valid_against_the_services_schemas():
     ("[controller]\nlaw = 'hybrid'\nspeed = 3\n", "controller: unknown key(s) speed"),
     ("[controller.gains]\nk1 = 'fast'\n", "controller.gains.k1: expected a number"),
     ("[hardware]\nwatchdog_s = true\n", "hardware.watchdog_s: expected a number"),
-    ("[hardware.limits]\nmax_v_m_s = 1\nmax_w = 2\n", "hardware.limits: unknown key(s) max_w"),
+    ("[hardware.limits]\nv_max_m_s = 1\nmax_w = 2\n", "hardware.limits: unknown key(s) max_w"),
     ("[bus]\nconnect = 'tcp/127.0.0.1:7447'\n", "bus.connect: expected a list"),
     ("[run]\nservices = ['hardware', 'navigator']\n", "run: services: unknown service(s) navigator"),
     ("[camera]\nfps = 10\n", "unknown section(s) camera"),

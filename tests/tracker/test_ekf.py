@@ -124,3 +124,14 @@ def test_arbitrary_streams_never_crash_and_estimates_stay_finite(model, rows):
         if est.status != "lost":
             assert all(math.isfinite(v) for v in (est.tx, est.tz, est.phi, est.vx, est.vz, est.omega))
             assert np.all(np.isfinite(est.covariance))
+
+
+def test_mahalanobis_gate_on_hand_made_residuals():
+    from services.tracker.ekf import gate_threshold, mahalanobis_gate
+
+    S = np.diag([0.04, 0.04, 0.01])  # sigmas 0.2 m, 0.2 m, 0.1 rad
+    threshold = gate_threshold(0.999)
+    assert threshold == pytest.approx(16.266, abs=1e-3)  # chi-square, 3 dof
+    assert mahalanobis_gate(np.array([0.2, 0.2, 0.1]), S, threshold)  # d^2 = 3
+    assert not mahalanobis_gate(np.array([0.8, 0.0, 0.1]), S, threshold)  # d^2 = 17
+    assert mahalanobis_gate(np.array([0.8, 0.0, 0.0]), S, threshold)  # d^2 = 16: on the inside

@@ -1,4 +1,5 @@
-"""Frames and motion models of the tracker."""
+"""Frames and motion models of the tracker; the two models compared on simulated streams
+(figures printed with -s; docs/tracking-control.md quotes them)."""
 import math
 
 import numpy as np
@@ -7,6 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services.tracker import models
+from services.tracker.ekf import Tracker, TrackerConfig
+from tracker_streams import errors, make_stream, run_tracker
 
 angles = st.floats(-3.0, 3.0)
 
@@ -73,3 +76,89 @@ def test_thesis_extrapolation_is_eq_3_5_1_and_3_5_2():
     # an angle crossing +-pi extrapolates the short way round
     p, _ = models.thesis_extrapolate(np.array([0, 1, 3.1]), P1, np.array([0, 1, -3.1]), P2, 1.0, Q)
     assert models.wrap(p[2] - (3.1 - (2 * math.pi - 6.2))) == pytest.approx(0.0, abs=1e-9)  # 3.183 -> 3.1 -> 3.017
+
+
+def test_thesis_model_prior_is_F_on_the_stacked_posteriors():
+    """Eq. 3.5.2 is F blockdiag(P, P_prev) F^T + Q with F = [(1 + r) I, -r I]."""
+    sigma2 = np.array([0.01, 0.01, 0.004])
+    m = models.ThesisModel(np.array([0.0, 1.5, 0.0]), sigma2, (0.0, 0.0, 0.0))
+    x0, P0 = m.predict(0.1)
+    assert x0 == pytest.approx([0.0, 1.5, 0.0]) and P0 == pytest.approx(np.diag(sigma2) * 1.5)  # held, P + Q
+    y = models.residual(np.array([0.1, 1.6, 0.05]), x0, m.H)
+    m.correct(x0, P0, y, np.diag(sigma2), 0.1)
+    x, P = m.predict(0.05)  # r = 0.05 / 0.1
+    F = m.F(0.05)
+    stacked = np.block([[m.P, np.zeros((3, 3))], [np.zeros((3, 3)), m.P_prev]])
+    assert x == pytest.approx(F @ np.concatenate([m.x, m.x_prev]))
+    assert P == pytest.approx(F @ stacked @ F.T + m.Q)
+    assert m.ratio(10.0) == 4.0  # capped
+
+
+def test_ctrv_model_predict_is_F_P_F_T_plus_Q_per_step():
+    m = models.CtrvModel(np.array([0.2, 2.0, 0.1]), np.array([0.01, 0.01, 0.004]), (1.0, 0.5, 0.3),
+                         nominal_rate_hz=10.0)
+    m.x[3:] = (1.0, 0.5)
+    x, P = m.predict(0.1)  # one step at 10 Hz
+    expected_x, F = models.ctrv_predict(m.x, 0.1)
+    assert x == pytest.approx(expected_x)
+    assert P == pytest.approx(F @ m.P @ F.T + m.Q(m.x, 0.1))
+    # the output is back in the base frame at the same robot pose: the measurement comes back
+    out = m.output(m.x, m.P, (1.0, 0.5, 0.3))
+    assert out.pose == pytest.approx([0.2, 2.0, 0.1])
+
+
+def test_correct_wraps_the_heading_and_shrinks_the_covariance():
+    H = np.eye(3)
+    x = np.array([0.0, 1.0, math.pi - 0.01])
+    z = np.array([0.0, 1.0, -math.pi + 0.01])  # 0.02 rad away, across +-pi
+    y = models.residual(z, x, H)
+    assert y[2] == pytest.approx(0.02)
+    post, P = models.correct(x, np.eye(3) * 0.1, y, np.eye(3) * 0.1, H)
+    assert -math.pi <= post[2] < math.pi and models.wrap(post[2] - math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert P == pytest.approx(np.eye(3) * 0.05)
+
+
+def test_every_model_is_registered_under_its_config_name():
+    assert set(models.MODELS) == {"thesis", "ctrv"}
+    assert all(cls.name == name for name, cls in models.MODELS.items())
+
+
+DELAY_S = 0.08  # processing delay: a measurement is available this long after its capture
+SEEDS = (0, 1, 2, 3)
+
+
+def held_measurement(stream):
+    """Baseline: the latest raw measurement available, no filter (NaN before the first)."""
+    t = np.array([s.t for s in stream.samples]) + DELAY_S
+    z = np.array([(s.tx, s.tz, s.phi) for s in stream.samples])
+    last = np.searchsorted(t, stream.truth_t, side="right") - 1
+    out = np.where((last >= 0)[:, None], z[np.maximum(last, 0)], np.nan)
+    return out
+
+
+def test_ctrv_model_is_measurably_better_than_the_thesis_model():
+    table = {"held": [], "thesis": [], "ctrv": []}
+    gap_table = {"thesis": [], "ctrv": []}
+    for seed in SEEDS:
+        stream = make_stream(seed)
+        table["held"].append(errors(held_measurement(stream), stream))
+        for model in ("thesis", "ctrv"):
+            est, statuses = run_tracker(Tracker(TrackerConfig(model=model)), stream, delay_s=DELAY_S)
+            assert "predicting" in statuses  # the gaps were coasted through, not dropped
+            table[model].append(errors(est, stream))
+            gap_table[model].append(errors(est, stream, stream.gap))
+
+    def mean(rows, key):
+        return float(np.mean([r[key] for r in rows]))
+
+    for name, rows in table.items():
+        print(f"{name:7s} position {mean(rows, 'position_rms_m'):.3f} m  phi {mean(rows, 'phi_rms_deg'):.2f} deg")
+    for name, rows in gap_table.items():
+        print(f"{name:7s} in gaps: position {mean(rows, 'position_rms_m'):.3f} m  phi {mean(rows, 'phi_rms_deg'):.2f} deg")
+    # the better model: at least 30 % lower error overall and in the gaps, on every axis
+    for key in ("position_rms_m", "phi_rms_deg"):
+        assert mean(table["ctrv"], key) < 0.7 * mean(table["thesis"], key)
+        assert mean(gap_table["ctrv"], key) < 0.7 * mean(gap_table["thesis"], key)
+    # and it filters: better than holding the raw measurement
+    for key in ("position_rms_m", "phi_rms_deg"):
+        assert mean(table["ctrv"], key) < mean(table["held"], key)

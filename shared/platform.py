@@ -1,0 +1,38 @@
+"""The platform's speed limits: one definition for the controller, the hardware service and the sim.
+
+The P3-AT's design maxima in the thesis are 2 m/s and pi/2 rad/s (section 3.6.3); what a
+deployment allows is configured (``[controller.limits]``, ``[hardware.limits]``, both this
+class's fields). The controller plans within them (services/controller/laws.py adds its
+acceleration limits); the hardware service clamps every command to them again at the edge,
+so that a wrong or forged command cannot exceed them whatever the controller did.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: Section 3.6.3: the platform's design maxima (what the thesis's laws were designed within).
+DESIGN_V_MAX_M_S = 2.0
+DESIGN_OMEGA_MAX_RAD_S = math.pi / 2
+
+
+@dataclass(frozen=True)
+class SpeedLimits:
+    """Largest forward speed, reverse speed (magnitude) and turn rate (magnitude), SI units."""
+
+    v_max_m_s: float = DESIGN_V_MAX_M_S
+    v_reverse_max_m_s: float = 0.5  # backing away from a too-close target, slowly
+    omega_max_rad_s: float = DESIGN_OMEGA_MAX_RAD_S
+
+    def validate(self) -> None:
+        values = (self.v_max_m_s, self.v_reverse_max_m_s, self.omega_max_rad_s)
+        if not all(math.isfinite(v) and v >= 0 for v in values):
+            raise ValueError("speed limits must be finite and not negative")
+
+    def clamp(self, v_m_s: float, omega_rad_s: float) -> tuple[float, float, bool]:
+        """(v, omega, clamped?) within the limits; non-finite inputs become zero (reported clamped)."""
+        if not (math.isfinite(v_m_s) and math.isfinite(omega_rad_s)):
+            return 0.0, 0.0, True
+        v = min(max(v_m_s, -self.v_reverse_max_m_s), self.v_max_m_s)
+        w = min(max(omega_rad_s, -self.omega_max_rad_s), self.omega_max_rad_s)
+        return v, w, v != v_m_s or w != omega_rad_s
