@@ -51,10 +51,7 @@ from typing import NamedTuple
 import numpy as np
 from filterpy.kalman import update as kalman_update
 
-
-def wrap(angle: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+from shared.geometry import wrap_angle as wrap  # the one angle wrap; ekf and tests use it as models.wrap
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ import math
 from bisect import bisect_left
 from collections import deque
 
-from services.tracker.models import wrap
+from shared.geometry import wrap_angle as wrap
 
 
 class OdometryHistory:
