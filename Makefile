@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test demo clean
+.PHONY: venv test demo figures clean
 
 venv: $(STAMP)
 
@@ -23,6 +23,11 @@ demo: venv
 	@echo "summary: out/demo.json"
 	@echo "plot:    out/demo.png"
 	@tail -n 1 out/demo.json
+
+# Every README table from the current code (README.md says which commit made each; about an
+# hour for all the sim tables on two cores: `python -m follow.figures --list`, `--only NAME`).
+figures: venv
+	$(PY) -m follow.figures $(FIGURES_ARGS)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,4 +1,4 @@
-"""`follow experiment controller-design`: the z-domain loop design of thesis section 3.6.
+"""The z-domain loop design of thesis section 3.6 (run by `follow experiment controller-design`).
 
 The linearised platform + PTU model (eq. 3.6.4, about tx = 0, tz = 1 m, theta = 0,
 v = 0.75 m/s, omega = 0) in continuous time is::
@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import cmath
 import math
-import sys
 import warnings
 from typing import Callable
 
@@ -42,7 +41,6 @@ import control as ct
 import numpy as np
 from scipy.optimize import brentq
 
-from follow.commands.common import emit_json
 from services.controller.laws import (
     DESIGN_DT_S,
     LINEARISATION_POINT,
@@ -290,12 +288,6 @@ def design_report(dt: float = SAMPLE_TIME_S) -> dict:
     }
 
 
-# --- CLI -------------------------------------------------------------------------------------
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-
-
 def _fmt_poles(points: list[list[float]]) -> str:
     return ", ".join(f"{re:.4f}{im:+.4f}i" if abs(im) > 1e-9 else f"{re:.4f}" for re, im in points)
 
@@ -314,11 +306,3 @@ def format_table(report: dict) -> str:
             rows.append(f"{'  zoh':<30}{_fmt_poles(zoh['closed_loop_poles']):<34}{zoh['phase_margin_deg']:>8.2f}"
                         f"{zoh['bandwidth_rad_s']:>10.3f}{zoh['damping']:>7.3f}")
     return "\n".join(rows)
-
-
-def run(args) -> int:
-    report = design_report()
-    print(format_table(report), file=sys.stderr if args.json else sys.stdout)
-    if args.json:
-        emit_json(report)
-    return 0

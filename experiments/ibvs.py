@@ -1,4 +1,4 @@
-"""`follow experiment ibvs`: the image-based visual servoing simulations of thesis section 3.1.1.
+"""The image-based visual servoing simulations of thesis section 3.1.1 (`follow experiment ibvs`).
 
 A free-flying 6-DOF camera servoes four points of a planar target from a fronto-parallel
 start to a desired view with the classical IBVS law (Chaumette and Hutchinson 2008)::
@@ -26,15 +26,12 @@ e(k+1) = e(k) - gamma T e(k-1), stable only for gamma T < 1, i.e. gamma < 12.5 1
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from follow.commands.common import CliError, emit_json
 
 FOCAL_PX = 12.5e-3 / 7.5e-6  # the thesis camera: 12.5 mm lens on 7.5 um pixels (3.6.1) = 1666.7 px
 SIM_STEP_S = 1e-3  # integration step; gamma * step = 0.05 in the ideal case
@@ -207,14 +204,6 @@ def run_all(duration_s: float = DURATION_S) -> dict[str, IbvsRun]:
     return {case.name: simulate(case, duration_s) for case in CASES}
 
 
-# --- CLI -------------------------------------------------------------------------------------
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--duration", type=float, default=DURATION_S, help="simulated seconds per case (default 5)")
-    parser.add_argument("--plot", metavar="FILE.png", help="feature trajectories and camera paths")
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-
-
 def plot_runs(runs: dict[str, IbvsRun], path: str) -> None:
     """Per case: the features' image paths (thesis figures 3.1/3.4/3.7) and the camera path (3.3/3.6/3.9)."""
     import matplotlib
@@ -248,37 +237,3 @@ def plot_runs(runs: dict[str, IbvsRun], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
-
-
-def run(args) -> int:
-    if not (math.isfinite(args.duration) and 0.1 <= args.duration <= 120.0):
-        raise CliError(f"--duration must be between 0.1 and 120 s, not {args.duration}")
-    if args.plot and not Path(args.plot).resolve().parent.is_dir():
-        raise CliError(f"cannot write plot {args.plot}: no such directory")
-    runs = run_all(args.duration)
-    summaries = {name: run.summary() for name, run in runs.items()}
-    out = sys.stderr if args.json else sys.stdout
-    print(f"{'case':<22}{'final err px':>13}{'settle s':>10}{'path m':>9}{'pos err m':>10}{'rot err deg':>12}", file=out)
-    for name, s in summaries.items():
-        final = "diverged" if s["diverged"] else f"{s['final_feature_error_px']:.3g}"
-        settle = "-" if s["settling_time_s"] is None else f"{s['settling_time_s']:.3f}"
-        print(f"{name:<22}{final:>13}{settle:>10}{s['camera_path_length_m']:>9.3f}"
-              f"{s['final_position_error_m']:>10.3g}{s['final_rotation_error_deg']:>12.3g}", file=out)
-    out.flush()
-    if args.plot:
-        try:
-            plot_runs(runs, args.plot)
-        except OSError as error:
-            raise CliError(f"cannot write plot {args.plot}: {error.strerror or error}") from None
-        print(f"plot written to {args.plot}", file=sys.stderr)
-    if args.json:
-        emit_json({
-            "focal_px": FOCAL_PX,
-            "sim_step_s": SIM_STEP_S,
-            "duration_s": args.duration,
-            "settling_band": SETTLING_FRACTION,
-            "initial_pose": INITIAL_POSE_W.tolist(),
-            "desired_pose": DESIRED_POSE_W.tolist(),
-            "cases": summaries,
-        })
-    return 0

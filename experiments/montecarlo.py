@@ -1,4 +1,4 @@
-"""`follow experiment montecarlo`: the controller Monte Carlo of thesis section 4.4.1.2.
+"""The controller Monte Carlo of thesis section 4.4.1.2 (`follow experiment montecarlo`).
 
 Each run draws a constant target forward speed v_t ~ U(0, 2) m/s and turn rate
 omega_t ~ U(-pi/2, pi/2) rad/s (the platform limits, section 3.6.3). The target is a
@@ -40,13 +40,10 @@ failure_causes}}, ``elapsed_s``, ``plot`` when one was written.
 from __future__ import annotations
 
 import math
-import sys
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from follow.commands.common import CliError, emit_json, progress
 from services.controller import laws
 from services.controller.laws import DEFAULT_GAINS, DEFAULT_LIMITS, Gains, Limits
 
@@ -228,7 +225,7 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
     law's share of ``fov``'s gain from the tracker's)."""
     runs = len(targets.v_t)
     dt = 1.0 / sc.rate_hz
-    steps = int(math.ceil(sc.max_time_s * sc.rate_hz))
+    steps = steps_per_controller(sc)
     noise = np.random.default_rng(targets.seed + 1)  # same draws for every controller
     d_star = sc.desired_range_m
     # world: robot at the origin facing +x, target d* ahead facing +x
@@ -311,24 +308,24 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
     return Outcome(success, cause, t_end)
 
 
-def run_all(runs: int, seed: int, controllers=CONTROLLERS, sc: Scenario = Scenario(), show_progress=True):
+def steps_per_controller(sc: Scenario = Scenario()) -> int:
+    """Time steps of one controller's runs (they step together): the progress total."""
+    return int(math.ceil(sc.max_time_s * sc.rate_hz))
+
+
+def run_all(runs: int, seed: int, controllers=CONTROLLERS, sc: Scenario = Scenario(), bar=None):
+    """(targets, {controller: Outcome}); ``bar``: a tqdm-like progress bar of
+    ``steps_per_controller(sc) * len(controllers)`` steps, or None."""
     targets = draw_targets(runs, seed, sc)
-    steps = int(math.ceil(sc.max_time_s * sc.rate_hz))
+    steps = steps_per_controller(sc)
     results = {}
-    with _bar(steps * len(controllers), show_progress) as bar:
-        for name in controllers:
-            start = bar.n
-            results[name] = simulate(name, targets, sc, bar=bar)
-            bar.update(start + steps - bar.n)  # a controller that ends early still fills its share
+    done = 0
+    for name in controllers:
+        results[name] = simulate(name, targets, sc, bar=bar)
+        done += steps
+        if bar is not None:
+            bar.update(done - bar.n)  # a controller that ends early still fills its share
     return targets, results
-
-
-def _bar(total, show):
-    if show:
-        return progress(total=total, desc="montecarlo")
-    from tqdm import tqdm
-
-    return tqdm(total=total, disable=True)
 
 
 def plot(path: str, targets: RunSet, results: dict[str, Outcome]) -> None:
@@ -354,51 +351,3 @@ def plot(path: str, targets: RunSet, results: dict[str, Outcome]) -> None:
     plt.close(fig)
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("--runs", type=int, default=1000, help="number of random targets (default 1000)")
-    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    parser.add_argument("--plot", metavar="FILE.png", help="write a figure-4.12 style map")
-    parser.add_argument("--controllers", default=",".join(CONTROLLERS),
-                        help=f"comma-separated subset of {','.join(CONTROLLERS)}")
-    parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
-
-
-def run(args) -> int:
-    if args.runs < 1 or args.runs > MAX_RUNS:
-        raise CliError(f"--runs {args.runs}: expected 1..{MAX_RUNS}")
-    if args.seed < 0:
-        raise CliError(f"--seed {args.seed}: expected a non-negative integer")
-    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
-    unknown = [n for n in names if n not in CONTROLLERS]
-    if unknown or not names:
-        raise CliError(f"--controllers: unknown {unknown or names}; choose from {','.join(CONTROLLERS)}")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise CliError(f"--plot {args.plot}: expected a .png file name")
-    started = time.perf_counter()
-    targets, results = run_all(args.runs, args.seed, names)
-    summary = {
-        "runs": args.runs,
-        "seed": args.seed,
-        "hybrid_weighting": HYBRID_CHOICE,
-        "controllers": {name: out.summary() for name, out in results.items()},
-        "elapsed_s": round(time.perf_counter() - started, 2),
-    }
-    # `hybrid` is the weighting chosen in docs/tracking-control.md; report it under its own name too
-    if HYBRID_CHOICE in results:
-        summary["controllers"]["hybrid"] = results[HYBRID_CHOICE].summary()
-    if args.plot:
-        try:
-            plot(args.plot, targets, results)
-        except OSError as error:
-            raise CliError(f"--plot {args.plot}: {error.strerror or error}") from None
-        summary["plot"] = args.plot
-    if args.json:
-        emit_json(summary)
-    else:
-        for name, s in summary["controllers"].items():
-            print(f"{name:15s} success {100 * s['success_rate']:5.1f} %  failures {s['failures']:4d}  "
-                  f"{s['failure_causes']}")
-    return 0
-
-
-HYBRID_CHOICE = "hybrid-prose"

@@ -1,4 +1,4 @@
-"""`follow experiment pose-sim`: the pose-estimation simulation of thesis section 4.2.
+"""The pose-estimation simulation of thesis section 4.2 (`follow experiment pose-sim`).
 
 Protocol (thesis 4.2, digest "Experiments to reproduce"), per trial:
 
@@ -31,7 +31,6 @@ import math
 
 import numpy as np
 
-from follow.commands.common import CliError, emit_json, progress
 from services.perception.homography import estimate_homography
 from services.perception.pose import POSE_METHODS, PlaneFrame, PoseError, euler_from_matrix, matrix_from_euler, pose_from_homography
 
@@ -99,14 +98,15 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-def simulate(trials: int, seed: int, method: str, show_progress: bool = False, template_noise: bool = False) -> dict:
-    """Run the protocol; returns the contract's JSON fields (and the thesis's figures beside them)."""
+def simulate(trials: int, seed: int, method: str, template_noise: bool = False, progress=None) -> dict:
+    """Run the protocol; returns the contract's JSON fields (and the thesis's figures beside them).
+    ``progress``: wraps the trials' iterable (a progress bar), or None."""
     if method not in POSE_METHODS:
         raise ValueError(f"unknown method {method!r}")
     rng = np.random.default_rng(seed)
     rows = []
     left_out = {"few_features": 0, "no_homography": 0, "pose_refused": 0}
-    iterator = progress(range(trials), desc=f"pose-sim {method}") if show_progress else range(trials)
+    iterator = progress(range(trials)) if progress is not None else range(trials)
     for _ in iterator:
         result = run_trial(rng, method, template_noise)
         if isinstance(result, str):
@@ -142,33 +142,3 @@ def simulate(trials: int, seed: int, method: str, show_progress: bool = False, t
             },
         },
     }
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--trials", type=int, default=10000, help="number of trials (thesis: 10000)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--method", choices=POSE_METHODS, default="thesis", help="pose from the homography")
-    parser.add_argument(
-        "--template-noise", action="store_true",
-        help="also add the pixel noise to the template features (an alternative reading of 4.2; default: image only)",
-    )
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-
-
-def run(args) -> int:
-    if args.trials < 1:
-        raise CliError("--trials must be at least 1")
-    try:
-        result = simulate(args.trials, args.seed, args.method, show_progress=True, template_noise=args.template_noise)
-    except ValueError as error:
-        raise CliError(str(error)) from None
-    if args.json:
-        emit_json(result)
-    else:
-        print(f"pose-sim method={result['method']} trials={result['trials']} used={result['used']}")
-        for group in ("rotation_deg", "translation_m"):
-            for name, s in result[group].items():
-                th = result["thesis"][group][name]
-                print(f"  {name:5s} mean_abs {s['mean_abs']:.4f} std {s['std']:.4f}   (thesis {th['mean_abs']:.4f} / {th['std']:.4f}) [{group.split('_')[1]}]")
-        print(f"  pearson yaw/features {result['pearson']['yaw_vs_features']:.4f}  yaw/certainty {result['pearson']['yaw_vs_certainty']:.4f}")
-    return 0

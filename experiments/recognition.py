@@ -1,4 +1,4 @@
-"""`follow experiment recognition`: matchers on an Oxford-format dataset (thesis 3.2, table 3.1).
+"""Matchers on an Oxford-format dataset (thesis 3.2, table 3.1; `follow experiment recognition`).
 
 DIR holds ``img1.*`` (the template, enrolled whole) and ``imgN.*`` with the ground-truth
 homographies ``H1toNp``. For every matcher and pair: match, robust homography (MAGSAC++),
@@ -21,10 +21,8 @@ import re
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from follow.commands.common import CliError, emit_json, progress
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
 from services.perception.template import TemplateError, as_gray, enrol, read_image
@@ -32,18 +30,22 @@ from services.perception.template import TemplateError, as_gray, enrol, read_ima
 IMAGE_SUFFIXES = (".png", ".ppm", ".pgm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
+class DatasetError(ValueError):
+    """The dataset folder is missing, incomplete or holds a malformed file (one-line reason)."""
+
+
 def load_dataset(directory: str | Path) -> tuple[np.ndarray, list[tuple[int, np.ndarray, np.ndarray]]]:
-    """(template BGR, [(N, image BGR, H1toN)]) or CliError."""
+    """(template BGR, [(N, image BGR, H1toN)]) or DatasetError."""
     d = Path(directory)
     if not d.is_dir():
-        raise CliError(f"dataset directory not found: {d}")
+        raise DatasetError(f"dataset directory not found: {d}")
     images = {}
     for p in sorted(d.iterdir()):
         m = re.fullmatch(r"img(\d+)", p.stem)
         if m and p.suffix.lower() in IMAGE_SUFFIXES:
             images[int(m.group(1))] = p
     if 1 not in images:
-        raise CliError(f"{d}: no img1.* template")
+        raise DatasetError(f"{d}: no img1.* template")
     pairs = []
     for n, path in sorted(images.items()):
         if n == 1:
@@ -54,17 +56,17 @@ def load_dataset(directory: str | Path) -> tuple[np.ndarray, list[tuple[int, np.
         try:
             H = np.loadtxt(h_path).reshape(3, 3)
         except ValueError as error:
-            raise CliError(f"{h_path}: not a 3x3 homography: {error}") from None
+            raise DatasetError(f"{h_path}: not a 3x3 homography: {error}") from None
         try:
             pairs.append((n, read_image(path), H))
         except TemplateError as error:
-            raise CliError(str(error)) from None
+            raise DatasetError(str(error)) from None
     if not pairs:
-        raise CliError(f"{d}: no imgN.* with H1toNp ground truth")
+        raise DatasetError(f"{d}: no imgN.* with H1toNp ground truth")
     try:
         return read_image(images[1]), pairs
     except TemplateError as error:
-        raise CliError(str(error)) from None
+        raise DatasetError(str(error)) from None
 
 
 def evaluate(name: str, template_bgr: np.ndarray, pairs, refine: str = "ecc", tolerance_px: float = 4.0) -> dict:
@@ -109,34 +111,3 @@ def evaluate(name: str, template_bgr: np.ndarray, pairs, refine: str = "ecc", to
         "fps": 1000.0 / float(np.mean(times)),
         "warps": template.warps,
     }
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--dataset", required=True, help="directory with img1.*, imgN.*, H1toNp")
-    parser.add_argument("--matcher", default="all", help=f"one of {', '.join(MATCHERS)} or all")
-    parser.add_argument("--refine", choices=("ecc", "none"), default="ecc", help="photometric refinement of the homography")
-    parser.add_argument("--tolerance-px", type=float, default=4.0, help="corner error under which a pair is recognised")
-    parser.add_argument("--json", action="store_true")
-
-
-def run(args) -> int:
-    names = list(MATCHERS) if args.matcher == "all" else [args.matcher]
-    for name in names:
-        if name not in MATCHERS:
-            raise CliError(f"unknown matcher {name!r}; use one of {', '.join(MATCHERS)} or all")
-    cv2.setNumThreads(2)
-    template, pairs = load_dataset(args.dataset)
-    results = {}
-    for name in progress(names, desc="recognition"):
-        try:
-            results[name] = evaluate(name, template, pairs, args.refine, args.tolerance_px)
-        except TemplateError as error:
-            raise CliError(f"{name}: {error}") from None
-    out = {"dataset": str(args.dataset), "refine": args.refine, "tolerance_px": args.tolerance_px, "matchers": results}
-    if args.json:
-        emit_json(out)
-    else:
-        for name, r in results.items():
-            cells = " ".join(f"{p['pair']}:{'-' if p['corner_error_px'] is None else format(p['corner_error_px'], '.2f')}" for p in r["pairs"])
-            print(f"{name:6s} rate {r['recognition_rate']:.2f} fps {r['fps']:.2f}  {cells}")
-    return 0

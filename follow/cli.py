@@ -21,11 +21,11 @@ from follow.commands.common import CliError
 COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "sim": ("follow.commands.sim", "closed-loop simulation of the whole pipeline"),
     "experiment": {
-        "pose-sim": ("experiments.pose_sim", "pose-estimation simulation (thesis 4.2)"),
-        "recognition": ("experiments.recognition", "matchers on an Oxford-format dataset"),
-        "montecarlo": ("experiments.montecarlo", "controller Monte Carlo (thesis 4.4.1.2)"),
-        "controller-design": ("experiments.controller_design", "z-domain loop design (thesis 3.6)"),
-        "ibvs": ("experiments.ibvs", "IBVS simulations (thesis 3.1.1)"),
+        "pose-sim": ("follow.commands.experiment.pose_sim", "pose-estimation simulation (thesis 4.2)"),
+        "recognition": ("follow.commands.experiment.recognition", "matchers on an Oxford-format dataset"),
+        "montecarlo": ("follow.commands.experiment.montecarlo", "controller Monte Carlo (thesis 4.4.1.2)"),
+        "controller-design": ("follow.commands.experiment.controller_design", "z-domain loop design (thesis 3.6)"),
+        "ibvs": ("follow.commands.experiment.ibvs", "IBVS simulations (thesis 3.1.1)"),
     },
     "match": ("follow.commands.match", "match a template against one image"),
     "bench": {

@@ -25,10 +25,12 @@ Definitions (also in the README):
 from __future__ import annotations
 
 import bisect
-import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
+
+from follow.sim_records import Recording, TruthSample
 
 LOSS_LIMIT_S = 2.0
 
@@ -144,8 +146,85 @@ def following_error_rms(truth: Truth, desired_range_m: float, start: float, end:
     return rms(np.hypot(dx, dy) - desired_range_m)
 
 
-def is_finite_number(x) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
+# -- the summary of a run ------------------------------------------------------------------------
+
+def truth_series(truth: Sequence[TruthSample]) -> Truth:
+    """The ground truth as arrays, with the camera's position from the robot pose and the PTU
+    angles (the camera, not the base, is what ranges are measured from)."""
+    from services.capture import render
+
+    cams = np.array([render.camera_pose(r.robot_x, r.robot_y, r.robot_theta, r.pan, r.tilt)[:3, 3] for r in truth],
+                    dtype=float).reshape(-1, 3)
+    col = lambda name: np.array([getattr(r, name) for r in truth], dtype=float)  # noqa: E731
+    return Truth(t=col("stamp"), person_x=col("person_x"), person_y=col("person_y"),
+                 person_heading=col("person_heading"), camera_x=cams[:, 0], camera_y=cams[:, 1],
+                 robot_theta=col("robot_theta"), pan=col("pan"))
+
+
+def orientation_estimate(phi) -> np.ndarray:
+    """The tracker state lives in the base-aligned frame (shared.messages.TrackerState):
+    phi = robot heading - target heading, so the torso's heading relative to the robot is -phi."""
+    return wrap(-np.asarray(phi, dtype=float))
+
+
+def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float, end: float,
+              aborted: str | None) -> dict:
+    """The summary of one run (the contract's JSON fields) from its recording; ``setup`` (scenario,
+    controller, matcher, speed_m_s) is copied in first; ``start``/``end``: the walk's wall times."""
+    in_run = lambda t: start <= t <= end  # noqa: E731
+    poses = [p for p in rec.poses if in_run(p.capture_stamp)]
+    detections = [p.capture_stamp for p in poses if p.detected]
+    longest = longest_gap(detections, start, end)
+    truth_rows = [t for t in rec.truth if in_run(t.stamp)]
+    result: dict = {
+        **setup,
+        "duration_s": round(end - start, 3),
+        "frames": sum(1 for t in rec.frame_times if in_run(t)),
+        "frames_with_detection": len(detections),
+        "longest_loss_s": round(longest, 3),
+        "lost": bool(aborted) or longest > LOSS_LIMIT_S,
+        "perception_fps": len(poses) / (end - start) if end > start else 0.0,
+    }
+    errors = {"range_error_rms_m": None, "bearing_error_rms_deg": None, "orientation_error_rms_deg": None}
+    following = None
+    if len(truth_rows) >= 2:
+        truth = truth_series(truth_rows)
+        states = [s for s in rec.states if in_run(s.stamp) and s.status not in ("lost", "blind")]  # blind: upstream silent
+        if states:
+            s = np.array([(x.stamp, x.tx, x.tz, x.phi, x.bearing) for x in states], dtype=float)
+            errors = estimation_errors(truth, s[:, 0], np.hypot(s[:, 1], s[:, 2]), s[:, 4], orientation_estimate(s[:, 3]))
+            errors.pop("series", None)
+        following = following_error_rms(truth, desired_range_m, start, end)
+        result["robot_distance_m"] = path_length([r.robot_x for r in truth_rows], [r.robot_y for r in truth_rows])
+        result["target_distance_m"] = path_length(truth.person_x, truth.person_y)
+    else:
+        result["robot_distance_m"] = 0.0
+        result["target_distance_m"] = 0.0
+    result.update(errors)
+    result["following_error_rms_m"] = following
+    tracked = [c for c in rec.commands if in_run(c.stamp) and c.reason == "track"]
+    # latency_ms: per frame, capture to the first command that acted on it (the pipeline's
+    # latency); command_age_ms: every command, the age of the frame behind it (the fixed-rate
+    # ticks between frames re-issue the newest state, so this adds up to one frame interval).
+    pairs = [(c.stamp, c.capture_stamp) for c in tracked]
+    result["latency_ms"] = percentiles_ms(first_command_latencies(pairs))
+    result["command_age_ms"] = percentiles_ms([c.stamp - c.capture_stamp for c in tracked])
+    result["latency_windows_ms"] = latency_windows([c.stamp for c in tracked], [c.stamp - c.capture_stamp for c in tracked],
+                                                   start, end)
+    # Where the latency goes: capture -> pose published -> state published -> command.
+    result["latency_breakdown_ms"] = {
+        "perception": percentiles_ms([p.stamp - p.capture_stamp for p in poses if p.detected]),
+        "tracker": percentiles_ms([s.stamp - s.capture_stamp for s in rec.states if in_run(s.stamp) and s.status == "tracking"]),
+        "controller": result["latency_ms"],
+    }
+    result["rejected_messages"] = sum(rec.rejected_by_service.values())
+    result["rejected_by_service"] = dict(rec.rejected_by_service)
+    # The last heartbeat's counters of each service (its latest process): watchdog stops,
+    # serial noise skipped, rejected packets, reconnections, bad frames...
+    result["counters"] = {name: dict(c) for name, c in rec.counters.items()}
+    if aborted:
+        result["aborted"] = aborted
+    return result
 
 
 # -- reliability: memory, latency over time, fault outcomes ------------------------------------

@@ -13,8 +13,10 @@ os.environ.setdefault("FOLLOW_PROGRESS", "0")
 
 @pytest.fixture
 def graf_dir() -> Path:
+    """The Oxford graf pairs beside the repo (../shared/data/graf). Missing data fails the test:
+    a checkout without it must not pass by skipping what it cannot check."""
     if not (GRAF / "img1.png").is_file():
-        pytest.skip(f"the graf dataset is not at {GRAF}")
+        pytest.fail(f"the graf dataset is not at {GRAF} (../shared/data/graf beside the repo)", pytrace=False)
     return GRAF
 
 

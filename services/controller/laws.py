@@ -340,8 +340,9 @@ LAWS: dict[str, Law] = {
     "hybrid-printed": Law(v_pi, omega_hybrid_printed, "3.6.7 + 3.6.14 as printed"),
     "hybrid-prose": Law(v_pi, omega_hybrid_prose, "3.6.7 + 3.6.14 as described in the prose"),
 }
-# The Monte Carlo decides which weighting `hybrid` means (docs/tracking-control.md).
-LAWS["hybrid"] = LAWS["hybrid-prose"]
+#: Which weighting of eq. 3.6.14 ``hybrid`` means: the Monte Carlo decides (docs/tracking-control.md).
+HYBRID_WEIGHTING = "hybrid-prose"
+LAWS["hybrid"] = LAWS[HYBRID_WEIGHTING]
 LAW_NAMES = (*LAWS, "fov")
 
 

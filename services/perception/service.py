@@ -15,7 +15,7 @@ Config section ``[perception]`` (:class:`PerceptionServiceConfig`): the algorith
 the capture renderer's fronto-parallel view at D metres, default 1.5, width taken from
 the render), ``template_box`` ([x, y, w, h] or empty),
 ``camera`` (calibration JSON, or ``"sim"`` for shared.camera.sim_camera()), ``threads``
-(cv2.setNumThreads; 1 measured faster than 2 on the shared two cores) and
+(cv2.setNumThreads, default 1; docs/perception.md "Speed at 640x480" has the measurements) and
 ``max_frame_age_s``.
 
 Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_frames``

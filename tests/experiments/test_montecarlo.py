@@ -48,7 +48,7 @@ def test_first_order_pose_covariance_matches_least_squares_pose_from_noisy_point
 
 
 def test_the_thesis_finding_and_ours_on_the_same_runs():
-    targets, results = mc.run_all(240, seed=11, show_progress=False)
+    targets, results = mc.run_all(240, seed=11)
     rate = {name: float(out.success.mean()) for name, out in results.items()}
     print(rate)
     # figure 4.12: the hybrid (prose weighting) beats both of its components

@@ -21,7 +21,7 @@ N_FRAMES = 20
 def recorded(tmp_path_factory):
     """A recording of rendered frames of the sim target walking about, 10 Hz, plus odometry;
     and a robot config whose template is the target's enrolment view."""
-    render = pytest.importorskip("services.capture.render")
+    from services.capture import render
     from shared.messages import Frame, Odometry, Header
 
     folder = tmp_path_factory.mktemp("replay")
@@ -54,9 +54,6 @@ camera = "sim"
 
 def test_replay_only_perception_and_tracker_on_recorded_frames(recorded, tmp_path):
     path, config = recorded
-    for service in ("perception", "tracker"):
-        if not (REPO / "services" / service / "__main__.py").is_file():
-            pytest.skip(f"services/{service} has no __main__ yet")
     env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
     proc = subprocess.run([sys.executable, "-m", "follow", "replay", str(path), "--only", "perception,tracker",
                            "--config", str(config), "--log-dir", str(tmp_path / "logs"), "--json"],

@@ -27,7 +27,6 @@ pytestmark = pytest.mark.e2e
 
 def _bench(folder: Path) -> float:
     """deploy/bench/make_frames.py into ``folder/bench``: frames 1.9-2.1 m ahead, the template."""
-    pytest.importorskip("services.capture.render")
     spec = importlib.util.spec_from_file_location("make_frames", REPO / "deploy" / "bench" / "make_frames.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

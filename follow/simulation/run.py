@@ -1,0 +1,176 @@
+"""The run of ``follow sim``: the hub, the services, the walk, the faults, the summary.
+
+The supervisor (this process) hosts the bus hub on a free loopback port, writes the run's
+files (run_files.py), starts the world (person, emulated P3-AT and PTU on pseudo-terminals),
+the hardware service (the real drivers, talking to the emulators over those ptys), capture
+(rendering), perception, tracker and controller. It waits until the pipeline has locked on
+to the standing person, tells the world to start the scenario, records what crosses the bus
+(recorder.py), injects the requested faults (faults.py), and at the end stops everything and
+computes the summary (follow/sim_metrics.py).
+"""
+from __future__ import annotations
+
+import asyncio
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from follow import sim_metrics
+from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
+from follow.simulation.recorder import Recorder
+from follow.simulation.run_files import write_run_files
+from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
+from shared.bus import Bus, BusConfig
+from shared.messages import SimControl, header
+
+STARTUP_TIMEOUT_S = 60.0
+LOCK_TIMEOUT_S = 30.0
+
+
+class SimError(RuntimeError):
+    """The simulation could not run (a service failed to start, bad option...)."""
+
+
+@dataclass
+class SimOptions:
+    scenario: str = "straight"
+    speed_m_s: float = 1.0
+    duration_s: float = 30.0
+    controller: str = "hybrid"
+    matcher: str = "sift"
+    seed: int = 0
+    faults: list[Fault] = field(default_factory=list)
+    record: Optional[Path] = None
+    plot: Optional[Path] = None
+    run_dir: Optional[Path] = None
+    desired_range_m: float = 1.5
+    fps: float = 20.0
+    keep_run_dir: bool = False
+    progress: bool = True
+    #: the emulated P3-AT's firmware watchdog (2 s as the real one ships; ARCOScf can lower it)
+    pioneer_watchdog_s: float = 2.0
+    #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
+    bus_cpus: str = "auto"
+
+
+def open_hub(robot: str, cpus: str) -> tuple[Bus, dict[str, str]]:
+    """This process's bus, hosting the hub on a free loopback port, and the environment that
+    connects a child service to it."""
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=cpus))
+    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=cpus)
+    return bus, {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
+
+
+async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise SimError(f"timed out after {timeout_s:.0f} s waiting for {what} (logs: {supervisor.log_dir})")
+        await asyncio.sleep(0.1)
+
+
+async def simulate(opts: SimOptions) -> dict:
+    """Run the closed loop as ``opts`` says; the summary (the contract's JSON fields)."""
+    run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix="follow-sim-"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config_path = write_run_files(opts, run_dir)
+    bus, env = open_hub("sim", opts.bus_cpus)
+    threads = {"perception": 2, "capture": 1}
+    specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
+             for name in SERVICES]
+    supervisor = Supervisor(specs, env, run_dir / "logs")
+    recorder = Recorder(bus)
+    rec = recorder.recording
+    control = bus.publisher(bus.keys.sim_control)
+    aborted: Optional[str] = None
+    fault_reports: list[dict] = []
+    own_rss: list[tuple[float, int, float]] = []  # the supervisor's own (this process)
+    started_wall = 0.0
+    recording_stop = asyncio.Event()
+    recording = None
+    if opts.record is not None:
+        from follow.commands.record import record as record_bus
+
+        recording = asyncio.create_task(record_bus(bus, Path(opts.record), [bus.keys.everything], recording_stop))
+    try:
+        await supervisor.start()
+        await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
+        await _wait_for(lambda: any(p.detected for p in rec.poses[-5:]), LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
+        started_wall = time.time()
+        for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
+            control.put(SimControl(header(0), command="start"))
+            await asyncio.sleep(0.05)
+        faults = sorted(opts.faults, key=lambda f: f.at_s)
+        injector = asyncio.create_task(inject(faults, started_wall, supervisor, bus, control, fault_reports))
+        last_print = 0.0
+        sim_pid = supervisor.pids().get("sim")
+        while (now := time.time()) - started_wall < opts.duration_s:
+            await asyncio.sleep(0.2)
+            if now - (own_rss[-1][0] if own_rss else 0.0) >= supervisor.rss_period_s:
+                own_rss.append((now, os.getpid(), rss_mb() or 0.0))
+            status = recorder.status.get("sim")
+            if supervisor.pids().get("sim") != sim_pid and status is not None and status.pid == supervisor.pids().get("sim"):
+                # a restarted world is a new world: its person stands until told to walk again
+                sim_pid = status.pid
+                control.put(SimControl(header(0), command="start"))
+            if opts.progress and now - last_print >= (1.0 if sys.stderr.isatty() else 5.0):
+                last_print = now
+                _progress_line(recorder, now - started_wall, opts.duration_s)
+            crashed = [n for n in SERVICES if not supervisor.alive(n) and not any(f.kind == "kill" for f in faults)]
+            if crashed and all(supervisor.services[n].starts > 5 for n in crashed):
+                aborted = f"{', '.join(crashed)} keep crashing"
+                break
+        injector.cancel()
+        if opts.progress and sys.stderr.isatty():
+            print(file=sys.stderr)
+    except SimError as error:
+        aborted = str(error)
+    finally:
+        ended_wall = time.time()
+        pids = supervisor.pids()
+        restarts = supervisor.restarts()
+        await supervisor.stop()
+        recording_stop.set()
+        recorded = await recording if recording is not None else None
+        bus.close()
+    rec = recorder.finish()
+    t_ref = started_wall or ended_wall
+    setup = {"scenario": opts.scenario, "controller": opts.controller, "matcher": opts.matcher,
+             "speed_m_s": opts.speed_m_s}
+    summary = sim_metrics.summarise(rec, setup, opts.desired_range_m, t_ref, ended_wall, aborted)
+    summary["processes"] = pids
+    summary["restarts"] = restarts
+    series = {**supervisor.rss, "supervisor": own_rss}
+    summary["memory"] = sim_metrics.memory_summary(series, t_ref)
+    summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
+    summary["run_dir"] = str(run_dir)
+    if recorded is not None:
+        summary["recording"] = {"path": str(opts.record), "messages": recorded.messages}
+    if opts.faults:
+        summary["faults"] = fault_outcomes(opts.faults, fault_reports, rec, supervisor, ended_wall)
+    if opts.plot:
+        from follow.sim_plot import plot_run
+
+        plot_run(opts, rec, started_wall, summary, Path(opts.plot))
+    if aborted is None and not opts.keep_run_dir and opts.run_dir is None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        summary["run_dir"] = None
+    return summary
+
+
+def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:
+    rec = recorder.recording
+    detected = sum(1 for p in rec.poses if p.detected)
+    state = rec.states[-1].status if rec.states else "-"
+    cmd = rec.commands[-1] if rec.commands else None
+    cmd_text = f"v {cmd.v:+.2f} m/s w {cmd.omega:+.2f} rad/s" if cmd else "no command"
+    tty = sys.stderr.isatty()
+    lead = "\r" if tty else ""
+    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {len(rec.frame_times)}  detections {detected}  "
+          f"tracker {state:<10} {cmd_text}   ", end="" if tty else "\n", file=sys.stderr, flush=True)
