@@ -31,12 +31,9 @@ from typing import Sequence
 import numpy as np
 
 from follow.sim_records import Recording, TruthSample
+from shared.geometry import camera_pose, wrap_angle as wrap  # the one angle wrap
 
 LOSS_LIMIT_S = 2.0
-
-
-def wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def rms(values) -> float | None:
@@ -151,9 +148,7 @@ def following_error_rms(truth: Truth, desired_range_m: float, start: float, end:
 def truth_series(truth: Sequence[TruthSample]) -> Truth:
     """The ground truth as arrays, with the camera's position from the robot pose and the PTU
     angles (the camera, not the base, is what ranges are measured from)."""
-    from services.capture import render
-
-    cams = np.array([render.camera_pose(r.robot_x, r.robot_y, r.robot_theta, r.pan, r.tilt)[:3, 3] for r in truth],
+    cams = np.array([camera_pose(r.robot_x, r.robot_y, r.robot_theta, r.pan, r.tilt)[:3, 3] for r in truth],
                     dtype=float).reshape(-1, 3)
     col = lambda name: np.array([getattr(r, name) for r in truth], dtype=float)  # noqa: E731
     return Truth(t=col("stamp"), person_x=col("person_x"), person_y=col("person_y"),

@@ -4,16 +4,18 @@ No bus, no asyncio: each source is a small class with a blocking ``read()`` (the
 calls it from a worker thread) returning a :class:`Captured` image, or ``None`` at the
 end of the stream, and ``close()``. Decoding and device access are OpenCV's
 (``cv2.VideoCapture``, ``cv2.imread``); the sim source renders with
-services/capture/render.py.
+services/capture/render/ (world geometry: shared/geometry.py).
 
 Every image a source yields passes :func:`check_image` in the service before it becomes
 a :class:`~shared.messages.Frame`: the wrong size, type or channel count, or an empty
 image, is refused, counted and logged, never published and never resized silently.
+Each source reports the size it delivers (``frame_size``, width x height, None when it
+cannot tell before reading), which the service takes as the frame size unless the config
+sets one.
 """
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +26,7 @@ import numpy as np
 
 from services.capture import render
 from shared.camera import CameraModel
+from shared.geometry import CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import SimTruth
 
 log = logging.getLogger("follow.capture.sources")
@@ -81,6 +84,7 @@ class CameraSource:
     name = "camera"
 
     def __init__(self, device: str, width: int, height: int, fps: float, reopen_after: int = 30):
+        """``width``/``height`` 0: the camera's own size."""
         self.device = device
         self.width, self.height, self.fps = width, height, fps
         self.reopen_after = reopen_after
@@ -94,9 +98,11 @@ class CameraSource:
         if not cap.isOpened():
             cap.release()
             raise SourceError(f"camera {self.device!r}: cannot open (no such device or URL)")
-        cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
-        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        if self.width and self.height:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
         cap.set(cv2.CAP_PROP_FPS, self.fps)
+        self.frame_size = _reported_size(cap)
         return cap
 
     def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
@@ -136,6 +142,7 @@ class VideoSource:
         self._cap = cv2.VideoCapture(path)
         if not self._cap.isOpened():
             raise SourceError(f"video {path!r}: OpenCV cannot decode it")
+        self.frame_size = _reported_size(self._cap)
         self.index = 0
 
     def read(self, out: Optional[np.ndarray] = None) -> Optional[Captured]:
@@ -169,6 +176,7 @@ class ImagesSource:
             raise SourceError(f"images {folder!r}: no image files ({', '.join(IMAGE_SUFFIXES)})")
         self.loop = loop
         self.index = 0
+        self.frame_size = next((_image_size(image) for image in map(_imread, self.files) if image is not None), None)
 
     def read(self) -> Optional[Captured]:
         if self.index >= len(self.files):
@@ -177,7 +185,7 @@ class ImagesSource:
             self.index = 0
         path = self.files[self.index]
         self.index += 1
-        return Captured(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), time.time(), name=path.name)
+        return Captured(_imread(path), time.time(), name=path.name)
 
     def close(self) -> None:
         pass
@@ -203,7 +211,23 @@ class ReplaySource:
         if not self.keys:
             raise SourceError(f"replay {path!r}: the recording holds no camera frames")
         self.path, self.loop, self.speed = path, loop, speed
+        self.frame_size = self._first_frame_size()
         self._start()
+
+    def _first_frame_size(self) -> Optional[tuple[int, int]]:
+        from shared.messages import Frame, MessageError
+
+        samples = self._recording.read(self.path, self.keys)
+        try:
+            for sample in samples:
+                try:
+                    frame = Frame.decode(sample.payload)
+                except MessageError:
+                    continue
+                return frame.width, frame.height
+        finally:
+            samples.close()
+        return None
 
     def _start(self) -> None:
         self._samples = self._recording.read(self.path, self.keys)
@@ -236,6 +260,20 @@ class ReplaySource:
             close()
 
 
+def _reported_size(cap) -> Optional[tuple[int, int]]:
+    """The frame size a ``cv2.VideoCapture`` reports, or None when it reports none."""
+    size = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    return size if min(size) > 0 else None
+
+
+def _imread(path: Path):
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
+def _image_size(image: np.ndarray) -> tuple[int, int]:
+    return int(image.shape[1]), int(image.shape[0])
+
+
 # --------------------------------------------------------------------------------------
 # The simulated camera
 # --------------------------------------------------------------------------------------
@@ -249,7 +287,7 @@ class SimSource:
 
     name = "sim"
 
-    def __init__(self, camera: CameraModel, mount: render.CameraMount = render.CameraMount(), *, noise_std: float = 2.0,
+    def __init__(self, camera: CameraModel, mount: CameraMount = CameraMount(), *, noise_std: float = 2.0,
                  exposure_s: float = render.DEFAULT_EXPOSURE_S, distort: bool = True, seed: int = 0):
         self.camera = camera
         self.mount = mount
@@ -260,8 +298,8 @@ class SimSource:
 
     def view(self, truth: SimTruth):
         """(T_world_camera, R, t): the camera pose and the torso plane in the camera frame."""
-        T = render.camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
-        R, t = render.plane_in_camera(T, render.torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
+        T = camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
+        R, t = plane_in_camera(T, torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
         return T, R, t
 
     def render(self, truth: SimTruth, previous: Optional[SimTruth] = None,
@@ -272,14 +310,10 @@ class SimSource:
         if previous is not None and 0.0 < truth.t_s - previous.t_s < 0.5:
             dt = truth.t_s - previous.t_s
             _, R0, t0 = self.view(previous)
-            yaw_rate = _angle_diff(truth.robot_theta_rad + truth.pan_rad, previous.robot_theta_rad + previous.pan_rad) / dt
+            yaw_rate = wrap_angle(truth.robot_theta_rad + truth.pan_rad - previous.robot_theta_rad - previous.pan_rad) / dt
             pitch_rate = (truth.tilt_rad - previous.tilt_rad) / dt
             target_blur, background_blur = render.blur_vectors(self.camera, R0, t0, R, t, yaw_rate, pitch_rate, dt, self.exposure_s)
         image, _ = self.renderer.render(R, t, T, target_blur_px=target_blur, background_blur_px=background_blur,
                                         noise_std=self.noise_std, distort=self.distort, out=out)
         return image, target_blur
 
-
-def _angle_diff(a: float, b: float) -> float:
-    d = a - b
-    return math.atan2(math.sin(d), math.cos(d))

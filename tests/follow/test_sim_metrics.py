@@ -8,7 +8,7 @@ import pytest
 
 from follow import sim_metrics
 from follow.sim_records import CommandSample, PoseSample, Recording, StateSample, TruthSample
-from services.capture.render import CameraMount
+from shared.geometry import CameraMount
 
 MOUNT = CameraMount()
 #: the camera's distance ahead of the robot's origin with the PTU centred and level

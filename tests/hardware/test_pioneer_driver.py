@@ -10,6 +10,7 @@ import serial_asyncio
 from services.hardware import arcos
 from services.hardware.emulators import PioneerEmulator, PtyEndpoint, TcpEndpoint
 from services.hardware.pioneer import PioneerConfig, PioneerDriver, PioneerError
+from shared.platform import SpeedLimits
 
 FAST = PioneerConfig(sync_timeout_s=0.5, reconnect_min_s=0.05, reconnect_max_s=0.4)
 
@@ -125,7 +126,7 @@ async def test_every_sip_field_reaches_the_driver(link, subclass):
 
 async def test_commands_are_clamped_to_limits(link):
     robot = PioneerEmulator()
-    limits = arcos.Limits(max_v_m_s=0.8, max_reverse_m_s=0.3, max_omega_rad_s=1.0)
+    limits = SpeedLimits(v_max_m_s=0.8, v_reverse_max_m_s=0.3, omega_max_rad_s=1.0)
     async with PtyEndpoint(robot, link):
         driver = PioneerDriver(link, PioneerConfig(limits=limits))
         await driver.start()
@@ -206,7 +207,7 @@ async def test_noise_drops_and_bad_packets_are_survived_and_counted(link):
             for _ in range(10):
                 driver.set_velocity(0.3, 0.0)
                 await asyncio.sleep(0.1)
-            assert driver.parse_rejected >= 1
+            assert driver.rejected_by_reason["body"] >= 1  # the short SIP: no robot sends one
             assert driver.rejected_packets >= 2
             assert driver.sips > sips_before + 5  # SIPs kept flowing through the noise
             assert robot.target_v_m_s == pytest.approx(0.3)
