@@ -37,6 +37,28 @@ def emit_json(obj: dict) -> None:
     sys.stdout.flush()
 
 
+def parse_numbers(values, count: int, option: str, kind=int) -> list:
+    """``count`` numbers given either as separate arguments (``--box 1 2 3 4``) or as one
+    comma-separated one (``--box 1,2,3,4``); CliError naming ``option`` otherwise."""
+    text = ",".join(values) if isinstance(values, (list, tuple)) else str(values)
+    parts = [p for p in text.replace(" ", ",").split(",") if p]
+    try:
+        numbers = [kind(p) for p in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) != count or not all(math.isfinite(v) for v in numbers):
+        raise CliError(f"{option} takes {count} numbers, comma- or space-separated, not {text!r}")
+    return numbers
+
+
+def parse_box(values, option: str = "--box") -> tuple[int, int, int, int]:
+    """X, Y, W, H (pixels, W and H positive) in either form of parse_numbers."""
+    x, y, w, h = parse_numbers(values, 4, option)
+    if w <= 0 or h <= 0:
+        raise CliError(f"{option} must be X,Y,W,H with positive W and H, not {x},{y},{w},{h}")
+    return x, y, w, h
+
+
 def existing_file(path: str | os.PathLike, what: str = "file") -> Path:
     p = Path(path)
     if not p.is_file():

@@ -3,17 +3,24 @@
 Take (``--device``, or ``--from-bus`` from the capture service's frames while the robot
 runs) or load (``--image``) a picture of the shirt, seen square on
 (fronto-parallel: the camera's optical axis perpendicular to the shirt) at the following
-distance the robot should keep, pick the region with ``--box X Y W H`` (pixels; default
-the whole image), give its physical width (``--width-m``). The region goes through the
-perception service's own enrolment (services.perception.template.enrol: crop, texture
-check) and its matcher (``--matcher``, default sift) counts the features of the
-fronto-parallel view; fewer than ``--min-features`` is refused (a plain shirt cannot be
-tracked; the thesis's ideal count is about 400).
+distance the robot should keep, pick the region with ``--box X Y W H`` (pixels, also
+``X,Y,W,H``; default the whole image), or, for a print seen at an angle, give its four
+corners with ``--quad x1,y1,...,x4,y4`` (top-left, top-right, bottom-right, bottom-left):
+it is rectified to a fronto-parallel view (services.perception.template.rectify_quad).
+Give its physical width (``--width-m``). The region goes through the perception
+service's own enrolment (services.perception.template.enrol: crop, texture check) and its
+matcher (``--matcher``, default sift) counts the features of the fronto-parallel view;
+fewer than ``--min-features`` (default 30) is refused (a plain shirt cannot be tracked; the
+thesis's ideal count is about 400). The perception service itself refuses templates with
+fewer than ``[perception] min_template_features`` (default 12): enrol warns when a template
+it accepts (a lowered ``--min-features``) is under that.
 
-Writes the cropped template image (``--out``, default template.png) and a JSON sidecar
-next to it (``template.json``): ``box``, ``width_m``, ``height_m``, ``features``,
+Writes the template image (``--out``, default template.png) and a JSON sidecar next to it
+(``template.json``): ``box`` (or ``quad``), ``width_m``, ``height_m``, ``features``,
 ``matcher``, ``distance_m``, ``size_px``, ``source``. The perception service reads the
-image file (``[perception] template``, ``template_width_m``); enrol prints the lines.
+image file (``[perception] template``, ``template_width_m``) and the calibration
+(``camera``, ``--camera``: outside the simulator there is no pose without it); enrol prints
+the lines.
 """
 from __future__ import annotations
 
@@ -26,7 +33,7 @@ from pathlib import Path
 
 import cv2
 
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, parse_box, parse_numbers
 from follow.config_schema import add_bus_arguments
 
 
@@ -36,7 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--device", help="take the picture: camera index, URL or video file")
     source.add_argument("--from-bus", action="store_true", help="take the picture from the robot's bus (capture running)")
     parser.add_argument("--warmup", type=int, default=10, help="--device: frames to skip while the camera settles (default 10)")
-    parser.add_argument("--box", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="the region, pixels (default: whole image)")
+    region = parser.add_mutually_exclusive_group()
+    region.add_argument("--box", nargs="+", metavar="X Y W H", help="the region, pixels: X Y W H or X,Y,W,H (default: whole image)")
+    region.add_argument("--quad", nargs="+", metavar="x1,y1,...,x4,y4",
+                        help="the print's corners (top-left, top-right, bottom-right, bottom-left), rectified to a fronto-parallel view")
+    parser.add_argument("--camera", default="camera.json", help="the calibration for the printed config line (default camera.json)")
     parser.add_argument("--width-m", type=float, required=True, help="physical width of the region, metres")
     parser.add_argument("--distance-m", type=float, help="camera-to-shirt distance of the picture (the following distance)")
     parser.add_argument("--matcher", default="sift", help="matcher whose features are counted (default sift)")
@@ -86,12 +97,14 @@ def grab_frame(device: str, warmup: int):
         capture.release()
 
 
-def enrol_template(image, box, width_m: float, matcher_name: str):
+def enrol_template(image, box, width_m: float, matcher_name: str, quad=None):
     """(template, feature count of the fronto-parallel view) via the perception core;
     TemplateError on an unusable region."""
     from services.perception.matchers import make_matcher
-    from services.perception.template import enrol
+    from services.perception.template import enrol, rectify_quad
 
+    if quad is not None:
+        image = rectify_quad(image, quad)
     template = enrol(image, box=tuple(box) if box else None, width_m=width_m, warps="none")
     features = make_matcher(matcher_name).prepare(template)
     return template, int(features)
@@ -103,6 +116,7 @@ def sidecar_path(image_path: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from services.perception.matchers import MATCHERS
+    from services.perception.pipeline import PerceptionConfig
     from services.perception.template import TemplateError, read_image
 
     if not (math.isfinite(args.width_m) and args.width_m > 0):
@@ -126,26 +140,32 @@ def run(args: argparse.Namespace) -> int:
             image = grab_bus_frame(args, min(args.warmup, 3))
     except TemplateError as error:
         raise CliError(str(error)) from None
-    if args.box:
-        x, y, w, h = args.box
+    box = parse_box(args.box) if args.box else None
+    quad = parse_numbers(args.quad, 8, "--quad", float) if args.quad else None
+    if box:
+        x, y, w, h = box
         H, W = image.shape[:2]
-        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > W or y + h > H:
+        if x < 0 or y < 0 or x + w > W or y + h > H:
             raise CliError(f"--box {x} {y} {w} {h} is not inside the {W}x{H} image")
     try:
-        template, features = enrol_template(image, args.box, args.width_m, args.matcher)
+        template, features = enrol_template(image, box, args.width_m, args.matcher, quad)
     except TemplateError as error:
         raise CliError(f"cannot enrol: {error}") from None
     if features < args.min_features:
         raise CliError(f"the region has {features} {args.matcher} features, fewer than --min-features {args.min_features}: "
                        "pick a more textured region or move closer")
+    floor = PerceptionConfig().min_template_features
+    if features < floor:
+        print(f"follow enrol: warning: {features} features is under the perception service's floor of {floor} "
+              "([perception] min_template_features): it will refuse this template unless you lower that too", file=sys.stderr)
     w, h = template.size
-    box = list(args.box) if args.box else [0, 0, w, h]
+    region = {"quad": [quad[i:i + 2] for i in range(0, 8, 2)]} if quad else {"box": list(box) if box else [0, 0, w, h]}
     if not cv2.imwrite(str(out), template.color):
         raise CliError(f"cannot write {out}")
     sidecar = {
         "template": out.name,
         "source": str(args.image or args.device or "bus"),
-        "box": box,
+        **region,
         "size_px": [w, h],
         "width_m": args.width_m,
         "height_m": args.width_m * h / w,
@@ -155,12 +175,13 @@ def run(args: argparse.Namespace) -> int:
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     sidecar_path(out).write_text(json.dumps(sidecar, indent=2) + "\n")
+    snippet = (f'[perception]\ntemplate = "{out}"\ntemplate_width_m = {args.width_m}\nmatcher = "{args.matcher}"\n'
+               f'camera = "{args.camera}"  # the calibration (follow calibrate --out {args.camera}): no pose without it outside the sim\n')
+    if args.distance_m:
+        snippet += f"[controller]\ndesired_range_m = {args.distance_m}\n"
     if args.json:
-        emit_json({**sidecar, "file": str(out), "sidecar": str(sidecar_path(out))})
+        emit_json({**sidecar, "file": str(out), "sidecar": str(sidecar_path(out)), "config": snippet})
     else:
         print(f"template {w}x{h} px, {args.width_m:.3f} m wide, {features} {args.matcher} features -> {out} (+ {sidecar_path(out).name})")
-        print("robot config:", file=sys.stderr)
-        print(f'  [perception]\n  template = "{out}"\n  template_width_m = {args.width_m}\n  matcher = "{args.matcher}"', file=sys.stderr)
-        if args.distance_m:
-            print(f"  [controller]\n  desired_range_m = {args.distance_m}", file=sys.stderr)
+        print("robot config:\n" + "".join(f"  {line}\n" for line in snippet.splitlines()), end="", file=sys.stderr)
     return 0

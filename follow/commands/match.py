@@ -9,22 +9,12 @@ from __future__ import annotations
 
 import cv2
 
-from follow.commands.common import CliError, emit_json, existing_file
+from follow.commands.common import CliError, emit_json, existing_file, parse_box
 from services.perception.matchers import MATCHERS
 from services.perception.pipeline import Perception, PerceptionConfig, build_template
 from services.perception.pose import POSE_METHODS
 from services.perception.template import WARP_PRESETS, TemplateError, read_image
 from shared.camera import CameraFileError, CameraModel
-
-
-def _box(text: str):
-    try:
-        values = [int(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 4 or values[2] <= 0 or values[3] <= 0:
-        raise CliError(f"--box must be X,Y,W,H with positive W and H, not {text!r}")
-    return tuple(values)
 
 
 def add_arguments(parser) -> None:
@@ -33,7 +23,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--matcher", default="sift", choices=MATCHERS, help="klt: one image is its SIFT initialisation")
     parser.add_argument("--camera", help="camera calibration JSON (enables undistortion and pose)")
     parser.add_argument("--width-m", type=float, default=0.4, help="physical width of the template in metres")
-    parser.add_argument("--box", help="enrol only this region of TEMPLATE: X,Y,W,H")
+    parser.add_argument("--box", nargs="+", metavar="X,Y,W,H", help="enrol only this region of TEMPLATE: X,Y,W,H or X Y W H")
     parser.add_argument("--warps", choices=WARP_PRESETS, help="synthetic template views (default: the matcher's)")
     parser.add_argument("--pose-method", choices=POSE_METHODS, default="best")
     parser.add_argument("--json", action="store_true")
@@ -49,7 +39,7 @@ def run(args) -> int:
             raise CliError(str(error)) from None
     if not (args.width_m > 0):
         raise CliError("--width-m must be positive")
-    box = _box(args.box) if args.box else None
+    box = parse_box(args.box) if args.box else None
     try:
         template = build_template(args.matcher, read_image(args.template), args.width_m, box, args.warps or "")
         image = read_image(args.image)

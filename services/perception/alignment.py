@@ -15,7 +15,10 @@ noise each; LK on the template's intensity patterns measures to a tenth of one.
 
 Pays when the target is seen at roughly the template's resolution or finer; when it is
 seen much smaller, the warped image is an upsampled blur and the template is aligned at a
-coarser level of its own pyramid (``level``: every level halves it), where the two match.
+coarser level of its own pyramid (every level halves it), where the two match; the level
+follows the smallest local scale over the template (a foreshortened side counts). And it is
+kept only where it pays: when the template correlates better (normalised cross-correlation)
+with the image warped by the refined H than by the one it started from.
 """
 from __future__ import annotations
 
@@ -57,12 +60,15 @@ def template_levels(gray: np.ndarray, max_points: int = 300, levels: int = 4) ->
 
 
 def apparent_scale(H: np.ndarray, template_size: tuple[int, int]) -> float:
-    """Image pixels per template pixel at the template's centre (sqrt of the Jacobian determinant)."""
+    """Image pixels per template pixel where the template is seen smallest: the least singular
+    value of H's Jacobian over the template's corners and centre (a foreshortened side counts)."""
     w, h = template_size
-    c = np.array([[w / 2.0, h / 2.0], [w / 2.0 + 1.0, h / 2.0], [w / 2.0, h / 2.0 + 1.0]])
-    p = project(H, c)
-    J = np.c_[p[1] - p[0], p[2] - p[0]]
-    return float(np.sqrt(abs(np.linalg.det(J))))
+    least = np.inf
+    for x, y in ((0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (w / 2.0, h / 2.0)):
+        p = project(H, np.array([[x, y], [x + 1.0, y], [x, y + 1.0]]))
+        J = np.c_[p[1] - p[0], p[2] - p[0]]
+        least = min(least, float(np.linalg.svd(J, compute_uv=False)[-1]))
+    return least
 
 
 def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
@@ -71,6 +77,13 @@ def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
         if level.scale <= max(scale, 1e-6) * 1.5:
             return level
     return levels[-1]
+
+
+def correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Normalised cross-correlation of two same-size images (1 = identical up to gain and offset)."""
+    x, y = a.astype(np.float32).ravel(), b.astype(np.float32).ravel()
+    x, y = x - x.mean(), y - y.mean()
+    return float(x @ y / max(np.sqrt((x @ x) * (y @ y)), 1e-9))
 
 
 @dataclass
@@ -110,5 +123,9 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     image_pts = project(H_level, p1[good])
     fit = estimate_homography(template_pts, image_pts, "magsac", threshold_px, min_inliers=min_points)
     if fit is None:
+        return None
+    # Only where it pays: the template must match the image better under the refined H.
+    refined = cv2.warpPerspective(image, fit.H @ from_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    if correlation(level.image, refined) <= correlation(level.image, warped):
         return None
     return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))

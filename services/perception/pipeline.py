@@ -24,7 +24,8 @@ from services.perception.alignment import align_to_template, template_levels
 from services.perception.camera import Undistorter
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
-from services.perception.matchers.base import Correspondences
+from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Correspondences, require_features
+from services.perception.plausibility import implausible, inlier_floor, quad_area
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
 from services.perception.template import Template, TemplateError, as_gray
 from shared.camera import CameraFileError, CameraModel
@@ -45,8 +46,20 @@ class PerceptionConfig:
     ideal_features: int = 0
     #: template warps (template.WARP_PRESETS); empty = the matcher's default
     warps: str = ""
+    #: fewest descriptor features per searched window; the budget grows with the window's size
+    #: relative to the target's expected size (feature_budget)
     max_features: int = 500
     min_inliers: int = 10
+    #: a detection needs at least this share of the template's feature count as inliers (plausibility.py)
+    min_inlier_fraction: float = 0.01
+    #: projected template corners may lie this fraction of the image size outside it (plausibility.py)
+    outside_margin: float = 0.5
+    #: largest change of the projected area / aspect ratio between consecutive detections
+    max_area_change: float = 2.0
+    max_aspect_change: float = 1.5
+    #: fewest features of the fronto-parallel template (the one floor; follow enrol's
+    #: --min-features, default 30, is the stricter advice at enrolment)
+    min_template_features: int = MIN_TEMPLATE_FEATURES
     #: views more oblique than this (normal vs line of sight) are refused as implausible
     max_view_angle_deg: float = 80.0
     #: windowing on (thesis 3.2.5); off = the whole frame every time (the baseline)
@@ -72,6 +85,10 @@ class PerceptionConfig:
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
         if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
             raise ValueError(f"refine {self.refine!r}: use one of {', '.join(REFINEMENTS)} (ecc_iterations 1..500)")
+        if not (0 <= self.min_inlier_fraction < 1 and self.outside_margin >= 0 and self.max_area_change > 1
+                and self.max_aspect_change > 1 and self.min_template_features >= 4):
+            raise ValueError("min_inlier_fraction in [0, 1), outside_margin >= 0, max_area_change > 1, "
+                             "max_aspect_change > 1 and min_template_features >= 4 required")
         if not (0 <= self.roi_grow <= 4 and self.roi_max_pixels >= 64 * 48 and self.threshold_px > 0):
             raise ValueError("roi_grow in [0, 4], roi_max_pixels >= 3072 and threshold_px > 0 required")
 
@@ -125,16 +142,20 @@ class Perception:
         self.config.validate()
         self.template = template
         self.matcher = make_matcher(self.config.matcher, self.config.max_features)
-        base_count = self.matcher.prepare(template)  # raises TemplateError for a featureless template
+        base_count = self.matcher.prepare(template)
+        require_features(base_count, self.config.matcher, self.config.min_template_features)
+        self.template_features = base_count
         self.ideal_features = self.config.ideal_features or max(base_count, 1)
+        self.min_inliers = inlier_floor(base_count, self.config.min_inliers, self.config.min_inlier_fraction)
         self.undistort = Undistorter(camera) if camera is not None else None
         self.klt = KltTracker() if self.config.matcher == "klt" else None
         self.levels = template_levels(template.image) if self.config.refine == "lk" else []
         self.roi: tuple[int, int, int, int] | None = None
         self.prior_R: np.ndarray | None = None
+        self.previous_quad: np.ndarray | None = None  # the last frame's detection, for the jump checks
 
     def reset(self) -> None:
-        self.roi, self.prior_R = None, None
+        self.roi, self.prior_R, self.previous_quad = None, None, None
         if self.klt:
             self.klt.reset()
 
@@ -169,6 +190,7 @@ class Perception:
                 self.klt.seed(self.template, gray, detection.H)
             if detection.pose is not None:
                 self.prior_R = detection.pose.R
+            self.previous_quad = detection.corners
         else:
             self.reset()
         return self._finish(detection, start, stamp)
@@ -183,11 +205,20 @@ class Perception:
         roi = self.roi if self.roi is not None else (0, 0, width, height)
         x, y, w, h = roi
         crop = gray[y:y + h, x:x + w]
+        tw, th = self.template.size
+        # Expected target area: the last detection's in the ROI; after a loss, the template's own
+        # (enrolled at the following distance, where the robot keeps the target).
+        target_area = quad_area(self.previous_quad) if self.roi is not None and self.previous_quad is not None else float(tw * th)
         scale = 1.0
-        if self.roi is not None and w * h > self.config.roi_max_pixels:
-            scale = math.sqrt(self.config.roi_max_pixels / (w * h))
+        if self.roi is not None:
+            # Never finer than the template has detail for, never more pixels than roi_max_pixels.
+            scale = min(1.0, math.sqrt(self.config.roi_max_pixels / (w * h)), math.sqrt(tw * th / max(target_area, 1.0)))
+        if scale < 1.0:
             crop = cv2.resize(crop, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
-        corr = self.matcher.match(self.template, crop).mapped(scale, (x, y))
+        # The target shows about as many features as the template at the template's scale, fewer when smaller.
+        target_features = self.template_features * min(1.0, scale * scale * target_area / (tw * th))
+        budget = feature_budget(target_features, w * h, target_area, self.config.max_features)
+        corr = self.matcher.match(self.template, crop, budget).mapped(scale, (x, y))
         return self._estimate(corr, camera, roi, "roi" if self.roi is not None else "full", gray)
 
     def _try_klt(self, gray: np.ndarray, camera) -> Detection | None:
@@ -221,9 +252,10 @@ class Perception:
     def _estimate(self, corr: Correspondences, camera, roi, source: str, gray: np.ndarray) -> Detection:
         cfg = self.config
         base = dict(matches=len(corr), roi=tuple(int(v) for v in roi), source=source)
-        fit = estimate_homography(corr.template_pts, corr.image_pts, cfg.homography, cfg.threshold_px, min_inliers=cfg.min_inliers) if len(corr) >= cfg.min_inliers else None
+        floor = self.min_inliers
+        fit = estimate_homography(corr.template_pts, corr.image_pts, cfg.homography, cfg.threshold_px, min_inliers=floor) if len(corr) >= floor else None
         if fit is None:
-            return Detection(False, f"no homography from {len(corr)} matches", **base)
+            return Detection(False, f"no homography with {floor} inliers from {len(corr)} matches", **base)
         reason = check_homography(fit.H, self.template.size)
         if reason:
             return Detection(False, reason, inliers=fit.n_inliers, **base)
@@ -237,6 +269,9 @@ class Perception:
             if aligned is not None:
                 H, template_pts, image_pts = aligned.H, aligned.template_pts, aligned.image_pts
         corners = project(H, self.template.corners)
+        reason = implausible(corners, gray.shape[::-1], self.previous_quad, cfg.outside_margin, cfg.max_area_change, cfg.max_aspect_change)
+        if reason:
+            return Detection(False, reason, inliers=fit.n_inliers, **base)
         u, v = project(H, self.template.centre[None, :])[0]
         pose, pan, tilt = None, 0.0, 0.0
         if camera is not None:
@@ -260,6 +295,19 @@ class Perception:
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts},
         )
+
+
+#: most descriptor features detected in one search (the matching cost grows with it)
+MAX_BUDGET = 20000
+
+
+def feature_budget(target_features: float, searched_px: float, target_px: float, minimum: int) -> int:
+    """Descriptor features to detect in a search of ``searched_px`` pixels for a target expected
+    to cover ``target_px`` of them and to show ``target_features``: that count scaled by the ratio of the areas,
+    with 50 % to spare for the background's competing features; at least ``minimum``. A fixed
+    budget spends itself on the background when the target is a small part of the frame."""
+    wanted = 1.5 * max(target_features, 1.0) * searched_px / max(target_px, 1.0)
+    return int(min(MAX_BUDGET, max(minimum, math.ceil(wanted))))
 
 
 def build_template(matcher: str, image: np.ndarray, width_m: float, box=None, warps: str = "") -> Template:

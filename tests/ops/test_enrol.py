@@ -73,3 +73,57 @@ def test_enrol_refuses_textureless_regions_and_bad_boxes(tmp_path, follow_cli):
     missing = follow_cli("enrol", "--image", str(tmp_path / "nope.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"))
     assert missing.returncode == 2 and "not found" in missing.stderr
     assert not (tmp_path / "t.png").exists()
+
+
+def test_enrol_box_takes_both_forms_and_the_snippet_names_the_camera(tmp_path):
+    _scene(tmp_path / "shirt.png")
+    x, y, w, h = BOX
+    sidecars = []
+    for i, box in enumerate(([str(v) for v in BOX], [f"{x},{y},{w},{h}"])):
+        proc = _enrol("--image", str(tmp_path / "shirt.png"), "--box", *box, "--width-m", "0.3",
+                      "--out", str(tmp_path / f"t{i}.png"), "--camera", "calib/cam.json")
+        assert proc.returncode == 0, proc.stderr
+        assert 'camera = "calib/cam.json"' in proc.stderr and 'template = ' in proc.stderr
+        sidecars.append(json.loads((tmp_path / f"t{i}.json").read_text()))
+    assert sidecars[0]["box"] == sidecars[1]["box"] == list(BOX)
+    bad = _enrol("--image", str(tmp_path / "shirt.png"), "--box", "1,2,3", "--width-m", "0.3", "--out", str(tmp_path / "b.png"))
+    assert bad.returncode == 2 and "4 numbers" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_enrol_quad_rectifies_a_print_seen_at_an_angle(tmp_path):
+    scene = _scene(tmp_path / "flat.png")
+    x, y, w, h = BOX
+    flat_corners = np.float32([[x - 0.5, y - 0.5], [x + w - 0.5, y - 0.5], [x + w - 0.5, y + h - 0.5], [x - 0.5, y + h - 0.5]])
+    seen = np.float32([[180, 140], [470, 100], [450, 360], [200, 330]])  # the patch at an angle
+    H = cv2.getPerspectiveTransform(flat_corners, seen)
+    cv2.imwrite(str(tmp_path / "angled.png"), cv2.warpPerspective(scene, H, (640, 480), flags=cv2.INTER_CUBIC, borderValue=(90, 90, 90)))
+    quad = ",".join(f"{v:g}" for v in seen.ravel())
+    proc = _enrol("--image", str(tmp_path / "angled.png"), "--quad", quad, "--width-m", "0.3", "--out", str(tmp_path / "t.png"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["quad"] == seen.tolist() and "camera = " in result["config"]
+    template = cv2.imread(str(tmp_path / "t.png"), cv2.IMREAD_GRAYSCALE)
+    truth = cv2.cvtColor(scene[y:y + h, x:x + w], cv2.COLOR_BGR2GRAY)
+    assert abs(template.shape[1] - w) < 0.25 * w and abs(template.shape[0] - h) < 0.25 * h
+    same = cv2.resize(template, (w, h), interpolation=cv2.INTER_AREA).astype(float)
+    assert np.corrcoef(same.ravel(), truth.ravel().astype(float))[0, 1] > 0.85  # the patch, squared up again
+    concave = _enrol("--image", str(tmp_path / "angled.png"), "--quad", "10,10,100,10,10,100,100,100", "--width-m", "0.3",
+                     "--out", str(tmp_path / "c.png"))
+    assert concave.returncode == 2 and "convex" in concave.stderr
+
+
+def test_a_lowered_min_features_is_the_only_floor_at_enrolment(tmp_path):
+    """--min-features is the floor enrol applies (no hidden one below it); under the perception
+    service's own documented floor it warns."""
+    image = np.full((120, 160, 3), 100, np.uint8)
+    cv2.circle(image, (80, 60), 30, (200, 200, 200), -1)
+    cv2.rectangle(image, (20, 20), (50, 40), (30, 30, 30), -1)
+    cv2.imwrite(str(tmp_path / "sparse.png"), cv2.GaussianBlur(image, (0, 0), 2))
+    refused = _enrol("--image", str(tmp_path / "sparse.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"), "--json")
+    assert refused.returncode == 2 and "--min-features 30" in refused.stderr
+    accepted = _enrol("--image", str(tmp_path / "sparse.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"), "--json",
+                      "--min-features", "1")
+    assert accepted.returncode == 0, accepted.stderr
+    features = json.loads(accepted.stdout.strip().splitlines()[-1])["features"]
+    assert 1 <= features < 30
+    assert ("warning" in accepted.stderr) == (features < 12)

@@ -30,13 +30,19 @@ def test_bad_images_and_arguments_are_refused(tmp_path, enrolment):
             enrol(**{"width_m": width, **kwargs})
 
 
-def test_a_template_with_too_few_features_is_refused():
+def test_a_template_with_too_few_features_is_refused_at_the_documented_floor():
+    from services.perception.pipeline import Perception, PerceptionConfig
+
     image = np.full((120, 160), 100, np.uint8)
     cv2.circle(image, (80, 60), 30, 200, -1)  # one smooth blob: a couple of features at most
     template = enrol(cv2.GaussianBlur(image, (0, 0), 4), width_m=0.3)
     for name in ("sift", "orb", "ferns"):
-        with pytest.raises(TemplateError, match="too little texture|fewer than"):
-            make_matcher(name).prepare(template)
+        count = make_matcher(name).prepare(template)  # counting never refuses: the floor is the caller's
+        assert count < 12
+        with pytest.raises(TemplateError, match=f"fewer than {PerceptionConfig().min_template_features}: too little texture"):
+            Perception(template, None, PerceptionConfig(matcher=name))
+        if count >= 4:  # the floor is the documented [perception] min_template_features, nothing hidden below it
+            Perception(template, None, PerceptionConfig(matcher=name, min_template_features=max(4, count)))
 
 
 def test_box_crop_and_metric_frame(enrolment):

@@ -8,7 +8,8 @@ import numpy as np
 
 from services.perception.template import Template, TemplateError
 
-#: Fewest features a template must yield for a matcher to accept it.
+#: Fewest features a template must yield: the default of ``[perception] min_template_features``
+#: (pipeline.PerceptionConfig), checked by the pipeline, not hidden in the matchers.
 MIN_TEMPLATE_FEATURES = 12
 
 
@@ -40,12 +41,15 @@ class Matcher(Protocol):
 
     def prepare(self, template: Template) -> int:
         """Extract/train what matching needs (cached on the template); return the number of
-        features of the fronto-parallel template (the ideal feature count). Raises TemplateError."""
+        features of the fronto-parallel template (the ideal feature count; the caller decides
+        whether it is enough, require_features)."""
 
-    def match(self, template: Template, image: np.ndarray) -> Correspondences:
-        """Correspondences between ``template`` and the gray ``image``."""
+    def match(self, template: Template, image: np.ndarray, budget: int | None = None) -> Correspondences:
+        """Correspondences between ``template`` and the gray ``image``; ``budget``: most image
+        features to detect (descriptor matchers; None = the matcher's own)."""
 
 
-def require_features(count: int, name: str) -> None:
-    if count < MIN_TEMPLATE_FEATURES:
-        raise TemplateError(f"template has {count} {name} features, fewer than {MIN_TEMPLATE_FEATURES}: too little texture")
+def require_features(count: int, name: str, minimum: int = MIN_TEMPLATE_FEATURES) -> None:
+    """TemplateError when a template's ``count`` features are fewer than ``minimum``."""
+    if count < minimum:
+        raise TemplateError(f"template has {count} {name} features, fewer than {minimum}: too little texture")

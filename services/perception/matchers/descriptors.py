@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from services.perception.matchers.base import Correspondences, require_features
+from services.perception.matchers.base import Correspondences
 from services.perception.template import Template
 
 
@@ -65,10 +65,13 @@ class DescriptorMatcher:
             # SIFT: the template gets a larger budget than a frame (extracted once). ORB: the
             # frame's budget per view; ORB finds many weak corners, and brute-force Hamming over
             # 9 views x 2000 of them cost 28 ms per frame for no more detections.
+            # SIFT's fronto-parallel view keeps all its features (its budget follows its size,
+            # as plain SIFT's would); each warped view gets a fixed one.
             detector = self._make_detector(max(2 * self.max_features, 2000) if self.kind == "sift" else self.max_features)
+            whole = self._make_detector(0) if self.kind == "sift" else detector
             pts_all, desc_all, base = [], [], 0
             for index, view in enumerate(template.views):
-                pts, desc = self.detect(view.image, view.mask, detector)
+                pts, desc = self.detect(view.image, view.mask, whole if index == 0 else detector)
                 if desc is None:
                     continue
                 if index == 0:
@@ -78,9 +81,7 @@ class DescriptorMatcher:
             pts = np.concatenate(pts_all) if pts_all else np.zeros((0, 2))
             desc = np.concatenate(desc_all) if desc_all else None
             template.cache[key] = FeatureSet(pts, desc, base)
-        features = template.cache[key]
-        require_features(features.base_count if len(template.views) == 1 else len(features.pts), self.kind)
-        return features.base_count
+        return template.cache[key].base_count
 
     def _knn(self, features: FeatureSet, desc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(train indices, distances), each (Q, k), nearest first.
@@ -94,6 +95,7 @@ class DescriptorMatcher:
             if self._flann is None or self._flann[0] is not features:
                 flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
                 flann.add([features.descriptors.astype(np.float32)])
+                cv2.setRNGSeed(0)  # the randomised trees: the same forest, the same matches, in every process
                 flann.train()
                 self._flann = (features, flann)
             rows = self._flann[1].knnMatch(desc.astype(np.float32), k=k)
@@ -117,9 +119,14 @@ class DescriptorMatcher:
                 idx[i, j], dist[i, j] = m.trainIdx, m.distance
         return idx, dist
 
-    def match(self, template: Template, image: np.ndarray) -> Correspondences:
+    def match(self, template: Template, image: np.ndarray, budget: int | None = None) -> Correspondences:
         self.prepare(template)
         features: FeatureSet = template.cache[self._key]
+        n = budget or self.max_features
+        if self.kind == "sift":
+            self._detector.setNFeatures(n)
+        else:
+            self._detector.setMaxFeatures(n)
         pts, desc = self.detect(image)
         if desc is None or len(pts) < 2:
             return Correspondences.empty(len(pts))

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from services.perception.matchers.base import Correspondences, require_features
+from services.perception.matchers.base import Correspondences
 from services.perception.template import Template
 
 
@@ -86,8 +86,7 @@ class FernsMatcher:
         if key not in template.cache:
             template.cache[key] = self._train(template)
         model: FernModel = template.cache[key]
-        require_features(len(model.keypoints), "ferns")
-        return model.base_count
+        return min(model.base_count, len(model.keypoints))
 
     def _train(self, template: Template) -> FernModel:
         rng = np.random.default_rng(self.seed)
@@ -128,7 +127,8 @@ class FernsMatcher:
         return FernModel(keypoints, offsets, log_prob, C)
 
     # -- run time ---------------------------------------------------------------------
-    def match(self, template: Template, image: np.ndarray) -> Correspondences:
+    def match(self, template: Template, image: np.ndarray, budget: int | None = None) -> Correspondences:
+        """``budget`` is ignored: the ferns classify a fixed number of keypoints per frame."""
         self.prepare(template)
         model: FernModel = template.cache[("ferns", self.n_classes, self.n_ferns, self.depth, self.n_views, self.seed)]
         smooth = self._smooth(image)
