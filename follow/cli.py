@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "bench": {
         "bus": ("follow.commands.bench_bus", "frame latency and throughput between two processes"),
         "perception": ("follow.commands.bench_perception", "perception speed on 640x480 frames"),
+        "codec": ("follow.commands.bench_codec", "hot and cold cost of encoding and decoding each bus message"),
     },
     "drive": ("follow.commands.drive", "drive a Pioneer and print odometry"),
     "ptu": ("follow.commands.ptu", "query and move a PTU-D46"),

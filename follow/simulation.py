@@ -12,7 +12,6 @@ stops everything and computes the summary (follow/sim_metrics.py).
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
 import os
@@ -30,6 +29,7 @@ import numpy as np
 from follow import sim_metrics
 from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
 from shared.bus import Bus, BusConfig
+from shared.config import dump_toml
 from shared.messages import (
     Frame,
     MAX_SMALL_PAYLOAD_BYTES,
@@ -200,23 +200,13 @@ def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
         "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m},
     }
     path = run_dir / "config.toml"
-    path.write_text(_to_toml(config))
+    path.write_text(dump_toml(config))
     if opts.record is not None:
         # Beside the recording, a config that needs no run files, for `follow replay --only`.
         portable = {"tracker": config["tracker"], "controller": config["controller"], "perception": {**config["perception"], "template": f"sim:{opts.desired_range_m}", "camera": "sim"},
                     "capture": {k: v for k, v in config["capture"].items() if k != "camera_file"}}
-        Path(opts.record).with_suffix(".toml").write_text(_to_toml(portable))
+        Path(opts.record).with_suffix(".toml").write_text(dump_toml(portable))
     return path
-
-
-def _to_toml(config: dict) -> str:
-    lines = []
-    for section, values in config.items():
-        lines.append(f"[{section}]")
-        for key, value in values.items():
-            lines.append(f"{key} = {json.dumps(value)}")
-        lines.append("")
-    return "\n".join(lines)
 
 
 async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:

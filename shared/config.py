@@ -1,10 +1,15 @@
-"""Config loading: TOML files into typed dataclasses, strictly.
+"""Config loading: TOML files into typed section classes, strictly (tomllib + msgspec.convert).
 
-Each service declares its section as a dataclass with defaults (the defaults
-are the embedded configuration that "just works"). :func:`section` builds it
-from a mapping, refusing unknown keys and wrong types with a message that names
-the key (``controller.gains.k1: expected float, got str``). Overrides from the
-command line use ``--set section.key=value`` with TOML value syntax.
+Each service declares its section as a class with defaults (the defaults are the
+embedded configuration that "just works"): a dataclass or a ``msgspec.Struct``.
+:func:`section` builds it from a mapping with ``msgspec.convert`` (strict: no number
+from a string, no float from a bool), refusing unknown keys and wrong types with a
+message that names the key (``controller.gains.k1: expected a number, got 'fast'``),
+then runs each (nested) section's ``validate()``. A plain ``float`` field must be finite;
+a field annotated ``Annotated[float, msgspec.Meta(...)]`` accepts what its constraints
+accept (``Meta(gt=0)``: any positive number, ``inf`` included). Overrides from the
+command line use ``--set section.key=value`` with TOML value syntax; :func:`dump_toml`
+writes TOML back (tomli-w: ``inf`` stays ``inf``).
 
 The whole file is a mapping of sections; :func:`load_file` reads it, and
 :func:`check_sections` refuses unknown section names when the caller knows
@@ -14,10 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import typing
 from pathlib import Path
 from typing import Any, Iterable, TypeVar
+
+import msgspec
+import tomli_w
 
 T = TypeVar("T")
 
@@ -74,76 +83,102 @@ def check_sections(raw: dict[str, Any], known: Iterable[str], source: str = "con
         raise ConfigError(f"{source}: unknown section(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
 
 
+def is_section(cls: Any) -> bool:
+    """Whether ``cls`` is a section class (a dataclass or a msgspec Struct type)."""
+    return isinstance(cls, type) and (dataclasses.is_dataclass(cls) or issubclass(cls, msgspec.Struct))
+
+
+def _field_names(cls: type) -> list[str]:
+    if dataclasses.is_dataclass(cls):
+        return [f.name for f in dataclasses.fields(cls)]
+    return list(cls.__struct_fields__)
+
+
 def section(cls: type[T], raw: Any, name: str) -> T:
-    """Build dataclass ``cls`` from mapping ``raw`` (missing keys take defaults)."""
+    """Build section class ``cls`` from mapping ``raw`` (missing keys take defaults)."""
     if raw is None:
         raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{name}: expected a table, got {type(raw).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(raw) - set(fields))
-    if unknown:
-        raise ConfigError(f"{name}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(fields))}")
-    values = {key: _coerce(hints[key], value, f"{name}.{key}") for key, value in raw.items()}
+    _check_keys(cls, raw, name)
     try:
-        obj = cls(**values)
-    except (TypeError, ValueError) as error:
+        obj = msgspec.convert(raw, cls, strict=True)
+    except msgspec.ValidationError as error:
+        raise _refusal(error, raw, name) from None
+    except (TypeError, ValueError) as error:  # a __post_init__ of the section
         raise ConfigError(f"{name}: {error}") from None
+    _validate(obj, name)
+    return obj
+
+
+def _check_keys(cls: type, raw: Any, where: str) -> None:
+    """Refuse unknown keys (msgspec ignores them for dataclasses) and non-finite numbers
+    where the field is a plain float, through nested sections."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: expected a table, got {type(raw).__name__}")
+    names = _field_names(cls)
+    unknown = sorted(set(raw) - set(names))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; known: {', '.join(sorted(names))}")
+    hints = typing.get_type_hints(cls, include_extras=True)
+    for key, value in raw.items():
+        hint = hints[key]
+        if is_section(hint) and isinstance(value, dict):
+            _check_keys(hint, value, f"{where}.{key}")
+        elif typing.get_origin(hint) is not typing.Annotated and _not_finite(value):
+            raise ConfigError(f"{where}.{key}: expected a finite number, got {value!r}")
+
+
+def _not_finite(value: Any) -> bool:
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, (list, tuple)):
+        return any(_not_finite(v) for v in value)
+    if isinstance(value, dict):
+        return any(_not_finite(v) for v in value.values())
+    return False
+
+
+def _validate(obj: Any, where: str) -> None:
+    """Each section's own ``validate()`` (ValueError: what is wrong), nested ones first."""
+    for key in _field_names(type(obj)):
+        value = getattr(obj, key)
+        if is_section(type(value)):
+            _validate(value, f"{where}.{key}")
     check = getattr(obj, "validate", None)
     if check is not None:
         try:
             check()
         except ValueError as error:
-            raise ConfigError(f"{name}: {error}") from None
-    return obj
+            raise ConfigError(f"{where}: {error}") from None
 
 
-def _coerce(hint: Any, value: Any, where: str) -> Any:
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if dataclasses.is_dataclass(hint):
-        return section(hint, value, where)
-    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(inner[0], value, where)
-    if origin is typing.Literal:
-        if value not in args:
-            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, args))}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    if origin in (list, tuple):
-        if not isinstance(value, list):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        item = args[0] if args else Any
-        items = [_coerce(item, v, f"{where}[{i}]") for i, v in enumerate(value)] if item is not Any else value
-        return items if origin is list else tuple(items)
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a table, got {value!r}")
-        return {k: _coerce(args[1], v, f"{where}.{k}") for k, v in value.items()}
-    if hint is Any:
-        return value
-    raise TypeError(f"{where}: unsupported config annotation {hint!r}")  # a bug in a schema
+_WORDS = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false", "array": "a list",
+          "object": "a table"}
+_AT = re.compile(r"^(?P<text>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+
+
+def _refusal(error: msgspec.ValidationError, raw: dict, name: str) -> ConfigError:
+    """msgspec's error in the loader's words, naming the key and the value given:
+    ``controller.gains.k1: expected a number, got 'fast'``."""
+    parsed = _AT.match(str(error))
+    text, path = parsed["text"], parsed["path"] or ""
+    value: Any = raw
+    for key, index in re.findall(r"\.([^.\[]+)|\[(\d+)\]", path):
+        try:
+            value = value[key] if key else value[int(index)]
+        except (KeyError, IndexError, TypeError):
+            break
+    expected = re.match(r"Expected `(\w+)`", text)
+    if expected and expected[1] in _WORDS and text.startswith(f"Expected `{expected[1]}`, got"):
+        text = f"expected {_WORDS[expected[1]]}, got {value!r}"
+    else:
+        text = text.replace("`", "")
+        text = text[:1].lower() + text[1:]
+    return ConfigError(f"{name}{path}: {text}")
+
+
+def dump_toml(config: dict[str, Any]) -> str:
+    """``config`` (tables of TOML values) as TOML text that :func:`load_file` reads back."""
+    return tomli_w.dumps(config)
 
 
 def to_dict(obj: Any) -> Any:

@@ -59,8 +59,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import Annotated, Callable, NamedTuple
 
+import msgspec
 import numpy as np
 
 # -- thesis constants (tables 3.2, 3.3; section 3.6) ---------------------------------------
@@ -110,7 +111,8 @@ class Gains:
     k4: float = THESIS_K4
     phi_max_rad: float = THESIS_PHI_MAX_RAD
     #: omega_direction's largest approach angle to the target's line (ours); inf = 3.6.11 as printed
-    approach_max_rad: float = math.radians(90.0)
+    #: (the one gain that may be infinite: its type lets the config loader take ``inf``)
+    approach_max_rad: Annotated[float, msgspec.Meta(gt=0.0)] = math.radians(90.0)
     # fov law (ours), see fov_command
     fov_kx: float = 1.5  # 1/s, along-track (the magnitude of K1)
     fov_ky: float = 8.0  # 1/m^2, cross-track (times the reference speed), at full urgency

@@ -2,6 +2,7 @@
 refused with one line that names the key (`follow run` with real services:
 test_run_robot.py)."""
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -95,3 +96,19 @@ def test_the_hub_alone_starts_when_a_service_lacks_its_files(tmp_path, follow_cl
     proc = follow_cli("run", "--config", str(path), "--hub-only", "--duration", "0.5", "--json")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1])["hub"] == [hub_endpoint]
+
+
+def test_an_infinite_approach_angle_is_accepted_and_other_infinities_are_not(tmp_path):
+    """docs/tracking-control.md: ``approach_max_rad = inf`` gives eq. 3.6.11 as printed; the one
+    gain whose type admits inf. A plain float stays finite, and nan or -inf is refused there too."""
+    path = tmp_path / "robot.toml"
+    head = "[run]\nservices = ['controller']\n[controller.gains]\n"
+    path.write_text(head + "approach_max_rad = inf\n")
+    assert math.isinf(config_schema.load(path).sections["controller"].gains.approach_max_rad)
+    for toml, key in [("approach_max_rad = -inf", "controller.gains.approach_max_rad"),
+                      ("approach_max_rad = nan", "controller.gains.approach_max_rad"),
+                      ("approach_max_rad = 0.0", "controller.gains.approach_max_rad"),
+                      ("k1 = inf", "controller.gains.k1: expected a finite number")]:
+        path.write_text(f"{head}{toml}\n")
+        with pytest.raises(ConfigError, match=key):
+            config_schema.load(path)

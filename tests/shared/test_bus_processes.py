@@ -1,6 +1,5 @@
 """The bus between real OS processes over real Zenoh on loopback."""
 import asyncio
-import dataclasses
 import os
 import signal
 import subprocess
@@ -8,6 +7,7 @@ import sys
 from pathlib import Path
 
 import msgpack
+import msgspec
 import numpy as np
 import pytest
 
@@ -167,13 +167,13 @@ async def test_frames_cross_processes_through_the_ring(hub_endpoint):
         listening[0] = False
         ref = FrameRef.decode(wire[-1])  # the newest: forged refs differ from it in one field
         forged = [
-            dataclasses.replace(ref, slot=63).encode(),  # no such slot
-            dataclasses.replace(ref, width=ref.width // 2).encode(),  # not the size written there
+            msgspec.structs.replace(ref, slot=63).encode(),  # no such slot
+            msgspec.structs.replace(ref, width=ref.width // 2).encode(),  # not the size written there
             ref.encode()[:4] + b"\x09" + ref.encode()[5:],  # an unknown schema version
         ]
         overwritten_before = bus.frames_overwritten
-        forger.put_raw(dataclasses.replace(ref, generation=2).encode())  # long overwritten
-        forger.put_raw(dataclasses.replace(ref, ring="follow-frames-1-" + "0" * 32).encode())  # no such ring here
+        forger.put_raw(msgspec.structs.replace(ref, generation=2).encode())  # long overwritten
+        forger.put_raw(msgspec.structs.replace(ref, ring="follow-frames-1-" + "0" * 32).encode())  # no such ring here
         for junk in forged + GARBAGE:
             forger.put_raw(junk)
             await asyncio.sleep(0.01)

@@ -1,16 +1,17 @@
 """The shared-memory frame ring (shared/frame_ring.py) and its descriptor (FrameRef)."""
 import contextlib
-import dataclasses
 import os
 import subprocess
 import sys
 
 import msgpack
+import msgspec
 import numpy as np
 import pytest
 
 from shared import frame_ring as fr
-from shared.messages import _FRAME_REF, FRAME_REF_MAGIC, Frame, FrameRef, Header, MessageError
+from shared.frame_ref import _FRAME_REF, FRAME_REF_MAGIC, FrameRef
+from shared.messages import Frame, Header, MessageError
 
 
 @pytest.fixture
@@ -126,7 +127,7 @@ def test_rings_of_dead_processes_are_removed(ring_dir):
 
 def _ref(**changes) -> FrameRef:
     ref = FrameRef(Header(3, 10.0, 9.5), 64, 48, "bgr8", 0.1, -0.2, "sim", "follow-frames-12-" + "ab" * 16, 5, 42)
-    return dataclasses.replace(ref, **changes)
+    return msgspec.structs.replace(ref, **changes)
 
 
 def test_frame_ref_round_trip_and_frame():

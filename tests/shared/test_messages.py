@@ -1,9 +1,9 @@
 """Schema round trips (hypothesis) and strict refusal of malformed payloads."""
-import dataclasses
 import math
 import typing
 
 import msgpack
+import msgspec
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -14,7 +14,20 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
 def _strategy(hint):
+    """Values of annotation ``hint`` that its msgspec constraints allow (ranges, lengths, choices)."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Annotated:
+        meta = next(a for a in args[1:] if isinstance(a, msgspec.Meta))
+        if args[0] is float:
+            low = -1e300 if meta.ge is None else meta.ge
+            high = 1e300 if meta.le is None else meta.le
+            return st.floats(min_value=max(low, -1e300), max_value=min(high, 1e300))
+        if args[0] is int:
+            return st.integers(min_value=meta.ge, max_value=2**63 - 1)
+        inner = typing.get_args(args[0])[0]
+        return st.lists(_strategy(inner), min_size=meta.min_length, max_size=meta.max_length)
+    if origin is typing.Literal:
+        return st.sampled_from(args)
     if hint is bool:
         return st.booleans()
     if hint is int:
@@ -33,8 +46,7 @@ def _strategy(hint):
 
 
 def message_strategy(cls):
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: _strategy(hints[f.name]) for f in dataclasses.fields(cls) if f.name != "header"}
+    fields = {f.name: _strategy(f.type) for f in msgspec.structs.fields(cls) if f.name != "header"}
     head = st.builds(m.Header, st.integers(0, 2**62), finite, finite)
     return st.builds(cls, header=head, **fields)
 
@@ -134,3 +146,18 @@ def test_frame_with_wrong_byte_count_is_refused():
 def test_non_finite_values_cannot_be_sent():
     with pytest.raises(m.MessageError, match="not finite"):
         m.VelocityCommand(m.header(1), v_m_s=math.nan).encode()
+
+
+def test_the_wire_format_is_the_map_of_schema_version_1():
+    """Byte for byte what the hand-written codec before msgspec sent (docs/bus.md)."""
+    msg = m.VelocityCommand(m.Header(7, 10.5, 10.25), v_m_s=0.5, omega_rad_s=-0.25, reason="track", law="hybrid")
+    assert msg.encode() == msgpack.packb({"v": 1, "t": "cmd_vel", "header": [7, 10.5, 10.25], "v_m_s": 0.5,
+                                          "omega_rad_s": -0.25, "reason": "track", "law": "hybrid"}, use_bin_type=True)
+
+
+def test_numpy_float64_is_a_float_and_other_numpy_scalars_are_refused():
+    sent = m.VelocityCommand(m.header(1), v_m_s=np.float64(0.5))
+    assert m.VelocityCommand.decode(sent.encode()).v_m_s == 0.5
+    for value in (np.float32(0.5), np.int64(1)):
+        with pytest.raises(m.MessageError, match="cannot encode"):
+            m.VelocityCommand(m.header(1), v_m_s=value).encode()
