@@ -48,7 +48,8 @@ from typing import Callable
 import serial
 import serial_asyncio
 
-from services.hardware import arcos
+from services.hardware import arcos, odometry
+from services.hardware.odometry import SipState
 from services.hardware.guard import StopGuard
 from services.hardware.link import close_link
 
@@ -96,13 +97,13 @@ class PioneerDriver:
     """One Pioneer on one port. ``await start()`` connects once (raising PioneerError) and
     then keeps the link alive in the background; ``await close()`` stops and closes."""
 
-    def __init__(self, port: str, config: PioneerConfig = PioneerConfig(), on_sip: Callable[[arcos.SipState], None] | None = None) -> None:
+    def __init__(self, port: str, config: PioneerConfig = PioneerConfig(), on_sip: Callable[[SipState], None] | None = None) -> None:
         self.port = port
         self.config = config
         self._on_sip = on_sip
         self.identity: tuple[str, str, str] | None = None
         self.params: arcos.RobotParams | None = None
-        self.state: arcos.SipState | None = None
+        self.state: SipState | None = None
         self.connected = False
         self.watchdog_stopped = True  # nothing commanded yet
         # counters
@@ -124,7 +125,7 @@ class PioneerDriver:
         self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
         self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
-        self._odometer: arcos.Odometer | None = None
+        self._odometer: odometry.Odometer | None = None
         self._wanted = (0.0, 0.0)
         self._wanted_stamp: float | None = None  # monotonic time of the last fresh set_velocity
         self._sent_velocity: tuple[float, float] | None = None
@@ -179,7 +180,7 @@ class PioneerDriver:
         """Connect, drive, reconnect with backoff, until :meth:`close`. Never raises on link errors."""
         await self._supervise(connected=False)
 
-    async def wait_sip(self, timeout: float | None = None) -> arcos.SipState:
+    async def wait_sip(self, timeout: float | None = None) -> SipState:
         """The next SIP (asyncio.TimeoutError after ``timeout``)."""
         future = asyncio.get_running_loop().create_future()
         self._sip_waiters.append(future)
@@ -242,8 +243,9 @@ class PioneerDriver:
                 await self._session()
             except LinkLost as error:
                 log.warning("pioneer %s: link lost: %s", self.port, error)
+                if not self._closing:
+                    self.reconnects += 1  # a lost link, not a clean close, is what is counted
             await self._disconnect()
-            self.reconnects += 1
             connected = False
 
     async def _connect(self) -> None:
@@ -297,6 +299,7 @@ class PioneerDriver:
         self._pump_task = asyncio.get_running_loop().create_task(self._pump(reader))
         try:
             await self._handshake()
+            self._odometer.new_session()  # the pose continues, whatever OPEN does to the robot's position
             sips_before = self.sips
             self._sync_queue = None
             self._send(arcos.command(arcos.OPEN))
@@ -361,7 +364,7 @@ class PioneerDriver:
                             self._odometer = None  # a different robot: start odometry afresh
                         self.params = params
                         if self._odometer is None:
-                            self._odometer = arcos.Odometer(params)
+                            self._odometer = odometry.Odometer(params)
                     step += 1
                     continue
                 if body[0] in arcos.SIP_TYPES or len(body) > 1:
@@ -538,7 +541,7 @@ class PioneerDriver:
             log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
             return
         try:
-            state = arcos.sip_state(arcos.parse_sip(body), self._odometer)
+            state = odometry.sip_state(arcos.parse_sip(body), self._odometer)
         except arcos.PacketError as error:
             self.parse_rejected += 1
             log.warning("pioneer %s: rejected SIP (%d rejected so far): %s", self.port, self.rejected_packets, error)

@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 
 from services.hardware import arcos
+from services.hardware.odometry import SipState
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
 from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
@@ -124,7 +125,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
     status_pub = ctx.bus.publisher(ctx.keys.status)
     driver: PioneerDriver
 
-    def publish_status(state: arcos.SipState | None) -> None:
+    def publish_status(state: SipState | None) -> None:
         status = PlatformStatus(header(0), connected=driver.connected, watchdog_stopped=driver.watchdog_stopped, rejected_packets=driver.rejected_packets)
         if state is not None:
             status.battery_v = state.battery_v
@@ -135,7 +136,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
             status.bumpers = state.bumpers
         status_pub.put(status)
 
-    def on_sip(state: arcos.SipState) -> None:
+    def on_sip(state: SipState) -> None:
         odom_pub.put(
             Odometry(
                 header(0),

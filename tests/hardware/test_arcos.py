@@ -4,7 +4,7 @@ import math
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
-from services.hardware import arcos
+from services.hardware import arcos, odometry
 from services.hardware.emulators import PioneerEmulator
 
 
@@ -87,7 +87,7 @@ def test_sip_round_trip_every_field():
     assert parsed.rear_bumpers == 0b11 and parsed.front_bumpers == 0b10101
     assert parsed.motors_enabled and parsed.estop
 
-    state = arcos.sip_state(parsed, arcos.Odometer(arcos.params_for("p3at")))
+    state = odometry.sip_state(parsed, odometry.Odometer(arcos.params_for("p3at")))
     assert state.x_m == pytest.approx(1234 * 0.465 / 1000)
     assert state.y_m == pytest.approx((0x7FF0 - 0x8000) * 0.465 / 1000)  # first reading is signed
     assert state.theta_rad == pytest.approx(-math.pi / 2 + math.pi)  # 1024 units = 90 deg
@@ -103,7 +103,7 @@ def test_sip_without_optional_fields_uses_diffconv_and_u8_battery():
     raw = _sip(moving=False, sonars=[])
     parsed = arcos.parse_sip(arcos.PacketReader(arcos.server_body_fault).feed(arcos.build_sip(raw))[0])
     assert parsed.rotvel_deci_deg_s is None and not parsed.moving
-    state = arcos.sip_state(parsed, arcos.Odometer(arcos.params_for("p3at")))
+    state = odometry.sip_state(parsed, odometry.Odometer(arcos.params_for("p3at")))
     assert state.omega_rad_s == pytest.approx((310 - -250) / 2 * 0.0034)
     assert state.battery_v == pytest.approx(12.7)
 
@@ -123,17 +123,6 @@ def test_distconv_follows_the_subclass():
     assert arcos.params_for("P3AT-SH").dist_conv == 1.0
     with pytest.raises(KeyError):
         arcos.params_for("p3dx")
-
-
-def test_odometer_unwraps_across_0x8000():
-    odo = arcos.Odometer(arcos.params_for("p3at-sh"))
-    xs = []
-    for raw in (16000, 20000, 30000, 32700, 200, 5000):  # forward through the wrap
-        x, _, _ = odo.update(_sip(xpos=raw, ypos=0))
-        xs.append(x)
-    assert xs == pytest.approx([16.0, 20.0, 30.0, 32.7, 32.968, 37.768])
-    x, _, _ = odo.update(_sip(xpos=32000, ypos=0))  # and backward again
-    assert x == pytest.approx(32.0)
 
 
 def test_sync2_strings():

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from services.hardware import arcos
+from services.hardware import arcos, odometry
 from services.hardware.emulators import PioneerEmulator, PtuEmulator
 
 
@@ -135,7 +135,7 @@ def test_sip_encodes_pose_flags_and_sensors():
     robot.sonar_ranges_mm = [1000, 2500]
     robot.advance(0.1)
     [sip] = sips(robot)
-    state = arcos.sip_state(sip, arcos.Odometer(arcos.params_for("p3at")))
+    state = odometry.sip_state(sip, odometry.Odometer(arcos.params_for("p3at")))
     assert state.x_m == pytest.approx(1.5, abs=0.001) and state.y_m == pytest.approx(-0.75, abs=0.001)
     assert state.theta_rad == pytest.approx(math.radians(135), abs=0.002)
     assert state.battery_v == pytest.approx(11.9)

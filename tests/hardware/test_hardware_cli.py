@@ -51,6 +51,50 @@ async def test_drive_over_a_pty_path(tmp_path):
     assert summary["robot"]["subclass"] == "p3at-sh" and summary["final"]["x_m"] < 0
 
 
+def _served(transport, robot, tmp_path):
+    if transport == "pty":
+        link = str(tmp_path / "robot")
+        return PtyEndpoint(robot, link), lambda: link
+    endpoint = TcpEndpoint(robot, port=0)
+    return endpoint, lambda: endpoint.url
+
+
+@pytest.mark.parametrize("transport", ["pty", "tcp"])
+async def test_drive_waits_for_a_real_stop_on_a_peer_that_always_sends_0x32(tmp_path, transport):
+    """Issue 16 item 1: a peer whose SIP type byte is always 0x32 and whose wheels brake at
+    0.3 m/s^2 (2 s from 0.6 m/s): `follow drive` waits until the wheels report zero, and
+    only then disables the motors and CLOSEs."""
+    robot = PioneerEmulator(type_byte_tracks_motion=False, trans_accel_m_s2=0.3)
+    endpoint, port = _served(transport, robot, tmp_path)
+    async with endpoint:
+        code, out, err = await follow("drive", "--port", port(), "--vel", "0.6", "--duration", "2.5", "--json")
+    assert code == 0, err
+    *sips, summary = [json.loads(line) for line in out.strip().splitlines()]
+    assert max(s["v_m_s"] for s in sips) == pytest.approx(0.6, abs=0.01)  # it did reach full speed
+    assert summary["stopped"] and summary["stop"]["outcome"] == "stopped"
+    assert summary["stop"]["waited_s"] >= 1.5  # braking from 0.6 m/s at 0.3 m/s^2 takes 2 s
+    assert summary["stop"]["v_m_s"] == 0.0 and summary["final"]["v_m_s"] == 0.0
+    [disable] = [c for c in robot.commands_named("ENABLE") if c.arg == 0]
+    assert disable.v_m_s == 0.0  # the robot stood still when the motors were disabled
+    assert not robot.commands_named("E_STOP") and not robot.is_open
+
+
+async def test_drive_e_stops_a_robot_still_moving_at_the_timeout(tmp_path):
+    robot = PioneerEmulator(type_byte_tracks_motion=False, trans_accel_m_s2=0.3)
+    endpoint, port = _served("tcp", robot, tmp_path)
+    async with endpoint:
+        code, out, err = await follow("drive", "--port", port(), "--vel", "0.6", "--duration", "2.5", "--stop-timeout", "0.5",
+                                      "--json")
+    assert code == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert not summary["stopped"] and summary["stop"]["outcome"] == "e_stop"
+    assert "E_STOP" in err
+    [e_stop] = robot.commands_named("E_STOP")
+    assert e_stop.v_m_s > 0.3  # it was still moving: STOP alone had not stopped it yet
+    [disable] = [c for c in robot.commands_named("ENABLE") if c.arg == 0]
+    assert disable.v_m_s == 0.0 and disable.t_s > e_stop.t_s
+
+
 async def test_drive_missing_port_exits_2_with_one_line(tmp_path):
     code, out, err = await follow("drive", "--port", str(tmp_path / "no-such-port"), "--json")
     assert code == 2 and out == ""

@@ -215,28 +215,61 @@ async def test_noise_drops_and_bad_packets_are_survived_and_counted(link):
             await driver.close()
 
 
-async def test_vanished_port_reconnects_with_still_open_recovery(link):
-    robot = PioneerEmulator(watchdog_s=2.0, trans_accel_m_s2=3.0)
-    async with PtyEndpoint(robot, link) as endpoint:
-        driver = PioneerDriver(link, FAST)
-        await driver.start()
+def _endpoint(transport, robot, link):
+    """The emulator on a pty (at ``link``) or on TCP, and the port string a driver opens."""
+    if transport == "pty":
+        endpoint = PtyEndpoint(robot, link)
+        return endpoint, lambda: link
+    endpoint = TcpEndpoint(robot, port=0)
+    return endpoint, lambda: endpoint.url
+
+
+@pytest.mark.parametrize("transport", ["pty", "tcp"])
+@pytest.mark.parametrize("resets", [False, True], ids=["keeps-position", "resets-on-open"])
+async def test_vanished_port_reconnects_and_the_pose_continues(link, transport, resets):
+    """Issue 16 items 2 and 3: a robot that keeps its position across OPEN and one that
+    starts at 0 on every OPEN (it has travelled 2.5 m, and turned, before the link goes):
+    after the reconnection the pose continues from the last one, later increments follow
+    the robot's true motion, and a clean close is not a reconnect."""
+    robot = PioneerEmulator(watchdog_s=2.0, trans_accel_m_s2=3.0, odometry_resets_on_open=resets)
+    robot.set_pose(2.5, 0.0, math.radians(30))  # far enough from 0 that a reset snaps x back
+    endpoint, port = _endpoint(transport, robot, link)
+    async with endpoint:
+        driver = PioneerDriver(port(), FAST)
+        run = asyncio.ensure_future(driver.run())
         try:
+            await until(lambda: driver.connected, what="connected")
             driver.set_velocity(0.3, 0.0)
             await until(lambda: robot.v_m_s == pytest.approx(0.3), what="moving")
             endpoint.unplug(2.5)
             await until(lambda: not driver.connected, what="link loss noticed")
-            await asyncio.sleep(2.2)
-            assert robot.watchdog_tripped and robot.v_m_s == 0.0  # the firmware stopped it meanwhile
+            last = driver.state
+            await until(lambda: robot.watchdog_tripped and robot.v_m_s == 0.0, what="the firmware stopping it meanwhile")
             assert robot.is_open  # and a real robot stays open
             await until(lambda: driver.connected, timeout=8.0, what="reconnection")
             assert driver.reconnects == 1 and endpoint.plug_count == 2
             assert robot.commands_named("CLOSE"), "the driver should CLOSE the still-open robot"
+            first = await driver.wait_sip(2.0)
+            # the pose continues from the last one of the old session (the motion during the
+            # gap is not seen: a drift, never a jump)
+            assert (first.x_m, first.y_m) == pytest.approx((last.x_m, last.y_m), abs=0.002)
+            assert first.theta_rad == pytest.approx(last.theta_rad, abs=0.002)
+            true_start = (robot.x_m, robot.y_m)
+            await until_driving(driver, 0.2, 0.0, lambda: math.dist(true_start, (robot.x_m, robot.y_m)) > 0.3,
+                                what="driving again")
             s = await driver.wait_sip(2.0)
-            assert s.x_m == pytest.approx(robot.x_m, abs=0.002)  # odometry continues across the gap
-            driver.set_velocity(0.2, 0.0)
-            await until(lambda: robot.v_m_s == pytest.approx(0.2), what="driving again")
+            # the driver's frame is the first session's odometry frame: the true frame for a
+            # robot that keeps its position, the frame of its first OPEN for one that resets
+            frame_yaw = math.radians(30) if resets else 0.0
+            dx, dy = robot.x_m - true_start[0], robot.y_m - true_start[1]
+            moved_true = (math.cos(frame_yaw) * dx + math.sin(frame_yaw) * dy, -math.sin(frame_yaw) * dx + math.cos(frame_yaw) * dy)
+            moved_odom = (s.x_m - first.x_m, s.y_m - first.y_m)
+            assert moved_odom == pytest.approx(moved_true, abs=0.01)  # increments along the true heading
+            assert s.theta_rad == pytest.approx(math.radians(30) - frame_yaw, abs=0.003)
         finally:
             await driver.close()
+            await run
+        assert driver.reconnects == 1  # the clean close under run() did not count
 
 
 async def test_unopenable_and_silent_ports_fail_cleanly(tmp_path, link):

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from follow import config_schema
 from follow.simulation import GARBAGE_TARGETS, garbage_payloads
-from services.hardware import arcos
+from services.hardware import arcos, odometry
 from services.hardware.emulators import PtuEmulator, PtyEndpoint
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
 from services.sim.world import SimConfig
@@ -109,7 +109,7 @@ def test_arcos_sip_bodies_parse_or_raise_packet_error(body):
         sip = arcos.parse_sip(body)
     except arcos.PacketError:
         return
-    state = arcos.sip_state(sip, arcos.Odometer(arcos.params_for("p3at")))
+    state = odometry.sip_state(sip, odometry.Odometer(arcos.params_for("p3at")))
     assert all(math.isfinite(v) for v in (state.x_m, state.y_m, state.theta_rad, state.v_m_s, state.battery_v))
 
 

@@ -21,7 +21,12 @@ Model:
   firmware maxima. The motors move only when enabled and the e-stop is not pressed.
 - Firmware watchdog: while open, no valid command for ``watchdog_s`` zeroes both
   set-points (``watchdog_tripped`` becomes True); the next command clears the flag.
-- Odometry in the SIPs is the true pose, quantised to the subclass's units.
+- Odometry in the SIPs is the true pose seen from ``odometry_origin``, quantised to the
+  subclass's units. The origin stays at (0, 0, 0) unless ``odometry_resets_on_open``:
+  then every OPEN moves it to the robot (the position starts at 0 on each connection, as
+  an independent ARCOS simulator and ARIA's model of a new connection do).
+- The SIP's type byte is 0x33 while moving and 0x32 at rest, or always 0x32 with
+  ``type_byte_tracks_motion=False`` (as that simulator sends).
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from services.hardware import arcos
+from services.hardware.odometry import compose_pose, invert_pose
 
 
 @dataclass
@@ -38,6 +44,8 @@ class ReceivedCommand:
     number: int
     name: str
     arg: int | bytes | None
+    v_m_s: float = 0.0  # the robot's true speeds when the command arrived
+    omega_rad_s: float = 0.0
 
 
 class PioneerEmulator:
@@ -57,6 +65,8 @@ class PioneerEmulator:
         max_omega_rad_s: float = math.radians(300.0),
         battery_v: float = 12.8,
         sip_extras: bool = True,
+        odometry_resets_on_open: bool = False,
+        type_byte_tracks_motion: bool = True,
     ) -> None:
         self.params = arcos.params_for(subclass)
         self.name, self.robot_class, self.subclass = name, robot_class, subclass
@@ -67,6 +77,10 @@ class PioneerEmulator:
         self.max_v_m_s = float(max_v_m_s)
         self.max_omega_rad_s = float(max_omega_rad_s)
         self.sip_extras = sip_extras
+        #: peers differ (docs/hardware.md): some start the position at 0 on every OPEN, some
+        #: keep it; some always send type 0x32, moving or not
+        self.odometry_resets_on_open = odometry_resets_on_open
+        self.type_byte_tracks_motion = type_byte_tracks_motion
 
         # true state (SI units, REP-103)
         self.t_s = 0.0
@@ -77,6 +91,8 @@ class PioneerEmulator:
         self.omega_rad_s = 0.0
         self.target_v_m_s = 0.0
         self.target_omega_rad_s = 0.0
+        #: where the odometry's origin lies in the true frame (moved by OPEN when it resets)
+        self.odometry_origin = (0.0, 0.0, 0.0)
 
         # flags and sensors; tests and the simulator may set these directly (fault injection)
         self.motors_enabled = False
@@ -139,6 +155,12 @@ class PioneerEmulator:
         self.x_m, self.y_m, self.theta_rad = float(x_m), float(y_m), arcos.wrap_angle(float(theta_rad))
 
     @property
+    def odometry_pose(self) -> tuple[float, float, float]:
+        """The pose the SIPs report: the true pose seen from the odometry's origin."""
+        x, y, theta = compose_pose(invert_pose(self.odometry_origin), (self.x_m, self.y_m, self.theta_rad))
+        return x, y, arcos.wrap_angle(theta)
+
+    @property
     def rejected_packets(self) -> int:
         return self._reader.rejected
 
@@ -163,7 +185,8 @@ class PioneerEmulator:
         if not self.is_open:
             self._handshake(number, body)
             return
-        self.received.append(ReceivedCommand(self.t_s, number, arcos.COMMAND_NAMES.get(number, f"#{number}"), arg))
+        self.received.append(ReceivedCommand(self.t_s, number, arcos.COMMAND_NAMES.get(number, f"#{number}"), arg,
+                                             self.v_m_s, self.omega_rad_s))
         self._last_command_t = self.t_s
         self.watchdog_tripped = False
         self._command(number, arg)
@@ -185,6 +208,8 @@ class PioneerEmulator:
         if self.sync_state == 3 and number == arcos.OPEN:
             self.received.append(ReceivedCommand(self.t_s, number, "OPEN", None))
             self.is_open = True
+            if self.odometry_resets_on_open:
+                self.odometry_origin = (self.x_m, self.y_m, self.theta_rad)
             self._last_command_t = self.t_s
             self._next_sip_t = self.t_s + self.sip_period_s
             self.watchdog_tripped = False
@@ -282,11 +307,12 @@ class PioneerEmulator:
             | (0x0100 if self.stall_right else 0)
             | ((self.front_bumpers & 0x7F) << 9)
         )
-        thpos = round(self.theta_rad / p.angle_conv) % 4096
+        x_m, y_m, theta_rad = self.odometry_pose
+        thpos = round(theta_rad / p.angle_conv) % 4096
         raw = arcos.RawSip(
-            moving=moving,
-            xpos=round(self.x_m * 1000.0 / p.dist_conv) & 0x7FFF,
-            ypos=round(self.y_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            moving=moving and self.type_byte_tracks_motion,
+            xpos=round(x_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            ypos=round(y_m * 1000.0 / p.dist_conv) & 0x7FFF,
             thpos=thpos,
             left_vel=round(self.left_m_s * 1000.0 / p.vel_conv),
             right_vel=round(self.right_m_s * 1000.0 / p.vel_conv),
