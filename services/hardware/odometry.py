@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 from services.hardware import arcos
+from shared.geometry import wrap_angle
 
 #: |wheel speed| and |v| at or below this count as standing still (VelConv is 1 mm/s; real
 #: encoders jitter by a few units at rest)
@@ -94,7 +95,7 @@ class Odometer:
             if self._last is not None:
                 self._anchor = compose_pose(self._last, invert_pose(raw))
         x, y, theta = compose_pose(self._anchor, raw)
-        self._last = (x, y, arcos.wrap_angle(theta))
+        self._last = (x, y, wrap_angle(theta))
         return self._last
 
 
