@@ -48,7 +48,7 @@ import numpy as np
 
 from follow.commands.common import CliError, emit_json, progress
 from services.controller import laws
-from services.controller.laws import DEFAULT_GAINS, DEFAULT_LIMITS, Gains, Limits
+from services.controller.laws import DEFAULT_GAINS, DESIGN_LIMITS, Gains, Limits
 
 CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov")
 CAUSES = ("fov", "range", "yaw", "features")
@@ -221,7 +221,7 @@ class Controller:
 
 
 def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains = DEFAULT_GAINS,
-             limits: Limits = DEFAULT_LIMITS, bar=None, filtered: bool = False) -> Outcome:
+             limits: Limits = DESIGN_LIMITS, bar=None, filtered: bool = False) -> Outcome:
     """Run every target against controller ``name``; vectorised over runs.
 
     ``filtered`` feeds a thesis law through the ctrv tracker too (the ablation that tells the

@@ -58,6 +58,7 @@ acceleration limits.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
@@ -65,6 +66,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from shared.geometry import wrap_angle as wrap  # the one angle wrap; experiments use it as laws.wrap
+from shared import platform
 from shared.platform import DESIGN_OMEGA_MAX_RAD_S, DESIGN_V_MAX_M_S, SpeedLimits
 
 # -- thesis constants (tables 3.2, 3.3; section 3.6) ---------------------------------------
@@ -157,6 +159,9 @@ class Limits(SpeedLimits):
 
 
 DEFAULT_LIMITS = Limits()
+#: The thesis's design maxima (shared/platform.py) with the same accelerations: what the
+#: laws were designed within (the Monte Carlo, the simulator).
+DESIGN_LIMITS = Limits(**dataclasses.asdict(platform.DESIGN_LIMITS))
 
 
 class Geometry(NamedTuple):

@@ -31,7 +31,7 @@ def up_to_speed(loop):
     for _ in range(40):
         cmd = loop.step(state(t, tz=3.0), t)
         t += 0.05
-    assert cmd.v_m_s > 1.0
+    assert cmd.v_m_s == pytest.approx(loop.config.limits.v_max_m_s)  # at the (safe default) limit
     return t, cmd
 
 

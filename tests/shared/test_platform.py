@@ -19,3 +19,17 @@ def test_clamp_to_the_limits_and_refuse_non_finite():
 def test_validate_refuses_negative_and_non_finite_limits(bad):
     with pytest.raises(ValueError):
         SpeedLimits(**bad).validate()
+
+
+def test_the_codes_defaults_are_the_robots_safe_limits():
+    """Issue 18 item 6: with no [controller.limits] / [hardware.limits], 0.7 m/s (the thesis's
+    practical speed); the design maxima only where declared."""
+    from services.controller.loop import ControllerConfig
+    from services.hardware.pioneer import PioneerConfig
+    from services.hardware.service import HardwareConfig
+    from shared.platform import DESIGN_LIMITS
+
+    for limits in (ControllerConfig().limits, HardwareConfig().limits, PioneerConfig().limits):
+        assert (limits.v_max_m_s, limits.v_reverse_max_m_s, limits.omega_max_rad_s) == (0.7, 0.3, 1.0)
+    assert SpeedLimits().clamp(2.0, 0.0) == (0.7, 0.0, True)
+    assert DESIGN_LIMITS.v_max_m_s == 2.0 and DESIGN_LIMITS.omega_max_rad_s == pytest.approx(math.pi / 2)
