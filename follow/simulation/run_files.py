@@ -2,8 +2,11 @@
 the TOML config (plus a portable config beside a recording, for ``follow replay --only``)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
+
+from shared.platform import DESIGN_LIMITS
 
 
 def write_run_files(opts, run_dir: Path) -> Path:
@@ -17,17 +20,20 @@ def write_run_files(opts, run_dir: Path) -> Path:
     camera.save(run_dir / "camera.json")
     template = render.fronto_parallel_template(opts.desired_range_m)
     cv2.imwrite(str(run_dir / "template.png"), template.image)
+    # The code's default speed limits are the robot's safe ones (0.7 m/s); the scenarios walk
+    # at 1-1.5 m/s, so the sim declares the thesis's design maxima (2 m/s, pi/2 rad/s).
+    limits = dataclasses.asdict(DESIGN_LIMITS)
     links = {"pioneer": str(run_dir / "pioneer.pty"), "ptu": str(run_dir / "ptu.pty")}
     config = {
         "sim": {"scenario": opts.scenario, "speed_m_s": opts.speed_m_s, "seed": opts.seed,
                 "pioneer_link": links["pioneer"], "ptu_link": links["ptu"],
                 "start_distance_m": opts.desired_range_m, "pioneer_watchdog_s": opts.pioneer_watchdog_s},
-        "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"]},
+        "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"], "limits": limits},
         "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
         "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
                        "template_width_m": template.size_m[0], "camera": str(run_dir / "camera.json")},
         "tracker": {},
-        "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m},
+        "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m, "limits": limits},
     }
     path = run_dir / "config.toml"
     path.write_text(_to_toml(config))
@@ -39,11 +45,16 @@ def write_run_files(opts, run_dir: Path) -> Path:
     return path
 
 
-def _to_toml(config: dict) -> str:
+def _to_toml(config: dict, prefix: str = "") -> str:
+    """Sections of plain values; a dict value is a sub-table (``[controller.limits]``)."""
     lines = []
     for section, values in config.items():
-        lines.append(f"[{section}]")
+        lines.append(f"[{prefix}{section}]")
+        tables = {k: v for k, v in values.items() if isinstance(v, dict)}
         for key, value in values.items():
-            lines.append(f"{key} = {json.dumps(value)}")
+            if key not in tables:
+                lines.append(f"{key} = {json.dumps(value)}")
         lines.append("")
+        if tables:
+            lines.append(_to_toml(tables, f"{prefix}{section}."))
     return "\n".join(lines)
