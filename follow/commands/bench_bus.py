@@ -3,7 +3,7 @@
 The bench process listens on a free loopback port (the hub) and spawns a child
 process (this module with ``--child``) that connects to it and publishes frames as
 the capture service does (``Frame.from_image(..., copy=False)``, a frame publisher:
-the shared-memory ring of shared/bus.py unless ``--no-shm``). Latency is measured
+the shared-memory ring of shared/bus/frames.py unless ``--no-shm``). Latency is measured
 where perception sees a frame: an asyncio task awaiting the latest-value-wins slot
 ``bus.latest(keys.frame, Frame)``, after strict decoding, as
 ``time.time() - header.stamp`` (both processes read the same system clock). Two

@@ -1,4 +1,4 @@
-"""`follow record FILE.mcap`: record bus keys to an MCAP file (format: follow/recording.py).
+"""`follow record FILE.mcap`: record bus keys to an MCAP file (format: shared/recording.py).
 
 Records every sample under ``follow/<robot>/**`` by default, or the key expressions
 given with ``--keys`` (relative ones are taken under ``follow/<robot>/``: ``--keys
@@ -18,7 +18,7 @@ from pathlib import Path
 from follow.bus_presence import BusPresence
 from follow.commands.common import CliError, emit_json, progress
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
-from follow.recording import COMPRESSIONS, Recorder, RecordingError
+from shared.recording import COMPRESSIONS, Recorder, RecordingError
 from shared.config import ConfigError
 
 

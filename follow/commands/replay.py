@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from follow import recording
 from follow.commands.common import CliError, emit_json, progress
 from follow.config_schema import ROBOT_SERVICES, add_bus_arguments, stop_event, tool_bus_config
+from shared import recording
 from shared.config import ConfigError
 from shared.keys import TOPICS
 

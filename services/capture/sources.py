@@ -193,14 +193,14 @@ class ImagesSource:
 
 class ReplaySource:
     """The camera frames of an MCAP recording of ``follow record`` (read with
-    follow/recording.py), at their recorded pace (``speed`` x real time), with their recorded
+    shared/recording.py), at their recorded pace (``speed`` x real time), with their recorded
     PTU angles. A recorded payload that is not a valid frame comes out as an empty capture,
     which the service refuses and counts. ``loop`` starts over at the end."""
 
     name = "replay"
 
     def __init__(self, path: str, loop: bool = False, speed: float = 1.0):
-        from follow import recording
+        from shared import recording
 
         self._recording = recording
         try:

@@ -5,8 +5,7 @@
 - :mod:`shared.messages.schemas`: the messages themselves, :data:`ALL_MESSAGES`, :func:`decode_any`.
 
 The frame descriptor (:class:`FrameRef`, a fixed ``struct``, not msgpack) lives beside the
-frame ring in :mod:`shared.frame_ref`; it is re-exported here for the code that imported
-it from here.
+frame ring in :mod:`shared.frame_ref`; it can still be imported from here.
 """
 from shared.messages.codec import (
     MAX_PAYLOAD_BYTES,
@@ -37,7 +36,17 @@ from shared.messages.schemas import (
     header,
     now,
 )
-from shared.frame_ref import FRAME_REF_MAGIC, FrameRef  # noqa: E402  (after the schemas it uses)
+
+
+def __getattr__(name: str):
+    """``FrameRef`` and ``FRAME_REF_MAGIC`` from :mod:`shared.frame_ref`, for code that imported
+    them from here (looked up on use: frame_ref itself imports this package)."""
+    if name in ("FrameRef", "FRAME_REF_MAGIC"):
+        from shared import frame_ref
+
+        return getattr(frame_ref, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ALL_MESSAGES", "BY_TYPE", "FRAME_ENCODINGS", "FRAME_REF_MAGIC", "MAX_PAYLOAD_BYTES", "MAX_SMALL_PAYLOAD_BYTES",

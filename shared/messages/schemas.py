@@ -19,7 +19,6 @@ import time
 import typing
 from typing import Annotated, ClassVar, Literal, Optional
 
-import msgspec
 from msgspec import Meta, field
 
 from shared.messages.codec import MAX_PAYLOAD_BYTES, Finite, Header, Message, MessageError, message_type

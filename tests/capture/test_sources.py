@@ -72,7 +72,7 @@ def test_unusable_sources_raise_one_clear_error(tmp_path, make):
 
 
 def record(path, items):
-    from follow.recording import Recorder
+    from shared.recording import Recorder
 
     recorder = Recorder(path, robot="r")
     for key, payload, t_ns in items:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follow import recording
+from shared import recording
 from shared.bus import Bus, BusConfig
 from shared.messages import Frame, Odometry, PoseMeasurement, TrackerState, VelocityCommand, decode_any, header
 

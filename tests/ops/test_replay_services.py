@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from follow.recording import Recorder
+from shared.recording import Recorder
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOT = "opsreplay"

@@ -37,7 +37,7 @@ def clip_pose(k):
 def clip(tmp_path_factory, enrolment, render):
     """A folder of rendered PNG frames, the same as a video and as an MCAP recording, with
     the template, the camera file and the true poses."""
-    from follow.recording import Recorder
+    from shared.recording import Recorder
     from shared.messages import Frame, header
 
     d = tmp_path_factory.mktemp("clip")

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from shared.bus import Bus, BusConfig
-from shared.messages import FRAME_REF_MAGIC, Frame, FrameRef, PoseMeasurement, ServiceStatus, header
+from shared.frame_ref import FRAME_REF_MAGIC, FrameRef
+from shared.messages import Frame, PoseMeasurement, ServiceStatus, header
 
 HERE = Path(__file__).parent
 REPO = HERE.parents[1]
