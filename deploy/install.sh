@@ -3,7 +3,9 @@
 #
 #   sudo deploy/install.sh [--prefix /opt/follow] [--no-venv] [--no-enable]
 #
-# 1. copies this checkout to PREFIX (unless it already is PREFIX) and builds PREFIX/.venv;
+# 1. copies what the robot runs from this checkout to PREFIX (unless it already is PREFIX):
+#    the packages, pyproject.toml, README.md, deploy/ and docs/ (never tests/, out/, bench/,
+#    logs or recordings), and builds PREFIX/.venv;
 # 2. creates the system user `follow` (groups dialout and video: serial ports and camera)
 #    and its working directory /var/lib/follow;
 # 3. installs /etc/follow/robot.toml (from deploy/config/robot.toml, only when absent),
@@ -25,6 +27,9 @@ while [ $# -gt 0 ]; do
         *) echo "install.sh: unknown option $1" >&2; exit 2 ;;
     esac
 done
+# What the robot needs: the packages of pyproject.toml's [tool.setuptools.packages.find] and
+# what pip and the units read.
+SHIPPED="pyproject.toml README.md follow services shared experiments deploy docs"
 root=${DESTDIR:-}
 live=1
 [ -n "$root" ] && live=0
@@ -32,7 +37,7 @@ live=1
 if [ "$(cd "$src" && pwd)" != "$prefix" ]; then
     echo "copying $src -> $root$prefix"
     mkdir -p "$root$prefix"
-    (cd "$src" && tar --exclude=.venv --exclude=.git --exclude='__pycache__' --exclude=logs -cf - .) | (cd "$root$prefix" && tar -xf -)
+    (cd "$src" && tar --exclude='__pycache__' -cf - $SHIPPED) | (cd "$root$prefix" && tar -xf -)
 fi
 if [ "$venv" = 1 ]; then
     python3 -m venv "$root$prefix/.venv"

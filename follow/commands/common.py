@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any, Iterable
@@ -66,3 +67,16 @@ def parse_cpus(text: str, option: str) -> str:
     except ValueError as error:
         raise CliError(f"{option}: {error}") from None
     return text
+
+
+_RUST_SOURCE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_error(error: BaseException) -> str:
+    """A Zenoh error as one line for a user: its text on one line, without the Rust source
+    locations Zenoh appends (``at /root/.cargo/.../tcp.rs:61.``), and an endpoint in use said
+    plainly."""
+    text = _RUST_SOURCE.sub("", " ".join(str(error).split())).strip()
+    if "Address already in use" in text:
+        return "the address is already in use (another follow run or follow sim listens there?)"
+    return text.replace("[", "").replace("]", "") or type(error).__name__

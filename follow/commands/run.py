@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 from follow import config_schema
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, zenoh_error
 from shared.config import ConfigError, to_dict
 
 
@@ -51,7 +51,9 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
     """The validated config, ``--services`` standing in for ``[run] services`` (only the
     services started must have what they need)."""
     overrides = list(args.set)
-    if args.services is not None:
+    if args.hub_only:  # the hub alone starts no service: none of them needs its settings
+        overrides.append("run.services=[]")
+    elif args.services is not None:
         overrides.append(f"run.services={json.dumps(parse_services(args.services))}")
     try:
         cfg = config_schema.load(args.config, overrides) if args.config else config_schema.validate(
@@ -80,7 +82,7 @@ def check_hub_file(cfg: config_schema.RobotConfig) -> None:
     try:
         listen = json.loads(zenoh.Config.from_file(path).get_json("listen/endpoints"))
     except Exception as error:  # zenoh reports parse errors as its own exception type
-        detail = " ".join(str(error).split())  # zenoh's parse errors span several lines
+        detail = zenoh_error(error)  # zenoh's parse errors span several lines
         raise CliError(f"{cfg.source}: run.hub_zenoh_config: {path}: not a Zenoh config: {detail}") from None
     endpoints = listen if isinstance(listen, list) else [e for v in dict(listen).values() for e in v]
     missing = [e for e in cfg.bus.connect if e not in endpoints]
@@ -136,8 +138,8 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     try:
         hub = Bus.open(hub_bus_config(cfg))
     except Exception as error:  # zenoh refuses the endpoint (in use, bad TLS files)
-        detail = " ".join(str(error).split())
-        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {detail}") from None
+        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: "
+                       f"{zenoh_error(error)}; give it another [bus] connect") from None
     print(f"follow run: hub on {', '.join(cfg.bus.connect)} (robot {cfg.bus.robot})", file=sys.stderr)
     alive: dict[str, bool] = {}
     alive_sub = None

@@ -43,6 +43,32 @@ def test_install_stages_config_zenoh_files_and_units(staged):
     assert "RestartSec=100ms" in (etc / "systemd" / "system" / "follow@hardware.service.d" / "restart.conf").read_text()
 
 
+def test_install_copies_what_the_robot_runs_and_not_tests_or_outputs(tmp_path):
+    """Issue 18.7: install.sh copied tests/ and out/ (and anything else lying in the checkout)
+    into /opt/follow. A checkout with test files, demo output, bench frames and a recording in
+    it, installed to another prefix: only the packages, pyproject, README, deploy and docs go."""
+    import shutil
+
+    src = tmp_path / "checkout"
+    for name in ("follow", "services", "shared", "experiments", "deploy", "docs"):
+        shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    for junk in ("tests/ops/test_x.py", "out/demo.json", "bench/frames/0001.png", "logs/capture.log", "run.mcap",
+                 "follow/__pycache__/cli.cpython-311.pyc"):
+        (src / junk).parent.mkdir(parents=True, exist_ok=True)
+        (src / junk).write_text("not for the robot")
+    root = tmp_path / "stage"
+    proc = subprocess.run(["sh", str(src / "deploy" / "install.sh"), "--prefix", "/opt/follow", "--no-venv"],
+                          env={**os.environ, "DESTDIR": str(root)}, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    installed = root / "opt" / "follow"
+    assert sorted(p.name for p in installed.iterdir()) == sorted(
+        ["deploy", "docs", "experiments", "follow", "pyproject.toml", "README.md", "services", "shared"])
+    assert (installed / "follow" / "cli.py").read_text() == (REPO / "follow" / "cli.py").read_text()
+    assert not list(installed.rglob("__pycache__"))
+
+
 def test_units_cover_every_service_with_notify_watchdog_and_restart():
     target = (DEPLOY / "systemd" / "follow.target").read_text()
     wants = re.search(r"^Wants=(.*)$", target, re.M).group(1).split()
