@@ -55,9 +55,6 @@ camera = "sim"
 
 def test_replay_only_perception_and_tracker_on_recorded_frames(recorded, tmp_path):
     path, config = recorded
-    for service in ("perception", "tracker"):
-        if not (REPO / "services" / service / "__main__.py").is_file():
-            pytest.skip(f"services/{service} has no __main__ yet")
     env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
     proc = subprocess.run([sys.executable, "-m", "follow", "replay", str(path), "--only", "perception,tracker",
                            "--config", str(config), "--log-dir", str(tmp_path / "logs"), "--json"],
