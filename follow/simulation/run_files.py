@@ -3,9 +3,9 @@ the TOML config (plus a portable config beside a recording, for ``follow replay 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
+from shared.config import dump_toml
 from shared.platform import DESIGN_LIMITS
 
 
@@ -36,25 +36,11 @@ def write_run_files(opts, run_dir: Path) -> Path:
         "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m, "limits": limits},
     }
     path = run_dir / "config.toml"
-    path.write_text(_to_toml(config))
+    path.write_text(dump_toml(config))
     if opts.record is not None:
         # Beside the recording, a config that needs no run files, for `follow replay --only`.
         portable = {"tracker": config["tracker"], "controller": config["controller"], "perception": {**config["perception"], "template": f"sim:{opts.desired_range_m}", "camera": "sim"},
                     "capture": {k: v for k, v in config["capture"].items() if k != "camera_file"}}
-        Path(opts.record).with_suffix(".toml").write_text(_to_toml(portable))
+        Path(opts.record).with_suffix(".toml").write_text(dump_toml(portable))
     return path
 
-
-def _to_toml(config: dict, prefix: str = "") -> str:
-    """Sections of plain values; a dict value is a sub-table (``[controller.limits]``)."""
-    lines = []
-    for section, values in config.items():
-        lines.append(f"[{prefix}{section}]")
-        tables = {k: v for k, v in values.items() if isinstance(v, dict)}
-        for key, value in values.items():
-            if key not in tables:
-                lines.append(f"{key} = {json.dumps(value)}")
-        lines.append("")
-        if tables:
-            lines.append(_to_toml(tables, f"{prefix}{section}."))
-    return "\n".join(lines)

@@ -114,7 +114,8 @@ def frame_size(cfg: CaptureConfig, source) -> tuple[int, int]:
 def sim_camera_mount(sim_section) -> CameraMount:
     """The sim camera's mount from the ``[sim]`` table (its ``camera_height_m``: the world and the
     sim camera share that one setting; the world process validates the rest of the table)."""
-    height = (sim_section or {}).get("camera_height_m", CameraMount.height_m) if isinstance(sim_section, dict) else None
+    sim_section = {} if sim_section is None else sim_section  # no [sim] table: the default mount
+    height = sim_section.get("camera_height_m", CameraMount.height_m) if isinstance(sim_section, dict) else None
     if isinstance(height, bool) or not isinstance(height, (int, float)) or not 0.2 <= height <= 2.5:
         raise configlib.ConfigError(f"sim.camera_height_m must be a number in [0.2, 2.5], not {height!r}")
     return CameraMount(height_m=float(height))
