@@ -10,7 +10,7 @@ goes to ``<log_dir>/<name>.log``.
 Restart policy: exit status 2 (``EXIT_CONFIG``: a bad config, file or device, which the
 service names in its log) is never restarted, as under systemd: the same start would fail
 the same way; :meth:`Supervisor.failures` gives that service's error line. After any other
-unexpected exit wait ``backoff_s`` (0.5 s, doubling to 8 s;
+unexpected exit wait the next delay of its :class:`shared.backoff.Backoff` (0.5 s, doubling to 8 s;
 back to the first delay once a run lasted more than 10 s), then start again; the hardware
 service's first delay is 0.05 s (``FIRST_RESTART_S``). Memory: every
 ``rss_period_s`` the resident set size of every running child (``VmRSS`` in
@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+from shared.backoff import Backoff
 from shared.cpus import every_cpu
 
 log = logging.getLogger("follow.supervisor")
@@ -97,7 +98,7 @@ class _Running:
     process: Optional[asyncio.subprocess.Process] = None
     starts: int = 0
     exits: list[int] = field(default_factory=list)
-    backoff_s: float = 0.5
+    backoff: Backoff = field(default_factory=lambda: Backoff(0.5, 8.0))
     started_at: float = 0.0
     log_file: Optional[object] = None
     log_offset: int = 0  # where this start's lines begin in its log
@@ -110,9 +111,8 @@ class Supervisor:
 
     def __init__(self, specs: list[ServiceSpec], env: dict[str, str], log_dir: Path, restart: bool = True,
                  rss_period_s: float = 5.0, backoff_min_s: float = 0.5, backoff_max_s: float = 8.0) -> None:
-        self.services = {spec.name: _Running(spec, backoff_s=self._first_backoff(spec, backoff_min_s)) for spec in specs}
-        self.backoff_min_s = backoff_min_s
-        self.backoff_max_s = backoff_max_s
+        self.services = {spec.name: _Running(spec, backoff=Backoff(self._first_backoff(spec, backoff_min_s), backoff_max_s))
+                         for spec in specs}
         self.rss_period_s = rss_period_s
         self.rss: dict[str, list[tuple[float, int, float]]] = {spec.name: [] for spec in specs}
         self.env = {**os.environ, **env}
@@ -188,10 +188,10 @@ class Supervisor:
             if not (self.restart and running.spec.restart):
                 return
             if time.monotonic() - running.started_at > 10.0:
-                running.backoff_s = self._first_backoff(running.spec, self.backoff_min_s)
-            self.events.append((time.time(), running.spec.name, f"restart in {running.backoff_s:g} s"))
-            await asyncio.sleep(running.backoff_s)
-            running.backoff_s = min(max(running.backoff_s * 2, 0.05), self.backoff_max_s)
+                running.backoff.reset()
+            delay = running.backoff.next_delay()
+            self.events.append((time.time(), running.spec.name, f"restart in {delay:g} s"))
+            await asyncio.sleep(delay)
             if self._stopping:
                 return
             await self._spawn(running)

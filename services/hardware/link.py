@@ -1,9 +1,22 @@
-"""What both serial drivers (pioneer.py, ptu_d46.py) do to let go of a link."""
+"""What both serial drivers (pioneer.py, ptu_d46.py) do to open and let go of a link."""
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
+import re
 from typing import Optional
+
+
+def open_error_text(error: BaseException) -> str:
+    """Why a port did not open, once: ``No such file or directory`` rather than pyserial's
+    ``[Errno 2] could not open port /dev/x: [Errno 2] No such file or directory: '/dev/x'``
+    (the caller names the port)."""
+    code = getattr(error, "errno", None)
+    if not isinstance(code, int) or code <= 0:
+        match = re.search(r"\[Errno (\d+)\]", str(error))
+        code = int(match.group(1)) if match else None
+    return os.strerror(code) if code else str(error)
 
 
 async def close_link(pump_task: Optional[asyncio.Task], stream: Optional[tuple]) -> None:

@@ -29,7 +29,8 @@ Life cycle:
    (the guardian, if any, is dismissed quietly; one that died during a session is
    replaced and counted in ``guard_failures``);
    :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
-   ``reconnect_max_s``) until :meth:`close`.
+   ``reconnect_max_s``, shared/backoff.py) until :meth:`close`. A failure that repeats
+   (a missing port) is logged at failures 1, 2, 4, 8, ... and at least once a minute.
 
 The reader resynchronises through noise, truncated and bad-checksum packets and bodies
 no robot sends (:class:`arcos.PacketReader` with :func:`arcos.server_body_fault`); every
@@ -51,7 +52,8 @@ import serial_asyncio
 from services.hardware import arcos, odometry
 from services.hardware.odometry import SipState
 from services.hardware.guard import StopGuard
-from services.hardware.link import close_link
+from shared.backoff import Backoff
+from services.hardware.link import close_link, open_error_text
 from shared.platform import SpeedLimits
 
 log = logging.getLogger("follow.hardware.pioneer")
@@ -113,6 +115,7 @@ class PioneerDriver:
         self.ignored_packets = 0
         self.connects = 0
         self.reconnects = 0
+        self.connect_failures = 0  # attempts under run() that did not connect
         self.watchdog_stops = 0
         self.clamped_commands = 0
         self.packets_sent = 0
@@ -229,17 +232,20 @@ class PioneerDriver:
 
     # ---------------------------------------------------------------- supervision
     async def _supervise(self, connected: bool) -> None:
-        delay = self.config.reconnect_min_s
+        backoff = Backoff(self.config.reconnect_min_s, self.config.reconnect_max_s)
         while not self._closing:
             if not connected:
                 try:
                     await self._connect()
                 except PioneerError as error:
-                    log.warning("pioneer %s: %s; retrying in %.1f s", self.port, error, delay)
+                    self.connect_failures += 1
+                    delay = backoff.next_delay()
+                    if backoff.should_report():  # once per backoff step, not every 0.5 s
+                        log.warning("pioneer: %s; retrying in %.1f s (failure %d; said again at failure %d or within %.0f s)",
+                                    error, delay, backoff.failures, 2 * backoff.failures, backoff.report_max_s)
                     await asyncio.sleep(delay)
-                    delay = min(delay * 2.0, self.config.reconnect_max_s)
                     continue
-            delay = self.config.reconnect_min_s
+            backoff.reset()
             try:
                 await self._session()
             except LinkLost as error:
@@ -289,7 +295,7 @@ class PioneerDriver:
         try:
             reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=baud)
         except (serial.SerialException, OSError, ValueError) as error:
-            raise PioneerError(f"cannot open {self.port}: {error}") from None
+            raise PioneerError(f"cannot open {self.port}: {open_error_text(error)}") from None
         self._stream = (reader, writer)
         with contextlib.suppress(Exception):
             writer.transport.serial.reset_input_buffer()

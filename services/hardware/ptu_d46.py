@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import serial
 import serial_asyncio
 
-from services.hardware.link import close_link
+from services.hardware.link import close_link, open_error_text
 
 log = logging.getLogger("follow.hardware.ptu")
 
@@ -107,7 +107,7 @@ class PtuD46:
         try:
             reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=self.baud)
         except (serial.SerialException, OSError, ValueError) as error:
-            raise PtuLinkError(f"cannot open {self.port}: {error}") from None
+            raise PtuLinkError(f"cannot open {self.port}: {open_error_text(error)}") from None
         with contextlib.suppress(Exception):
             writer.transport.serial.reset_input_buffer()
         self._stream = (reader, writer)

@@ -30,10 +30,14 @@ from services.hardware import arcos
 from services.hardware.odometry import SipState
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
+from shared.backoff import Backoff
 from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
 from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
+#: the PTU's reconnection schedule (shared/backoff.py)
+PTU_RECONNECT_FIRST_S = 0.1
+PTU_RECONNECT_MAX_S = 2.0
 
 
 @dataclass
@@ -84,7 +88,7 @@ async def main(ctx) -> None:
     if HardwareConfig.present(cfg.pioneer_port):
         driver, publish_status = _pioneer(ctx, cfg)
         tasks.append(asyncio.create_task(driver.run()))
-        tasks.append(asyncio.create_task(_status_while_down(driver, publish_status)))
+        tasks.append(asyncio.create_task(_status_while_down(ctx, driver, publish_status)))
         closers.append(driver.close)
     else:
         ctx.log.info("no pioneer_port: running without the robot base")
@@ -176,32 +180,38 @@ def _pioneer(ctx, cfg: HardwareConfig):
     return driver, publish_status
 
 
-async def _status_while_down(driver: PioneerDriver, publish_status) -> None:
-    """While no SIPs arrive, still say so once a second (connected=False)."""
+async def _status_while_down(ctx, driver: PioneerDriver, publish_status) -> None:
+    """While no SIPs arrive, still say so once a second (connected=False), with the failed
+    connection attempts in the heartbeat's counters."""
     while True:
         await asyncio.sleep(1.0)
         if not driver.connected:
             publish_status(driver.state)
+            ctx.counters["connect_failures"] = driver.connect_failures
 
 
 async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
     state_pub = ctx.bus.publisher(ctx.keys.ptu_state)
     commands = ctx.bus.latest(ctx.keys.ptu_cmd, PtuCommand)
     period = 1.0 / cfg.ptu_rate_hz
-    delay = 0.1
+    backoff = Backoff(PTU_RECONNECT_FIRST_S, PTU_RECONNECT_MAX_S)
     last_speed = None
     while True:
         if not ptu.connected or ptu.pan is None:
             try:
                 await ptu.open()
-                delay, last_speed = 0.1, None
+                backoff.reset()
+                last_speed = None
                 ctx.count("ptu_connects")
             except (PtuLinkError, PtuError) as error:
-                ctx.log.warning("ptu %s: %s; retrying in %.1f s", cfg.ptu_port, error, delay)
+                delay = backoff.next_delay()
+                ctx.count("ptu_connect_failures")
+                if backoff.should_report():  # once per backoff step, not at every attempt
+                    ctx.log.warning("ptu: %s; retrying in %.1f s (failure %d; said again at failure %d or within %.0f s)",
+                                    error, delay, backoff.failures, 2 * backoff.failures, backoff.report_max_s)
                 state_pub.put(PtuState(header(0), connected=False))
                 await ptu.close()
                 await asyncio.sleep(delay)
-                delay = min(2 * delay, 2.0)
                 continue
         try:
             command = commands.take()

@@ -105,3 +105,30 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             _, err = await asyncio.wait_for(child.communicate(), 20)
         assert child.returncode == 0, err.decode()[-3000:]
         await until(lambda: not robot.is_open, what="service CLOSEd the robot on exit")
+
+
+async def test_a_missing_serial_port_is_said_once_per_backoff_step(tmp_path, hub_endpoint):
+    """Issue 18 item 7 with the real service process: ten failed attempts on a missing port
+    give four lines (failures 1, 2, 4, 8), each naming the port once."""
+    robot_name = "hwmissing"
+    missing = str(tmp_path / "ttyUSB9")
+    bus = Bus.open(BusConfig(robot=robot_name, connect=[], listen=[hub_endpoint]))
+    diag: list[ServiceStatus] = []
+    bus.subscribe(bus.keys.diag("hardware"), ServiceStatus, diag.append)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    child = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "services.hardware", "--robot", robot_name,
+        "--connect", hub_endpoint, "--listen", "tcp/127.0.0.1:0", "--set", f'hardware.pioneer_port="{missing}"',
+        env=env, stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )
+    try:
+        await until(lambda: diag and diag[-1].counters.get("connect_failures", 0) >= 10, timeout=30,
+                    what="ten failed attempts in the heartbeat")
+    finally:
+        bus.close()
+        child.send_signal(signal.SIGTERM)
+        _, err = await asyncio.wait_for(child.communicate(), 20)
+    lines = [line for line in err.decode().splitlines() if "cannot open" in line]
+    said_at = [int(line.split("(failure ")[1].split(";")[0]) for line in lines]
+    assert said_at[:4] == [1, 2, 4, 8] and said_at == [2**i for i in range(len(said_at))], lines  # not every 0.5 s
+    assert all(line.count(missing) == 1 and "No such file or directory" in line for line in lines)

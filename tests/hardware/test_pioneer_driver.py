@@ -375,3 +375,22 @@ async def test_hostbaud_switch_and_baud_mismatch(link):
         finally:
             await driver.close()
         await until(lambda: not robot.is_open and robot.baud == 9600, what="CLOSE")
+
+
+async def test_a_missing_port_is_said_once_per_backoff_step(tmp_path, caplog):
+    """Issue 18 item 7: a missing serial port logged a doubled message every 0.5 s forever.
+    Now the port is named once per line, and lines come at failures 1, 2, 4, 8, ..."""
+    missing = str(tmp_path / "no-such-port")
+    driver = PioneerDriver(missing, FAST)
+    with caplog.at_level("WARNING", logger="follow.hardware.pioneer"):
+        run = asyncio.ensure_future(driver.run())
+        try:
+            await until(lambda: driver.connect_failures >= 10, what="ten failed attempts")
+        finally:
+            await driver.close()
+            await run
+    lines = [r.getMessage() for r in caplog.records if "cannot open" in r.getMessage()]
+    said_at = [int(line.split("(failure ")[1].split(";")[0]) for line in lines]
+    assert said_at[:4] == [1, 2, 4, 8] and said_at == [2**i for i in range(len(said_at))]
+    assert all(line.count(missing) == 1 and "No such file or directory" in line for line in lines)
+    assert driver.reconnects == 0

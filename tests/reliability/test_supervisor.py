@@ -67,7 +67,7 @@ async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
 
 def test_hardware_is_restarted_sooner_than_the_rest(tmp_path):
     sup = Supervisor([ServiceSpec("hardware", []), ServiceSpec("tracker", [])], {}, tmp_path)
-    assert sup.services["hardware"].backoff_s == FIRST_RESTART_S["services.hardware"] < sup.services["tracker"].backoff_s
+    assert sup.services["hardware"].backoff.delay_s == FIRST_RESTART_S["services.hardware"] < sup.services["tracker"].backoff.delay_s
 
 
 def test_rss_of_this_process_and_of_a_missing_one():
