@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "bench": {
         "bus": ("follow.commands.bench_bus", "frame latency and throughput between two processes"),
         "perception": ("follow.commands.bench_perception", "perception speed on 640x480 frames"),
+        "codec": ("follow.commands.bench_codec", "hot and cold cost of encoding and decoding each bus message"),
         "track": ("follow.commands.bench_track", "the pipeline vs plain OpenCV SIFT on a real clip with ground truth"),
     },
     "drive": ("follow.commands.drive", "drive a Pioneer and print odometry"),
