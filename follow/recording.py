@@ -162,6 +162,18 @@ class RecordingInfo:
         return ""
 
 
+#: The first bytes of every MCAP file (https://mcap.dev/spec#magic).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _library_error(error: Exception) -> str:
+    """The mcap library's error as a reason (some of its errors carry no text)."""
+    if type(error).__name__ == "EndOfFile":
+        return "it ends in the middle of a record (cut short)"
+    text = str(error).strip()
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
 def _open_reader(path: Path):
     from mcap.reader import make_reader
 
@@ -169,10 +181,20 @@ def _open_reader(path: Path):
         raise RecordingError(f"recording not found: {path}")
     stream = open(path, "rb")
     try:
+        start = stream.read(len(MCAP_MAGIC))
+        if not start:
+            raise RecordingError(f"{path}: not an MCAP file: it is empty (0 bytes)")
+        if start != MCAP_MAGIC:
+            raise RecordingError(f"{path}: not an MCAP file: it does not start with the MCAP magic bytes "
+                                 f"(starts with {start!r})")
+        stream.seek(0)
         return stream, make_reader(stream)
+    except RecordingError:
+        stream.close()
+        raise
     except Exception as error:  # the mcap library raises its own and struct errors
         stream.close()
-        raise RecordingError(f"{path}: not an MCAP file: {error}") from None
+        raise RecordingError(f"{path}: not an MCAP file: {_library_error(error)}") from None
 
 
 def info(path: str | Path) -> RecordingInfo:
@@ -234,7 +256,7 @@ def read(path: str | Path, keys: Optional[Iterable[str]] = None) -> Iterator[Rec
             except RecordingError:
                 raise
             except Exception as error:  # truncated chunk, bad CRC, not MCAP after all
-                raise RecordingError(f"{path}: unreadable MCAP data: {type(error).__name__}: {error}") from None
+                raise RecordingError(f"{path}: unreadable MCAP data: {_library_error(error)}") from None
             return
         from mcap.records import Channel, Message
         from mcap.stream_reader import StreamReader
@@ -253,7 +275,7 @@ def read(path: str | Path, keys: Optional[Iterable[str]] = None) -> Iterator[Rec
                         yield Recorded(topic, bytes(record.data), int(record.log_time), int(record.publish_time), int(record.sequence))
         except Exception as error:  # the cut-off end of a killed recorder's file
             if count == 0 and not channels:
-                raise RecordingError(f"{path}: not an MCAP file: {type(error).__name__}: {error}") from None
+                raise RecordingError(f"{path}: not an MCAP file: {_library_error(error)}") from None
             log.warning("%s: unfinished recording, read %d messages before the cut (%s)", path, count, type(error).__name__)
     finally:
         stream.close()

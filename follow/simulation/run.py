@@ -122,6 +122,10 @@ async def simulate(opts: SimOptions) -> dict:
             if opts.progress and now - last_print >= (1.0 if sys.stderr.isatty() else 5.0):
                 last_print = now
                 _progress_line(recorder, now - started_wall, opts.duration_s)
+            failed = supervisor.failures()  # exit 2: a config or file error, never restarted
+            if failed:
+                aborted = "; ".join(f"{name} exited with 2: {line}" for name, line in failed.items())
+                break
             crashed = [n for n in SERVICES if not supervisor.alive(n) and not any(f.kind == "kill" for f in faults)]
             if crashed and all(supervisor.services[n].starts > 5 for n in crashed):
                 aborted = f"{', '.join(crashed)} keep crashing"
