@@ -7,7 +7,8 @@ Every ``--interval`` seconds (1 s) it prints a compact table (stdout; redrawn in
 terminal), or with ``--json`` one JSON object per refresh on its own line; ``--duration S``
 stops after S seconds and ends with a summary object (``"final": true``).
 
-Also shown: the robot's odometry pose, and every non-zero ``*_refused`` counter of a
+Also shown: perception's last result (``target``: detected or not, in how many of the
+interval's frames, inliers, certainty), the robot's odometry pose, and every non-zero ``*_refused`` counter of a
 service's heartbeat with its reason (capture's ``frames_refused``: "size 1280x720, expected
 640x480"). When nothing at all arrives for the robot, each refresh and the summary carry
 ``nothing_seen``: one line naming ``follow/<robot>/**``, the endpoint and the robot names
@@ -38,6 +39,7 @@ from shared.messages import (
     MessageError,
     Odometry,
     PlatformStatus,
+    PoseMeasurement,
     PtuCommand,
     PtuState,
     ServiceStatus,
@@ -61,6 +63,8 @@ class MonitorState:
         self.latest: dict[str, tuple[float, object]] = {}  # topic -> (received at, message)
         self.diag: dict[str, tuple[float, ServiceStatus]] = {}
         self.alive: dict[str, bool] = {}
+        self.window_poses = 0  # perception results in this window, and those with the target
+        self.window_detections = 0
         self.rejected = 0
         self.rejected_by_topic: dict[str, int] = defaultdict(int)
         self.window_start = time.time()
@@ -81,6 +85,9 @@ class MonitorState:
             return
         self.window_counts[topic] += 1
         self.total_counts[topic] += 1
+        if isinstance(msg, PoseMeasurement):
+            self.window_poses += 1
+            self.window_detections += int(msg.detected)
         self.window_latency[topic].append(now - msg.header.capture_stamp)
         if isinstance(msg, ServiceStatus):
             self.diag[msg.service or topic.rsplit("/", 1)[-1]] = (now, msg)
@@ -111,6 +118,10 @@ class MonitorState:
                 ms = np.asarray(values) * 1e3
                 latency[topic] = {"p50": float(np.percentile(ms, 50)), "max": float(ms.max()), "n": int(ms.size)}
         out: dict = {"t": now, "interval_s": span, "rates_hz": rates, "latency_ms": latency}
+        age, pose = self._latest(PoseMeasurement, now)
+        out["target"] = None if pose is None else {
+            "detected": pose.detected, "inliers": pose.inliers, "matches": pose.matches, "certainty": pose.certainty,
+            "tz_m": pose.tz, "poses": self.window_poses, "detections": self.window_detections, "age_s": age}
         age, state = self._latest(TrackerState, now)
         out["tracker"] = None if state is None else {
             "status": state.status, "tx_m": state.tx, "tz_m": state.tz, "phi_rad": state.phi,
@@ -145,6 +156,7 @@ class MonitorState:
         out["rejected"] = self.rejected
         self.window_counts.clear()
         self.window_latency.clear()
+        self.window_poses = self.window_detections = 0
         self.window_start = now
         self.refreshes += 1
         return out
@@ -183,6 +195,11 @@ def render_table(snap: dict, robot: str) -> str:
         p50 = f"{lat['p50']:.1f}" if lat else "-"
         mx = f"{lat['max']:.1f}" if lat else "-"
         lines.append(f"{topic:<24}{rate:>9.1f}{p50:>12}{mx:>12}")
+    tg = snap.get("target")
+    lines.append("target   " + ("-" if tg is None else
+                 f"{'DETECTED' if tg['detected'] else 'not seen'}  in {tg['detections']} of {tg['poses']} frames  "
+                 f"inliers {tg['inliers']}/{tg['matches']}  certainty {tg['certainty']:.2f}"
+                 + (f"  tz {tg['tz_m']:.2f} m" if tg["detected"] else "")))
     tr = snap["tracker"]
     lines.append("tracker  " + ("-" if tr is None else
                  f"{tr['status']:<10} tx {tr['tx_m']:+.2f} m  tz {tr['tz_m']:.2f} m  phi {np.degrees(tr['phi_rad']):+.0f} deg"))

@@ -146,3 +146,17 @@ def test_monitor_core_shows_where_the_robot_is():
     assert snap["odom"]["x_m"] == 1.25 and snap["odom"]["y_m"] == -0.5
     assert "odom     x +1.25 m  y -0.50 m  theta +30 deg  v +0.40 m/s" in render_table(snap, "r")
     assert "odom     -" in render_table(MonitorState("follow/r").snapshot(), "r")
+
+
+def test_monitor_core_shows_whether_the_target_is_detected():
+    from follow.commands.monitor import render_table
+    from shared.messages import PoseMeasurement
+
+    state = MonitorState("follow/r")
+    for i in range(4):
+        state.on_sample("follow/r/perception/pose", PoseMeasurement(header(i), detected=i != 1, tz=1.5, inliers=40, matches=90,
+                                                                    certainty=0.5).encode())
+    snap = state.snapshot()
+    assert snap["target"]["detected"] and (snap["target"]["detections"], snap["target"]["poses"]) == (3, 4)
+    assert "target   DETECTED  in 3 of 4 frames  inliers 40/90  certainty 0.50  tz 1.50 m" in render_table(snap, "r")
+    assert MonitorState("follow/r").snapshot()["target"] is None
