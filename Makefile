@@ -19,10 +19,9 @@ test: venv
 
 demo: venv
 	mkdir -p out
-	$(VENV)/bin/follow sim --plot out/demo.png --json > out/demo.json
+	$(VENV)/bin/follow sim --plot out/demo.png --summary out/demo.json
 	@echo "summary: out/demo.json"
 	@echo "plot:    out/demo.png"
-	@tail -n 1 out/demo.json
 
 # Every README table from the current code (README.md says which commit made each; about an
 # hour for all the sim tables on two cores: `python -m follow.figures --list`, `--only NAME`).

@@ -1,14 +1,28 @@
 """The summary of a closed-loop simulation run, computed from what was recorded on the bus.
 
-Pure numpy over arrays; ``follow sim`` feeds it the ground truth (``sim/truth``), the
-perception results, the tracker states and the velocity commands, all with their
-header stamps (wall-clock seconds).
+Pure numpy over arrays and the samples of follow/sim_records.py; ``follow sim`` feeds it the
+ground truth (``sim/truth``), the perception results, the tracker states, the follower's
+states and the velocity commands, all with their header stamps (wall-clock seconds). Every
+interval counts from the start of the walk to its end. Definitions (also in the README):
 
-Definitions (also in the README):
-- ``lost``: the target went undetected for more than ``LOSS_LIMIT_S`` (2 s) after the
-  first detection of the run, or the run aborted.
-- ``longest_loss_s``: the longest interval between consecutive detected frames (by
-  capture time), including the interval from the last detection to the end of the run.
+- ``frames``: the frames captured during the walk (by capture stamp: those the supervisor
+  received and those perception processed), so ``frames_with_detection`` <= ``frames``.
+- ``longest_loss_s``: the longest interval without a detected frame (by capture time) from
+  the start of the walk to its end: a loss at the start counts, and so does one at the end.
+- ``tracker_lost_s``: the time the tracker said ``lost`` (or ``blind``), or said nothing
+  for longer than ``STATE_HOLD_S``.
+- ``lost``: the run aborted, or the target went undetected for longer than the tracker's own
+  loss timeout (``lost_after_s``, 1 s: the tracker declares it lost then), or the tracker said
+  lost at any time (``tracker_lost_s`` > 0).
+- ``wrong_target_s``: the time the tracker's estimate (placed in the world from the camera's
+  true pose) was nearer another person than the target.
+- ``occlusions``: the intervals in which the target was inside the camera's view but less
+  than ``OCCLUDED_BELOW`` of its print was visible (other people in front), each with its
+  ``start_s``, ``duration_s`` and ``reacquired_after_s`` (from its end to the next detection;
+  None when there was none before the next occlusion or the end).
+- ``min_distance_m``: the least distance from the camera to any person, target included.
+- ``searches``: each time the follower went ``searching``: ``lost_at_s`` and ``found_after_s``
+  (None when it gave up or the run ended first).
 - ``range_error_rms_m``, ``bearing_error_rms_deg``, ``orientation_error_rms_deg``: the
   tracker's estimate against the ground truth at the same instant, over the states that
   were fused from a measurement or predicted (not ``lost``). Range is the horizontal
@@ -24,7 +38,6 @@ Definitions (also in the README):
 """
 from __future__ import annotations
 
-import bisect
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -33,7 +46,14 @@ import numpy as np
 from follow.sim_records import Recording, TruthSample
 from shared.geometry import camera_pose, wrap_angle as wrap  # the one angle wrap
 
-LOSS_LIMIT_S = 2.0
+#: The tracker's loss timeout (services/tracker/ekf.py TrackerConfig.lost_after_s) unless told.
+LOST_AFTER_S = 1.0
+#: A tracker state speaks for at most this long; silence beyond counts as no estimate.
+STATE_HOLD_S = 0.5
+#: The target counts as occluded when less than this fraction of its print is visible.
+OCCLUDED_BELOW = 0.5
+#: The tracker statuses without an estimate of the target.
+NO_ESTIMATE = ("lost", "blind")
 
 
 def rms(values) -> float | None:
@@ -50,12 +70,47 @@ def path_length(x, y) -> float:
 
 
 def longest_gap(detection_times, start: float, end: float) -> float:
-    """Longest interval without a detection in [first detection, end]; the whole run if none."""
+    """Longest interval without a detection in [start, end]: from the start to the first
+    detection, between detections, from the last one to the end; the whole run if none."""
     t = np.sort(np.asarray(detection_times, dtype=float))
-    if t.size == 0:
-        return float(end - start)
-    edges = np.concatenate([t, [end]])
-    return float(np.max(np.diff(edges))) if edges.size > 1 else 0.0
+    t = t[(t >= start) & (t <= end)]
+    return float(np.max(np.diff(np.concatenate([[start], t, [end]]))))
+
+
+def time_where(stamps, flags, start: float, end: float, hold_s: float = np.inf, missing: bool = False) -> float:
+    """Total time in [start, end] at which the latest sample said True. Each sample (stamp,
+    flag) holds from its stamp until the next one, for at most ``hold_s``; where no sample
+    speaks (before the first, after a silence longer than ``hold_s``) the time counts as
+    ``missing``."""
+    t = np.asarray(stamps, dtype=float)
+    order = np.argsort(t, kind="stable")
+    t, f = t[order], np.asarray(flags, dtype=bool)[order]
+    if end <= start:
+        return 0.0
+    until = np.minimum(np.append(t[1:], np.inf), t + hold_s)
+    covered = np.maximum(np.clip(until, start, end) - np.clip(t, start, end), 0.0)
+    out = float(np.sum(covered[f]))
+    if missing:
+        out += (end - start) - float(np.sum(covered))
+    return out
+
+
+def true_intervals(t, flags) -> list[tuple[float, float | None]]:
+    """The runs of True in the sampled ``flags``: (the first True sample's time, the first False
+    sample's time after it, or None when still True at the last sample)."""
+    t = np.asarray(t, dtype=float)
+    f = np.asarray(flags, dtype=bool)
+    out: list[tuple[float, float | None]] = []
+    opened = None
+    for ti, fi in zip(t, f):
+        if fi and opened is None:
+            opened = float(ti)
+        elif not fi and opened is not None:
+            out.append((opened, float(ti)))
+            opened = None
+    if opened is not None:
+        out.append((opened, None))
+    return out
 
 
 def first_command_latencies(commands) -> list[float]:
@@ -143,6 +198,92 @@ def following_error_rms(truth: Truth, desired_range_m: float, start: float, end:
     return rms(np.hypot(dx, dy) - desired_range_m)
 
 
+def occlusions(truth_t, in_view, visible, detection_times, start: float, end: float,
+               occluded_below: float = OCCLUDED_BELOW) -> list[dict]:
+    """The intervals in [start, end] in which the target was in the camera's view but less than
+    ``occluded_below`` of its print was visible: ``start_s`` (after ``start``), ``duration_s``
+    (to ``end`` when it never ended) and ``reacquired_after_s``, from its end to the first
+    detection after it and before the next occlusion; None when there was none."""
+    t = np.asarray(truth_t, dtype=float)
+    inside = (t >= start) & (t <= end)
+    hidden = np.asarray(in_view, dtype=bool) & (np.asarray(visible, dtype=float) < occluded_below)
+    spans = true_intervals(t[inside], hidden[inside])
+    det = np.sort(np.asarray(detection_times, dtype=float))
+    out = []
+    for i, (t0, t1) in enumerate(spans):
+        reacquired = None
+        if t1 is not None:
+            limit = spans[i + 1][0] if i + 1 < len(spans) else end
+            after = det[(det >= t1) & (det <= limit)]
+            reacquired = round(float(after[0] - t1), 3) if after.size else None
+        out.append({"start_s": round(t0 - start, 3), "duration_s": round((end if t1 is None else t1) - t0, 3),
+                    "reacquired_after_s": reacquired})
+    return out
+
+
+def _positions(rows) -> np.ndarray:
+    """(n, 2) positions from n rows of (x, y, ...)."""
+    return np.asarray([tuple(r)[:2] for r in rows], dtype=float).reshape(-1, 2)
+
+
+def estimate_in_world(truth: Truth, times, est_range, est_bearing) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's estimates as world positions: from the camera's true position along the
+    estimated bearing (robot base frame, left positive) at the estimated range."""
+    s = truth.at(times)
+    heading = s["robot_theta"] + np.asarray(est_bearing, dtype=float)
+    rng = np.asarray(est_range, dtype=float)
+    return s["camera_x"] + rng * np.cos(heading), s["camera_y"] + rng * np.sin(heading)
+
+
+def nearer_another(est_x, est_y, target_x, target_y, people) -> np.ndarray:
+    """Per estimate i: is some other person (``people[i]``: their (x, y, ...) rows at that
+    instant) nearer to it than the target?"""
+    out = np.zeros(len(est_x), dtype=bool)
+    for i, others in enumerate(people):
+        others = _positions(others)
+        if others.size:
+            to_target = np.hypot(est_x[i] - target_x[i], est_y[i] - target_y[i])
+            out[i] = bool(np.min(np.hypot(others[:, 0] - est_x[i], others[:, 1] - est_y[i])) < to_target)
+    return out
+
+
+def min_distance(camera_x, camera_y, person_x, person_y, people) -> float | None:
+    """The least distance from the camera to any person: the target (``person_x/y``) or one of
+    ``people[i]`` (their (x, y, ...) rows at sample i); None without samples."""
+    if len(camera_x) == 0:
+        return None
+    best = float(np.min(np.hypot(np.asarray(person_x) - camera_x, np.asarray(person_y) - camera_y)))
+    for cx, cy, others in zip(camera_x, camera_y, people):
+        others = _positions(others)
+        if others.size:
+            best = min(best, float(np.min(np.hypot(others[:, 0] - cx, others[:, 1] - cy))))
+    return best
+
+
+def searches(stamps, states, since, start: float, end: float) -> list[dict]:
+    """Each time the follower went ``searching`` in [start, end]: ``lost_at_s`` (when it began,
+    after ``start``) and ``found_after_s`` (until it was ``following`` again; None when it gave
+    up or the run ended first). ``since``: when each state began (0 or less: its stamp)."""
+    order = np.argsort(np.asarray(stamps, dtype=float), kind="stable")
+    out: list[dict] = []
+    current, opened = None, None
+    for i in order:
+        stamp, state = float(stamps[i]), states[i]
+        began = float(since[i]) if since[i] and since[i] > 0 else stamp
+        if state == current or stamp > end:
+            continue
+        if state == "searching" and began >= start:
+            opened = {"lost_at_s": round(began - start, 3), "found_after_s": None}
+            out.append(opened)
+        elif state == "following" and opened is not None:
+            opened["found_after_s"] = round(began - start - opened["lost_at_s"], 3)
+            opened = None
+        elif state != "searching":
+            opened = None  # given up: it stays None
+        current = state
+    return out
+
+
 # -- the summary of a run ------------------------------------------------------------------------
 
 def truth_series(truth: Sequence[TruthSample]) -> Truth:
@@ -163,33 +304,52 @@ def orientation_estimate(phi) -> np.ndarray:
 
 
 def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float, end: float,
-              aborted: str | None) -> dict:
+              aborted: str | None, lost_after_s: float = LOST_AFTER_S) -> dict:
     """The summary of one run (the contract's JSON fields) from its recording; ``setup`` (scenario,
-    controller, matcher, speed_m_s) is copied in first; ``start``/``end``: the walk's wall times."""
+    controller, matcher, speed_m_s, world) is copied in first; ``start``/``end``: the walk's wall
+    times; ``lost_after_s``: the tracker's loss timeout."""
     in_run = lambda t: start <= t <= end  # noqa: E731
     poses = [p for p in rec.poses if in_run(p.capture_stamp)]
     detections = [p.capture_stamp for p in poses if p.detected]
     longest = longest_gap(detections, start, end)
+    states = sorted(rec.states, key=lambda x: x.stamp)
+    tracker_lost = time_where([x.stamp for x in states], [x.status in NO_ESTIMATE for x in states], start, end,
+                              STATE_HOLD_S, missing=True)
     truth_rows = [t for t in rec.truth if in_run(t.stamp)]
+    frames = {t for t in rec.frame_stamps if in_run(t)} | {p.capture_stamp for p in poses}
     result: dict = {
         **setup,
         "duration_s": round(end - start, 3),
-        "frames": sum(1 for t in rec.frame_times if in_run(t)),
-        "frames_with_detection": len(detections),
+        "frames": len(frames),
+        "frames_with_detection": len(set(detections)),
         "longest_loss_s": round(longest, 3),
-        "lost": bool(aborted) or longest > LOSS_LIMIT_S,
+        "tracker_lost_s": round(tracker_lost, 3),
+        "lost": bool(aborted) or longest > lost_after_s or tracker_lost > 0.0,
         "perception_fps": len(poses) / (end - start) if end > start else 0.0,
     }
     errors = {"range_error_rms_m": None, "bearing_error_rms_deg": None, "orientation_error_rms_deg": None}
     following = None
+    wrong_target = 0.0
+    nearest = None
     if len(truth_rows) >= 2:
         truth = truth_series(truth_rows)
-        states = [s for s in rec.states if in_run(s.stamp) and s.status not in ("lost", "blind")]  # blind: upstream silent
-        if states:
-            s = np.array([(x.stamp, x.tx, x.tz, x.phi, x.bearing) for x in states], dtype=float)
-            errors = estimation_errors(truth, s[:, 0], np.hypot(s[:, 1], s[:, 2]), s[:, 4], orientation_estimate(s[:, 3]))
+        people = [r.people for r in truth_rows]
+        all_states = np.array([(x.stamp, x.tx, x.tz, x.phi, x.bearing) for x in states], dtype=float).reshape(-1, 5)
+        use = np.array([in_run(x.stamp) and x.status not in NO_ESTIMATE for x in states], dtype=bool)  # blind: upstream silent
+        if use.any():
+            s = all_states[use]
+            est_range = np.hypot(s[:, 1], s[:, 2])
+            errors = estimation_errors(truth, s[:, 0], est_range, s[:, 4], orientation_estimate(s[:, 3]))
             errors.pop("series", None)
+            est_x, est_y = estimate_in_world(truth, s[:, 0], est_range, s[:, 4])
+            at = truth.at(s[:, 0])
+            # the other people where they were at each estimate: the truth sample at or before it
+            k = np.clip(np.searchsorted(truth.t, s[:, 0], side="right") - 1, 0, len(people) - 1)
+            wrong = np.zeros(len(states), dtype=bool)
+            wrong[use] = nearer_another(est_x, est_y, at["person_x"], at["person_y"], [people[i] for i in k])
+            wrong_target = time_where(all_states[:, 0], wrong, start, end, STATE_HOLD_S)
         following = following_error_rms(truth, desired_range_m, start, end)
+        nearest = min_distance(truth.camera_x, truth.camera_y, truth.person_x, truth.person_y, people)
         result["robot_distance_m"] = path_length([r.robot_x for r in truth_rows], [r.robot_y for r in truth_rows])
         result["target_distance_m"] = path_length(truth.person_x, truth.person_y)
     else:
@@ -197,6 +357,14 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
         result["target_distance_m"] = 0.0
     result.update(errors)
     result["following_error_rms_m"] = following
+    result["wrong_target_s"] = round(wrong_target, 3)
+    result["min_distance_m"] = nearest
+    # a world that does not report visibility (None) has no occlusions to count
+    result["occlusions"] = occlusions([r.stamp for r in truth_rows], [bool(r.target_in_view) for r in truth_rows],
+                                      [1.0 if r.target_visible is None else r.target_visible for r in truth_rows],
+                                      detections, start, end)
+    result["searches"] = searches([f.stamp for f in rec.follower], [f.state for f in rec.follower],
+                                  [f.since for f in rec.follower], start, end)
     tracked = [c for c in rec.commands if in_run(c.stamp) and c.reason == "track"]
     # latency_ms: per frame, capture to the first command that acted on it (the pipeline's
     # latency); command_age_ms: every command, the age of the frame behind it (the fixed-rate
@@ -222,40 +390,6 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     return result
 
 
-# -- reliability: memory, latency over time, fault outcomes ------------------------------------
-
-#: A set-point below this (m/s and rad/s) counts as "zero velocity at the platform".
-STOPPED_EPS = 1e-3
-#: Following has resumed when the platform is commanded at least this fast with a detection
-#: in the preceding ``RESUME_DETECTION_S``.
-RESUME_SPEED_M_S = 0.05
-RESUME_DETECTION_S = 0.5
-
-
-def memory_summary(samples: dict[str, list[tuple[float, int, float]]], start: float) -> dict:
-    """Per service ``{rss_start_mb, rss_end_mb, growth_mb, rss_max_mb, samples, restarted}`` from
-    ``(wall time, pid, rss MB)`` samples. Start is the first sample at or after ``start`` (the
-    walk's start: the services are warm by then) of the process that was running at the end,
-    so a restart does not count as growth; ``restarted`` says the pid changed."""
-    out = {}
-    for name, rows in samples.items():
-        if not rows:
-            continue
-        last_pid = rows[-1][1]
-        mine = [r for r in rows if r[1] == last_pid]
-        warm = [r for r in mine if r[0] >= start] or mine
-        mbs = [r[2] for r in warm]
-        out[name] = {
-            "rss_start_mb": round(mbs[0], 1),
-            "rss_end_mb": round(mbs[-1], 1),
-            "growth_mb": round(mbs[-1] - mbs[0], 1),
-            "rss_max_mb": round(max(mbs), 1),
-            "samples": len(warm),
-            "restarted": len({r[1] for r in rows}) > 1,
-        }
-    return out
-
-
 def latency_windows(stamps, latencies_s, start: float, end: float, window_s: float = 60.0) -> list[dict]:
     """Latency percentiles per ``window_s`` window of the run (does the latency hold over time?):
     ``[{"from_s", "to_s", "commands", "p50", "p95", "max"}]``, times relative to ``start``."""
@@ -270,61 +404,3 @@ def latency_windows(stamps, latencies_s, start: float, end: float, window_s: flo
                     **percentiles_ms(lat[mask])})
         lo = hi
     return out
-
-
-def fault_outcome(t0: float, cleared_at: float, window_end: float, truth_t, cmd_v, cmd_omega, detection_times,
-                  command_times_zero=()) -> dict:
-    """What one fault did at the platform, from the ground truth.
-
-    ``t0``: injection time; ``cleared_at``: when the fault's cause was gone (a killed service
-    restarted, a link back, garbage over); ``window_end``: the next fault's injection or the run's
-    end (effects are attributed to the latest fault). ``truth_t, cmd_v, cmd_omega``: the
-    set-point the emulated platform executes over time; ``detection_times``: capture stamps of
-    detected frames; ``command_times_zero``: ``(stamp, is_zero)`` of every velocity command the
-    controller published.
-
-    - ``stop_latency_s``: from ``t0`` to the first set-point of zero (|v|, |omega| <
-      ``STOPPED_EPS``) in the window, None when the platform never stopped (0 when already stopped);
-    - ``resumed_after_s``: from ``t0`` to the first instant, after both the stop (if any) and
-      ``cleared_at``, at which the platform is commanded forward or back at least
-      ``RESUME_SPEED_M_S`` with a detection in the preceding ``RESUME_DETECTION_S``: following
-      actually resumed; None when it did not within the window;
-    - ``recovered``: ``resumed_after_s`` is not None;
-    - ``longest_detection_gap_s``: the longest interval without a detection in the window;
-    - ``stopped_by``: ``controller`` when the controller's latest command at the stop (issued after
-      ``t0``) was zero, else ``platform`` (the hardware service's watchdog or liveliness stop, a
-      reconnecting driver, the firmware watchdog).
-    """
-    t = np.asarray(truth_t, dtype=float)
-    v = np.asarray(cmd_v, dtype=float)
-    w = np.asarray(cmd_omega, dtype=float)
-    det = np.sort(np.asarray(detection_times, dtype=float))
-    inside = (t >= t0) & (t < window_end)
-    stopped = inside & (np.abs(v) < STOPPED_EPS) & (np.abs(w) < STOPPED_EPS)
-    stop_t = float(t[stopped][0]) if stopped.any() else None
-    before = t[t < t0]
-    moving_at_fault = bool(before.size and (abs(v[t < t0][-1]) >= STOPPED_EPS or abs(w[t < t0][-1]) >= STOPPED_EPS))
-    stop_latency = None if stop_t is None else (max(0.0, stop_t - t0) if moving_at_fault else 0.0)
-    resume_from = max(cleared_at, stop_t if stop_t is not None else t0)
-    candidates = inside & (t >= resume_from) & (np.abs(v) >= RESUME_SPEED_M_S)
-    resumed = None
-    for ti in t[candidates]:
-        k = np.searchsorted(det, ti, side="right")
-        if k and ti - det[k - 1] <= RESUME_DETECTION_S:
-            resumed = float(ti - t0)
-            break
-    in_window = det[(det >= t0) & (det < window_end)]
-    gap = float(np.max(np.diff(np.concatenate([[t0], in_window, [window_end]])))) if window_end > t0 else 0.0
-    stopped_by = None
-    if stop_t is not None:
-        commands = sorted(command_times_zero)
-        k = bisect.bisect_right([c[0] for c in commands], stop_t + 0.02)
-        stopped_by = "controller" if k and commands[k - 1][0] >= t0 and commands[k - 1][1] else "platform"
-    return {
-        "moving_at_fault": moving_at_fault,
-        "stop_latency_s": None if stop_latency is None else round(stop_latency, 3),
-        "stopped_by": stopped_by,
-        "resumed_after_s": None if resumed is None else round(resumed, 3),
-        "recovered": resumed is not None,
-        "longest_detection_gap_s": round(gap, 3),
-    }

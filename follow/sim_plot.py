@@ -1,10 +1,20 @@
-"""The PNG of a simulation run: the person's and the robot's paths, and the errors over time
-(in the manner of thesis figures 4.15/4.16/4.18)."""
+"""The PNG of a simulation run: the person's, the robot's and the other people's paths, and the
+errors over time with the occlusions marked (in the manner of thesis figures 4.15/4.16/4.18)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+
+
+def other_paths(truth) -> list[np.ndarray]:
+    """The other people's paths, (n, 2) each, from truth samples listing them in the same order."""
+    count = max((len(t.people) for t in truth), default=0)
+    paths = []
+    for i in range(count):
+        points = [t.people[i][:2] for t in truth if len(t.people) > i]
+        paths.append(np.asarray(points, dtype=float).reshape(-1, 2))
+    return paths
 
 
 def plot_run(opts, recording, start: float, summary: dict, path: Path) -> None:
@@ -27,6 +37,8 @@ def plot_run(opts, recording, start: float, summary: dict, path: Path) -> None:
         ax_path.plot(robot[:, 0], robot[:, 1], "-", color="tab:orange", label="robot")
         ax_path.plot(person[0, 0], person[0, 1], "o", color="tab:blue")
         ax_path.plot(robot[0, 0], robot[0, 1], "o", color="tab:orange")
+        for k, walked in enumerate(other_paths(truth)):
+            ax_path.plot(walked[:, 0], walked[:, 1], "-", color="grey", lw=0.8, alpha=0.7, label="other people" if k == 0 else None)
     ax_path.set_aspect("equal", adjustable="datalim")
     ax_path.set_xlabel("x (m)")
     ax_path.set_ylabel("y (m)")
@@ -54,6 +66,11 @@ def plot_run(opts, recording, start: float, summary: dict, path: Path) -> None:
         lost = [p.capture_stamp - start for p in recording.poses if p.capture_stamp >= start and not p.detected]
         if lost:
             axes[2].plot(lost, np.zeros(len(lost)), "|", color="red", ms=8, label="no detection")
+    for k, occlusion in enumerate(summary.get("occlusions") or []):
+        t0 = occlusion["start_s"]
+        for ax in axes:
+            ax.axvspan(t0, t0 + occlusion["duration_s"], color="tab:red", alpha=0.15, lw=0,
+                       label="target occluded" if k == 0 and ax is axes[0] else None)
     axes[0].set_ylabel("range (m)")
     axes[1].set_ylabel("bearing (deg)")
     axes[2].set_ylabel("command")

@@ -98,8 +98,8 @@ class Recording:
     commands: list[CommandSample] = field(default_factory=list)
     follower: list[FollowerSample] = field(default_factory=list)
     platform: list[PlatformSample] = field(default_factory=list)
-    #: wall time at which each camera frame arrived
-    frame_times: list[float] = field(default_factory=list)
+    #: the capture stamp of each camera frame received
+    frame_stamps: list[float] = field(default_factory=list)
     #: malformed bus payloads dropped, per service and by the supervisor
     rejected_by_service: dict[str, int] = field(default_factory=dict)
     #: the last heartbeat's counters of each service

@@ -18,22 +18,22 @@ def not_implemented(name: str) -> int:
     return 2
 
 
-def _jsonable(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> null)."""
     if hasattr(value, "tolist"):
         value = value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
 def emit_json(obj: dict) -> None:
     """Print exactly one JSON object as the last line of stdout."""
-    sys.stdout.write(json.dumps(_jsonable(obj), allow_nan=False) + "\n")
+    sys.stdout.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
     sys.stdout.flush()
 
 

@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import sys
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json, parse_cpus
+from follow.commands.common import CliError, emit_json, json_safe, parse_cpus
 
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
@@ -34,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
                              "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
-    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--summary", type=Path, metavar="FILE.json", help="also write the JSON summary to this file")
+    parser.add_argument("--json", action="store_true", help="print the JSON summary instead of sentences")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     bus_cpus = parse_cpus(args.bus_cpus, "--bus-cpus")
     if args.plot is not None and not args.plot.parent.exists():
         raise CliError(f"--plot: folder {args.plot.parent} does not exist")
+    if args.summary is not None and not args.summary.parent.exists():
+        raise CliError(f"--summary: folder {args.summary.parent} does not exist")
     if args.record is not None and not args.record.parent.exists():
         raise CliError(f"--record: folder {args.record.parent} does not exist")
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
@@ -66,37 +70,56 @@ def run(args: argparse.Namespace) -> int:
         summary = asyncio.run(simulate(opts))
     except SimError as error:
         raise CliError(str(error)) from None
+    if args.summary is not None:
+        args.summary.write_text(json.dumps(json_safe(summary), allow_nan=False) + "\n")
     if args.json:
         emit_json(summary)
     else:
-        _print_table(summary)
+        print(human_summary(summary))
     if args.plot:
         print(f"plot: {args.plot}", file=sys.stderr)
     return 1 if summary.get("aborted") else 0
 
 
-def _print_table(s: dict) -> None:
-    def fmt(v, unit=""):
-        return "-" if v is None else (f"{v:.3f}{unit}" if isinstance(v, float) else f"{v}{unit}")
+def _num(value, spec: str, unit: str = "") -> str:
+    return "n/a" if value is None else f"{format(value, spec)}{unit}"
 
-    lat = s.get("latency_ms", {})
-    rows = [
-        ("scenario", f"{s['scenario']} at {s['speed_m_s']} m/s, {s['controller']} controller, {s['matcher']} matcher"),
-        ("frames", f"{s['frames']} ({s['frames_with_detection']} with detection)"),
-        ("lost", f"{s['lost']} (longest loss {fmt(s['longest_loss_s'], ' s')})"),
-        ("range error rms", fmt(s.get("range_error_rms_m"), " m")),
-        ("bearing error rms", fmt(s.get("bearing_error_rms_deg"), " deg")),
-        ("orientation error rms", fmt(s.get("orientation_error_rms_deg"), " deg")),
-        ("following error rms", fmt(s.get("following_error_rms_m"), " m")),
-        ("perception", fmt(s.get("perception_fps"), " fps")),
-        ("latency p50/p95/max", f"{fmt(lat.get('p50'))} / {fmt(lat.get('p95'))} / {fmt(lat.get('max'))} ms"),
-        ("distance robot/target", f"{fmt(s.get('robot_distance_m'))} / {fmt(s.get('target_distance_m'))} m"),
-        ("rejected messages", str(s.get("rejected_messages"))),
-    ]
+
+def human_summary(s: dict) -> str:
+    """A few sentences a person reads after a run: followed or not, the errors, occlusions,
+    speed and latency (the JSON has everything)."""
+    world = (s.get("world") or {}).get("name")
+    lines = [f"{'LOST the person' if s['lost'] else 'Followed the person'}: {s['scenario']} at {s['speed_m_s']:g} m/s "
+             f"for {s['duration_s']:.1f} s ({s['controller']} controller, {s['matcher']} matcher"
+             + (f", {world} world)." if world else ").")]
+    tracker = ("the tracker never said lost" if not s.get("tracker_lost_s")
+               else f"the tracker said lost for {s['tracker_lost_s']:.1f} s")
+    lines.append(f"Longest time without a detection {_num(s['longest_loss_s'], '.1f', ' s')}; {tracker}; "
+                 f"{s['frames_with_detection']} of {s['frames']} frames detected.")
+    lines.append(f"Following error {_num(s.get('following_error_rms_m'), '.2f', ' m')} rms (the distance kept against the "
+                 f"one wanted); estimation error {_num(s.get('range_error_rms_m'), '.3f', ' m')} in range, "
+                 f"{_num(s.get('bearing_error_rms_deg'), '.1f', ' deg')} in bearing, "
+                 f"{_num(s.get('orientation_error_rms_deg'), '.1f', ' deg')} in orientation (rms).")
+    occlusions = s.get("occlusions") or []
+    if occlusions:
+        parts = [f"{o['duration_s']:.1f} s at {o['start_s']:.1f} s, "
+                 + ("never re-acquired" if o["reacquired_after_s"] is None else f"re-acquired after {o['reacquired_after_s']:.1f} s")
+                 for o in occlusions]
+        lines.append(f"Occlusions: {len(occlusions)} ({'; '.join(parts)}).")
+    else:
+        lines.append("Occlusions: none.")
+    if s.get("wrong_target_s") or s.get("min_distance_m") is not None:
+        lines.append(f"On another person: {_num(s.get('wrong_target_s'), '.1f', ' s')}; nearest person to the camera "
+                     f"{_num(s.get('min_distance_m'), '.2f', ' m')}.")
+    for search in s.get("searches") or []:
+        found = "gave up or not found" if search["found_after_s"] is None else f"found after {search['found_after_s']:.1f} s"
+        lines.append(f"Searched from {search['lost_at_s']:.1f} s: {found}.")
+    lat = s.get("latency_ms") or {}
+    lines.append(f"Perception {_num(s.get('perception_fps'), '.1f', ' fps')}; capture to command "
+                 f"{_num(lat.get('p50'), '.0f')} ms median, {_num(lat.get('p95'), '.0f')} ms p95.")
     for fault in s.get("faults", []):
-        rows.append((f"fault {fault['fault']}", f"stop latency {fmt(fault['stop_latency_s'], ' s')}, recovered {fault['recovered']}"))
+        lines.append(f"Fault {fault['fault']}: stopped after {_num(fault['stop_latency_s'], '.2f', ' s')}, "
+                     f"{'recovered' if fault['recovered'] else 'did not recover'}.")
     if s.get("aborted"):
-        rows.append(("ABORTED", s["aborted"]))
-    width = max(len(r[0]) for r in rows)
-    for name, value in rows:
-        print(f"{name:<{width}}  {value}")
+        lines.append(f"ABORTED: {s['aborted']}")
+    return "\n".join(lines)

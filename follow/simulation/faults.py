@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from follow import sim_metrics
+from follow import reliability_metrics
 from follow.sim_records import CommandSample, PlatformSample, Recording
 from follow.supervisor import Supervisor
 from shared.bus import Bus
@@ -201,7 +201,7 @@ def fault_outcomes(faults: list[Fault], reports: list[dict], rec: Recording, sup
         t0 = report["wall"]
         window_end = injected_at[i + 1] if i + 1 < len(injected_at) else ended_wall
         cleared = _cleared_at(fault, t0, supervisor)
-        outcome = sim_metrics.fault_outcome(t0, cleared, window_end, truth[:, 0], truth[:, 1], truth[:, 2],
+        outcome = reliability_metrics.fault_outcome(t0, cleared, window_end, truth[:, 0], truth[:, 1], truth[:, 2],
                                             detections, commands)
         if outcome["stopped_by"] == "controller" and not _link_up(rec.platform, t0 + outcome["stop_latency_s"]):
             outcome["stopped_by"] = "platform"  # the controller's zero could not reach it: the firmware stopped it

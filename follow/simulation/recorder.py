@@ -2,8 +2,6 @@
 samples (follow/sim_records.py) as they arrive, on Zenoh's threads."""
 from __future__ import annotations
 
-import time
-
 from follow.sim_records import (
     CommandSample,
     PlatformSample,
@@ -57,7 +55,7 @@ class Recorder:
         bus.subscribe(k.diag("*"), ServiceStatus, self._on_status)
         # Frames are only counted, but decoded (on Zenoh's thread: about a copy of the pixels) so
         # that malformed payloads on the frame key are refused and not counted as frames.
-        bus.subscribe(k.frame, Frame, lambda m: rec.frame_times.append(time.time()))
+        bus.subscribe(k.frame, Frame, lambda m: rec.frame_stamps.append(m.header.capture_stamp))
 
     def _on_status(self, m: ServiceStatus) -> None:
         self.status[m.service] = m

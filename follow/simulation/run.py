@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from follow import sim_metrics
+from follow import reliability_metrics, sim_metrics
 from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
@@ -101,7 +101,10 @@ async def simulate(opts: SimOptions) -> dict:
     try:
         await supervisor.start()
         await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
-        await _wait_for(lambda: any(p.detected for p in rec.poses[-5:]), LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
+        # locked on: perception sees the person and the tracker tracks them (the walk's metrics
+        # count from its start, so a tracker still without a track then would count as a loss)
+        await _wait_for(lambda: any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status == "tracking",
+                        LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
         started_wall = time.time()
         for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
             control.put(SimControl(header(0), command="start"))
@@ -147,7 +150,7 @@ async def simulate(opts: SimOptions) -> dict:
     summary["processes"] = pids
     summary["restarts"] = restarts
     series = {**supervisor.rss, "supervisor": own_rss}
-    summary["memory"] = sim_metrics.memory_summary(series, t_ref)
+    summary["memory"] = reliability_metrics.memory_summary(series, t_ref)
     summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
     summary["run_dir"] = str(run_dir)
     if recorded is not None:
@@ -172,5 +175,5 @@ def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:
     cmd_text = f"v {cmd.v:+.2f} m/s w {cmd.omega:+.2f} rad/s" if cmd else "no command"
     tty = sys.stderr.isatty()
     lead = "\r" if tty else ""
-    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {len(rec.frame_times)}  detections {detected}  "
+    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {len(rec.frame_stamps)}  detections {detected}  "
           f"tracker {state:<10} {cmd_text}   ", end="" if tty else "\n", file=sys.stderr, flush=True)

@@ -26,16 +26,19 @@ def test_short_run_follows_the_target(tmp_path):
     pids = summary["processes"]
     assert set(pids) == {"sim", "hardware", "capture", "perception", "tracker", "controller"}
     assert len(set(pids.values())) == 6 and os.getpid() not in pids.values()
-    # The target is followed: detected most of the time, never lost, the robot walked with it.
-    assert summary["lost"] is False
-    assert summary["frames_with_detection"] >= 0.5 * summary["frames"] > 0
+    # The target is followed: never lost (no gap over the tracker's 1 s, the tracker never said
+    # lost), the robot walked with it. How many frames a loaded machine processes is not asserted.
+    assert summary["lost"] is False and summary["tracker_lost_s"] == 0.0 and summary["longest_loss_s"] <= 1.0
+    assert 0 < summary["frames_with_detection"] <= summary["frames"]
+    assert summary["wrong_target_s"] == 0.0 and summary["min_distance_m"] > 0.5
     assert summary["robot_distance_m"] >= 0.6 * summary["target_distance_m"] > 5.0
     assert summary["range_error_rms_m"] < 0.3
     assert summary["rejected_messages"] == 0
     assert plot.stat().st_size > 10_000
     for key in ("scenario", "controller", "matcher", "speed_m_s", "duration_s", "frames", "frames_with_detection",
                 "longest_loss_s", "lost", "range_error_rms_m", "bearing_error_rms_deg", "orientation_error_rms_deg",
-                "perception_fps", "latency_ms", "robot_distance_m", "target_distance_m", "processes", "rejected_messages"):
+                "perception_fps", "latency_ms", "robot_distance_m", "target_distance_m", "processes", "rejected_messages",
+                "tracker_lost_s", "wrong_target_s", "occlusions", "searches", "min_distance_m", "following_error_rms_m"):
         assert key in summary, key
     assert set(summary["latency_ms"]) >= {"p50", "p95", "max"}
     # Per-service memory from /proc (sampled every 5 s by the supervisor) and latency over time.

@@ -119,35 +119,54 @@ def test_orientation_estimate_is_minus_phi_wrapped():
     np.testing.assert_allclose(sim_metrics.orientation_estimate([0.3, -math.pi + 0.1]), [-0.3, math.pi - 0.1])
 
 
-def _walk(start=100.0, duration=10.0, blind=(3.0, 6.0), range_m=1.5):
+def _walk(start=100.0, duration=10.0, blind=(3.0, 6.0), range_m=1.5, lost=(0.0, 0.0), wrong=(0.0, 0.0),
+          hidden=(), in_view=True, beside_m=1.0):
     """A recording of a walk east at 1 m/s with the robot holding ``range_m`` behind the person and
-    an exact tracker; perception at 20 Hz detects except in ``blind`` (seconds after ``start``);
-    every frame is acted on 50 ms after its capture."""
+    an exact tracker (its last state before the walk: tracking); perception at 20 Hz detects except
+    in ``blind`` (seconds after ``start``); the tracker says lost in ``lost`` and its estimate sits
+    on the other person, who walks ``beside_m`` to the target's left, in ``wrong``; the target's
+    print is hidden (visible 0) in the ``hidden`` intervals; every frame is acted on 50 ms after
+    its capture."""
+    inside = lambda span, x: span[0] <= x < span[1]  # noqa: E731
     rec = Recording()
     for k in range(int(duration * 10) + 1):
         t = start + 0.1 * k
         robot_x = t - start
-        rec.truth.append(_sample(t, robot_x + CAMERA_AHEAD_M + range_m, robot_x=robot_x))
+        person_x = robot_x + CAMERA_AHEAD_M + range_m
+        visible = 0.0 if any(inside(h, t - start) for h in hidden) else 1.0
+        rec.truth.append(_sample(t, person_x, robot_x=robot_x, people=((person_x, beside_m, 0.0),),
+                                 target_in_view=in_view, target_visible=visible))
+    rec.states.append(StateSample(start - 0.01, start - 0.05, "tracking", 0.0, range_m, 0.0, 0.0))
     for k in range(int(duration * 20)):
         t = start + 0.05 * k
-        detected = not (blind[0] <= t - start < blind[1])
+        detected = not inside(blind, t - start)
         rec.poses.append(PoseSample(t, t + 0.03, detected, 0.0, range_m, 0.0, 50 if detected else 0))
-        rec.frame_times.append(t + 0.001)
-        rec.states.append(StateSample(t + 0.04, t, "tracking" if detected else "predicting", -MOUNT.pan_left_m, range_m, 0.0, 0.0))
+        rec.frame_stamps.append(t)
+        status = "lost" if inside(lost, t - start) else ("tracking" if detected else "predicting")
+        tx, tz = (-beside_m, range_m) if inside(wrong, t - start) else (0.0, range_m)
+        rec.states.append(StateSample(t + 0.04, t, status, tx, tz, 0.0, math.atan2(-tx, tz)))
         rec.commands.append(CommandSample(t + 0.05, t, 1.0, 0.0, "track" if detected else "predict"))
     rec.rejected_by_service = {"supervisor": 1, "tracker": 2}
     rec.counters = {"perception": {"frames": 200}}
     return rec
 
 
+SETUP = {"scenario": "straight", "controller": "hybrid", "matcher": "sift", "speed_m_s": 1.0,
+         "world": {"name": "ideal", "people": 0}}
+
+
+def _summary(rec, start=100.0, end=110.0, aborted=None):
+    return sim_metrics.summarise(rec, SETUP, 1.5, start, end, aborted)
+
+
 def test_summarise_a_constructed_walk():
     rec = _walk()
-    setup = {"scenario": "straight", "controller": "hybrid", "matcher": "sift", "speed_m_s": 1.0}
-    out = sim_metrics.summarise(rec, setup, 1.5, 100.0, 110.0, None)
-    assert {k: out[k] for k in setup} == setup
+    out = _summary(rec)
+    assert {k: out[k] for k in SETUP} == SETUP  # the world passed through as the run set it up
     assert out["duration_s"] == 10.0 and out["frames"] == 200
     assert out["frames_with_detection"] == 140  # 60 frames in the 3 s without detection
-    assert out["longest_loss_s"] == pytest.approx(3.05) and out["lost"] is True  # over LOSS_LIMIT_S
+    assert out["longest_loss_s"] == pytest.approx(3.05) and out["lost"] is True  # over the tracker's 1 s
+    assert out["tracker_lost_s"] == 0.0  # this tracker kept predicting: lost because it should have said so
     assert out["perception_fps"] == pytest.approx(20.0)
     assert out["range_error_rms_m"] == pytest.approx(0.0, abs=1e-6)
     assert out["bearing_error_rms_deg"] == pytest.approx(0.0, abs=1e-6)
@@ -161,11 +180,125 @@ def test_summarise_a_constructed_walk():
     assert [w["commands"] for w in out["latency_windows_ms"]] == [len(tracked)]
     assert out["rejected_messages"] == 3 and out["rejected_by_service"] == {"supervisor": 1, "tracker": 2}
     assert out["counters"] == {"perception": {"frames": 200}} and "aborted" not in out
-    # a short gap is no loss; an aborted run is lost whatever it detected
-    short = sim_metrics.summarise(_walk(blind=(3.0, 4.0)), setup, 1.5, 100.0, 110.0, None)
-    assert short["lost"] is False and short["longest_loss_s"] == pytest.approx(1.05)
-    aborted = sim_metrics.summarise(_walk(blind=(0.0, 0.0)), setup, 1.5, 100.0, 110.0, "perception keeps crashing")
+    assert out["wrong_target_s"] == 0.0 and out["occlusions"] == [] and out["searches"] == []
+    assert out["min_distance_m"] == pytest.approx(1.5)  # the target; the person beside it is 1.8 m from the camera
+
+
+def test_a_gap_within_the_trackers_timeout_is_no_loss_and_an_aborted_run_is_lost():
+    short = _summary(_walk(blind=(3.0, 3.9)))
+    assert short["lost"] is False and short["longest_loss_s"] == pytest.approx(0.95)
+    just_over = _summary(_walk(blind=(3.0, 4.1)))
+    assert just_over["lost"] is True and just_over["longest_loss_s"] == pytest.approx(1.15, abs=0.06)
+    aborted = _summary(_walk(blind=(0.0, 0.0)), aborted="perception keeps crashing")
     assert aborted["lost"] is True and aborted["aborted"] == "perception keeps crashing"
+
+
+def test_a_loss_at_the_start_of_the_walk_counts():
+    out = _summary(_walk(blind=(0.0, 2.5)))
+    assert out["longest_loss_s"] == pytest.approx(2.5) and out["lost"] is True
+
+
+def test_a_loss_at_the_end_of_the_walk_counts():
+    out = _summary(_walk(blind=(8.5, 99.0)))
+    assert out["longest_loss_s"] == pytest.approx(1.55) and out["lost"] is True
+
+
+def test_the_trackers_own_loss_is_timed_and_makes_the_run_lost():
+    out = _summary(_walk(blind=(4.0, 4.6), lost=(4.0, 4.6)))  # a short gap, but the tracker said lost
+    assert out["tracker_lost_s"] == pytest.approx(0.6, abs=0.06) and out["longest_loss_s"] < 1.0 and out["lost"] is True
+    silent = _walk(blind=(0.0, 0.0))
+    silent.states = [x for x in silent.states if not 105.0 <= x.stamp < 107.0]  # the tracker said nothing for 2 s
+    out = _summary(silent)
+    assert out["tracker_lost_s"] == pytest.approx(2.0 - sim_metrics.STATE_HOLD_S, abs=0.06) and out["lost"] is True
+
+
+def test_frames_with_detection_never_exceed_frames():
+    rec = _walk(blind=(0.0, 0.0))
+    rec.frame_stamps = rec.frame_stamps[::2]  # the supervisor missed half the frames perception processed
+    out = _summary(rec)
+    assert out["frames"] == 200 and out["frames_with_detection"] == 200
+
+
+def test_wrong_target_interval():
+    out = _summary(_walk(blind=(0.0, 0.0), wrong=(5.0, 7.0)))
+    assert out["wrong_target_s"] == pytest.approx(2.0, abs=0.06)
+    # the estimate moved 1 m to the left: that is the bearing error of those 2 s of 10
+    assert out["bearing_error_rms_deg"] == pytest.approx(math.degrees(math.atan2(1.0, 1.5)) * math.sqrt(0.2), rel=0.05)
+
+
+def test_occlusions_recovered_and_never_recovered():
+    out = _summary(_walk(blind=(3.0, 4.7), hidden=((3.0, 4.5), (8.0, 99.0))))
+    assert out["occlusions"] == [{"start_s": pytest.approx(3.0), "duration_s": pytest.approx(1.5), "reacquired_after_s": pytest.approx(0.2)},
+                                 {"start_s": pytest.approx(8.0), "duration_s": pytest.approx(2.0), "reacquired_after_s": None}]
+    # out of view is not an occlusion; neither is a world that does not report visibility
+    assert _summary(_walk(hidden=((3.0, 4.5),), in_view=False))["occlusions"] == []
+    assert _summary(_walk(hidden=((3.0, 4.5),), in_view=None))["occlusions"] == []
+
+
+def test_longest_gap_counts_from_the_start():
+    assert sim_metrics.longest_gap([3.0, 3.5], 0.0, 4.0) == pytest.approx(3.0)
+    assert sim_metrics.longest_gap([-1.0, 0.5, 11.0], 0.0, 10.0) == pytest.approx(9.5)  # outside the walk ignored
+    assert sim_metrics.longest_gap([], 2.0, 2.0) == 0.0
+
+
+def test_time_where_holds_each_sample_until_the_next_for_at_most_hold():
+    stamps, flags = [0.0, 1.0, 2.0, 5.0], [False, True, False, True]
+    assert sim_metrics.time_where(stamps, flags, 0.0, 6.0) == pytest.approx(2.0)  # [1, 2) and [5, 6]
+    assert sim_metrics.time_where(stamps, flags, 0.0, 6.0, hold_s=0.5) == pytest.approx(1.0)
+    # silence counted as True: before the first sample and beyond the hold
+    assert sim_metrics.time_where(stamps, flags, -1.0, 6.0, hold_s=0.5, missing=True) == pytest.approx(1.0 + (1.0 + 0.5 + 0.5 + 2.5 + 0.5))
+    assert sim_metrics.time_where(stamps[::-1], flags[::-1], 0.0, 6.0) == pytest.approx(2.0)  # order does not matter
+    assert sim_metrics.time_where([], [], 0.0, 3.0, missing=True) == pytest.approx(3.0)
+    assert sim_metrics.time_where([1.0], [True], 3.0, 3.0) == 0.0
+
+
+def test_true_intervals():
+    t = [0, 1, 2, 3, 4, 5]
+    assert sim_metrics.true_intervals(t, [0, 1, 1, 0, 1, 1]) == [(1.0, 3.0), (4.0, None)]
+    assert sim_metrics.true_intervals(t, [0] * 6) == [] and sim_metrics.true_intervals([], []) == []
+
+
+def test_occlusions_function():
+    t = np.arange(0.0, 10.01, 0.1)
+    visible = np.where((t >= 2.0) & (t < 3.0) | (t >= 4.0) & (t < 4.5) | (t >= 9.0), 0.2, 0.9)
+    detections = [1.9, 3.3, 5.0]  # none between the second occlusion and... 5.0, none after the third
+    out = sim_metrics.occlusions(t, np.ones_like(t, bool), visible, detections, 0.0, 10.0)
+    assert [o["start_s"] for o in out] == pytest.approx([2.0, 4.0, 9.0])
+    assert [o["duration_s"] for o in out] == pytest.approx([1.0, 0.5, 1.0])
+    assert [o["reacquired_after_s"] for o in out] == [pytest.approx(0.3), pytest.approx(0.5), None]
+    # a detection after the next occlusion began does not re-acquire the one before
+    out = sim_metrics.occlusions(t, np.ones_like(t, bool), visible, [4.2, 9.5], 0.0, 10.0)
+    assert out[0]["reacquired_after_s"] is None
+    half = sim_metrics.occlusions(t, np.ones_like(t, bool), np.full_like(t, 0.5), [], 0.0, 10.0)
+    assert half == []  # half the print visible is not occluded (OCCLUDED_BELOW)
+
+
+def test_estimate_in_world_and_nearer_another():
+    truth = _truth([0.0, 10.0], person_x=[2.0, 2.0], camera_x=[0.5, 0.5], theta=math.pi / 2)
+    x, y = sim_metrics.estimate_in_world(truth, [1.0, 2.0], [1.0, 2.0], [0.0, -math.pi / 2])
+    np.testing.assert_allclose(x, [0.5, 2.5], atol=1e-12)  # facing north: ahead is +y, right is +x
+    np.testing.assert_allclose(y, [1.0, 0.0], atol=1e-12)
+    wrong = sim_metrics.nearer_another(np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]),
+                                       np.zeros(3), [[(0.5, 0.0, 0.3)], [(2.0, 0.0, 0.0), (0.0, -1.5, 0.0)], []])
+    assert wrong.tolist() == [True, False, False]
+
+
+def test_min_distance_to_any_person():
+    cams = np.array([0.0, 1.0]), np.array([0.0, 0.0])
+    assert sim_metrics.min_distance(*cams, [2.0, 3.0], [0.0, 0.0], [[], [(1.0, 0.4, 0.0)]]) == pytest.approx(0.4)
+    assert sim_metrics.min_distance(*cams, [2.0, 3.0], [0.0, 0.0], [[], []]) == pytest.approx(2.0)
+    assert sim_metrics.min_distance([], [], [], [], []) is None
+
+
+def test_searches_from_the_followers_states():
+    stamps = [9.0, 10.0, 15.0, 15.1, 16.5, 18.0, 19.0, 25.0]
+    states = ["following", "following", "searching", "searching", "following", "searching", "given_up", "searching"]
+    since = [5.0, 5.0, 14.9, 14.9, 16.4, 18.0, 19.0, 0.0]
+    out = sim_metrics.searches(stamps, states, since, 10.0, 26.0)
+    assert out == [{"lost_at_s": pytest.approx(4.9), "found_after_s": pytest.approx(1.5)},
+                   {"lost_at_s": pytest.approx(8.0), "found_after_s": None},  # gave up
+                   {"lost_at_s": pytest.approx(15.0), "found_after_s": None}]  # still searching at the end
+    assert sim_metrics.searches([], [], [], 0.0, 1.0) == []
 
 
 def test_summarise_an_empty_recording():
@@ -175,70 +308,6 @@ def test_summarise_an_empty_recording():
     assert out["robot_distance_m"] == 0.0 and out["latency_ms"]["p50"] is None
 
 
-# -- faults, memory, latency over time --------------------------------------------------------
-
-T = np.round(np.arange(0.0, 20.0, 0.02), 3)  # truth at 50 Hz
-
-
-def _timeline(stop_at=None, resume_at=None, v=1.0):
-    cmd_v = np.full_like(T, v)
-    if stop_at is not None:
-        cmd_v[(T >= stop_at) & (T < (resume_at if resume_at is not None else 1e9))] = 0.0
-    return cmd_v, np.zeros_like(T)
-
-
-def test_a_stop_and_a_resume_after_the_fault_cleared():
-    cmd_v, cmd_w = _timeline(stop_at=10.5, resume_at=12.0)
-    detections = np.concatenate([np.arange(0, 10.2, 0.05), np.arange(11.8, 20, 0.05)])
-    commands = [(t, False) for t in np.arange(0, 20, 0.05)]  # the controller kept driving throughout
-    out = sim_metrics.fault_outcome(10.0, 11.0, 20.0, T, cmd_v, cmd_w, detections, commands)
-    assert out["stop_latency_s"] == pytest.approx(0.5, abs=0.011)
-    assert out["stopped_by"] == "platform"  # the controller never said zero: a watchdog did
-    assert out["resumed_after_s"] == pytest.approx(2.0, abs=0.011) and out["recovered"]
-    assert out["moving_at_fault"] and out["longest_detection_gap_s"] == pytest.approx(1.6, abs=0.06)
-
-
-def test_the_controller_stopping_it_and_no_resume():
-    cmd_v, cmd_w = _timeline(stop_at=5.3)
-    commands = [(t, t >= 5.25) for t in np.arange(0, 20, 0.05)] + [(1.0, True)]  # a zero long before does not count
-    out = sim_metrics.fault_outcome(5.0, 5.5, 20.0, T, cmd_v, cmd_w, np.arange(0, 20, 0.05), commands)
-    assert out["stop_latency_s"] == pytest.approx(0.3, abs=0.011) and out["stopped_by"] == "controller"
-    assert out["resumed_after_s"] is None and not out["recovered"]
-
-
-def test_motion_without_detections_is_not_following():
-    cmd_v, cmd_w = _timeline(stop_at=5.3, resume_at=7.0)
-    detections = np.arange(0, 5.0, 0.05)  # blind after the fault: moving again is not following
-    out = sim_metrics.fault_outcome(5.0, 6.0, 20.0, T, cmd_v, cmd_w, detections)
-    assert out["stop_latency_s"] is not None and not out["recovered"]
-
-
-def test_no_stop_inside_the_window_is_null_even_if_a_later_fault_stops_it():
-    cmd_v, cmd_w = _timeline(stop_at=8.5, resume_at=10.0)  # the next fault's stop, at 8.5
-    out = sim_metrics.fault_outcome(3.0, 5.0, 8.0, T, cmd_v, cmd_w, np.arange(0, 20, 0.05))
-    assert out["stop_latency_s"] is None and out["stopped_by"] is None
-    assert out["recovered"] and out["longest_detection_gap_s"] <= 0.06
-    assert sim_metrics.fault_outcome(3.0, 5.0, 8.0, T, *_timeline(v=0.0), [])["stop_latency_s"] == 0.0
-
-
-def test_a_turn_on_the_spot_is_not_a_stop():
-    cmd_v = np.zeros_like(T)
-    cmd_w = np.full_like(T, 0.5)
-    out = sim_metrics.fault_outcome(2.0, 3.0, 20.0, T, cmd_v, cmd_w, np.arange(0, 20, 0.05))
-    assert out["stop_latency_s"] is None
-
-
-def test_memory_summary_counts_growth_of_the_final_process_after_the_start():
-    samples = {"perception": [(0.0, 10, 50.0), (5.0, 10, 200.0), (10.0, 10, 210.0), (15.0, 11, 190.0),
-                              (20.0, 11, 195.0), (25.0, 11, 196.0)],
-               "tracker": [(0.0, 20, 80.0), (10.0, 20, 81.0), (25.0, 20, 83.5)]}
-    out = sim_metrics.memory_summary(samples, start=5.0)
-    assert out["perception"] == {"rss_start_mb": 190.0, "rss_end_mb": 196.0, "growth_mb": 6.0, "rss_max_mb": 196.0,
-                                 "samples": 3, "restarted": True}
-    assert out["tracker"]["growth_mb"] == 2.5 and out["tracker"]["rss_start_mb"] == 81.0
-    assert not out["tracker"]["restarted"]
-
-
 def test_latency_windows():
     stamps = np.arange(100.0, 250.0, 0.05)
     latency = np.where(stamps < 160.0, 0.1, 0.2)
@@ -246,3 +315,9 @@ def test_latency_windows():
     assert [(w["from_s"], w["to_s"]) for w in windows] == [(0.0, 60.0), (60.0, 120.0), (120.0, 150.0)]
     assert windows[0]["p50"] == pytest.approx(100.0) and windows[1]["p95"] == pytest.approx(200.0)
     assert sum(w["commands"] for w in windows) == stamps.size
+
+
+def test_the_loss_timeout_is_the_trackers():
+    from services.tracker.ekf import TrackerConfig
+
+    assert sim_metrics.LOST_AFTER_S == TrackerConfig().lost_after_s  # follow sim runs the tracker's defaults

@@ -15,6 +15,8 @@ import time
 import pytest
 from sockets import descendants, sockets_of
 
+from follow import sim_metrics
+
 pytestmark = pytest.mark.e2e
 
 SERVICES = {"sim", "hardware", "capture", "perception", "tracker", "controller"}
@@ -122,7 +124,10 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_h
     hw = summary["counters"]["hardware"]
     assert hw["serial_noise_bytes"] > 0 or hw["rejected_packets"] > 0
     assert summary["restarts"]["controller"] == 1 and summary["restarts"]["tracker"] == 1
-    assert summary["lost"] is False
+    # Perception never lost the person; the tracker had no estimate only while it was dead and
+    # restarting (so the run counts as lost: the restarted tracker starts without a track).
+    assert summary["longest_loss_s"] <= 1.0
+    assert summary["tracker_lost_s"] <= faults["kill:tracker"]["resumed_after_s"] + sim_metrics.STATE_HOLD_S
     print(json.dumps(summary["faults"]))
 
 
