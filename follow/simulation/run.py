@@ -101,10 +101,12 @@ async def simulate(opts: SimOptions) -> dict:
     try:
         await supervisor.start()
         await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
-        # locked on: perception sees the person and the tracker tracks them (the walk's metrics
-        # count from its start, so a tracker still without a track then would count as a loss)
-        await _wait_for(lambda: any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status == "tracking",
-                        LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
+        # locked on: perception sees the person and the tracker has an estimate (the walk's metrics
+        # count from its start, so a tracker still without one then would count as a loss)
+        def locked() -> bool:
+            return any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status not in sim_metrics.NO_ESTIMATE
+
+        await _wait_for(locked, LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
         started_wall = time.time()
         for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
             control.put(SimControl(header(0), command="start"))
