@@ -9,6 +9,7 @@ Topics (publisher -> subscribers):
 - ``hardware/odom``      hardware -> tracker, controller      (Odometry)
 - ``hardware/status``    hardware -> monitor                  (PlatformStatus)
 - ``hardware/ptu_state`` hardware -> capture, controller      (PtuState)
+- ``hardware/sonar``     hardware -> controller, monitor      (Sonar)
 - ``sim/truth``          sim world -> sim supervisor, capture (SimTruth)
 - ``sim/control``        sim supervisor -> sim world          (SimControl)
 - ``diag/<service>``     every service's runner               (ServiceStatus)
@@ -32,6 +33,7 @@ TOPICS = {
     "odom": "hardware/odom",
     "status": "hardware/status",
     "ptu_state": "hardware/ptu_state",
+    "sonar": "hardware/sonar",
     "truth": "sim/truth",
     "sim_control": "sim/control",
 }
@@ -65,6 +67,7 @@ class Keys:
     odom = property(lambda self: self.topic("odom"))
     status = property(lambda self: self.topic("status"))
     ptu_state = property(lambda self: self.topic("ptu_state"))
+    sonar = property(lambda self: self.topic("sonar"))
     truth = property(lambda self: self.topic("truth"))
     sim_control = property(lambda self: self.topic("sim_control"))
 

@@ -30,6 +30,7 @@ from shared.messages.schemas import (
     ServiceStatus,
     SimControl,
     SimTruth,
+    Sonar,
     TrackerState,
     VelocityCommand,
     decode_any,
@@ -42,6 +43,6 @@ from shared.frame_ref import FRAME_REF_MAGIC, FrameRef  # noqa: E402  (after the
 __all__ = [
     "ALL_MESSAGES", "BY_TYPE", "FRAME_ENCODINGS", "FRAME_REF_MAGIC", "MAX_PAYLOAD_BYTES", "MAX_SMALL_PAYLOAD_BYTES",
     "SCHEMA_VERSION", "Finite", "Frame", "FrameRef", "Header", "Message", "MessageError", "Odometry",
-    "PlatformStatus", "PoseMeasurement", "PtuCommand", "PtuState", "ServiceStatus", "SimControl", "SimTruth",
+    "PlatformStatus", "PoseMeasurement", "PtuCommand", "PtuState", "ServiceStatus", "SimControl", "SimTruth", "Sonar",
     "TrackerState", "VelocityCommand", "decode_any", "frame_shape", "header", "now",
 ]

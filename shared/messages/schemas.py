@@ -242,6 +242,42 @@ class PtuState(Message):
     tilt_rad: Finite = 0.0
 
 
+#: A sonar range in metres: never negative, never beyond any sonar's reach.
+SonarRange = Annotated[float, Meta(ge=0.0, le=20.0)]
+#: Seconds since a reading (capped by the publisher; finite).
+Age = Annotated[float, Meta(ge=0.0, le=1.0e6)]
+
+
+class Sonar(Message):
+    """The sonar ring's latest range per transducer, with the transducers' poses, base frame (REP-103).
+
+    Transducer ``i`` sits at (``x_m[i]``, ``y_m[i]``) on the base (x forward, y left) and
+    points along ``heading_rad[i]`` (counter-clockwise from forward). ``ranges_m[i]`` is
+    its latest range, finite and capped at ``max_range_m`` (``max_range_m`` = no echo within
+    reach); ``ages_s[i]`` how long before ``header.stamp`` it was measured (the ring fires
+    one transducer per array at a time, so readings differ in age; one not read since the
+    sonar was enabled has range ``max_range_m`` and the age since then). A P3-AT has 16:
+    0-7 the front array from left (+90 deg) to right (-90 deg), 8-15 the rear array from
+    right to left (AriaCoda params/p3at.p; services/hardware/sonar.py).
+    """
+
+    TYPE: ClassVar[str] = "sonar"
+
+    max_range_m: Annotated[float, Meta(gt=0.0, le=20.0)] = 5.0
+    ranges_m: Annotated[list[SonarRange], Meta(max_length=32)] = field(default_factory=list)
+    ages_s: Annotated[list[Age], Meta(max_length=32)] = field(default_factory=list)
+    x_m: Annotated[list[Finite], Meta(max_length=32)] = field(default_factory=list)
+    y_m: Annotated[list[Finite], Meta(max_length=32)] = field(default_factory=list)
+    heading_rad: Annotated[list[Finite], Meta(max_length=32)] = field(default_factory=list)
+
+    def validate(self) -> None:
+        n = len(self.ranges_m)
+        if not len(self.ages_s) == len(self.x_m) == len(self.y_m) == len(self.heading_rad) == n:
+            raise MessageError("sonar: ranges_m, ages_s, x_m, y_m and heading_rad must have one entry per transducer")
+        if any(r > self.max_range_m for r in self.ranges_m):
+            raise MessageError(f"sonar: a range beyond max_range_m {self.max_range_m}")
+
+
 class SimTruth(Message):
     """Ground truth of the simulated world, world frame (x east, y north, z up)."""
 
@@ -305,6 +341,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     Odometry,
     PlatformStatus,
     PtuState,
+    Sonar,
     SimTruth,
     SimControl,
     ServiceStatus,

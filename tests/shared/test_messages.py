@@ -19,13 +19,13 @@ def _strategy(hint):
     if origin is typing.Annotated:
         meta = next(a for a in args[1:] if isinstance(a, msgspec.Meta))
         if args[0] is float:
-            low = -1e300 if meta.ge is None else meta.ge
+            low = meta.gt if meta.gt is not None else (-1e300 if meta.ge is None else meta.ge)
             high = 1e300 if meta.le is None else meta.le
-            return st.floats(min_value=max(low, -1e300), max_value=min(high, 1e300))
+            return st.floats(min_value=max(low, -1e300), max_value=min(high, 1e300), exclude_min=meta.gt is not None)
         if args[0] is int:
             return st.integers(min_value=meta.ge, max_value=2**63 - 1)
         inner = typing.get_args(args[0])[0]
-        return st.lists(_strategy(inner), min_size=meta.min_length, max_size=meta.max_length)
+        return st.lists(_strategy(inner), min_size=meta.min_length or 0, max_size=meta.max_length)
     if origin is typing.Literal:
         return st.sampled_from(args)
     if hint is bool:
