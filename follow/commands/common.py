@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any, Iterable
@@ -18,22 +19,22 @@ def not_implemented(name: str) -> int:
     return 2
 
 
-def _jsonable(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> null)."""
     if hasattr(value, "tolist"):
         value = value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
 def emit_json(obj: dict) -> None:
     """Print exactly one JSON object as the last line of stdout."""
-    sys.stdout.write(json.dumps(_jsonable(obj), allow_nan=False) + "\n")
+    sys.stdout.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
     sys.stdout.flush()
 
 
@@ -66,3 +67,16 @@ def parse_cpus(text: str, option: str) -> str:
     except ValueError as error:
         raise CliError(f"{option}: {error}") from None
     return text
+
+
+_RUST_SOURCE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_error(error: BaseException) -> str:
+    """A Zenoh error as one line for a user: its text on one line, without the Rust source
+    locations Zenoh appends (``at /root/.cargo/.../tcp.rs:61.``), and an endpoint in use said
+    plainly."""
+    text = _RUST_SOURCE.sub("", " ".join(str(error).split())).strip()
+    if "Address already in use" in text:
+        return "the address is already in use (another follow run or follow sim listens there?)"
+    return text.replace("[", "").replace("]", "") or type(error).__name__

@@ -29,6 +29,7 @@ from shared.messages.schemas import (
     ServiceStatus,
     SimControl,
     SimTruth,
+    Sonar,
     TrackerState,
     VelocityCommand,
     decode_any,
@@ -51,6 +52,6 @@ def __getattr__(name: str):
 __all__ = [
     "ALL_MESSAGES", "BY_TYPE", "FRAME_ENCODINGS", "FRAME_REF_MAGIC", "MAX_PAYLOAD_BYTES", "MAX_SMALL_PAYLOAD_BYTES",
     "SCHEMA_VERSION", "Finite", "Frame", "FrameRef", "Header", "Message", "MessageError", "Odometry",
-    "PlatformStatus", "PoseMeasurement", "PtuCommand", "PtuState", "ServiceStatus", "SimControl", "SimTruth",
+    "PlatformStatus", "PoseMeasurement", "PtuCommand", "PtuState", "ServiceStatus", "SimControl", "SimTruth", "Sonar",
     "TrackerState", "VelocityCommand", "decode_any", "frame_shape", "header", "now",
 ]
