@@ -2,7 +2,7 @@
 file: " and nothing more), through the commands users run."""
 import pytest
 
-from follow import recording
+from shared import recording
 
 
 @pytest.mark.parametrize("content, reason", [
