@@ -40,6 +40,8 @@ def sample_messages() -> dict:
         m.Odometry(h, x_m=3.2, y_m=-0.4, theta_rad=0.3, v_m_s=0.6, omega_rad_s=0.1, left_m_s=0.58, right_m_s=0.62),
         m.PlatformStatus(h, connected=True, battery_v=12.6, motors_enabled=True),
         m.PtuState(h, connected=True, pan_rad=0.2, tilt_rad=-0.05),
+        m.Sonar(h, max_range_m=5.0, ranges_m=[5.0] * 12 + [1.2, 0.8, 2.5, 5.0], ages_s=[0.04 * i for i in range(16)],
+                x_m=[0.1] * 16, y_m=[0.0] * 16, heading_rad=[0.1 * i for i in range(16)]),
         m.SimTruth(h, t_s=12.0, person_x_m=4.0, person_y_m=0.5, robot_x_m=2.5, pan_rad=0.2, person_speed_m_s=1.0),
         m.SimControl(h, command="serial-noise", duration_s=2.0),
         m.ServiceStatus(h, service="perception", pid=4242, uptime_s=12.5, counters={f"c{i}": float(i) for i in range(10)}),
