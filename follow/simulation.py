@@ -28,8 +28,10 @@ from typing import Optional
 import numpy as np
 
 from follow import sim_metrics
+from follow.sim_world import EnrolError, world_files
 from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
 from shared.bus import Bus, BusConfig
+from shared.world import WorldConfig
 from shared.messages import (
     Frame,
     MAX_SMALL_PAYLOAD_BYTES,
@@ -116,6 +118,8 @@ class SimOptions:
     pioneer_watchdog_s: float = 2.0
     #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
     bus_cpus: str = "auto"
+    #: the world's realism parts ([world]; follow/sim_world.py writes what they need)
+    world: WorldConfig = field(default_factory=WorldConfig)
 
 
 class Recorder:
@@ -178,15 +182,14 @@ class Recorder:
 
 def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
     """Camera file, enrolled template and the TOML config every service reads."""
-    import cv2
-
-    from services.capture import render
     from shared.camera import sim_camera
 
     camera = sim_camera()
     camera.save(run_dir / "camera.json")
-    template = render.fronto_parallel_template(opts.desired_range_m)
-    cv2.imwrite(str(run_dir / "template.png"), template.image)
+    try:
+        files = world_files(opts.world, run_dir, opts.desired_range_m, opts.seed, opts.matcher)
+    except EnrolError as error:
+        raise SimError(str(error)) from None
     links = {"pioneer": str(run_dir / "pioneer.pty"), "ptu": str(run_dir / "ptu.pty")}
     config = {
         "sim": {"scenario": opts.scenario, "speed_m_s": opts.speed_m_s, "seed": opts.seed,
@@ -194,8 +197,9 @@ def _write_run_files(opts: SimOptions, run_dir: Path) -> Path:
                 "start_distance_m": opts.desired_range_m, "pioneer_watchdog_s": opts.pioneer_watchdog_s},
         "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"]},
         "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
-        "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
-                       "template_width_m": template.size_m[0], "camera": str(run_dir / "camera.json")},
+        "perception": {"matcher": opts.matcher, "template": str(files.template),
+                       "template_width_m": files.template_width_m, "camera": str(files.perception_camera)},
+        "world": files.table,
         "tracker": {},
         "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m},
     }
@@ -482,6 +486,7 @@ def summarise(opts: SimOptions, rec: Recorder, start: float, end: float, aborted
         "controller": opts.controller,
         "matcher": opts.matcher,
         "speed_m_s": opts.speed_m_s,
+        "world": opts.world.summary(),
         "duration_s": round(end - start, 3),
         "frames": sum(1 for t in rec.frame_times if in_run(t)),
         "frames_with_detection": len(detections),

@@ -606,6 +606,16 @@ class SimTruth(Message):
     robot_v_m_s: float = 0.0
     robot_omega_rad_s: float = 0.0
     person_speed_m_s: float = 0.0
+    #: The OTHER pedestrians, [x_m, y_m, yaw_rad] each (world frame; empty in the ideal world).
+    people: list[list[float]] = field(default_factory=list)
+    #: The target's print is inside the camera's field of view (occluders ignored).
+    target_in_view: bool = True
+    #: Fraction 0..1 of the print's in-frame pixels no nearer person hides (0 when not in view).
+    target_visible: float = 1.0
+
+    def validate(self) -> None:
+        _require(len(self.people) <= 64 and all(len(p) == 3 for p in self.people), "truth: people must be [x, y, yaw] each")
+        _require(0.0 <= self.target_visible <= 1.0, f"truth: target_visible {self.target_visible} outside 0..1")
 
 
 @dataclass

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from follow.commands.common import CliError, emit_json, parse_cpus
+from shared.world import WORLDS, world_preset
 
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
@@ -34,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
                              "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
+    parser.add_argument("--world", default="realistic", choices=WORLDS,
+                        help="realistic (default: other people, light, cloth, sensor errors) or ideal (the best case, for regressions)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -61,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
                       run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog,
-                      bus_cpus=bus_cpus)
+                      bus_cpus=bus_cpus, world=world_preset(args.world))
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:

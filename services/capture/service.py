@@ -4,9 +4,10 @@ Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
 ``--path``, ``--device`` override it.
 
 - ``sim``: renders, at ``fps``, the newest ``sim/truth`` from the world process (the
-  person, the robot, the PTU angles); ``header.capture_stamp`` is the stamp of that truth
-  (the instant the depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU
-  angles. No fresh truth (older than ``truth_timeout_s``): no frame.
+  person, the robot, the PTU angles, the other people; ``[world]`` says which realism
+  parts to draw); ``header.capture_stamp`` is the stamp of that truth (the instant the
+  depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU angles (with
+  ``[world] sensor_errors``: the newest ``hardware/ptu_state``'s, as on the robot). No fresh truth (older than ``truth_timeout_s``): no frame.
 - ``camera`` (``device``: index or URL), ``video`` / ``images`` (``path``, paced at
   ``fps``, ``loop`` to start over), ``replay`` (the camera frames of an MCAP recording
   at their recorded pace, with their recorded PTU angles): ``capture_stamp`` is the read
@@ -34,6 +35,7 @@ from services.capture.sources import (SOURCES, CameraSource, ImagesSource, Repla
 from shared import config as configlib
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.geometry import CameraMount
+from shared.world import WorldConfig
 from shared.messages import Frame, Header, PtuState, SimTruth, now
 from shared.runner import compute_executor
 
@@ -96,6 +98,15 @@ def sim_camera_mount(sim_section) -> CameraMount:
     return CameraMount(height_m=float(height))
 
 
+def reported_ptu_angles(ptu) -> tuple[float, float]:
+    """(pan, tilt) from the newest ``hardware/ptu_state`` (a ``bus.latest`` slot) when it is
+    fresh and the PTU connected, else (0, 0): what a frame of a real camera carries."""
+    state = ptu.value if ptu.age() < PTU_STATE_FRESH_S else None
+    if state is not None and state.connected:
+        return state.pan_rad, state.tilt_rad
+    return 0.0, 0.0
+
+
 def camera_model(cfg: CaptureConfig) -> CameraModel:
     if not cfg.camera_file:
         return sim_camera(cfg.width, cfg.height)
@@ -155,14 +166,19 @@ async def _sleep_until(ctx, deadline: float) -> None:
 
 async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     mount = sim_camera_mount(ctx.config.get("sim"))
+    world = ctx.section(WorldConfig, "world")
     loop = asyncio.get_running_loop()
     sim = await loop.run_in_executor(executor, lambda: SimSource(camera_model(cfg), mount, noise_std=cfg.noise_std,
-                                                                 exposure_s=cfg.exposure_s, distort=cfg.distort, seed=cfg.seed))
+                                                                 exposure_s=cfg.exposure_s, distort=cfg.distort, seed=cfg.seed,
+                                                                 world=world))
+    # With sensor errors the frames carry the PTU angles the driver reported, as on the robot.
+    ptu = ctx.bus.latest(ctx.keys.ptu_state, PtuState) if world.sensor_errors else None
     truths: collections.deque = collections.deque(maxlen=2)  # (monotonic arrival, SimTruth)
     ctx.bus.subscribe(ctx.keys.truth, SimTruth, lambda msg: truths.append((time.monotonic(), msg)))
     refusals = Refusals(ctx)
-    ctx.log.info("sim camera %dx%d at %.1f fps, noise %.1f, exposure %.3f s, distortion %s",
-                 cfg.width, cfg.height, cfg.fps, cfg.noise_std, cfg.exposure_s, "on" if cfg.distort else "off")
+    ctx.log.info("sim camera %dx%d at %.1f fps, noise %.1f, exposure %.3f s, distortion %s, world %s (%s)",
+                 cfg.width, cfg.height, cfg.fps, cfg.noise_std, cfg.exposure_s, "on" if cfg.distort else "off",
+                 world.name, world.summary())
     period = 1.0 / cfg.fps
     next_t = loop.time()
     last_seq = None
@@ -192,7 +208,8 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if reason:
             refusals.refuse(reason)
         else:
-            publisher.put(_frame(loan, image, Header(0, now(), truth.header.stamp), truth.pan_rad, truth.tilt_rad, "sim"))
+            pan, tilt = reported_ptu_angles(ptu) if ptu is not None else (truth.pan_rad, truth.tilt_rad)
+            publisher.put(_frame(loan, image, Header(0, now(), truth.header.stamp), pan, tilt, "sim"))
             ctx.count("frames_out")
             ctx.counters["target_blur_px"] = round(float((blur[0] ** 2 + blur[1] ** 2) ** 0.5), 2)
         await _sleep_until(ctx, next_t)
@@ -233,13 +250,10 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
             if reason:
                 refusals.refuse(reason, captured.name)
             else:
-                state = ptu.value if ptu.age() < PTU_STATE_FRESH_S else None
                 if captured.pan_rad is not None:  # the source knows them (a recording)
                     pan, tilt = captured.pan_rad, captured.tilt_rad
-                elif state is not None and state.connected:
-                    pan, tilt = state.pan_rad, state.tilt_rad
                 else:
-                    pan, tilt = 0.0, 0.0
+                    pan, tilt = reported_ptu_angles(ptu)
                 image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
                 publisher.put(_frame(loan, image, Header(0, now(), captured.stamp), pan, tilt, cfg.source))
                 ctx.count("frames_out")

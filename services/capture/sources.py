@@ -22,9 +22,11 @@ import cv2
 import numpy as np
 
 from services.capture import render
+from services.capture.render.scene import Scene
 from shared.camera import CameraModel
-from shared.geometry import CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
+from shared.geometry import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import SimTruth
+from shared.world import WorldConfig, world_preset
 
 log = logging.getLogger("follow.capture.sources")
 
@@ -245,37 +247,43 @@ class SimSource:
     """Renders what the robot's camera sees from the world's truth (``SimTruth``): the torso
     plane at the person's pose, the background from the camera's pose (robot pose plus PTU
     pan/tilt), smeared by the motion between the two newest truth samples, distorted by the
-    lens and noised. Not a ``read()`` source: the service hands it the newest truths."""
+    lens and noised. With ``world`` (``[world]``, default the ideal world) also the other
+    people, the cloth and the light (services/capture/render/scene.py). Not a ``read()``
+    source: the service hands it the newest truths."""
 
     name = "sim"
 
     def __init__(self, camera: CameraModel, mount: CameraMount = CameraMount(), *, noise_std: float = 2.0,
-                 exposure_s: float = render.DEFAULT_EXPOSURE_S, distort: bool = True, seed: int = 0):
+                 exposure_s: float = render.DEFAULT_EXPOSURE_S, distort: bool = True, seed: int = 0,
+                 world: Optional[WorldConfig] = None):
         self.camera = camera
         self.mount = mount
         self.noise_std = noise_std
         self.exposure_s = exposure_s
         self.distort = distort
         self.renderer = render.Renderer(camera, seed=seed)
+        self.world = world or world_preset("ideal")
+        self.scene = Scene(self.world, self.renderer.lens.canvas_size[0] if distort else camera.width, camera.fx, camera.width, seed)
 
-    def view(self, truth: SimTruth):
+    def view(self, truth: SimTruth, centre_height_m: float = TORSO_CENTRE_HEIGHT_M):
         """(T_world_camera, R, t): the camera pose and the torso plane in the camera frame."""
         T = camera_pose(truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad, truth.tilt_rad, self.mount)
-        R, t = plane_in_camera(T, torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad))
+        R, t = plane_in_camera(T, torso_pose(truth.person_x_m, truth.person_y_m, truth.person_heading_rad, centre_height_m))
         return T, R, t
 
     def render(self, truth: SimTruth, previous: Optional[SimTruth] = None,
                out: Optional[np.ndarray] = None) -> tuple[np.ndarray, tuple[float, float]]:
         """The frame for ``truth`` (written into ``out`` if given) and the target smear (pixels) used."""
-        T, R, t = self.view(truth)
+        height = self.scene.torso_height_m(truth)
+        T, R, t = self.view(truth, height)
         target_blur = background_blur = (0.0, 0.0)
         if previous is not None and 0.0 < truth.t_s - previous.t_s < 0.5:
             dt = truth.t_s - previous.t_s
-            _, R0, t0 = self.view(previous)
+            _, R0, t0 = self.view(previous, height)
             yaw_rate = wrap_angle(truth.robot_theta_rad + truth.pan_rad - previous.robot_theta_rad - previous.pan_rad) / dt
             pitch_rate = (truth.tilt_rad - previous.tilt_rad) / dt
             target_blur, background_blur = render.blur_vectors(self.camera, R0, t0, R, t, yaw_rate, pitch_rate, dt, self.exposure_s)
         image, _ = self.renderer.render(R, t, T, target_blur_px=target_blur, background_blur_px=background_blur,
-                                        noise_std=self.noise_std, distort=self.distort, out=out)
+                                        noise_std=self.noise_std, distort=self.distort, out=out,
+                                        **self.scene.render_options(truth, T))
         return image, target_blur
-

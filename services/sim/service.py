@@ -3,7 +3,8 @@ real drivers in the hardware service open them at ``pioneer_link`` / ``ptu_link`
 steps the world in real time (simulated time = wall-clock time since start) and
 publishes :class:`~shared.messages.SimTruth` on ``sim/truth`` at ``truth_hz``.
 
-Config section ``[sim]`` (:class:`~services.sim.world.SimConfig`); the command-line
+Config sections ``[sim]`` (:class:`~services.sim.world.SimConfig`) and ``[world]``
+(:class:`~shared.world.WorldConfig`: the realism parts; default the realistic world); the command-line
 options (``--scenario``, ``--speed``, ``--seed``, ``--pioneer-link``, ``--ptu-link``,
 ``--duration``, ``--start-distance``, ``--autostart``, ``--inject``) override it.
 
@@ -22,6 +23,7 @@ from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoin
 from services.sim.world import Fault, NoisyLine, SimConfig, World, parse_fault
 from shared import config as configlib
 from shared.messages import SimControl, header
+from shared.world import WorldConfig
 
 NOISE_BURST_BYTES = 8
 NOISE_PERIOD_S = 0.05
@@ -104,7 +106,8 @@ async def main(ctx) -> None:
         endpoints["ptu"] = PtyEndpoint(lines["ptu"], cfg.ptu_link, advance_hz=None, seed=cfg.seed + 1)
     devices = [endpoints["pioneer"].step if "pioneer" in endpoints else pioneer.advance,
                endpoints["ptu"].step if "ptu" in endpoints else ptu.advance]
-    world = World(cfg, pioneer, ptu, devices)
+    world_cfg = ctx.section(WorldConfig, "world")
+    world = World(cfg, pioneer, ptu, devices, world=world_cfg)
     scheduled = sorted((parse_fault(f) for f in cfg.faults), key=lambda f: f.at_s)
     faults = LinkFaults(ctx, endpoints, lines)
 
@@ -123,8 +126,9 @@ async def main(ctx) -> None:
     for endpoint in endpoints.values():
         await endpoint.start()
         ctx.log.info("emulator ready: %s", endpoint.describe())
-    ctx.log.info("world: scenario=%s speed=%.2f m/s seed=%d start_distance=%.2f m duration=%s %s",
-                 cfg.scenario, cfg.speed_m_s, cfg.seed, cfg.start_distance_m, cfg.duration_s or "until stopped",
+    ctx.log.info("world %s (%s): scenario=%s speed=%.2f m/s seed=%d start_distance=%.2f m duration=%s %s",
+                 world_cfg.name, world_cfg.summary(), cfg.scenario, cfg.speed_m_s, cfg.seed, cfg.start_distance_m,
+                 cfg.duration_s or "until stopped",
                  "walking" if world.started else "standing until a start control")
     step_s, truth_s = 1.0 / cfg.step_hz, 1.0 / cfg.truth_hz
     t0 = loop.time()

@@ -21,9 +21,13 @@ from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
 import numpy as np
 
+from services.sim.odometry import OdometryErrors
+from services.sim.people import default_pedestrians, pedestrian_poses, target_visibility
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
+from shared.camera import CameraModel, sim_camera
 from shared.geometry import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import Header, SimTruth
+from shared.world import WorldConfig, world_preset
 
 if TYPE_CHECKING:  # the emulators package also holds the asyncio pty hosts; the core needs only the cores
     from services.hardware.emulators.pioneer import PioneerEmulator
@@ -186,12 +190,25 @@ class World:
 
     ``devices``: callables ``step(dt_s)`` advancing the emulators; by default the cores'
     ``advance``. The caller provides both emulator cores (they are the robot's truth).
+    ``world``: the realism parts (``[world]``; default the ideal world): other people
+    (services/sim/people.py) and odometry errors (services/sim/odometry.py; the emulator's
+    SIPs report them, the truth keeps the true pose). ``camera``: the sim camera, for the
+    visibility truth (default ``sim_camera()``).
     """
 
     def __init__(self, config: SimConfig, pioneer: "PioneerEmulator", ptu: "PtuEmulator",
-                 devices: Optional[Iterable[Callable[[float], None]]] = None):
+                 devices: Optional[Iterable[Callable[[float], None]]] = None, world: Optional[WorldConfig] = None,
+                 camera: Optional[CameraModel] = None):
         config.validate()
         self.config = config
+        self.world = world or world_preset("ideal")
+        self.world.validate()
+        self.camera = camera or sim_camera()
+        self.pedestrians = default_pedestrians(self.world.people)
+        self.odometry: Optional[OdometryErrors] = None
+        if self.world.sensor_errors:
+            self.odometry = OdometryErrors(pioneer.x_m, pioneer.y_m, pioneer.theta_rad, seed=config.seed)
+            pioneer.odometry = self.odometry.reported
         self.mount = CameraMount(height_m=config.camera_height_m)
         self.pioneer = pioneer
         self.ptu = ptu
@@ -205,6 +222,7 @@ class World:
         self.steps = 0
         self.started_at_s: Optional[float] = 0.0 if config.autostart else None
         self.person: PersonState = self.scenario.state(0.0)
+        self.people: list[list[float]] = self._people_now()
 
     @property
     def started(self) -> bool:
@@ -230,7 +248,17 @@ class World:
             device(dt_s)
         self.t_s += dt_s
         self.person = self.scenario.state(self.scenario_t_s)
+        self.people = self._people_now()
+        if self.odometry is not None:
+            self.odometry.update(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, dt_s)
         self.steps += 1
+
+    def _path(self, t_s: float) -> tuple[float, float, float]:
+        state = self.scenario.state(max(0.0, t_s))
+        return state.path_x_m, state.path_y_m, state.path_heading_rad
+
+    def _people_now(self) -> list[list[float]]:
+        return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path) if self.pedestrians else []
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)
@@ -241,12 +269,15 @@ class World:
         its watchdog fired), ``robot_v/omega`` its actual (acceleration-limited) velocity."""
         p, robot = self.person, self.pioneer
         driving = robot.motors_enabled and not robot.estop_pressed
+        in_view, visible = target_visibility(self.camera_pose(), self.camera, (p.x_m, p.y_m, p.heading_rad), self.people,
+                                             TORSO_CENTRE_HEIGHT_M)
         return SimTruth(header, t_s=self.t_s, person_x_m=p.x_m, person_y_m=p.y_m, person_heading_rad=p.heading_rad,
                         robot_x_m=robot.x_m, robot_y_m=robot.y_m, robot_theta_rad=robot.theta_rad,
                         pan_rad=self.ptu.pan_rad, tilt_rad=self.ptu.tilt_rad,
                         cmd_v_m_s=robot.target_v_m_s if driving else 0.0,
                         cmd_omega_rad_s=robot.target_omega_rad_s if driving else 0.0,
-                        robot_v_m_s=robot.v_m_s, robot_omega_rad_s=robot.omega_rad_s, person_speed_m_s=p.speed_m_s)
+                        robot_v_m_s=robot.v_m_s, robot_omega_rad_s=robot.omega_rad_s, person_speed_m_s=p.speed_m_s,
+                        people=[list(q) for q in self.people], target_in_view=in_view, target_visible=round(visible, 4))
 
     def camera_pose(self) -> np.ndarray:
         return camera_pose(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, self.ptu.pan_rad, self.ptu.tilt_rad, self.mount)

@@ -11,7 +11,8 @@ pytestmark = pytest.mark.e2e
 
 def _sim(*args, timeout=240):
     env = {**os.environ, "FOLLOW_PROGRESS": "0"}
-    result = subprocess.run([sys.executable, "-m", "follow", "sim", "--json", *args], capture_output=True, text=True,
+    # The ideal world: these runs check the pipeline, not how it copes with a hard world.
+    result = subprocess.run([sys.executable, "-m", "follow", "sim", "--json", "--world", "ideal", *args], capture_output=True, text=True,
                             timeout=timeout, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads(result.stdout.strip().splitlines()[-1])

@@ -25,7 +25,7 @@ def _run_sim(args, inspect=None, timeout=240):
     while all six services (and their Zenoh sessions) are up, again until it returns something other
     than None. Returns (summary, inspect's result)."""
     env = {**os.environ, "FOLLOW_PROGRESS": "0"}
-    proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", *args], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", "--world", "ideal", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     seen = None
     try:

@@ -10,13 +10,15 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import cv2
 import numpy as np
 
 from services.capture.render.background import Background
+from services.capture.render.cloth import Cloth
 from services.capture.render.lens import Lens, smear, smear_reach
+from services.capture.render.light import apply_light
 from services.capture.render.textures import load_texture
 from shared.camera import CameraModel, sim_camera
 from shared.geometry import TORSO_SIZE_M, camera_pose, plane_corners_m, plane_homography
@@ -91,14 +93,20 @@ class Renderer:
 
     def render(self, R: np.ndarray, t: np.ndarray, T_world_camera: Optional[np.ndarray] = None, *,
                target_blur_px=(0.0, 0.0), background_blur_px=(0.0, 0.0), noise_std: float = 0.0,
-               distort: bool = True, background: bool = True, out: Optional[np.ndarray] = None) -> tuple[np.ndarray, RenderInfo]:
+               distort: bool = True, background: bool = True, out: Optional[np.ndarray] = None,
+               cloth: Optional[Cloth] = None, cloth_t_s: float = 0.0, people: Sequence[Billboard] = (),
+               light: Optional[tuple[float, Optional[tuple[int, np.ndarray]]]] = None) -> tuple[np.ndarray, RenderInfo]:
         """One BGR uint8 frame of ``camera`` size and what was drawn. With ``out`` (an array of
         that shape, e.g. a loaned bus slot), the frame is written there and ``out`` returned.
 
         ``R, t``: plane pose in the camera optical frame. ``T_world_camera``: the camera's world
         pose for the background (default: at the origin, 1.2 m up, looking along world x).
         ``distort=False`` renders the ideal pinhole image (what perception sees after
-        undistortion); ``background=False`` draws on mid grey.
+        undistortion); ``background=False`` draws on mid grey. The realistic world adds:
+        ``cloth`` (the print on a curved, folding back at time ``cloth_t_s``), ``people``
+        (other pedestrians' billboards, painted with the target far to near) and ``light``
+        (the exposure-times-brightness factor and the shadow band of
+        :func:`~services.capture.render.light.apply_light`, applied to the scene before the lens).
         """
         R = np.asarray(R, float)
         t = np.asarray(t, float)
@@ -121,28 +129,22 @@ class Renderer:
         corners_px = (corners[:2] / np.where(np.abs(corners[2]) < 1e-12, 1e-12, corners[2])).T
         level = self._mip(K, t)
         visible = False
-        if in_front:
-            pad = 2 + smear_reach(*target_blur_px)
-            x0 = max(0, int(math.floor(corners_px[:, 0].min())) - pad)
-            y0 = max(0, int(math.floor(corners_px[:, 1].min())) - pad)
-            x1 = min(size[0], int(math.ceil(corners_px[:, 0].max())) + pad + 1)
-            y1 = min(size[1], int(math.ceil(corners_px[:, 1].max())) + pad + 1)
-            if x1 > x0 and y1 > y0:
-                visible = True
+        target_depth = float(np.linalg.norm(t))
+        # Painter's order: farther first; the target among the people by its distance.
+        layers = sorted([(float(np.linalg.norm(b.t)), i) for i, b in enumerate(people)] + [(target_depth, -1)], reverse=True)
+        for _, index in layers:
+            if index >= 0:
+                board = people[index]
+                _draw_plane(canvas, K, size, board.image, board.R, board.t, board.size_m, (0.0, 0.0))
+            elif in_front:
                 from_behind = float(R[:, 2] @ t) > 0.0  # the normal points away: we see the back
                 mip = (self.mips if from_behind else self.front_mips)[level]
-                texel = self.size_m[0] / mip.shape[1]
-                plane_from_texel = np.array([[texel, 0.0, -self.size_m[0] / 2 + 0.5 * texel],
-                                             [0.0, self.size_m[1] / mip.shape[0], -self.size_m[1] / 2 + 0.5 * self.size_m[1] / mip.shape[0]],
-                                             [0.0, 0.0, 1.0]])
-                H = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ plane_homography(K, R, t) @ plane_from_texel
-                layer = cv2.warpPerspective(mip, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
-                                            borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
-                # The warp with a zero border yields premultiplied colour: out = bg (1 - a) + layer.
-                layer = smear(layer, *target_blur_px).astype(np.float32, copy=False)
-                alpha = layer[..., 3:4] * (1.0 / 255.0)
-                region = canvas[y0:y1, x0:x1]
-                region[:] = np.clip(region * (1.0 - alpha) + layer[..., :3], 0, 255).astype(np.uint8)
+                if cloth is None:
+                    visible = _draw_plane(canvas, K, size, mip, R, t, self.size_m, target_blur_px)
+                else:
+                    visible = _draw_cloth(canvas, K, size, mip, R, t, self.size_m, target_blur_px, cloth, cloth_t_s)
+        if light is not None:
+            apply_light(canvas, *light)
         frame = self.lens.apply(canvas, None if noise_std > 0 else out) if distort else canvas
         if noise_std > 0:
             frame = cv2.add(frame, self._noise(frame.shape, noise_std), dst=out, dtype=cv2.CV_8U)
@@ -150,6 +152,105 @@ class Renderer:
             np.copyto(out, frame)
             frame = out
         return frame, RenderInfo(corners_px - offset, level, visible)
+
+
+@dataclass
+class Billboard:
+    """A textured, camera-facing plane (another pedestrian): pose ``(R, t)`` in the camera optical
+    frame (plane axes as the torso's), BGRA ``image`` spanning ``size_m`` (w, h) metres."""
+
+    R: np.ndarray
+    t: np.ndarray
+    image: np.ndarray
+    size_m: tuple[float, float]
+
+
+def _box(corners_px: np.ndarray, pad: int, size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The pixel box (x0, y0, x1, y1) around ``corners_px`` grown by ``pad``, clipped to ``size``."""
+    x0 = max(0, int(math.floor(corners_px[:, 0].min())) - pad)
+    y0 = max(0, int(math.floor(corners_px[:, 1].min())) - pad)
+    x1 = min(size[0], int(math.ceil(corners_px[:, 0].max())) + pad + 1)
+    y1 = min(size[1], int(math.ceil(corners_px[:, 1].max())) + pad + 1)
+    return x0, y0, x1, y1
+
+
+def _composite(canvas: np.ndarray, layer: np.ndarray, x0: int, y0: int, blur_px) -> None:
+    """Premultiplied BGRA ``layer`` (a warp with a zero border yields premultiplied colour),
+    smeared by ``blur_px``, over ``canvas`` at (x0, y0): out = bg (1 - a) + layer."""
+    layer = smear(layer, *blur_px).astype(np.float32, copy=False)
+    alpha = layer[..., 3:4] * (1.0 / 255.0)
+    region = canvas[y0:y0 + layer.shape[0], x0:x0 + layer.shape[1]]
+    region[:] = np.clip(region * (1.0 - alpha) + layer[..., :3], 0, 255).astype(np.uint8)
+
+
+def _draw_plane(canvas: np.ndarray, K: np.ndarray, size: tuple[int, int], image: np.ndarray, R: np.ndarray, t: np.ndarray,
+                size_m: tuple[float, float], blur_px) -> bool:
+    """Draw BGRA ``image`` as the rectangle ``size_m`` at plane pose ``(R, t)``; False when none
+    of it falls on the canvas (or it is behind the camera)."""
+    H_plane = plane_homography(K, R, t)
+    corners = H_plane @ np.column_stack([plane_corners_m(size_m), np.ones(4)]).T
+    if not np.all(corners[2] > 1e-6):
+        return False
+    x0, y0, x1, y1 = _box((corners[:2] / corners[2]).T, 2 + smear_reach(*blur_px), size)
+    if x1 <= x0 or y1 <= y0:
+        return False
+    tw, th = size_m[0] / image.shape[1], size_m[1] / image.shape[0]
+    plane_from_texel = np.array([[tw, 0.0, -size_m[0] / 2 + 0.5 * tw], [0.0, th, -size_m[1] / 2 + 0.5 * th], [0.0, 0.0, 1.0]])
+    H = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ H_plane @ plane_from_texel
+    layer = cv2.warpPerspective(image, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+    _composite(canvas, layer, x0, y0, blur_px)
+    return True
+
+
+def _draw_cloth(canvas: np.ndarray, K: np.ndarray, size: tuple[int, int], mip: np.ndarray, R: np.ndarray, t: np.ndarray,
+                size_m: tuple[float, float], blur_px, cloth: Cloth, t_s: float) -> bool:
+    """Draw the print ``mip`` on the curved, folding back: one exact homography per planar strip
+    (services/capture/render/cloth.py), the strips' premultiplied warps summed into one layer
+    whose coverage is the whole surface's outline, then smeared and composited once."""
+    cols, xz = cloth.edges(size_m, t_s, mip.shape[1])
+    h = size_m[1] / 2.0
+    top = np.column_stack([xz[:, 0], np.full(len(xz), -h), xz[:, 1]])
+    bottom = np.column_stack([xz[:, 0], np.full(len(xz), h), xz[:, 1]])
+    cam = lambda p: (R @ p.T).T + t  # noqa: E731 - plane points to the camera frame
+    pts_top, pts_bottom = cam(top), cam(bottom)
+    if np.any(pts_top[:, 2] <= 1e-3) or np.any(pts_bottom[:, 2] <= 1e-3):
+        return False
+    px_top = (K @ pts_top.T).T
+    px_bottom = (K @ pts_bottom.T).T
+    px_top = px_top[:, :2] / px_top[:, 2:]
+    px_bottom = px_bottom[:, :2] / px_bottom[:, 2:]
+    x0, y0, x1, y1 = _box(np.vstack([px_top, px_bottom]), 2 + smear_reach(*blur_px), size)
+    if x1 <= x0 or y1 <= y0:
+        return False
+    acc = np.zeros((y1 - y0, x1 - x0, 4), np.uint16)  # integer sums: the seams add to at most 2 x 255
+    rows = mip.shape[0]
+    for k in range(len(cols) - 1):
+        c0, c1 = int(cols[k]), int(cols[k + 1])
+        if c1 <= c0:  # a coarse mip level has fewer columns than strips
+            continue
+        dst = np.array([px_top[k], px_top[k + 1], px_bottom[k + 1], px_bottom[k]], np.float32)
+        sx0, sy0, sx1, sy1 = _box(dst, 2, size)
+        sx0, sy0, sx1, sy1 = max(sx0, x0), max(sy0, y0), min(sx1, x1), min(sy1, y1)
+        if sx1 <= sx0 or sy1 <= sy0:
+            continue
+        src = np.array([[-0.5, -0.5], [c1 - c0 - 0.5, -0.5], [c1 - c0 - 0.5, rows - 0.5], [-0.5, rows - 0.5]], np.float32)
+        H = cv2.getPerspectiveTransform(src, dst - np.array([sx0, sy0], np.float32))
+        strip = cv2.warpPerspective(mip[:, c0:c1], H, (sx1 - sx0, sy1 - sy0), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+        region = acc[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
+        np.add(region, strip, out=region)
+    # Coverage from the surface's outline (anti-aliased), colour from the strips un-premultiplied:
+    # where strips meet, their bilinear edges need not sum to exactly full coverage.
+    outline = np.vstack([px_top, px_bottom[::-1]]) - np.array([x0, y0])
+    coverage = np.zeros(acc.shape[:2], np.uint8)
+    cv2.fillPoly(coverage, [np.round(outline * 16).astype(np.int32)], 255, cv2.LINE_AA, 4)
+    scale = coverage.astype(np.float32) / np.maximum(acc[..., 3].astype(np.float32), 1.0)
+    layer = np.empty(acc.shape, np.float32)
+    layer[..., :3] = acc[..., :3] * scale[..., None]
+    layer[..., 3] = coverage
+    _composite(canvas, layer, x0, y0, blur_px)
+    return True
 
 
 @functools.lru_cache(maxsize=4)

@@ -74,6 +74,9 @@ class PioneerEmulator:
         self.x_m = 0.0
         self.y_m = 0.0
         self.theta_rad = 0.0
+        #: What the SIPs report as odometry: None = the true pose; the sim world's
+        #: odometry-error model (services/sim/odometry.py) plugs in a callable (x, y, theta).
+        self.odometry = None
         self.v_m_s = 0.0
         self.omega_rad_s = 0.0
         self.target_v_m_s = 0.0
@@ -283,11 +286,12 @@ class PioneerEmulator:
             | (0x0100 if self.stall_right else 0)
             | ((self.front_bumpers & 0x7F) << 9)
         )
-        thpos = round(self.theta_rad / p.angle_conv) % 4096
+        x_m, y_m, theta_rad = self.odometry() if self.odometry is not None else (self.x_m, self.y_m, self.theta_rad)
+        thpos = round(theta_rad / p.angle_conv) % 4096
         raw = arcos.RawSip(
             moving=moving,
-            xpos=round(self.x_m * 1000.0 / p.dist_conv) & 0x7FFF,
-            ypos=round(self.y_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            xpos=round(x_m * 1000.0 / p.dist_conv) & 0x7FFF,
+            ypos=round(y_m * 1000.0 / p.dist_conv) & 0x7FFF,
             thpos=thpos,
             left_vel=round(self.left_m_s * 1000.0 / p.vel_conv),
             right_vel=round(self.right_m_s * 1000.0 / p.vel_conv),

@@ -1,0 +1,146 @@
+"""Other pedestrians of the realistic sim world: their paths, and how much of the target's print they hide.
+
+Pure and deterministic (no bus, no asyncio). Each pedestrian walks a path defined in the
+target's path frame (origin at the target's smooth path point, x along its heading, y to
+its left) that repeats every ``CYCLE_S`` = 20 s of scenario time, so that every 20 s:
+
+- the **crosser** crosses between the robot and the target, ``CROSS_BEHIND_M`` behind the
+  target, at ``CROSS_SPEED_M_S`` sideways while keeping pace, alternating sides (continuous:
+  each cycle ends where the next starts). With the camera 1.5 m behind the target, its
+  0.44 m wide body hides the 0.40 m print fully for about 0.8 s (0.5-2 s from 0.75 m to
+  3 m of following distance);
+- the **companion** comes up from behind the robot on one side, walks beside the target
+  (0.8 m to its side) for ``BESIDE_S`` = 4 s, then peels away ahead and out; sides alternate;
+- the **passer-by** walks the other way 1.6 m to the side (seen from the front: no print).
+
+Extra people (``[world] people`` > 3) are more passers-by, on other offsets and phases.
+Positions are the ground points of the body axes (``shared.world.BODY_RADIUS_M``
+cylinders); yaw is the direction each walks in (finite difference of the path).
+
+:func:`target_visibility` is the truth of occlusion: the print's in-frame area (rasterised
+at a quarter of the camera's resolution, undistorted pinhole) that no nearer body covers.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from shared.camera import CameraModel
+from shared.geometry import TORSO_SIZE_M, plane_corners_m, plane_homography, plane_in_camera, torso_pose
+from shared.world import BODY_HEIGHT_M, BODY_RADIUS_M
+
+CYCLE_S = 20.0
+CROSS_BEHIND_M = 0.75
+CROSS_SPEED_M_S = 0.30
+CROSS_AT_S = 10.0  # the crossing's centre within each cycle
+BESIDE_M = 0.8
+BESIDE_S = 4.0
+BESIDE_FROM_S = 12.0
+PASS_SIDE_M = 1.6
+PASS_RELATIVE_M_S = 2.0
+VISIBILITY_SCALE = 0.25
+
+Pose2 = tuple[float, float]  # (along, left) in the target's path frame
+
+
+@dataclass(frozen=True)
+class Pedestrian:
+    """One other person: ``role`` (crosser, companion, passer-by), ``phase_s`` (shift within
+    the 20 s cycle), ``side`` (+1 left, -1 right),
+    ``lateral_m`` (a passer-by's distance to the side)."""
+
+    role: str
+    phase_s: float = 0.0
+    side: float = 1.0
+    lateral_m: float = PASS_SIDE_M
+
+    def offset(self, t_s: float) -> Pose2:
+        """(along, left) metres from the target's path point at scenario time ``t_s``."""
+        cycle, tau = divmod(t_s + self.phase_s, CYCLE_S)
+        flip = 1.0 if int(cycle) % 2 == 0 else -1.0
+        if self.role == "crosser":
+            return -CROSS_BEHIND_M, self.side * flip * CROSS_SPEED_M_S * (tau - CROSS_AT_S)
+        if self.role == "companion":
+            side = self.side * flip
+            if tau < BESIDE_FROM_S:  # from 5 m out, 3.6 m behind: in to 0.8 m by 4 s, then up beside
+                left = 5.0 - (5.0 - BESIDE_M) * min(tau / 4.0, 1.0)
+                return -0.3 * (BESIDE_FROM_S - tau), side * left
+            if tau < BESIDE_FROM_S + BESIDE_S:
+                return 0.0, side * BESIDE_M
+            out = tau - BESIDE_FROM_S - BESIDE_S  # 0..4 s: ahead and away to 6.4 m
+            return 0.3 * out, side * (BESIDE_M + 1.4 * out)
+        # passer-by: from 8 m ahead to 12 m behind, the other way
+        return 8.0 - PASS_RELATIVE_M_S * tau, self.side * self.lateral_m
+
+
+def default_pedestrians(count: int) -> list[Pedestrian]:
+    """``count`` people: crosser, companion, passer-by, then more passers-by further out. (Their
+    shirts are the sim camera's choice: person i of ``SimTruth.people`` wears print i of its bank.)"""
+    people = [Pedestrian("crosser", 0.0, 1.0), Pedestrian("companion", 0.0, -1.0), Pedestrian("passer-by", 3.0, 1.0)]
+    people += [Pedestrian("passer-by", 3.0 + 5.0 * k, (-1.0) ** k, PASS_SIDE_M + 0.8 * k) for k in range(1, 6)]
+    return people[:count]
+
+
+def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[float], tuple[float, float, float]],
+                     dt_s: float = 0.1) -> list[list[float]]:
+    """[x_m, y_m, yaw_rad] in the world frame of each pedestrian at scenario time ``t_s``;
+    ``path(t)`` is the target's smooth path (x, y, heading). Yaw: the walking direction over
+    the last ``dt_s`` (the path's heading while standing)."""
+    def world(person: Pedestrian, t: float) -> tuple[float, float]:
+        px, py, heading = path(t)
+        along, left = person.offset(t)
+        c, s = math.cos(heading), math.sin(heading)
+        return px + along * c - left * s, py + along * s + left * c
+
+    out = []
+    for person in people:
+        x, y = world(person, t_s)
+        x0, y0 = world(person, t_s - dt_s)
+        moved = math.hypot(x - x0, y - y0)
+        yaw = math.atan2(y - y0, x - x0) if moved > 1e-3 else path(t_s)[2]
+        out.append([x, y, yaw])
+    return out
+
+
+def body_outline(T_world_camera: np.ndarray, K: np.ndarray, x_m: float, y_m: float) -> np.ndarray | None:
+    """Ideal-pixel corners of a body's silhouette (its camera-facing billboard: 2 r wide, from
+    the floor to ``BODY_HEIGHT_M``), or None when behind the camera."""
+    centre = T_world_camera[:3, 3]
+    heading = math.atan2(y_m - centre[1], x_m - centre[0])  # the billboard's normal points away from the camera
+    R, t = plane_in_camera(T_world_camera, torso_pose(x_m, y_m, heading, BODY_HEIGHT_M / 2.0))
+    corners = plane_homography(K, R, t) @ np.column_stack([plane_corners_m((2 * BODY_RADIUS_M, BODY_HEIGHT_M)), np.ones(4)]).T
+    if np.any(corners[2] <= 1e-3):
+        return None
+    return (corners[:2] / corners[2]).T
+
+
+def target_visibility(T_world_camera: np.ndarray, camera: CameraModel, target: tuple[float, float, float],
+                      people: Sequence[Sequence[float]], centre_height_m: float) -> tuple[bool, float]:
+    """(in view, visible fraction) of the target's print: in view when any of it falls in the
+    frame in front of the camera (occluders ignored); the fraction is of its in-frame pixels
+    that no body nearer to the camera than the print covers (0 when not in view)."""
+    s = VISIBILITY_SCALE
+    K = np.diag([s, s, 1.0]) @ camera.K
+    size = (max(1, int(round(camera.width * s))), max(1, int(round(camera.height * s))))
+    R, t = plane_in_camera(T_world_camera, torso_pose(target[0], target[1], target[2], centre_height_m))
+    corners = plane_homography(K, R, t) @ np.column_stack([plane_corners_m(TORSO_SIZE_M), np.ones(4)]).T
+    if np.any(corners[2] <= 1e-3):
+        return False, 0.0
+    mask = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillConvexPoly(mask, np.round((corners[:2] / corners[2]).T * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+    in_frame = int(mask.sum())
+    if in_frame == 0:
+        return False, 0.0
+    C = T_world_camera[:3, 3]
+    target_range = math.hypot(target[0] - C[0], target[1] - C[1])
+    for x, y, _ in people:
+        if math.hypot(x - C[0], y - C[1]) >= target_range:
+            continue
+        outline = body_outline(T_world_camera, K, x, y)
+        if outline is not None:
+            cv2.fillConvexPoly(mask, np.round(outline * 16).astype(np.int32), 0, cv2.LINE_8, 4)
+    return True, float(mask.sum()) / in_frame
