@@ -4,14 +4,16 @@ Pure and deterministic (no bus, no asyncio). Each pedestrian walks a path define
 target's path frame (origin at the target's smooth path point, x along its heading, y to
 its left) that repeats every ``CYCLE_S`` = 20 s of scenario time, so that every 20 s:
 
-- the **crosser** crosses between the robot and the target, ``CROSS_BEHIND_M`` behind the
-  target, at ``CROSS_SPEED_M_S`` sideways while keeping pace, alternating sides (continuous:
-  each cycle ends where the next starts). With the camera 1.5 m behind the target, its
-  0.44 m wide body hides the 0.40 m print fully for about 0.8 s (0.5-2 s from 0.75 m to
-  3 m of following distance);
+- the **crosser** crosses between the robot and the target, half way between the camera and
+  the target (``gap_m / 2`` behind the target, within 0.45-1.5 m), at ``CROSS_SPEED_M_S``
+  sideways while keeping pace, alternating sides (continuous: each cycle ends where the
+  next starts). Its 0.44 m wide body hides the 0.40 m print fully for about 0.7-0.9 s at
+  0.9-2.5 m of following distance (tests/sim/test_people.py);
 - the **companion** comes up from behind the robot on one side, walks beside the target
   (0.8 m to its side) for ``BESIDE_S`` = 4 s, then peels away ahead and out; sides alternate;
-- the **passer-by** walks the other way 1.6 m to the side (seen from the front: no print).
+- the **passer-by** walks a straight line of its own each cycle, the other way, 1.6 m to
+  the side of where the target was, from 16 m ahead (seen from the front: no print; it
+  starts over out of sight: the sim camera draws nobody beyond 12 m).
 
 Extra people (``[world] people`` > 3) are more passers-by, on other offsets and phases.
 Positions are the ground points of the body axes (``shared.world.BODY_RADIUS_M``
@@ -34,14 +36,14 @@ from shared.geometry import TORSO_SIZE_M, plane_corners_m, plane_homography, pla
 from shared.world import BODY_HEIGHT_M, BODY_RADIUS_M
 
 CYCLE_S = 20.0
-CROSS_BEHIND_M = 0.75
 CROSS_SPEED_M_S = 0.30
 CROSS_AT_S = 10.0  # the crossing's centre within each cycle
 BESIDE_M = 0.8
 BESIDE_S = 4.0
 BESIDE_FROM_S = 12.0
 PASS_SIDE_M = 1.6
-PASS_RELATIVE_M_S = 2.0
+PASS_AHEAD_M = 16.0
+PASS_SPEED_M_S = 1.0
 VISIBILITY_SCALE = 0.25
 
 Pose2 = tuple[float, float]  # (along, left) in the target's path frame
@@ -58,12 +60,13 @@ class Pedestrian:
     side: float = 1.0
     lateral_m: float = PASS_SIDE_M
 
-    def offset(self, t_s: float) -> Pose2:
-        """(along, left) metres from the target's path point at scenario time ``t_s``."""
+    def offset(self, t_s: float, gap_m: float = 1.5) -> Pose2:
+        """(along, left) metres from the target's path point at scenario time ``t_s``; ``gap_m``:
+        the camera's distance behind the target (where the crosser passes)."""
         cycle, tau = divmod(t_s + self.phase_s, CYCLE_S)
         flip = 1.0 if int(cycle) % 2 == 0 else -1.0
         if self.role == "crosser":
-            return -CROSS_BEHIND_M, self.side * flip * CROSS_SPEED_M_S * (tau - CROSS_AT_S)
+            return -min(max(0.5 * gap_m, 0.45), 1.5), self.side * flip * CROSS_SPEED_M_S * (tau - CROSS_AT_S)
         if self.role == "companion":
             side = self.side * flip
             if tau < BESIDE_FROM_S:  # from 5 m out, 3.6 m behind: in to 0.8 m by 4 s, then up beside
@@ -73,8 +76,17 @@ class Pedestrian:
                 return 0.0, side * BESIDE_M
             out = tau - BESIDE_FROM_S - BESIDE_S  # 0..4 s: ahead and away to 6.4 m
             return 0.3 * out, side * (BESIDE_M + 1.4 * out)
-        # passer-by: from 8 m ahead to 12 m behind, the other way
-        return 8.0 - PASS_RELATIVE_M_S * tau, self.side * self.lateral_m
+        raise ValueError(f"a {self.role} walks its own path, not one relative to the target")
+
+    def own_path(self, t_s: float, path: Callable[[float], tuple[float, float, float]]) -> tuple[float, float]:
+        """A passer-by's world position: each cycle a straight line of its own, laid out from
+        where the target's path was at the cycle's start: from 16 m ahead of it, ``lateral_m``
+        to the side, walking back along that line at ``PASS_SPEED_M_S``."""
+        _, tau = divmod(t_s + self.phase_s, CYCLE_S)
+        x0, y0, heading = path(t_s - tau)
+        c, s = math.cos(heading), math.sin(heading)
+        along, left = PASS_AHEAD_M - PASS_SPEED_M_S * tau, self.side * self.lateral_m
+        return x0 + along * c - left * s, y0 + along * s + left * c
 
 
 def default_pedestrians(count: int) -> list[Pedestrian]:
@@ -86,13 +98,16 @@ def default_pedestrians(count: int) -> list[Pedestrian]:
 
 
 def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[float], tuple[float, float, float]],
-                     dt_s: float = 0.1) -> list[list[float]]:
+                     gap_m: float = 1.5, dt_s: float = 0.1) -> list[list[float]]:
     """[x_m, y_m, yaw_rad] in the world frame of each pedestrian at scenario time ``t_s``;
-    ``path(t)`` is the target's smooth path (x, y, heading). Yaw: the walking direction over
-    the last ``dt_s`` (the path's heading while standing)."""
+    ``path(t)`` is the target's smooth path (x, y, heading), ``gap_m`` the camera's distance
+    to the target. Yaw: the walking direction over the last ``dt_s`` (the path's heading
+    while standing)."""
     def world(person: Pedestrian, t: float) -> tuple[float, float]:
+        if person.role == "passer-by":
+            return person.own_path(t, path)
         px, py, heading = path(t)
-        along, left = person.offset(t)
+        along, left = person.offset(t, gap_m)
         c, s = math.cos(heading), math.sin(heading)
         return px + along * c - left * s, py + along * s + left * c
 

@@ -258,7 +258,11 @@ class World:
         return state.path_x_m, state.path_y_m, state.path_heading_rad
 
     def _people_now(self) -> list[list[float]]:
-        return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path) if self.pedestrians else []
+        if not self.pedestrians:
+            return []
+        camera = self.camera_pose()[:3, 3]
+        gap = math.hypot(self.person.x_m - camera[0], self.person.y_m - camera[1])
+        return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path, gap)
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)

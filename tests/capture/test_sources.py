@@ -167,3 +167,18 @@ def test_camera_source_opens_a_url_and_its_frames_are_checked(tmp_path):
     assert source.read().image is None and source.read().image is None  # end of the "stream": failed reads
     assert source.reopens == 1  # after reopen_after failures in a row it reopened the device
     source.close()
+
+
+def test_the_realistic_sim_source_draws_people_light_and_cloth():
+    from shared.world import world_preset
+
+    ideal = SimSource(sim_camera(), noise_std=0.0, world=world_preset("ideal"))
+    realistic = SimSource(sim_camera(), noise_std=0.0, world=world_preset("realistic"))
+    truth = truth_at(1.0, 1.5, 0.0)
+    crowded = SimTruth(**{**truth.__dict__, "people": [[0.75, 0.0, 1.5]]})  # someone right in front of the lens
+    plain, _ = ideal.render(crowded)
+    hidden, _ = realistic.render(crowded)
+    centre = (slice(200, 280), slice(280, 360))
+    assert np.abs(plain[centre].astype(int) - hidden[centre].astype(int)).mean() > 20  # the person covers the print
+    brightness = [realistic.render(truth_at(t, 1.5, 0.0))[0].mean() for t in np.arange(1.0, 9.0, 0.5)]
+    assert max(brightness) - min(brightness) > 10  # light changes and the exposure lags it

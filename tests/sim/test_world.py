@@ -190,3 +190,22 @@ def test_the_sim_camera_and_the_world_share_only_shared_geometry(folder, forbidd
     """Capture renders the world and the world moves it; neither imports the other (both use
     shared.geometry), and shared/ imports no service."""
     assert not {m for m in _imported_modules(folder) if m == forbidden or m.startswith(forbidden + ".")}
+
+
+def test_the_realistic_world_has_people_and_its_odometry_reports_errors():
+    from shared.world import world_preset
+
+    world = World(SimConfig(autostart=True, scenario="straight", speed_m_s=1.0), PioneerEmulator(), PtuEmulator(),
+                  world=world_preset("realistic"))
+    open_and_drive(world.pioneer, 500, 0)
+    for _ in range(300):
+        world.step(0.01)
+        world.pioneer.feed(arcos.command(arcos.PULSE))
+    truth = world.truth(Header())
+    assert len(truth.people) == 3 and all(len(p) == 3 for p in truth.people)
+    assert truth.target_in_view and 0.0 <= truth.target_visible <= 1.0
+    reported = world.pioneer.odometry()
+    assert math.hypot(reported[0], reported[1]) == pytest.approx(1.02 * math.hypot(truth.robot_x_m, truth.robot_y_m), rel=0.01)
+    assert reported[:2] != (truth.robot_x_m, truth.robot_y_m)  # the truth keeps the true pose
+    ideal = make_world()
+    assert ideal.truth(Header()).people == [] and ideal.pioneer.odometry is None and ideal.truth(Header()).target_visible == 1.0

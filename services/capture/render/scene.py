@@ -25,8 +25,8 @@ from shared.geometry import TORSO_CENTRE_HEIGHT_M, plane_in_camera, torso_pose, 
 from shared.messages import SimTruth
 from shared.world import BODY_HEIGHT_M, BOUNCE_M, STEP_M, WorldConfig
 
-#: People farther than this, or outside the view by more than their width, are not drawn.
-DRAW_RANGE_M = 20.0
+#: People farther than this (a corridor's end), or outside the view by more than their width, are not drawn.
+DRAW_RANGE_M = 12.0
 
 
 class Scene:
@@ -61,6 +61,8 @@ class Scene:
 
     def billboards(self, truth: SimTruth, T_world_camera: np.ndarray) -> list[Billboard]:
         """The people in view, as camera-facing billboards in the camera optical frame."""
+        if not self.world.people:
+            return []
         C = T_world_camera[:3, 3]
         axis = T_world_camera[:3, 2]
         camera_yaw = math.atan2(axis[1], axis[0])
