@@ -29,7 +29,8 @@ Life cycle:
    (the guardian, if any, is dismissed quietly; one that died during a session is
    replaced and counted in ``guard_failures``);
    :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
-   ``reconnect_max_s``) until :meth:`close`.
+   ``reconnect_max_s``, shared/backoff.py) until :meth:`close`. A failure that repeats
+   (a missing port) is logged at failures 1, 2, 4, 8, ... and at least once a minute.
 
 The reader resynchronises through noise, truncated and bad-checksum packets and bodies
 no robot sends (:class:`arcos.PacketReader` with :func:`arcos.server_body_fault`); every
@@ -48,9 +49,11 @@ from typing import Callable
 import serial
 import serial_asyncio
 
-from services.hardware import arcos
+from services.hardware import arcos, odometry
+from services.hardware.odometry import SipState
 from services.hardware.guard import StopGuard
-from services.hardware.link import close_link
+from shared.backoff import Backoff
+from services.hardware.link import close_link, open_error_text
 from shared.platform import SpeedLimits
 
 log = logging.getLogger("follow.hardware.pioneer")
@@ -97,13 +100,13 @@ class PioneerDriver:
     """One Pioneer on one port. ``await start()`` connects once (raising PioneerError) and
     then keeps the link alive in the background; ``await close()`` stops and closes."""
 
-    def __init__(self, port: str, config: PioneerConfig = PioneerConfig(), on_sip: Callable[[arcos.SipState], None] | None = None) -> None:
+    def __init__(self, port: str, config: PioneerConfig = PioneerConfig(), on_sip: Callable[[SipState], None] | None = None) -> None:
         self.port = port
         self.config = config
         self._on_sip = on_sip
         self.identity: tuple[str, str, str] | None = None
         self.params: arcos.RobotParams | None = None
-        self.state: arcos.SipState | None = None
+        self.state: SipState | None = None
         self.connected = False
         self.watchdog_stopped = True  # nothing commanded yet
         # counters
@@ -112,6 +115,7 @@ class PioneerDriver:
         self.ignored_packets = 0
         self.connects = 0
         self.reconnects = 0
+        self.connect_failures = 0  # attempts under run() that did not connect
         self.watchdog_stops = 0
         self.clamped_commands = 0
         self.packets_sent = 0
@@ -125,7 +129,7 @@ class PioneerDriver:
         self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
         self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
-        self._odometer: arcos.Odometer | None = None
+        self._odometer: odometry.Odometer | None = None
         self._wanted = (0.0, 0.0)
         self._wanted_stamp: float | None = None  # monotonic time of the last fresh set_velocity
         self._sent_velocity: tuple[float, float] | None = None
@@ -180,7 +184,7 @@ class PioneerDriver:
         """Connect, drive, reconnect with backoff, until :meth:`close`. Never raises on link errors."""
         await self._supervise(connected=False)
 
-    async def wait_sip(self, timeout: float | None = None) -> arcos.SipState:
+    async def wait_sip(self, timeout: float | None = None) -> SipState:
         """The next SIP (asyncio.TimeoutError after ``timeout``)."""
         future = asyncio.get_running_loop().create_future()
         self._sip_waiters.append(future)
@@ -228,23 +232,27 @@ class PioneerDriver:
 
     # ---------------------------------------------------------------- supervision
     async def _supervise(self, connected: bool) -> None:
-        delay = self.config.reconnect_min_s
+        backoff = Backoff(self.config.reconnect_min_s, self.config.reconnect_max_s)
         while not self._closing:
             if not connected:
                 try:
                     await self._connect()
                 except PioneerError as error:
-                    log.warning("pioneer %s: %s; retrying in %.1f s", self.port, error, delay)
+                    self.connect_failures += 1
+                    delay = backoff.next_delay()
+                    if backoff.should_report():  # once per backoff step, not every 0.5 s
+                        log.warning("pioneer: %s; retrying in %.1f s (failure %d; said again at failure %d or within %.0f s)",
+                                    error, delay, backoff.failures, 2 * backoff.failures, backoff.report_max_s)
                     await asyncio.sleep(delay)
-                    delay = min(delay * 2.0, self.config.reconnect_max_s)
                     continue
-            delay = self.config.reconnect_min_s
+            backoff.reset()
             try:
                 await self._session()
             except LinkLost as error:
                 log.warning("pioneer %s: link lost: %s", self.port, error)
+                if not self._closing:
+                    self.reconnects += 1  # a lost link, not a clean close, is what is counted
             await self._disconnect()
-            self.reconnects += 1
             connected = False
 
     async def _connect(self) -> None:
@@ -287,7 +295,7 @@ class PioneerDriver:
         try:
             reader, writer = await serial_asyncio.open_serial_connection(url=self.port, baudrate=baud)
         except (serial.SerialException, OSError, ValueError) as error:
-            raise PioneerError(f"cannot open {self.port}: {error}") from None
+            raise PioneerError(f"cannot open {self.port}: {open_error_text(error)}") from None
         self._stream = (reader, writer)
         with contextlib.suppress(Exception):
             writer.transport.serial.reset_input_buffer()
@@ -298,6 +306,7 @@ class PioneerDriver:
         self._pump_task = asyncio.get_running_loop().create_task(self._pump(reader))
         try:
             await self._handshake()
+            self._odometer.new_session()  # the pose continues, whatever OPEN does to the robot's position
             sips_before = self.sips
             self._sync_queue = None
             self._send(arcos.command(arcos.OPEN))
@@ -362,7 +371,7 @@ class PioneerDriver:
                             self._odometer = None  # a different robot: start odometry afresh
                         self.params = params
                         if self._odometer is None:
-                            self._odometer = arcos.Odometer(params)
+                            self._odometer = odometry.Odometer(params)
                     step += 1
                     continue
                 if body[0] in arcos.SIP_TYPES or len(body) > 1:
@@ -539,7 +548,7 @@ class PioneerDriver:
             log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
             return
         try:
-            state = arcos.sip_state(arcos.parse_sip(body), self._odometer)
+            state = odometry.sip_state(arcos.parse_sip(body), self._odometer)
         except arcos.PacketError as error:
             self.parse_rejected += 1
             log.warning("pioneer %s: rejected SIP (%d rejected so far): %s", self.port, self.rejected_packets, error)

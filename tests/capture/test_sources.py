@@ -3,6 +3,7 @@ import math
 
 import cv2
 import numpy as np
+import msgspec
 import pytest
 
 from services.capture import render
@@ -175,7 +176,7 @@ def test_the_realistic_sim_source_draws_people_light_and_cloth():
     ideal = SimSource(sim_camera(), noise_std=0.0, world=world_preset("ideal"))
     realistic = SimSource(sim_camera(), noise_std=0.0, world=world_preset("realistic"))
     truth = truth_at(1.0, 1.5, 0.0)
-    crowded = SimTruth(**{**truth.__dict__, "people": [[0.75, 0.0, 1.5]]})  # someone right in front of the lens
+    crowded = msgspec.structs.replace(truth, people=[[0.75, 0.0, 1.5]])  # someone right in front of the lens
     plain, _ = ideal.render(crowded)
     hidden, _ = realistic.render(crowded)
     centre = (slice(200, 280), slice(280, 360))
