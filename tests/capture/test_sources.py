@@ -2,8 +2,8 @@
 import math
 
 import cv2
-import numpy as np
 import msgspec
+import numpy as np
 import pytest
 
 from services.capture import render

@@ -25,7 +25,7 @@ def _strategy(hint):
         if args[0] is int:
             return st.integers(min_value=meta.ge, max_value=2**63 - 1)
         inner = typing.get_args(args[0])[0]
-        return st.lists(_strategy(inner), min_size=meta.min_length, max_size=meta.max_length)
+        return st.lists(_strategy(inner), min_size=meta.min_length or 0, max_size=meta.max_length)
     if origin is typing.Literal:
         return st.sampled_from(args)
     if hint is bool:

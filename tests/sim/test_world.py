@@ -24,7 +24,7 @@ def open_and_drive(robot: PioneerEmulator, v_mm_s: int, rvel_deg_s: int) -> None
 
 def test_start_places_the_camera_behind_the_torso_at_the_start_distance():
     world = make_world(start_distance_m=1.8)
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert (truth.robot_x_m, truth.robot_y_m, truth.robot_theta_rad, truth.pan_rad) == (0.0, 0.0, 0.0, 0.0)
     target = target_truth(truth)
     # The PTU was tilted to centre the torso (1.3 m) from the camera (1.2 m): within a PTU count.
@@ -39,10 +39,10 @@ def test_the_person_walks_away_from_a_robot_that_stays():
     world = make_world(scenario="straight", speed_m_s=1.0)
     for _ in range(300):
         world.step(0.01)
-    target = target_truth(world.truth(Header()))
+    target = target_truth(world.truth(Header(0, 0.0, 0.0)))
     assert world.t_s == pytest.approx(3.0)
     assert target.range_m == pytest.approx(1.5 + 2.5, abs=0.05)  # 1 s ramp (0.5 m) + 2 s at 1 m/s
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert (truth.robot_x_m, truth.robot_y_m) == (0.0, 0.0)
 
 
@@ -52,7 +52,7 @@ def test_robot_driven_through_the_emulator_moves_in_the_truth():
     for _ in range(200):
         world.step(0.01)
         world.pioneer.feed(arcos.command(arcos.PULSE))  # keep the firmware watchdog fed
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert truth.robot_theta_rad == pytest.approx(math.radians(20) * 2.0, abs=0.1)  # accel limits eat a little
     assert truth.robot_x_m > 0.5 and truth.robot_y_m > 0.05
     assert world.pioneer.sips_sent >= 19  # SIPs every 100 ms while open
@@ -62,19 +62,19 @@ def test_ptu_commands_turn_the_camera_and_the_bearing_is_measured_from_the_base(
     world = make_world(scenario="circle", speed_m_s=1.0)
     for _ in range(400):
         world.step(0.01)
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     before = target_truth(truth)
     assert before.bearing_rad > 0.3  # the person walked off to the left
     world.ptu.feed(b"PP%d " % round(before.bearing_rad / world.ptu.pan.rad_per_count))
     for _ in range(200):
         world.devices[1](0.01)  # only the PTU moves
-    after = target_truth(world.truth(Header()))
+    after = target_truth(world.truth(Header(0, 0.0, 0.0)))
     assert after.bearing_rad == pytest.approx(before.bearing_rad)  # the base did not turn
     assert abs(after.tx_m) < 0.02 < abs(before.tx_m)  # the camera now points at the torso
 
 
 def test_yaw_sign_follows_the_pose_message_convention():
-    truth = SimTruth(Header(), person_x_m=2.0, person_heading_rad=math.radians(20.0))
+    truth = SimTruth(Header(0, 0.0, 0.0), person_x_m=2.0, person_heading_rad=math.radians(20.0))
     assert target_truth(truth).yaw_rad == pytest.approx(-math.radians(20.0))  # turned left: negative
 
 
@@ -107,15 +107,15 @@ def test_bad_config_is_refused(overrides):
 
 def test_the_person_stands_until_started_and_the_scenario_counts_from_the_start():
     world = make_world(autostart=False, scenario="straight", speed_m_s=1.0)
-    start = world.truth(Header())
+    start = world.truth(Header(0, 0.0, 0.0))
     for _ in range(200):
         world.step(0.01)
-    standing = world.truth(Header())
+    standing = world.truth(Header(0, 0.0, 0.0))
     assert (standing.person_x_m, standing.person_y_m, standing.person_speed_m_s) == (start.person_x_m, start.person_y_m, 0.0)
     assert world.start() and not world.start()
     for _ in range(300):
         world.step(0.01)
-    walking = world.truth(Header())
+    walking = world.truth(Header(0, 0.0, 0.0))
     assert world.scenario_t_s == pytest.approx(3.0) and world.t_s == pytest.approx(5.0)
     assert walking.person_x_m - start.person_x_m == pytest.approx(2.5, abs=0.05)
     assert walking.person_speed_m_s == pytest.approx(1.0)
@@ -123,13 +123,13 @@ def test_the_person_stands_until_started_and_the_scenario_counts_from_the_start(
 
 def test_truth_reports_the_executed_set_point_and_the_actual_velocity():
     world = make_world()
-    assert (world.truth(Header()).cmd_v_m_s, world.truth(Header()).robot_v_m_s) == (0.0, 0.0)
+    assert (world.truth(Header(0, 0.0, 0.0)).cmd_v_m_s, world.truth(Header(0, 0.0, 0.0)).robot_v_m_s) == (0.0, 0.0)
     open_and_drive(world.pioneer, 500, 0)
     world.step(0.1)
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert truth.cmd_v_m_s == pytest.approx(0.5) and 0.0 < truth.robot_v_m_s < 0.5  # accelerating at 1 m/s^2
     world.step(3.0)  # no command for longer than the firmware watchdog: the set-point is zeroed
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert truth.cmd_v_m_s == 0.0 and truth.robot_v_m_s == 0.0
 
 
@@ -201,11 +201,11 @@ def test_the_realistic_world_has_people_and_its_odometry_reports_errors():
     for _ in range(300):
         world.step(0.01)
         world.pioneer.feed(arcos.command(arcos.PULSE))
-    truth = world.truth(Header())
+    truth = world.truth(Header(0, 0.0, 0.0))
     assert len(truth.people) == 3 and all(len(p) == 3 for p in truth.people)
     assert truth.target_in_view and 0.0 <= truth.target_visible <= 1.0
     reported = world.pioneer.odometry()
     assert math.hypot(reported[0], reported[1]) == pytest.approx(1.02 * math.hypot(truth.robot_x_m, truth.robot_y_m), rel=0.01)
     assert reported[:2] != (truth.robot_x_m, truth.robot_y_m)  # the truth keeps the true pose
     ideal = make_world()
-    assert ideal.truth(Header()).people == [] and ideal.pioneer.odometry is None and ideal.truth(Header()).target_visible == 1.0
+    assert ideal.truth(Header(0, 0.0, 0.0)).people == [] and ideal.pioneer.odometry is None and ideal.truth(Header(0, 0.0, 0.0)).target_visible == 1.0
