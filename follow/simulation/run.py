@@ -24,9 +24,11 @@ from follow import reliability_metrics, sim_metrics
 from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
+from follow.sim_world import EnrolError
 from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
 from shared.bus import Bus, BusConfig
 from shared.messages import SimControl, header
+from shared.world import WorldConfig
 
 STARTUP_TIMEOUT_S = 60.0
 LOCK_TIMEOUT_S = 30.0
@@ -56,6 +58,8 @@ class SimOptions:
     pioneer_watchdog_s: float = 2.0
     #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
     bus_cpus: str = "auto"
+    #: the world's realism parts ([world]; follow/sim_world.py writes what they need)
+    world: WorldConfig = field(default_factory=WorldConfig)
 
 
 def open_hub(robot: str, cpus: str) -> tuple[Bus, dict[str, str]]:
@@ -79,7 +83,10 @@ async def simulate(opts: SimOptions) -> dict:
     """Run the closed loop as ``opts`` says; the summary (the contract's JSON fields)."""
     run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix="follow-sim-"))
     run_dir.mkdir(parents=True, exist_ok=True)
-    config_path = write_run_files(opts, run_dir)
+    try:
+        config_path = write_run_files(opts, run_dir)
+    except EnrolError as error:
+        raise SimError(str(error)) from None
     bus, env = open_hub("sim", opts.bus_cpus)
     threads = {"perception": 2, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
@@ -151,7 +158,7 @@ async def simulate(opts: SimOptions) -> dict:
     rec = recorder.finish()
     t_ref = started_wall or ended_wall
     setup = {"scenario": opts.scenario, "controller": opts.controller, "matcher": opts.matcher,
-             "speed_m_s": opts.speed_m_s}
+             "speed_m_s": opts.speed_m_s, "world": opts.world.summary()}
     summary = sim_metrics.summarise(rec, setup, opts.desired_range_m, t_ref, ended_wall, aborted)
     summary["processes"] = pids
     summary["restarts"] = restarts

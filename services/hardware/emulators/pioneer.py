@@ -88,6 +88,9 @@ class PioneerEmulator:
         self.x_m = 0.0
         self.y_m = 0.0
         self.theta_rad = 0.0
+        #: What the SIPs report as odometry: None = the true pose; the sim world's
+        #: odometry-error model (services/sim/odometry.py) plugs in a callable (x, y, theta).
+        self.odometry = None
         self.v_m_s = 0.0
         self.omega_rad_s = 0.0
         self.target_v_m_s = 0.0
@@ -157,8 +160,10 @@ class PioneerEmulator:
 
     @property
     def odometry_pose(self) -> tuple[float, float, float]:
-        """The pose the SIPs report: the true pose seen from the odometry's origin."""
-        x, y, theta = compose_pose(invert_pose(self.odometry_origin), (self.x_m, self.y_m, self.theta_rad))
+        """The pose the SIPs report: the true pose (or ``odometry()``'s, when the sim world's
+        error model is plugged in) seen from the odometry's origin."""
+        pose = self.odometry() if self.odometry is not None else (self.x_m, self.y_m, self.theta_rad)
+        x, y, theta = compose_pose(invert_pose(self.odometry_origin), pose)
         return x, y, wrap_angle(theta)
 
     @property
