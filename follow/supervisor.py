@@ -28,10 +28,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 from shared.backoff import Backoff
 from shared.cpus import every_cpu
+
+if TYPE_CHECKING:
+    from shared.bus import Bus
 
 log = logging.getLogger("follow.supervisor")
 
@@ -253,3 +256,18 @@ class Supervisor:
             if running.log_file is not None:
                 running.log_file.close()
                 running.log_file = None
+
+
+def hosted_services(robot: str, cpus: str, specs: list[ServiceSpec], log_dir: Path,
+                    restart: bool = True) -> tuple["Bus", Supervisor]:
+    """This process's bus, hosting a hub on a free loopback port, and a :class:`Supervisor`
+    (not started) whose services connect to it, their bus threads on ``cpus`` as this
+    process's ([bus] cpus): how ``follow sim`` and ``follow replay --only`` bring up their
+    services. Call inside the running loop; close the bus after ``supervisor.stop()``."""
+    from shared.bus import Bus, BusConfig
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=cpus))
+    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=cpus)
+    env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
+    return bus, Supervisor(specs, env, log_dir, restart=restart)

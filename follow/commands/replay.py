@@ -217,8 +217,8 @@ async def replay_file(path: Path, outputs: _Outputs, robot: str, speed: float, k
 
 
 async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict:
-    from follow.supervisor import ServiceSpec, Supervisor, free_port
-    from shared.bus import Bus, BusConfig
+    from follow.supervisor import ServiceSpec, hosted_services
+    from shared.bus import Bus
     from shared.messages import MessageError, decode_any
 
     meta = recording.info(args.file)
@@ -233,9 +233,6 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
             from follow import config_schema
 
             threads = config_schema.load(args.config).run.threads
-        hub = f"tcp/127.0.0.1:{free_port()}"
-        bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub]))
-        child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"])
         specs = []
         for name in only:
             argv = (["--threads", str(threads[name])] if name in threads else []) + (
@@ -246,7 +243,7 @@ async def _main(args: argparse.Namespace, only: list[str], speed: float) -> dict
         else:  # the logs only matter while it runs: a failing service's line is printed, then it goes
             temporary = tempfile.TemporaryDirectory(prefix="follow-replay-")
             log_dir = Path(temporary.name)
-        supervisor = Supervisor(specs, child_bus.env(), log_dir, restart=False)
+        bus, supervisor = hosted_services(robot, cfg.cpus, specs, log_dir, restart=False)
     else:
         bus = Bus.open(cfg)
     outputs = _Outputs(bus.session)

@@ -25,8 +25,7 @@ from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
 from follow.sim_world import EnrolError
-from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
-from shared.bus import Bus, BusConfig
+from follow.supervisor import ServiceSpec, Supervisor, hosted_services, rss_mb
 from shared.messages import SimControl, header
 from shared.world import WorldConfig
 
@@ -62,15 +61,6 @@ class SimOptions:
     world: WorldConfig = field(default_factory=WorldConfig)
 
 
-def open_hub(robot: str, cpus: str) -> tuple[Bus, dict[str, str]]:
-    """This process's bus, hosting the hub on a free loopback port, and the environment that
-    connects a child service to it."""
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=cpus))
-    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=cpus)
-    return bus, {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
-
-
 async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -87,11 +77,10 @@ async def simulate(opts: SimOptions) -> dict:
         config_path = write_run_files(opts, run_dir)
     except EnrolError as error:
         raise SimError(str(error)) from None
-    bus, env = open_hub("sim", opts.bus_cpus)
     threads = {"perception": 2, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
              for name in SERVICES]
-    supervisor = Supervisor(specs, env, run_dir / "logs")
+    bus, supervisor = hosted_services("sim", opts.bus_cpus, specs, run_dir / "logs")
     recorder = Recorder(bus)
     rec = recorder.recording
     control = bus.publisher(bus.keys.sim_control)

@@ -100,3 +100,31 @@ def test_error_line_of_a_log():
     assert error_line('ts=1 level=info msg="a"\nts=2 level=error msg="config: x: bad"\nts=3 level=info msg="stopped"\n') == "config: x: bad"
     assert error_line("capture: config error: robot.toml: not valid TOML\n\n") == "capture: config error: robot.toml: not valid TOML"
     assert error_line("") == "(nothing in its log)"
+
+
+async def test_hosted_services_connect_to_the_hub_with_the_same_bus_cpus(tmp_path, monkeypatch):
+    """The one set-up of follow sim and follow replay --only: the children's bus is the hub
+    this process listens on, with this process's [bus] cpus (replay used to drop it)."""
+    from follow.supervisor import hosted_services
+    from shared.bus import Bus, BusConfig
+    from shared.messages import ServiceStatus, header
+
+    bus, supervisor = hosted_services("hosted", "none", [], tmp_path)
+    env = supervisor.env
+    assert env["FOLLOW_BUS_CPUS"] == "none" and env["FOLLOW_ROBOT"] == "hosted" and env["FOLLOW_PROGRESS"] == "0"
+    assert env["FOLLOW_ZENOH_LISTEN"] == "tcp/127.0.0.1:0"
+    for name, value in env.items():  # a child reads its bus from these (shared/runner.py)
+        if name.startswith("FOLLOW_"):
+            monkeypatch.setenv(name, value)
+    child = Bus.open(BusConfig.from_env())
+    try:
+        seen = child.latest(child.keys.diag("supervisor"), ServiceStatus)
+        publisher = bus.publisher(bus.keys.diag("supervisor"))
+        for _ in range(100):  # the child's peer link to the hub comes up within a second or so
+            publisher.put(ServiceStatus(header(0), service="supervisor"))
+            if await seen.wait_new(timeout=0.1) is not None:
+                break
+        assert seen.value is not None and seen.value.service == "supervisor"
+    finally:
+        child.close()
+        bus.close()
