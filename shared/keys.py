@@ -6,6 +6,7 @@ Topics (publisher -> subscribers):
 - ``tracker/state``      tracker -> controller                (TrackerState)
 - ``controller/cmd_vel`` controller -> hardware               (VelocityCommand)
 - ``controller/ptu``     controller -> hardware               (PtuCommand)
+- ``controller/state``   controller -> monitor, sim, view     (FollowerState)
 - ``hardware/odom``      hardware -> tracker, controller      (Odometry)
 - ``hardware/status``    hardware -> monitor                  (PlatformStatus)
 - ``hardware/ptu_state`` hardware -> capture, controller      (PtuState)
@@ -29,6 +30,7 @@ TOPICS = {
     "state": "tracker/state",
     "cmd_vel": "controller/cmd_vel",
     "ptu_cmd": "controller/ptu",
+    "follower": "controller/state",
     "odom": "hardware/odom",
     "status": "hardware/status",
     "ptu_state": "hardware/ptu_state",
@@ -62,6 +64,7 @@ class Keys:
     state = property(lambda self: self.topic("state"))
     cmd_vel = property(lambda self: self.topic("cmd_vel"))
     ptu_cmd = property(lambda self: self.topic("ptu_cmd"))
+    follower = property(lambda self: self.topic("follower"))
     odom = property(lambda self: self.topic("odom"))
     status = property(lambda self: self.topic("status"))
     ptu_state = property(lambda self: self.topic("ptu_state"))

@@ -488,7 +488,9 @@ class TrackerState(Message):
     pose message at all, detected or not, for the tracker's ``silent_after_s``: the chain
     upstream is broken, the controller stops at once; the estimate is the coasting one).
     ``bearing_rad`` = atan2(-tx, tz), the target's bearing in the robot base frame
-    (positive left: the pan that centres it). ``vx``/``vz`` are the target's velocity over
+    (positive left: the pan that centres it). A ``lost`` state carries the coasted prediction
+    (tx, tz, phi, bearing) for the tracker's ``reacquire_within_s`` after the last
+    measurement, where the controller searches; after that it is zero. ``vx``/``vz`` are the target's velocity over
     the ground expressed in the same frame (right, forward) and ``omega_rad_s`` its turn
     rate (counter-clockwise), when the model has them (``ctrv``), else 0.
     ``pan_error_rad``/``tilt_error_rad`` are the latest fused measurement's centroid angles.
@@ -516,6 +518,29 @@ class TrackerState(Message):
     def validate(self) -> None:
         _require(self.status in self.STATUSES, f"state: unknown status {self.status!r}")
         _require(len(self.covariance) == 9, "state: covariance must have 9 entries")
+
+
+@dataclass
+class FollowerState(Message):
+    """What the follower is doing (controller -> monitor, sim, view), on every change and
+    about once a second: ``state`` ``following`` (a target is followed, or none was lost
+    yet), ``searching`` (the target was lost: the PTU looks at its predicted bearing, then
+    sweeps, the platform turns in place when that bearing is beyond the PTU's range),
+    ``given_up`` (searched for ``give_up_after_s`` without a consistent re-detection: the
+    robot stands). ``since`` is the stamp at which this state began; ``bearing_rad`` the
+    predicted bearing being searched (robot base frame, positive left; 0 when following);
+    ``pan_target_rad`` where the search points the PTU."""
+
+    TYPE: ClassVar[str] = "follower_state"
+    STATES: ClassVar[tuple[str, ...]] = ("following", "searching", "given_up")
+
+    state: str = "following"
+    since: float = 0.0
+    bearing_rad: float = 0.0
+    pan_target_rad: float = 0.0
+
+    def validate(self) -> None:
+        _require(self.state in self.STATES, f"follower_state: unknown state {self.state!r}")
 
 
 @dataclass
@@ -649,6 +674,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     Frame,
     PoseMeasurement,
     TrackerState,
+    FollowerState,
     VelocityCommand,
     PtuCommand,
     Odometry,

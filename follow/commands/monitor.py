@@ -35,6 +35,7 @@ from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
 from shared.keys import TOPICS
 from shared.messages import (
+    FollowerState,
     MessageError,
     Odometry,
     PlatformStatus,
@@ -115,6 +116,10 @@ class MonitorState:
         out["tracker"] = None if state is None else {
             "status": state.status, "tx_m": state.tx, "tz_m": state.tz, "phi_rad": state.phi,
             "bearing_rad": state.bearing_rad, "since_measurement_s": state.since_measurement_s, "age_s": age}
+        age, follower = self._latest(FollowerState, now)
+        out["follower"] = None if follower is None else {
+            "state": follower.state, "for_s": max(now - follower.since, 0.0), "bearing_rad": follower.bearing_rad,
+            "age_s": age}
         age, cmd = self._latest(VelocityCommand, now)
         out["cmd_vel"] = None if cmd is None else {
             "v_m_s": cmd.v_m_s, "omega_rad_s": cmd.omega_rad_s, "law": cmd.law, "reason": cmd.reason, "age_s": age}
@@ -186,6 +191,9 @@ def render_table(snap: dict, robot: str) -> str:
     tr = snap["tracker"]
     lines.append("tracker  " + ("-" if tr is None else
                  f"{tr['status']:<10} tx {tr['tx_m']:+.2f} m  tz {tr['tz_m']:.2f} m  phi {np.degrees(tr['phi_rad']):+.0f} deg"))
+    fs = snap.get("follower")
+    lines.append("follower " + ("-" if fs is None else f"{fs['state']:<10} for {fs['for_s']:.1f} s" + (
+        f"  searching at {np.degrees(fs['bearing_rad']):+.0f} deg" if fs["state"] != "following" else "")))
     cmd = snap["cmd_vel"]
     lines.append("cmd_vel  " + ("-" if cmd is None else
                  f"v {cmd['v_m_s']:+.2f} m/s  omega {np.degrees(cmd['omega_rad_s']):+.0f} deg/s  {cmd['law']} {cmd['reason']}"))

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 from follow.commands.common import CliError, emit_json, parse_cpus
+from services.sim.scenarios import SCENARIOS
 
-SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
-CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
+CONTROLLERS = ("p2p", "direction", "hybrid", "fov", "hold")
 MATCHERS = ("sift", "orb", "klt", "ferns")
 
 

@@ -13,7 +13,8 @@ one). Per call:
    perception or capture is stalled or dead, which is not an occlusion) -> zero at once
    (``blind``), like a stale state: nothing is watching the person any more;
 4. status ``lost`` -> ramp to zero within the deceleration limits (``ramp``, then ``lost``),
-   and forget the PI integral;
+   and forget the PI integral; while searching (search.py) the platform may turn in place
+   toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``);
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup) and :func:`laws.limit` -> ``track`` (fresh measurement) or
    ``predict`` (the tracker is coasting through a gap).
@@ -32,6 +33,7 @@ import numpy as np
 from services.controller import laws
 from services.controller.laws import Gains, Limits
 from services.controller.ptu import PtuConfig
+from services.controller.search import SearchConfig
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class ControllerConfig:
     gains: Gains = field(default_factory=Gains)
     limits: Limits = field(default_factory=Limits)
     ptu: PtuConfig = field(default_factory=PtuConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
 
     def validate(self) -> None:
         if self.law not in laws.LAW_NAMES:
@@ -103,7 +106,7 @@ class ControlLoop:
         self.omega = 0.0
         self.integral = 0.0
         self._last_now: Optional[float] = None
-        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "invalid": 0}
+        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0}
 
     def _zero(self, reason: str, capture_stamp: float) -> Command:
         self.v = self.omega = 0.0
@@ -111,8 +114,9 @@ class ControlLoop:
         self.counters[reason] += 1
         return Command(0.0, 0.0, reason, self.config.law, capture_stamp)
 
-    def step(self, state: Optional[StateInput], now: float) -> Command:
-        """One tick of the loop at wall-clock ``now`` with the latest state (or None)."""
+    def step(self, state: Optional[StateInput], now: float, search_omega: float = 0.0) -> Command:
+        """One tick of the loop at wall-clock ``now`` with the latest state (or None);
+        ``search_omega``: the search's turn in place, used only while the target is lost."""
         c = self.config
         nominal = 1.0 / c.rate_hz
         if not math.isfinite(now) or (self._last_now is not None and now < self._last_now):
@@ -131,9 +135,12 @@ class ControlLoop:
             return self._zero("blind", capture)
         if state.status == "lost":
             self.integral = 0.0
-            v, omega = laws.limit(0.0, 0.0, self.v, self.omega, dt, c.limits)
+            v, omega = laws.limit(0.0, search_omega, self.v, self.omega, dt, c.limits)
             self.v, self.omega = float(v), float(omega)
-            reason = "ramp" if (self.v != 0.0 or self.omega != 0.0) else "lost"
+            if search_omega != 0.0:
+                reason = "search"
+            else:
+                reason = "ramp" if (self.v != 0.0 or self.omega != 0.0) else "lost"
             self.counters[reason] += 1
             return Command(self.v, self.omega, reason, c.law, capture)
         if state.status not in ("tracking", "predicting") or state.tz <= 0.0:

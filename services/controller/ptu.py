@@ -42,7 +42,7 @@ class PtuConfig:
 class PtuSetpoint:
     pan_rad: float
     tilt_rad: float
-    source: str  # "centroid" | "tracker" | "hold"
+    source: str  # "centroid" | "tracker" | "search" | "hold"
 
 
 class PtuAim:
@@ -73,6 +73,12 @@ class PtuAim:
         if not (math.isfinite(tx) and math.isfinite(tz)) or tz <= 0.0 and tx == 0.0:
             return None
         return self._set(math.atan2(-tx, tz), self.tilt, "tracker")
+
+    def toward(self, pan: float) -> Optional[PtuSetpoint]:
+        """Pan to ``pan`` (the search's look or sweep), tilt held."""
+        if not math.isfinite(pan):
+            return None
+        return self._set(pan, self.tilt, "search")
 
     def hold(self) -> PtuSetpoint:
         return PtuSetpoint(self.pan, self.tilt, "hold")

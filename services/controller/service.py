@@ -12,20 +12,28 @@ VelocityCommand whose ``capture_stamp`` is that of the state used (latency accou
 A ``blind`` state (the chain upstream is broken) also wakes the loop at once, like a fresh
 measurement, so that its zero goes out without waiting for the tick.
 The PTU set-point follows each new detection's centroid (perception/pose, eqs. 3.6.1,
-3.6.2), or the tracker's predicted bearing while it is predicting; it is published when
-it changes and at least every ``PTU_KEEPALIVE_S``. On the way out a zero command is sent.
-Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``, ``measurement_steps``, ``blind_steps``.
+3.6.2), or the tracker's predicted bearing while it is predicting, or the search's look and
+sweep after a loss (search.py, ``[controller.search]``: it also turns the platform in place
+toward a bearing beyond the PTU's reach, and gives up after ``give_up_after_s``); it is
+published when it changes and at least every ``PTU_KEEPALIVE_S``. The follower's state
+(following, searching, given_up) goes out as a FollowerState on ``controller/state`` when it
+changes and every ``FOLLOWER_KEEPALIVE_S``. On the way out a zero command is sent.
+Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``, ``measurement_steps``, ``blind_steps``,
+``searches``, ``given_up``, ``found_again``.
 """
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from services.controller.loop import Command, ControllerConfig, ControlLoop, StateInput
 from services.controller.ptu import PtuAim
-from shared.messages import Header, PoseMeasurement, PtuCommand, TrackerState, VelocityCommand, header
+from services.controller.search import Search
+from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, TrackerState, VelocityCommand, header
 
 PTU_KEEPALIVE_S = 0.5
+FOLLOWER_KEEPALIVE_S = 1.0
 
 __all__ = ["ControllerConfig", "main"]
 
@@ -39,6 +47,10 @@ async def main(ctx) -> None:
     config = ctx.section(ControllerConfig)
     loop = ControlLoop(config)
     aim = PtuAim(config.ptu)
+    search = Search(config.search)
+    follower_pub = ctx.bus.publisher(ctx.keys.follower)
+    follower_seq = 0
+    last_follower = 0.0  # monotonic time of the last FollowerState
     state_slot = ctx.bus.latest(ctx.keys.state, TrackerState)
     pose_slot = ctx.bus.latest(ctx.keys.pose, PoseMeasurement)
     cmd_pub = ctx.bus.publisher(ctx.keys.cmd_vel)
@@ -56,7 +68,19 @@ async def main(ctx) -> None:
             state_slot.take()  # mark the newest as used, so that only a newer one wakes us early
             msg = state_slot.value
             state = StateInput.from_message(msg) if msg is not None else None
-            cmd = loop.step(state, time.time())
+            wall = time.time()
+            fresh = state is not None and wall - state.stamp <= config.stale_after_s
+            predicted = msg.bearing_rad if fresh and msg.status == "lost" and (msg.tx, msg.tz) != (0.0, 0.0) else None
+            looking = search.step(msg.status if fresh else None, predicted, wall)
+            if looking.changed:
+                ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
+                ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))
+            if looking.changed or time.monotonic() - last_follower >= FOLLOWER_KEEPALIVE_S:
+                follower_seq += 1
+                follower_pub.put(FollowerState(header(follower_seq), looking.state, looking.since, looking.bearing_rad,
+                                               looking.pan_rad if looking.pan_rad is not None else aim.pan))
+                last_follower = time.monotonic()
+            cmd = loop.step(state, wall, looking.omega_rad_s)
             seq += 1
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")
@@ -64,7 +88,9 @@ async def main(ctx) -> None:
             # -- PTU
             pose = pose_slot.take()
             setpoint = None
-            if pose is not None and pose.detected:
+            if looking.pan_rad is not None:  # searching: a detection the tracker refused must not steer it
+                setpoint = aim.toward(looking.pan_rad)
+            elif pose is not None and pose.detected:
                 setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad)
             elif cmd.reason == "predict" and state is not None:
                 setpoint = aim.from_bearing(state.tx, state.tz)

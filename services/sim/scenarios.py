@@ -21,6 +21,13 @@ slower) and interpolated afterwards. Every profile starts with a 1 s ramp from s
 - ``zigzag``: heading swings +-35 deg about the start heading every ~3 s (segment
   lengths jittered by the seed), each swing a 0.8 s turn.
 - ``stop-go``: a straight line, walking 3-5 s, standing 1.5-3 s (seeded), 0.5 s ramps.
+- ``approach``: a straight line, walking 5 s, then stopping (0.5 s), standing 2 s, stepping
+  back toward the robot at 0.5 m/s for 2.5 s (1.25 m, still facing away: the back stays in
+  view), standing 2 s, walking on; again every cycle (the safe distance: 0.8 m).
+- ``escape``: a straight line; every 12 s from 6 s the person sidesteps 1.6 m to one side
+  (left first, then alternating) and 0.6 m back within 1 s (heading unchanged) and walks on:
+  from 1.5 m behind (the sim's following distance) that is a bearing of about 60 deg, out of
+  the camera's view.
 
 The torso (what the camera sees) adds a small gait sway to the path: a lateral oscillation
 of +-2.5 cm and a torso yaw oscillation of +-3 deg at the gait-cycle frequency (speed / 1.3 m
@@ -34,7 +41,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
+SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go", "approach", "escape")
+#: the person walks forward along their heading, never faster than the scenario's speed;
+#: ``approach`` (stepping back) and ``escape`` (a sidestep lunge, up to 2.5 m/s) break that on purpose
+WALKING_FORWARD = SCENARIOS[:6]
+APPROACH_BACK_M_S = 0.5  # how fast the person steps back in ``approach``
+ESCAPE_SIDE_M, ESCAPE_BACK_M, ESCAPE_S = 1.6, 0.6, 1.0  # the sidestep of ``escape``
+ESCAPE_FIRST_S, ESCAPE_EVERY_S = 6.0, 12.0
 DEFAULT_SPEED_M_S = 0.7  # the thesis's practical following speed
 MAX_SPEED_M_S = 2.5
 DEFAULT_HORIZON_S = 900.0
@@ -106,6 +119,12 @@ class Scenario:
         psi = self.start[2] + np.concatenate([[0.0], np.cumsum(omega[:-1] * STEP_S)])
         x = self.start[0] + np.concatenate([[0.0], np.cumsum((v * np.cos(psi))[:-1] * STEP_S)])
         y = self.start[1] + np.concatenate([[0.0], np.cumsum((v * np.sin(psi))[:-1] * STEP_S)])
+        side, back = self._sidesteps(t)  # in the person's frame (left, backward), escape only
+        dx, dy = -back * np.cos(psi) - side * np.sin(psi), -back * np.sin(psi) + side * np.cos(psi)
+        x, y = x + dx, y + dy
+        self._vx = v * np.cos(psi) + (np.gradient(dx, STEP_S) if self.name == "escape" else 0.0)
+        self._vy = v * np.sin(psi) + (np.gradient(dy, STEP_S) if self.name == "escape" else 0.0)
+        v = np.abs(v)  # stepping back is walking too (gait and sway)
         gait_hz = np.minimum(v / STRIDE_M, MAX_GAIT_HZ)
         phase = rng.uniform(0.0, 2.0 * math.pi) + 2.0 * math.pi * np.concatenate([[0.0], np.cumsum(gait_hz[:-1] * STEP_S)])
         self._t, self._x, self._y, self._psi, self._v, self._omega = t, x, y, psi, v, omega
@@ -113,8 +132,30 @@ class Scenario:
         self._phase = phase
 
     # -- profiles -----------------------------------------------------------
+    def _sidesteps(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``escape``'s displacement off the walked path: (to the left, backward), metres."""
+        side, back = np.zeros_like(t), np.zeros_like(t)
+        if self.name != "escape":
+            return side, back
+        at, direction = ESCAPE_FIRST_S, 1.0
+        offset = 0.0
+        while at < t[-1]:
+            step = _ramp(t, at, ESCAPE_S)
+            target = offset + direction * ESCAPE_SIDE_M
+            side = np.where(t >= at, offset + (target - offset) * step, side)
+            back = back + ESCAPE_BACK_M * step
+            offset, direction, at = target, -direction, at + ESCAPE_EVERY_S
+        return side, back
+
     def _speed_profile(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         profile = _ramp(t, 0.0, RAMP_S)
+        if self.name == "approach":
+            back = -APPROACH_BACK_M_S / self.speed_m_s  # stepping back, as a fraction of the walking speed
+            cycle = 5.0 + 0.5 + 2.0 + 2.5 + 2.0
+            u = np.mod(t - RAMP_S, cycle)
+            walking = np.where(t < RAMP_S, 1.0, 1.0 - _ramp(u, 5.0, 0.5) + _ramp(u, cycle - 0.5, 0.5))
+            backing = back * (_ramp(u, 7.5, 0.3) - _ramp(u, 9.7, 0.3))
+            return np.where(t < RAMP_S, profile, walking + backing)
         if self.name != "stop-go":
             return profile
         moving = np.ones_like(t)
@@ -128,7 +169,7 @@ class Scenario:
 
     def _curvature(self, s: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         v = self.speed_m_s
-        if self.name in ("straight", "stop-go"):
+        if self.name in ("straight", "stop-go", "approach", "escape"):
             return np.zeros_like(s)
         if self.name == "circle":
             return np.full_like(s, 1.0 / 3.0)
@@ -171,8 +212,9 @@ class Scenario:
         f = (t - self._t[i]) / STEP_S
         lerp = lambda a: float(a[i] + f * (a[i + 1] - a[i]))  # noqa: E731
         x, y, psi, v, omega = lerp(self._x), lerp(self._y), lerp(self._psi), lerp(self._v), lerp(self._omega)
+        vx, vy = lerp(self._vx), lerp(self._vy)
         if t_s > self.horizon_s:
-            v = omega = 0.0
+            v = omega = vx = vy = 0.0
         phase, scale = lerp(self._phase), lerp(self._sway_scale)
         lateral = SWAY_M * scale * math.sin(phase)
         sway_yaw = SWAY_YAW_RAD * scale * math.sin(phase + math.pi / 2.0)  # yaw leads the lateral shift
@@ -184,8 +226,8 @@ class Scenario:
             path_x_m=x,
             path_y_m=y,
             path_heading_rad=psi,
-            vx_m_s=v * math.cos(psi),
-            vy_m_s=v * math.sin(psi),
-            speed_m_s=v,
+            vx_m_s=vx,
+            vy_m_s=vy,
+            speed_m_s=math.hypot(vx, vy),
             yaw_rate_rad_s=omega,
         )

@@ -18,8 +18,13 @@ Robustness (hand-written, filterpy has none of it):
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
   than the last fused one (time going backwards) and, for a model that uses odometry,
   samples with a capture time in the future beyond ``max_future_s`` are refused and counted;
-- a gap longer than ``lost_after_s`` makes the state ``lost``; the next measurement
-  re-initialises the filter (no extrapolation across a huge gap);
+- a gap longer than ``lost_after_s`` makes the state ``lost``. For ``reacquire_within_s``
+  after the last fused measurement the lost estimate still carries the *coasted* pose
+  (the model's straight-line extrapolation, models' ``coast``: position uncertainty growing
+  by ``walk_sigma_m_s`` per second), which the controller searches at; a detection in that
+  window re-initialises the filter only when it passes :func:`mahalanobis_gate` on position
+  against that coasted pose (``reacquire_gate_probability``, 2 dof): a look-alike elsewhere
+  is refused (``elsewhere``), never followed. After the window any detection re-initialises;
 - predictions are never committed: :meth:`Tracker.estimate` extrapolates from the last
   posterior to any time up to ``lost_after_s`` without touching it.
 """
@@ -51,6 +56,12 @@ class TrackerConfig:
     min_weight: float = 0.05
     nominal_rate_hz: float = 12.0  # Q_k is per frame interval at this rate
     lost_after_s: float = 1.0
+    #: after a loss, a re-detection must be consistent with the coasted prediction this long
+    reacquire_within_s: float = 20.0
+    reacquire_gate_probability: float = 0.99
+    #: how fast the position uncertainty grows while lost (1 sigma, m per s of the gap): the
+    #: person may stop, turn or speed up where we cannot see
+    walk_sigma_m_s: float = 0.5
     gate_probability: float = 0.999
     max_gated: int = 3
     max_future_s: float = 0.5
@@ -79,6 +90,10 @@ class TrackerConfig:
             raise ValueError("lost_after_s, nominal_rate_hz and publish_rate_hz must be positive")
         if not 0 < self.silent_after_s <= self.lost_after_s:
             raise ValueError(f"silent_after_s {self.silent_after_s}: expected 0 < silent_after_s <= lost_after_s")
+        if self.reacquire_within_s < self.lost_after_s or self.walk_sigma_m_s < 0:
+            raise ValueError("need reacquire_within_s >= lost_after_s and walk_sigma_m_s >= 0")
+        if not 0 < self.reacquire_gate_probability < 1:
+            raise ValueError("need 0 < reacquire_gate_probability < 1")
         if not 0 < self.gate_probability < 1 or self.max_gated < 1 or not 0 < self.min_weight <= 1:
             raise ValueError("need 0 < gate_probability < 1, max_gated >= 1, 0 < min_weight <= 1")
 
@@ -107,11 +122,13 @@ class Estimate:
     vz: float = 0.0  # (forward)
     omega: float = 0.0  # target turn rate (rad/s, counter-clockwise)
     since_measurement_s: float = math.inf
+    coasted: bool = False  # lost, but tx, tz, phi are the coasted prediction being searched
 
 
 @dataclass
 class Counters:
     fused: int = 0
+    elsewhere: int = 0  # re-detections refused after a loss: inconsistent with the prediction
     gated: int = 0
     refused: int = 0
     resets: int = 0
@@ -136,6 +153,7 @@ class Tracker:
         self.counters = Counters()
         self.odometry = OdometryHistory()
         self._gate = gate_threshold(config.gate_probability)
+        self._reacquire_gate = gate_threshold(config.reacquire_gate_probability, 2)
         self._sigma2 = config.sigma() ** 2
         self._R_unit = np.diag(self._sigma2)
         self._model_class = models.MODELS[config.model]
@@ -150,7 +168,7 @@ class Tracker:
         return ok
 
     def update(self, sample: PoseSample) -> str:
-        """Fuse one detection. Returns 'init', 'fused', 'gated', 'reset' or 'refused'."""
+        """Fuse one detection. Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
         c = self.config
         if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
@@ -165,6 +183,9 @@ class Tracker:
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight
         if self._t_last is None or sample.t - self._t_last > c.lost_after_s:
+            if not self._consistent_after_loss(sample, R):
+                self.counters.elsewhere += 1
+                return "elsewhere"
             self._init(sample)
             return "init"
         if not self._fuse(sample, R):
@@ -190,8 +211,13 @@ class Tracker:
         if self._t_last is None or not math.isfinite(t):
             return Estimate(t, "lost")
         gap = t - self._t_last
-        if gap > c.lost_after_s:
+        if gap > c.reacquire_within_s:
             return Estimate(t, "lost", since_measurement_s=gap)
+        if gap > c.lost_after_s:  # lost, with the pose it is searched at
+            x, P = self.model.coast(gap, c.walk_sigma_m_s)
+            out = self.model.output(x, P, self.odometry.pose(t))
+            return Estimate(t, "lost", float(out.pose[0]), float(out.pose[1]), float(out.pose[2]), out.covariance,
+                            vx=out.vx, vz=out.vz, since_measurement_s=gap, coasted=True)
         status = "tracking" if gap <= 1.5 / c.nominal_rate_hz else "predicting"
         # never predict backwards: a stale query gets the posterior
         model = self.model
@@ -215,6 +241,20 @@ class Tracker:
         self._t_last = sample.t
         self.model = self._model_class(sample.vector(), self._sigma2, self.odometry.pose(sample.t),
                                        **self.config.model_options())
+
+    def _consistent_after_loss(self, sample: PoseSample, R: np.ndarray) -> bool:
+        """A re-detection after a loss: True when there is nothing to be consistent with (no
+        track, or lost longer than ``reacquire_within_s``) or it passes the position gate
+        against the coasted prediction."""
+        gap = sample.t - self._t_last if self._t_last is not None else math.inf
+        if self.model is None or gap > self.config.reacquire_within_s:
+            return True
+        model = self.model
+        z, R = model.measurement(sample.vector(), R, self.odometry.pose(sample.t))
+        x, P = model.coast(gap, self.config.walk_sigma_m_s)
+        y = models.residual(z, x, model.H)[:2]
+        S = (model.H @ P @ model.H.T + R)[:2, :2]
+        return mahalanobis_gate(y, S, self._reacquire_gate)
 
     def _fuse(self, sample: PoseSample, R: np.ndarray) -> bool:
         """Predict to the sample, gate, correct; False (nothing changed) when gated."""

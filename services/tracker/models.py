@@ -40,7 +40,8 @@ measurement matrix; both measurements are linear in their own frame, z = H x)
 Both share the update of eqs. 3.5.3-3.5.6 (:func:`correct`, filterpy's ``update``) with the
 heading residual wrapped, and the interface the tracker (ekf.py) uses without knowing which
 model it holds: ``measurement`` (z, R in the model's frame), ``predict`` (a non-committing
-prior at dt after the posterior), ``correct`` and ``output`` (the base-aligned estimate).
+prior at dt after the posterior), ``correct``, ``coast`` (where a lost target is searched)
+and ``output`` (the base-aligned estimate).
 """
 from __future__ import annotations
 
@@ -235,6 +236,14 @@ class ThesisModel:
         self.x, self.P = correct(x, P, y, R, self.H)
         self.dt_prev = dt
 
+    def coast(self, dt: float, walk_sigma_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pose a lost target is searched at ``dt`` after the posterior: held (the model
+        has no velocity), its position variance grown by (walk_sigma dt)^2. In the
+        base-aligned frame: a robot turning meanwhile is not compensated (ctrv is)."""
+        P = self.P.copy()
+        P[:2, :2] += np.eye(2) * (walk_sigma_m_s * dt) ** 2
+        return self.x.copy(), P
+
     def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
         """The state is the output (the model has no velocity)."""
         return Output(np.asarray(x, dtype=float), P.copy())
@@ -295,6 +304,17 @@ class CtrvModel:
 
     def correct(self, x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, dt: float) -> None:
         self.x, self.P = correct(x, P, y, R, self.H)
+
+    def coast(self, dt: float, walk_sigma_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pose a lost target is searched at ``dt`` after the posterior: straight on at
+        the estimated speed (a turn rate extrapolated for seconds would spiral), turn rate
+        zero; the position variance grown by the speed's (P_vv dt^2) and the walk's
+        (walk_sigma dt)^2."""
+        px, py, psi, v, _ = self.x
+        x = np.array([px + v * math.cos(psi) * dt, py + v * math.sin(psi) * dt, psi, v, 0.0])
+        P = self.P.copy()
+        P[:2, :2] += np.eye(2) * (self.P[3, 3] * dt**2 + (walk_sigma_m_s * dt) ** 2)
+        return x, P
 
     def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
         """The person's pose at the robot pose ``robot`` (base-aligned), and its ground velocity."""

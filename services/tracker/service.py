@@ -22,8 +22,11 @@ Config section ``[tracker]`` (:class:`services.tracker.ekf.TrackerConfig`).
   (``pose_silence_stops`` counts the episodes, each logged). A tick that comes late by more
   than ``silent_after_s`` (this process was itself stopped or starved) judges nothing:
   the poses sent meanwhile get one tick (``1 / publish_rate_hz``) to arrive.
+- While ``lost`` for up to ``reacquire_within_s``, the state carries the coasted prediction
+  (tx, tz, phi, ``bearing_rad``) that the controller searches at; otherwise lost states are
+  zero with ``bearing_rad`` 0.
 Counters: ``poses_in``, ``poses_undetected``, ``samples_<verdict>`` (init, fused, gated,
-reset, refused), ``odom_in``, ``odom_refused``, ``states_out``, ``pose_silence_stops``,
+reset, elsewhere, refused), ``odom_in``, ``odom_refused``, ``states_out``, ``pose_silence_stops``,
 ``pose_gap_max_ms`` (the longest gap between pose messages as this process saw them: blind
 episodes and its own stalls included).
 """
@@ -120,7 +123,7 @@ class TrackerNode:
         return TrackerState(
             Header(self.seq, now, self.capture_stamp if self.capture_stamp else now),
             status="blind" if self.blind else est.status, tx=est.tx, tz=est.tz, phi=est.phi, covariance=cov,
-            bearing_rad=math.atan2(-est.tx, est.tz) if est.status != "lost" else 0.0,
+            bearing_rad=math.atan2(-est.tx, est.tz) if est.status != "lost" or est.coasted else 0.0,
             vx=est.vx, vz=est.vz, omega_rad_s=est.omega, since_measurement_s=since,
             pan_error_rad=self.pan_error, tilt_error_rad=self.tilt_error,
             model=self.config.model, gated=self.tracker.counters.gated,

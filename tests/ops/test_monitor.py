@@ -146,3 +146,17 @@ def test_monitor_core_shows_where_the_robot_is():
     assert snap["odom"]["x_m"] == 1.25 and snap["odom"]["y_m"] == -0.5
     assert "odom     x +1.25 m  y -0.50 m  theta +30 deg  v +0.40 m/s" in render_table(snap, "r")
     assert "odom     -" in render_table(MonitorState("follow/r").snapshot(), "r")
+
+
+def test_monitor_core_shows_the_follower_state():
+    """Issue 14.1: following / searching / given up, from controller/state."""
+    from follow.commands.monitor import render_table
+    from shared.messages import FollowerState, Header
+
+    state = MonitorState("follow/r")
+    assert "follower -" in render_table(state.snapshot(), "r")
+    msg = FollowerState(Header(1, 100.0, 100.0), state="searching", since=98.0, bearing_rad=np.radians(-70))
+    state.on_sample("follow/r/controller/state", msg.encode(), now=100.5)
+    snap = state.snapshot(now=101.0)
+    assert snap["follower"]["state"] == "searching" and snap["follower"]["for_s"] == 3.0
+    assert "follower searching  for 3.0 s  searching at -70 deg" in render_table(snap, "r")

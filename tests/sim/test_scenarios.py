@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from services.sim.scenarios import SCENARIOS, Scenario, ScenarioError
+from services.sim.scenarios import SCENARIOS, WALKING_FORWARD, Scenario, ScenarioError
 
 
 def track(scenario: Scenario, duration: float = 40.0, dt: float = 0.02):
@@ -20,8 +20,14 @@ def walked(request):
     return scenario, *track(scenario)
 
 
-def test_starts_from_standing_at_the_start_pose_and_reaches_the_speed(walked):
-    scenario, states, a = walked
+@pytest.fixture(scope="module", params=WALKING_FORWARD)
+def walked_forward(request):
+    scenario = Scenario(request.param, speed_m_s=0.9, seed=5, horizon_s=60.0)
+    return scenario, *track(scenario)
+
+
+def test_starts_from_standing_at_the_start_pose_and_reaches_the_speed(walked_forward):
+    scenario, states, a = walked_forward
     assert states[0].speed_m_s == 0.0 and (states[0].path_x_m, states[0].path_y_m) == (0.0, 0.0)
     assert a[:, 3].max() == pytest.approx(0.9, abs=1e-6)
     assert np.all(a[:, 3] >= 0.0) and np.all(a[:, 3] <= 0.9 + 1e-9)
@@ -37,8 +43,8 @@ def test_path_is_continuous_and_moves_at_the_stated_speed(walked):
     np.testing.assert_allclose(a[:, 2] - a[0, 2], integrated, atol=0.02)  # yaw rate is the heading's rate
 
 
-def test_velocity_points_along_the_heading(walked):
-    scenario, states, a = walked
+def test_velocity_points_along_the_heading(walked_forward):
+    scenario, states, a = walked_forward
     np.testing.assert_allclose(a[:, 8], a[:, 3] * np.cos(a[:, 2]), atol=1e-9)
     np.testing.assert_allclose(a[:, 9], a[:, 3] * np.sin(a[:, 2]), atol=1e-9)
 
@@ -117,7 +123,34 @@ def test_any_scenario_speed_and_seed_gives_a_sane_walk(name, speed, seed, t):
     a, b = scenario.state(t), scenario.state(t + 0.01)
     values = [getattr(a, f) for f in a.__dataclass_fields__]
     assert all(math.isfinite(v) for v in values)
-    assert 0.0 <= a.speed_m_s <= speed + 1e-9
-    assert math.hypot(b.path_x_m - a.path_x_m, b.path_y_m - a.path_y_m) <= speed * 0.01 + 1e-9
+    assert 0.0 <= a.speed_m_s <= (speed if name in WALKING_FORWARD else speed + 2.6) + 1e-9
+    step_bound = speed * 0.01 + 1e-9 if name in WALKING_FORWARD else max(a.speed_m_s, b.speed_m_s) * 0.01 + 1e-3
+    assert math.hypot(b.path_x_m - a.path_x_m, b.path_y_m - a.path_y_m) <= step_bound
     assert abs(b.path_heading_rad - a.path_heading_rad) <= 0.02  # |yaw rate| < 2 rad/s
     assert math.hypot(a.x_m - a.path_x_m, a.y_m - a.path_y_m) <= 0.025 + 1e-9
+
+
+def test_approach_stops_then_steps_back_toward_the_robot_still_facing_away():
+    from services.sim.scenarios import Scenario
+
+    sc = Scenario("approach", 1.0, 0)
+    stopped, backed = sc.state(8.0), sc.state(11.0)
+    assert stopped.speed_m_s == 0.0
+    assert stopped.x_m - backed.x_m == pytest.approx(1.1, abs=0.15)  # 0.5 m/s for 2.5 s, ramps included
+    assert abs(backed.heading_rad) < 0.1 and abs(backed.y_m) < 0.05  # the back still faces the robot
+    assert sc.state(14.0).x_m > backed.x_m + 0.5  # and walks on
+
+
+def test_escape_sidesteps_about_60_deg_of_bearing_within_a_second_and_walks_on():
+    from services.sim.scenarios import ESCAPE_FIRST_S, Scenario
+
+    for speed in (1.0, 1.5):
+        sc = Scenario("escape", speed, 0)
+        before, after = sc.state(ESCAPE_FIRST_S), sc.state(ESCAPE_FIRST_S + 1.0)
+        # a robot 1.5 m behind that drove on at the person's speed meanwhile
+        robot_x = before.x_m - 1.5 + speed * 1.0
+        bearing = math.degrees(math.atan2(after.y_m - before.y_m, after.x_m - robot_x))
+        assert bearing >= 59.0
+        assert abs(after.heading_rad) < 0.1  # a sidestep: still facing the walking direction
+        later = sc.state(ESCAPE_FIRST_S + 4.0)
+        assert later.x_m - after.x_m == pytest.approx(3 * speed, abs=0.1) and later.y_m == pytest.approx(after.y_m, abs=0.05)

@@ -135,3 +135,44 @@ def test_mahalanobis_gate_on_hand_made_residuals():
     assert mahalanobis_gate(np.array([0.2, 0.2, 0.1]), S, threshold)  # d^2 = 3
     assert not mahalanobis_gate(np.array([0.8, 0.0, 0.1]), S, threshold)  # d^2 = 17
     assert mahalanobis_gate(np.array([0.8, 0.0, 0.0]), S, threshold)  # d^2 = 16: on the inside
+
+
+def lose_a_walking_target(model="ctrv"):
+    """A target 1.5 m ahead walking away at 0.5 m/s, tracked 2 s, then unseen."""
+    tracker = Tracker(TrackerConfig(model=model, lost_after_s=1.0, reacquire_within_s=10.0))
+    t_last = feed_straight(tracker, speed=0.5)
+    for k in range(1, 40):
+        tracker.add_odometry(t_last + k * 0.1, 0.0, 0.0, 0.0)
+    return tracker, t_last
+
+
+def test_a_lost_estimate_carries_the_coasted_pose_until_the_reacquire_window_ends():
+    tracker, t_last = lose_a_walking_target()
+    lost = tracker.estimate(t_last + 2.0)
+    assert lost.status == "lost" and lost.coasted
+    expected_tz = 1.5 + 0.5 * (t_last - 100.0) + 0.5 * 2.0  # walked on, straight
+    assert lost.tz == pytest.approx(expected_tz, abs=0.25) and abs(lost.tx) < 0.2
+    assert np.trace(lost.covariance) > np.trace(tracker.estimate(t_last).covariance)
+    gone = tracker.estimate(t_last + 11.0)
+    assert gone.status == "lost" and not gone.coasted and (gone.tx, gone.tz) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_after_a_loss_a_look_alike_elsewhere_is_refused_and_the_target_where_predicted_accepted(model):
+    tracker, t_last = lose_a_walking_target(model)
+    predicted = tracker.estimate(t_last + 2.0)
+    # 2 s after the loss the gate's radius is about 3 m (3 sigma, walk_sigma 0.5 m/s per s):
+    # someone in the same shirt 4.5 m to the right, or 3.8 m off to the left and short of it,
+    # is not who we lost
+    assert tracker.update(PoseSample(t_last + 2.0, predicted.tx + 4.5, predicted.tz, 0.0, 0.3)) == "elsewhere"
+    assert tracker.update(PoseSample(t_last + 2.1, predicted.tx - 3.5, predicted.tz - 1.5, 0.0, 0.3)) == "elsewhere"
+    assert tracker.counters.elsewhere == 2 and tracker.estimate(t_last + 2.1).status == "lost"
+    # the target, near where it should be by now
+    assert tracker.update(PoseSample(t_last + 2.2, predicted.tx + 0.3, predicted.tz + 0.1, 0.0, 0.3)) == "init"
+    assert tracker.estimate(t_last + 2.2).status == "tracking"
+
+
+def test_after_the_reacquire_window_any_detection_starts_a_new_track():
+    tracker, t_last = lose_a_walking_target()
+    tracker.add_odometry(t_last + 12.0, 0.0, 0.0, 0.0)
+    assert tracker.update(PoseSample(t_last + 12.0, 3.0, 2.0, 0.0, 0.3)) == "init"

@@ -1,0 +1,107 @@
+"""Search and re-acquire after a loss: the follower's state machine (following, searching, given_up).
+
+Pure (no bus, no clock): :meth:`Search.step` takes the tracker's status, the bearing of its
+prediction (robot base frame, positive left; the tracker coasts a lost target, odometry
+compensated, for its ``reacquire_within_s``) and the time, and says what to do:
+
+- ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
+  status ``lost`` after a target was followed starts a search.
+- ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
+  looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
+  ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
+  PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
+  until it is within reach (it does not drive: the person's whereabouts are a guess). A
+  fresh measurement (status ``tracking``) ends the search: the tracker fuses a detection
+  after a loss only when it is consistent with the prediction (its re-acquisition gate,
+  services/tracker/ekf.py), so a look-alike elsewhere never ends it.
+- ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
+  following.
+
+``blind`` and stale states change nothing here (the loop stops the robot on them).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+STATES = ("following", "searching", "given_up")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """The ``[controller.search]`` config section."""
+
+    give_up_after_s: float = 10.0
+    look_s: float = 1.0
+    sweep_half_width_rad: float = math.radians(45.0)
+    sweep_rate_rad_s: float = math.radians(60.0)
+    pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
+    turn_rate_rad_s: float = 0.8
+
+    def validate(self) -> None:
+        values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
+                  self.pan_reach_rad, self.turn_rate_rad_s)
+        if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
+            raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
+
+
+@dataclass(frozen=True)
+class SearchStep:
+    """What the search asks for this tick."""
+
+    state: str
+    since: float  # when this state began
+    bearing_rad: float  # the predicted bearing searched (0 when following)
+    pan_rad: Optional[float]  # where the PTU should look; None: leave it to the tracking aim
+    omega_rad_s: float  # platform turn in place (0 unless the bearing is out of the PTU's reach)
+    changed: bool  # the state changed on this step
+
+
+def triangle(phase: float) -> float:
+    """A triangle wave of period 4 and amplitude 1: 0 at phase 0, 1 at 1, 0 at 2, -1 at 3."""
+    p = phase % 4.0
+    return p if p <= 1.0 else (2.0 - p if p <= 3.0 else p - 4.0)
+
+
+class Search:
+    def __init__(self, config: SearchConfig = SearchConfig()):
+        self.config = config
+        self.state = "following"
+        self.since = 0.0
+        self.bearing = 0.0
+        self._seen_target = False
+
+    def _enter(self, state: str, now: float) -> None:
+        self.state = state
+        self.since = now
+
+    def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float) -> SearchStep:
+        """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
+        prediction (None when it has none) at ``now``."""
+        c = self.config
+        before = self.state
+        if predicted_bearing is not None and math.isfinite(predicted_bearing):
+            self.bearing = predicted_bearing  # the last prediction is kept when it runs out
+        if status == "tracking":
+            self._seen_target = True
+            if self.state != "following":
+                self._enter("following", now)
+        elif status == "lost" and self._seen_target and self.state == "following":
+            self._enter("searching", now)
+        if self.state == "searching" and now - self.since > c.give_up_after_s:
+            self._enter("given_up", now)
+        changed = self.state != before
+        if self.state == "following":
+            return SearchStep("following", self.since, 0.0, None, 0.0, changed)
+        if self.state == "given_up":
+            return SearchStep("given_up", self.since, self.bearing, None, 0.0, changed)
+        reach = c.pan_reach_rad
+        centre = min(max(self.bearing, -reach), reach)
+        searched = now - self.since
+        offset = 0.0
+        if searched > c.look_s and c.sweep_half_width_rad > 0:
+            offset = c.sweep_half_width_rad * triangle((searched - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
+        pan = min(max(centre + offset, -reach), reach)
+        omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
+        return SearchStep("searching", self.since, self.bearing, pan, omega, changed)

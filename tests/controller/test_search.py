@@ -1,0 +1,65 @@
+"""The search state machine: following -> searching (look, sweep, turn in place) -> given up."""
+import math
+
+import pytest
+
+from services.controller.search import Search, SearchConfig, triangle
+
+CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
+                      sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8)
+
+
+def test_triangle_wave():
+    assert [triangle(p) for p in (0, 0.5, 1, 2, 3, 3.5, 4, 5)] == pytest.approx([0, 0.5, 1, 0, -1, -0.5, 0, 1])
+
+
+def test_no_search_before_a_target_was_ever_followed():
+    search = Search(CONFIG)
+    step = search.step("lost", None, 0.0)
+    assert (step.state, step.pan_rad, step.omega_rad_s) == ("following", None, 0.0)
+
+
+def test_loss_looks_at_the_predicted_bearing_then_sweeps_then_gives_up():
+    search = Search(CONFIG)
+    assert search.step("tracking", None, 0.0).state == "following"
+    first = search.step("lost", math.radians(30), 1.0)
+    assert first.state == "searching" and first.changed and first.since == 1.0
+    assert first.pan_rad == pytest.approx(math.radians(30)) and first.omega_rad_s == 0.0
+    assert search.step("lost", math.radians(32), 1.9).pan_rad == pytest.approx(math.radians(32))  # still looking
+    # sweeping: half a sweep-width to one side after 0.25 s of sweep at 80 deg/s ... 40 deg wide
+    pans = [search.step("lost", math.radians(32), 2.0 + k * 0.05).pan_rad for k in range(80)]
+    assert max(pans) == pytest.approx(math.radians(72), abs=math.radians(3))
+    assert min(pans) == pytest.approx(math.radians(-8), abs=math.radians(3))
+    assert search.step("lost", math.radians(32), 5.9).state == "searching"
+    gone = search.step("lost", math.radians(32), 6.1)
+    assert gone.state == "given_up" and gone.changed and gone.pan_rad is None and gone.omega_rad_s == 0.0
+    assert search.step("lost", None, 20.0).state == "given_up"  # stays given up ...
+    back = search.step("tracking", None, 21.0)  # ... until a (consistent) detection
+    assert back.state == "following" and back.changed
+
+
+def test_a_bearing_beyond_the_ptus_reach_turns_the_platform_in_place_toward_it():
+    search = Search(CONFIG)
+    search.step("tracking", None, 0.0)
+    step = search.step("lost", math.radians(-170), 0.5)
+    assert step.pan_rad == pytest.approx(math.radians(-150)) and step.omega_rad_s == pytest.approx(-0.8)
+    # the platform turned: the (odometry-compensated) bearing is within reach now
+    step = search.step("lost", math.radians(-120), 1.2)
+    assert step.omega_rad_s == 0.0 and step.pan_rad == pytest.approx(math.radians(-120))
+
+
+def test_re_detection_ends_the_search_and_blind_or_stale_change_nothing():
+    search = Search(CONFIG)
+    search.step("tracking", None, 0.0)
+    search.step("lost", 0.5, 1.0)
+    assert search.step("blind", None, 2.0).state == "searching"
+    assert search.step(None, None, 3.0).state == "searching"  # stale
+    assert search.step("lost", None, 3.5).bearing_rad == 0.5  # the last prediction is kept
+    assert search.step("tracking", None, 4.0).state == "following"
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        SearchConfig(give_up_after_s=0.0).validate()
+    with pytest.raises(ValueError):
+        SearchConfig(sweep_rate_rad_s=math.nan).validate()
