@@ -160,3 +160,17 @@ def test_monitor_core_shows_the_follower_state():
     snap = state.snapshot(now=101.0)
     assert snap["follower"]["state"] == "searching" and snap["follower"]["for_s"] == 3.0
     assert "follower searching  for 3.0 s  searching at -70 deg" in render_table(snap, "r")
+
+
+def test_monitor_core_shows_whether_the_target_is_detected():
+    from follow.commands.monitor import render_table
+    from shared.messages import PoseMeasurement
+
+    state = MonitorState("follow/r")
+    for i in range(4):
+        state.on_sample("follow/r/perception/pose", PoseMeasurement(header(i), detected=i != 1, tz=1.5, inliers=40, matches=90,
+                                                                    certainty=0.5).encode())
+    snap = state.snapshot()
+    assert snap["target"]["detected"] and (snap["target"]["detections"], snap["target"]["poses"]) == (3, 4)
+    assert "target   DETECTED  in 3 of 4 frames  inliers 40/90  certainty 0.50  tz 1.50 m" in render_table(snap, "r")
+    assert MonitorState("follow/r").snapshot()["target"] is None
