@@ -19,7 +19,6 @@ import time
 import typing
 from typing import Annotated, ClassVar, Literal, Optional
 
-import msgspec
 from msgspec import Meta, field
 
 from shared.messages.codec import MAX_PAYLOAD_BYTES, Finite, Header, Message, MessageError, message_type
@@ -323,6 +322,12 @@ class SimTruth(Message):
     robot_v_m_s: Finite = 0.0
     robot_omega_rad_s: Finite = 0.0
     person_speed_m_s: Finite = 0.0
+    #: The OTHER pedestrians, [x_m, y_m, yaw_rad] each (world frame; empty in the ideal world).
+    people: Annotated[list[Annotated[list[Finite], Meta(min_length=3, max_length=3)]], Meta(max_length=64)] = field(default_factory=list)
+    #: The target's print is inside the camera's field of view (occluders ignored).
+    target_in_view: bool = True
+    #: Fraction 0..1 of the print's in-frame pixels no nearer person hides (0 when not in view).
+    target_visible: Fraction = 1.0
 
 
 class SimControl(Message):
