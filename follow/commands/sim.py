@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 from follow.commands.common import CliError, emit_json, json_safe, parse_cpus
+from services.sim.scenarios import SCENARIOS
 from shared.world import WORLDS, world_preset
 
-SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
 MATCHERS = ("sift", "orb", "klt", "ferns")
 

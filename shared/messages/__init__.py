@@ -20,6 +20,7 @@ from shared.messages.schemas import (
     ALL_MESSAGES,
     BY_TYPE,
     FRAME_ENCODINGS,
+    FollowerState,
     Frame,
     Odometry,
     PlatformStatus,
@@ -51,7 +52,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "ALL_MESSAGES", "BY_TYPE", "FRAME_ENCODINGS", "FRAME_REF_MAGIC", "MAX_PAYLOAD_BYTES", "MAX_SMALL_PAYLOAD_BYTES",
-    "SCHEMA_VERSION", "Finite", "Frame", "FrameRef", "Header", "Message", "MessageError", "Odometry",
+    "SCHEMA_VERSION", "Finite", "FollowerState", "Frame", "FrameRef", "Header", "Message", "MessageError", "Odometry",
     "PlatformStatus", "PoseMeasurement", "PtuCommand", "PtuState", "ServiceStatus", "SimControl", "SimTruth", "Sonar",
     "TrackerState", "VelocityCommand", "decode_any", "frame_shape", "header", "now",
 ]
