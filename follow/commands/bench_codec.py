@@ -23,7 +23,8 @@ COPY_BYTES = 921_600  # one 640x480 BGR frame: what a service touches between tw
 
 
 def sample_messages() -> dict:
-    """One realistic message of each type, by its ``TYPE``."""
+    """One realistic message of each type, by its ``TYPE`` (of a type added since without a
+    sample here: its defaults, if they are a valid message)."""
     from shared import messages as m
 
     h = m.Header(41, 1_797_000_000.25, 1_797_000_000.21)
@@ -44,10 +45,19 @@ def sample_messages() -> dict:
                 x_m=[0.1] * 16, y_m=[0.0] * 16, heading_rad=[0.1 * i for i in range(16)]),
         m.SimTruth(h, t_s=12.0, person_x_m=4.0, person_y_m=0.5, robot_x_m=2.5, pan_rad=0.2, person_speed_m_s=1.0),
         m.SimControl(h, command="serial-noise", duration_s=2.0),
+        m.FollowerState(h, state="searching", since=1_796_999_998.5, bearing_rad=0.9, pan_target_rad=0.6),
         m.ServiceStatus(h, service="perception", pid=4242, uptime_s=12.5, counters={f"c{i}": float(i) for i in range(10)}),
         m.Frame.from_image(image, h, pan_rad=0.1, source="sim"),
     ]
-    return {msg.TYPE: msg for msg in msgs}
+    out = {msg.TYPE: msg for msg in msgs}
+    for cls in m.ALL_MESSAGES:  # a message added since: its defaults, when they make a valid one
+        if cls.TYPE not in out:
+            try:
+                cls(h).encode()
+                out[cls.TYPE] = cls(h)
+            except m.MessageError:
+                pass
+    return out
 
 
 def _percentile(values: list[float], q: float) -> float:
