@@ -8,7 +8,7 @@ terminal), or with ``--json`` one JSON object per refresh on its own line; ``--d
 stops after S seconds and ends with a summary object (``"final": true``).
 
 Also shown: perception's last result (``target``: detected or not, in how many of the
-interval's frames, inliers, certainty), the robot's odometry pose, and every non-zero ``*_refused`` counter of a
+interval's frames, inliers, certainty), the robot's odometry pose, the sonar's nearest echo ahead and behind, and every non-zero ``*_refused`` counter of a
 service's heartbeat with its reason (capture's ``frames_refused``: "size 1280x720, expected
 640x480"). When nothing at all arrives for the robot, each refresh and the summary carry
 ``nothing_seen``: one line naming ``follow/<robot>/**``, the endpoint and the robot names
@@ -43,6 +43,7 @@ from shared.messages import (
     PtuCommand,
     PtuState,
     ServiceStatus,
+    Sonar,
     TrackerState,
     VelocityCommand,
     decode_any,
@@ -143,6 +144,8 @@ class MonitorState:
         out["platform"] = None if status is None else {
             "connected": status.connected, "motors_enabled": status.motors_enabled, "estop": status.estop,
             "stall": status.stall_left or status.stall_right, "watchdog_stopped": status.watchdog_stopped, "age_s": age}
+        age, ring = self._latest(Sonar, now)
+        out["sonar"] = None if ring is None else sonar_summary(ring, age)
         services = {}
         for name in sorted(set(self.alive) | set(self.diag)):
             entry: dict = {"alive": self.alive.get(name, False)}
@@ -175,6 +178,20 @@ class MonitorState:
             "rejected": self.rejected,
             "rejected_by_key": dict(self.rejected_by_topic),
         }
+
+
+def sonar_summary(ring: Sonar, age_s: float) -> dict:
+    """The nearest echo ahead (transducers with x > 0 on the base) and behind, the oldest reading."""
+    def nearest(indices: list[int]) -> Optional[dict]:
+        if not indices:
+            return None
+        i = min(indices, key=lambda k: ring.ranges_m[k])
+        return {"range_m": ring.ranges_m[i], "transducer": i, "echo": ring.ranges_m[i] < ring.max_range_m}
+
+    front = [i for i, x in enumerate(ring.x_m) if x > 0]
+    rear = [i for i, x in enumerate(ring.x_m) if x <= 0]
+    return {"front": nearest(front), "rear": nearest(rear), "ranges_m": list(ring.ranges_m),
+            "max_range_m": ring.max_range_m, "oldest_reading_s": max(ring.ages_s, default=0.0), "age_s": age_s}
 
 
 def refusals(beat: ServiceStatus) -> dict[str, dict]:
@@ -216,6 +233,15 @@ def render_table(snap: dict, robot: str) -> str:
     lines.append("platform " + ("-" if pl is None else
                  f"battery {snap['battery_v']:.1f} V  {'connected' if pl['connected'] else 'DISCONNECTED'}"
                  f"{'  ESTOP' if pl['estop'] else ''}{'  STALL' if pl['stall'] else ''}{'  watchdog-stop' if pl['watchdog_stopped'] else ''}"))
+    sonar = snap.get("sonar")
+
+    def echo(side: Optional[dict]) -> str:
+        if side is None:
+            return "-"
+        return f"{side['range_m']:.2f} m (#{side['transducer']})" if side["echo"] else f"nothing within {sonar['max_range_m']:.1f} m"
+
+    lines.append("sonar    " + ("-" if sonar is None else
+                 f"front {echo(sonar['front'])}  rear {echo(sonar['rear'])}  oldest reading {sonar['oldest_reading_s']:.1f} s"))
     cells = []
     for name, s in snap["services"].items():
         state = "alive" if s["alive"] and not s.get("stale") else ("stale" if s["alive"] else "DOWN")

@@ -17,7 +17,8 @@ Life cycle:
    parameters ask for 38400; a reconnection that finds the robot still open at the
    higher rate is tried at that rate too); ENABLE 1; CONFIG (the reply gives the firmware
    watchdog: a warning when it is longer than ``stop_target_s``, and the keep-alive is
-   kept within a third of it); wait for the first SIP; with ``stop_guard``, start the
+   kept within a third of it); with ``sonar``, SONAR 1 (the SIPs then carry the ring's
+   readings, kept per transducer in :attr:`PioneerDriver.sonar`); wait for the first SIP; with ``stop_guard``, start the
    stop guardian (guard.py) on the open port;
 4. session: every ``command_period_s`` send VEL (mm/s) and RVEL (deg/s) when the wanted
    velocity changed or ``resend_s`` passed, else PULSE when nothing was sent for
@@ -51,6 +52,7 @@ import serial_asyncio
 
 from services.hardware import arcos, odometry
 from services.hardware.odometry import SipState
+from services.hardware.sonar import SonarRing, readings_m as sonar_readings_m
 from services.hardware.guard import StopGuard
 from shared.backoff import Backoff
 from services.hardware.link import close_link, open_error_text
@@ -85,6 +87,8 @@ class PioneerConfig:
     #: following; an attempt on a missing port is one failed open)
     reconnect_max_s: float = 0.5
     enable_motors: bool = True
+    #: send SONAR 1 after OPEN: the SIPs then carry the ring's readings (:attr:`PioneerDriver.sonar`)
+    sonar: bool = True
     limits: SpeedLimits = SpeedLimits()
     #: start a stop guardian (guard.py) for every connection: it stops the robot when this
     #: process dies without the chance to (SIGKILL, a crash)
@@ -128,6 +132,8 @@ class PioneerDriver:
         self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
         self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
+        #: the sonar ring's latest ranges (monotonic clock), filled from the SIPs once SONAR 1 is sent
+        self.sonar = SonarRing()
         self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
         self._odometer: odometry.Odometer | None = None
         self._wanted = (0.0, 0.0)
@@ -315,6 +321,9 @@ class PioneerDriver:
             await self._switch_baud()
             if self.config.enable_motors:
                 self._send(arcos.command(arcos.ENABLE, 1))
+            if self.config.sonar:
+                self._send(arcos.command(arcos.SONAR, 1))
+                self.sonar.start(time.monotonic())
             self._send(arcos.command(arcos.CONFIG, 1))  # the reply (CONFIG packet) names the firmware watchdog
             self._config_asked_t = time.monotonic()
             self._last_sip_t = time.monotonic()
@@ -548,7 +557,8 @@ class PioneerDriver:
             log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
             return
         try:
-            state = odometry.sip_state(arcos.parse_sip(body), self._odometer)
+            raw = arcos.parse_sip(body)
+            state = odometry.sip_state(raw, self._odometer)
         except arcos.PacketError as error:
             self.parse_rejected += 1
             log.warning("pioneer %s: rejected SIP (%d rejected so far): %s", self.port, self.rejected_packets, error)
@@ -556,6 +566,8 @@ class PioneerDriver:
         self.state = state
         self.sips += 1
         self._last_sip_t = time.monotonic()
+        if raw.sonars and self.sonar.update(sonar_readings_m(raw.sonars, self.params.range_conv), self._last_sip_t):
+            log.warning("pioneer %s: sonar readings for transducers the P3-AT does not have: %s", self.port, raw.sonars)
         for future in self._sip_waiters:
             if not future.done():
                 future.set_result(state)

@@ -1,7 +1,8 @@
 """The hardware service: bus in (velocity, PTU set-points), drivers, bus out (odometry, status, PTU state).
 
 Subscribes ``controller/cmd_vel`` (VelocityCommand) and ``controller/ptu`` (PtuCommand);
-publishes ``hardware/odom`` (Odometry) and ``hardware/status`` (PlatformStatus) on
+publishes ``hardware/odom`` (Odometry), ``hardware/status`` (PlatformStatus) and, with
+``sonar`` (default true), ``hardware/sonar`` (Sonar: the ring's latest ranges) on
 every SIP (and once a second while the robot is unreachable), ``hardware/ptu_state``
 (PtuState) at ``ptu_rate_hz``.
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from dataclasses import dataclass, field
 
 from services.hardware import arcos
@@ -31,7 +33,8 @@ from services.hardware.odometry import SipState
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
 from shared.backoff import Backoff
-from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
+from services.hardware.sonar import SonarRing
+from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, Sonar, VelocityCommand, header, now
 from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
@@ -55,6 +58,8 @@ class HardwareConfig:
     stop_guard: bool = True
     #: ... and when the driver's heartbeat pauses this long (SIGSTOP, a hang; 0: off)
     stop_guard_silence_s: float = 0.4
+    #: enable the sonar ring (SONAR 1) and publish its ranges on hardware/sonar
+    sonar: bool = True
     limits: SpeedLimits = field(default_factory=SpeedLimits)
 
     def validate(self) -> None:
@@ -115,6 +120,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
     """The driver, wired to the bus, and the function that publishes its PlatformStatus."""
     odom_pub = ctx.bus.publisher(ctx.keys.odom)
     status_pub = ctx.bus.publisher(ctx.keys.status)
+    sonar_pub = ctx.bus.publisher(ctx.keys.sonar)
     driver: PioneerDriver
 
     def publish_status(state: SipState | None) -> None:
@@ -142,6 +148,9 @@ def _pioneer(ctx, cfg: HardwareConfig):
             )
         )
         publish_status(state)
+        if cfg.sonar and driver.sonar.started:
+            sonar_pub.put(sonar_message(driver.sonar, time.monotonic()))
+            ctx.counters.update(sonar_readings=driver.sonar.readings, sonar_refused=driver.sonar.refused)
         ctx.counters.update(
             sips=driver.sips,
             rejected_packets=driver.rejected_packets,
@@ -157,7 +166,8 @@ def _pioneer(ctx, cfg: HardwareConfig):
             ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
     driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=cfg.limits,
-                                                        stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s), on_sip=on_sip)
+                                                        stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s,
+                                                        sonar=cfg.sonar), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
         ctx.count("cmd_vel_in")
@@ -178,6 +188,13 @@ def _pioneer(ctx, cfg: HardwareConfig):
     ctx.bus.subscribe(ctx.keys.cmd_vel, VelocityCommand, on_cmd_vel)
     ctx.bus.watch_alive(ctx.keys.alive("controller"), on_alive)
     return driver, publish_status
+
+
+def sonar_message(ring: SonarRing, t_s: float) -> Sonar:
+    """The ring's latest ranges and their ages at ``t_s`` (the driver's monotonic clock) as a Sonar message."""
+    return Sonar(header(0), max_range_m=ring.max_range_m, ranges_m=list(ring.ranges_m), ages_s=ring.ages_s(t_s),
+                 x_m=[t.x_m for t in ring.transducers], y_m=[t.y_m for t in ring.transducers],
+                 heading_rad=[t.heading_rad for t in ring.transducers])
 
 
 async def _status_while_down(ctx, driver: PioneerDriver, publish_status) -> None:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
 import numpy as np
 
+from services.hardware.sonar_world import PERSON_RADIUS_M, SonarWorld
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
 from shared.geometry import TORSO_CENTRE_HEIGHT_M, CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
 from shared.messages import Header, SimTruth
@@ -49,6 +50,8 @@ class SimConfig:
     camera_height_m: float = 1.20
     pioneer_watchdog_s: float = 2.0
     faults: list[str] = field(default_factory=list)  # see parse_fault
+    #: walls the sonar hears: [x1, y1, x2, y2] segments in the world frame (the robot starts at the origin facing +x)
+    walls: list[list[float]] = field(default_factory=list)
 
     def validate(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -65,6 +68,9 @@ class SimConfig:
             raise ValueError(f"camera_height_m must be in [0.2, 2.5], not {self.camera_height_m}")
         for fault in self.faults:
             parse_fault(fault)
+        for wall in self.walls:
+            if len(wall) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in wall):
+                raise ValueError(f"wall {wall!r}: expected [x1, y1, x2, y2], finite metres")
 
 
 @dataclass(frozen=True)
@@ -205,6 +211,9 @@ class World:
         self.steps = 0
         self.started_at_s: Optional[float] = 0.0 if config.autostart else None
         self.person: PersonState = self.scenario.state(0.0)
+        # what the emulated sonar ring hears: the walls, and the person (updated every step)
+        pioneer.sonar_world = SonarWorld(segments=[tuple(float(v) for v in wall) for wall in config.walls])
+        self._update_sonar_world()
 
     @property
     def started(self) -> bool:
@@ -230,7 +239,12 @@ class World:
             device(dt_s)
         self.t_s += dt_s
         self.person = self.scenario.state(self.scenario_t_s)
+        self._update_sonar_world()
         self.steps += 1
+
+    def _update_sonar_world(self) -> None:
+        """The people the sonar can hear, as circles: the target (other pedestrians join here)."""
+        self.pioneer.sonar_world.circles = [(self.person.x_m, self.person.y_m, PERSON_RADIUS_M)]
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)

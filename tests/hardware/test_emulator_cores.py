@@ -132,7 +132,8 @@ def test_sip_encodes_pose_flags_and_sensors():
     robot.battery_v = 11.9
     robot.stall_right = True
     robot.front_bumpers = 0b00100
-    robot.sonar_ranges_mm = [1000, 2500]
+    robot.feed(arcos.command(arcos.SONAR, 1))
+    robot.sonar_ranges_mm = [1000 + 100 * i for i in range(16)]
     robot.advance(0.1)
     [sip] = sips(robot)
     state = odometry.sip_state(sip, odometry.Odometer(arcos.params_for("p3at")))
@@ -140,7 +141,7 @@ def test_sip_encodes_pose_flags_and_sensors():
     assert state.theta_rad == pytest.approx(math.radians(135), abs=0.002)
     assert state.battery_v == pytest.approx(11.9)
     assert state.stall_right and not state.stall_left and state.front_bumpers == 0b00100
-    assert sip.sonars == [(0, 1000), (1, 2500)]
+    assert sip.sonars == [(0, 1000), (8, 1800), (1, 1100), (9, 1900)]  # fired at 0.04 and 0.08 s
     assert not state.motors_enabled
 
 
@@ -215,3 +216,26 @@ def test_ptu_garbage_gets_an_error_line_not_a_crash():
     ptu.feed(bytes(range(256)) + b" ")
     out = ptu.poll_output()
     assert out.count(b"! Illegal command") >= 1
+
+
+def test_sonar_is_silent_until_enabled_then_hears_people_and_walls():
+    from services.hardware.sonar_world import SonarWorld
+
+    robot = opened()
+    robot.sonar_world = SonarWorld(circles=[(1.245 + 0.25, 0.0, 0.25)], segments=[(-2.0, -5.0, -2.0, 5.0)])
+    robot.advance(0.5)
+    assert all(not sip.sonars for sip in sips(robot))  # SONAR 1 not sent yet
+    robot.feed(arcos.command(arcos.SONAR, 1))
+    robot.advance(0.64)  # two full cycles of the ring
+    latest = {}
+    for sip in sips(robot):
+        latest.update(dict(sip.sonars))
+    assert sorted(latest) == list(range(16))
+    # a person 1.0 m ahead of the front transducers 3 and 4 (x = 0.245 m on the base)
+    assert latest[3] == pytest.approx(1000, abs=15) and latest[4] == pytest.approx(1000, abs=15)
+    assert latest[0] == latest[7] == 4335  # the side-facing ones hear nothing
+    # the wall 2 m behind the base centre: the rear transducers 11 and 12 (x = -0.241 m, +-170 deg)
+    assert latest[11] == pytest.approx(1000 * (2.0 - 0.241), abs=15)  # its beam's ray at 180 deg meets it square
+    robot.feed(arcos.command(arcos.SONAR, 0))
+    robot.advance(0.3)
+    assert all(not sip.sonars for sip in sips(robot))

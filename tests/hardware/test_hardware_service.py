@@ -13,7 +13,7 @@ from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoin
 from services.hardware.service import HardwareConfig, is_stale
 from shared.bus import Bus, BusConfig
 from shared.config import ConfigError, section
-from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, VelocityCommand, header, now
+from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, Sonar, VelocityCommand, header, now
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -41,6 +41,8 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
     status: list[PlatformStatus] = []
     ptu_state: list[PtuState] = []
     diag: list[ServiceStatus] = []
+    sonar: list[Sonar] = []
+    bus.subscribe(bus.keys.sonar, Sonar, sonar.append)
     bus.subscribe(bus.keys.odom, Odometry, odom.append)
     bus.subscribe(bus.keys.status, PlatformStatus, status.append)
     bus.subscribe(bus.keys.ptu_state, PtuState, ptu_state.append)
@@ -58,6 +60,12 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
         )
         try:
             await until(lambda: odom and status and status[-1].connected, timeout=20, what="odometry from the service")
+            # the sonar ring: enabled by the driver, every transducer's range on hardware/sonar
+            assert robot.sonar_enabled
+            robot.sonar_ranges_mm = [500 + 100 * i for i in range(16)]
+            await until(lambda: sonar and sonar[-1].ranges_m == pytest.approx([0.5 + 0.1 * i for i in range(16)]),
+                        what="sonar ranges on the bus")
+            assert len(sonar[-1].x_m) == 16 and max(sonar[-1].ages_s) < 1.0 and sonar[-1].max_range_m == pytest.approx(4.335)
             # fresh commands drive the robot (clamped to the configured 0.5 m/s)
             for _ in range(20):
                 cmd_vel.put(VelocityCommand(header(0), v_m_s=0.8, omega_rad_s=0.0))

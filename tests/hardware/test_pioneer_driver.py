@@ -1,6 +1,7 @@
 """The Pioneer driver against the emulated P3-AT over real pseudo-terminals (and TCP)."""
 import asyncio
 import math
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -394,3 +395,27 @@ async def test_a_missing_port_is_said_once_per_backoff_step(tmp_path, caplog):
     assert said_at[:4] == [1, 2, 4, 8] and said_at == [2**i for i in range(len(said_at))]
     assert all(line.count(missing) == 1 and "No such file or directory" in line for line in lines)
     assert driver.reconnects == 0
+
+
+@pytest.mark.parametrize("transport", ["pty", "tcp"])
+async def test_the_driver_enables_the_sonar_and_keeps_every_transducers_range(link, transport):
+    from services.hardware.sonar_world import SonarWorld
+
+    robot = PioneerEmulator()
+    robot.sonar_world = SonarWorld(circles=[(1.245 + 0.25, 0.0, 0.25)], segments=[(-2.0, -5.0, -2.0, 5.0)])
+    endpoint, port = _endpoint(transport, robot, link)
+    async with endpoint:
+        driver = PioneerDriver(port(), FAST)
+        await driver.start()
+        try:
+            [enable] = robot.commands_named("SONAR")
+            assert enable.arg == 1 and robot.sonar_enabled
+            await until(lambda: all(age < 1.0 for age in driver.sonar.ages_s(time.monotonic())) and driver.sonar.readings >= 16,
+                        what="a full ring of readings")
+            ranges = driver.sonar.ranges_m
+            assert ranges[3] == pytest.approx(1.0, abs=0.02) and ranges[4] == pytest.approx(1.0, abs=0.02)
+            assert ranges[11] == pytest.approx(2.0 - 0.241, abs=0.02)
+            assert ranges[0] == ranges[7] == driver.sonar.max_range_m
+            assert driver.sonar.refused == 0 and driver.rejected_packets == 0
+        finally:
+            await driver.close()

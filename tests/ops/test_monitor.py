@@ -160,3 +160,25 @@ def test_monitor_core_shows_whether_the_target_is_detected():
     assert snap["target"]["detected"] and (snap["target"]["detections"], snap["target"]["poses"]) == (3, 4)
     assert "target   DETECTED  in 3 of 4 frames  inliers 40/90  certainty 0.50  tz 1.50 m" in render_table(snap, "r")
     assert MonitorState("follow/r").snapshot()["target"] is None
+
+
+def test_monitor_core_shows_the_nearest_sonar_echo_ahead_and_behind():
+    """Issue 14 item 4: the sonar is visible in the monitor."""
+    from follow.commands.monitor import render_table
+    from services.hardware.service import sonar_message
+    from services.hardware.sonar import SonarRing
+
+    ring = SonarRing()
+    ring.start(0.0)
+    ring.update([(4, 0.82), (5, 1.4), (11, 2.1)], 0.2)
+    state = MonitorState("follow/r")
+    state.on_sample("follow/r/hardware/sonar", sonar_message(ring, 0.5).encode())
+    snap = state.snapshot()
+    assert snap["sonar"]["front"] == {"range_m": 0.82, "transducer": 4, "echo": True}
+    assert snap["sonar"]["rear"]["transducer"] == 11 and snap["sonar"]["oldest_reading_s"] == 0.5
+    assert "sonar    front 0.82 m (#4)  rear 2.10 m (#11)  oldest reading 0.5 s" in render_table(snap, "r")
+    quiet = SonarRing()
+    quiet.start(0.0)
+    state.on_sample("follow/r/hardware/sonar", sonar_message(quiet, 0.1).encode())
+    assert "front nothing within 4.3 m" in render_table(state.snapshot(), "r")
+    assert "sonar    -" in render_table(MonitorState("follow/r").snapshot(), "r")

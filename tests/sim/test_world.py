@@ -190,3 +190,23 @@ def test_the_sim_camera_and_the_world_share_only_shared_geometry(folder, forbidd
     """Capture renders the world and the world moves it; neither imports the other (both use
     shared.geometry), and shared/ imports no service."""
     assert not {m for m in _imported_modules(folder) if m == forbidden or m.startswith(forbidden + ".")}
+
+
+def test_the_sonar_hears_the_person_and_the_walls_placed_in_the_sim():
+    world = make_world(start_distance_m=1.5, walls=[[-1.5, -4.0, -1.5, 4.0]], autostart=False)
+    robot = world.pioneer
+    open_and_drive(robot, 0, 0)
+    robot.feed(arcos.command(arcos.SONAR, 1))
+    robot.poll_output()
+    for _ in range(70):
+        world.step(0.01)  # a full ring (0.32 s) and then some
+    reader = arcos.PacketReader(arcos.server_body_fault)
+    latest = {}
+    for body in reader.feed(robot.poll_output()):
+        if body[0] in arcos.SIP_TYPES:
+            latest.update(dict(arcos.parse_sip(body).sonars))
+    person_ahead_m = world.person.x_m - robot.x_m - 0.245  # front transducers 3, 4 sit 0.245 m forward
+    assert latest[3] / 1000 == pytest.approx(person_ahead_m - 0.25, abs=0.02)  # the torso's near side
+    assert latest[11] / 1000 == pytest.approx(1.5 - 0.241, abs=0.02)  # the wall behind
+    with pytest.raises(ValueError):
+        SimConfig(walls=[[0, 0, 1]]).validate()

@@ -25,6 +25,11 @@ Model:
   subclass's units. The origin stays at (0, 0, 0) unless ``odometry_resets_on_open``:
   then every OPEN moves it to the robot (the position starts at 0 on each connection, as
   an independent ARCOS simulator and ARIA's model of a new connection do).
+- Sonar: off until SONAR 1 (CLOSE turns it off). Then every ``sonar_step_s`` (0.04 s)
+  front transducer k and rear 8 + k fire (k = 0..7 in turn); each SIP carries the
+  readings taken since the previous one. Ranges come from ``sonar_ranges_mm`` when set
+  (fault injection), else from ``sonar_world`` (people as circles, walls as segments, in
+  the same frame as the true pose; emulators/sonar_world.py), else "no echo".
 - The SIP's type byte is 0x33 while moving and 0x32 at rest, or always 0x32 with
   ``type_byte_tracks_motion=False`` (as that simulator sends).
 """
@@ -35,8 +40,16 @@ from collections import deque
 from dataclasses import dataclass
 
 from services.hardware import arcos
+from services.hardware.sonar_world import SonarWorld, sonar_ranges
 from services.hardware.odometry import compose_pose, invert_pose
+from services.hardware.sonar import FRONT, P3AT_RING, P3AT_SONAR_MAX_RANGE_M
 from shared.geometry import wrap_angle
+
+
+#: one transducer per array fires every this long (a full ring of 8 + 8: 0.32 s); an assumption
+SONAR_STEP_S = 0.04
+#: what a transducer reports when nothing echoes within reach (mm)
+SONAR_NO_ECHO_MM = round(P3AT_SONAR_MAX_RANGE_M * 1000.0)
 
 
 @dataclass
@@ -103,7 +116,15 @@ class PioneerEmulator:
         self.front_bumpers = 0  # 7-bit masks
         self.rear_bumpers = 0
         self.battery_v = float(battery_v)
-        self.sonar_ranges_mm: list[int] = []
+        #: the sonar (see the module docstring): off until SONAR 1
+        self.sonar_enabled = False
+        self.sonar_world: SonarWorld | None = None  # what it hears (the sim sets it), world frame
+        self.sonar_ranges_mm: list[int] = []  # fixed ranges per transducer instead (fault injection, tests)
+        self.sonar_step_s = SONAR_STEP_S
+        self.sonar_readings = 0
+        self._pending_sonar: list[tuple[int, int]] = []
+        self._next_sonar_t = 0.0
+        self._sonar_index = 0
 
         # protocol state
         self.baud = 9600  # the robot's serial rate: ARCOS starts at 9600, HOSTBAUD changes it
@@ -144,6 +165,7 @@ class PioneerEmulator:
                 step = max(self._next_sip_t - self.t_s, 1e-9)  # land exactly on the SIP time
             self._check_watchdog()
             self._integrate(step)
+            self._fire_sonar(self.t_s + step)
             self.t_s += step
             if self.is_open and self.t_s >= self._next_sip_t - 1e-9:
                 self._out += self._sip()
@@ -226,6 +248,7 @@ class PioneerEmulator:
         if number == arcos.PULSE:
             return
         if number == arcos.CLOSE:
+            self.sonar_enabled = False
             self.is_open = False
             self.sync_state = 0
             self.baud = 9600
@@ -259,10 +282,39 @@ class PioneerEmulator:
                 self.bad_commands += 1
         elif number == arcos.CONFIG:
             self._out += arcos.build_config(self.robot_config())
-        elif number in (arcos.SONAR, arcos.OPEN):
+        elif number == arcos.SONAR:
+            if isinstance(arg, int) and not self.sonar_enabled and arg:
+                self._sonar_index, self._next_sonar_t = 0, self.t_s + self.sonar_step_s
+            self.sonar_enabled = bool(arg) if isinstance(arg, int) else self.sonar_enabled
+            self._pending_sonar.clear()
+        elif number == arcos.OPEN:
             pass
         else:
             self.unknown_commands += 1
+
+    def _fire_sonar(self, t_s: float) -> None:
+        """Fire the transducers that came due by ``t_s``: one per array per ``sonar_step_s``
+        (front k with rear 8 + k), their readings held for the next SIP."""
+        while self.is_open and self.sonar_enabled and self._next_sonar_t <= t_s + 1e-9:
+            k = self._sonar_index
+            fired = [k, len(FRONT) + k]
+            if self.sonar_ranges_mm:
+                ranges_mm = [self.sonar_ranges_mm[i] if i < len(self.sonar_ranges_mm) else SONAR_NO_ECHO_MM for i in fired]
+            elif self.sonar_world is not None:
+                ranges_m = sonar_ranges((self.x_m, self.y_m, self.theta_rad), P3AT_RING, self.sonar_world,
+                                        P3AT_SONAR_MAX_RANGE_M, only=fired)
+                ranges_mm = [round(r * 1000.0) for r in ranges_m]
+            else:
+                ranges_mm = [SONAR_NO_ECHO_MM] * len(fired)
+            self._pending_sonar += [(i, round(mm / self.params.range_conv)) for i, mm in zip(fired, ranges_mm)]
+            del self._pending_sonar[:-len(P3AT_RING)]  # a SIP holds at most one reading per transducer
+            self.sonar_readings += len(fired)
+            self._sonar_index = (k + 1) % len(FRONT)
+            self._next_sonar_t += self.sonar_step_s
+
+    def _take_sonar_readings(self) -> list[tuple[int, int]]:
+        readings, self._pending_sonar = self._pending_sonar, []
+        return readings
 
     def robot_config(self) -> arcos.RobotConfig:
         """What the CONFIG packet reports: the identity, speed maxima and the watchdog in ms."""
@@ -322,7 +374,7 @@ class PioneerEmulator:
             control=thpos,
             flags=(0x0001 if self.motors_enabled else 0) | (0x0020 if self.estop_pressed else 0),
             compass=0,
-            sonars=[(i, round(r / p.range_conv)) for i, r in enumerate(self.sonar_ranges_mm)],
+            sonars=self._take_sonar_readings(),
         )
         if self.sip_extras:
             raw.battery_x10 = round(self.battery_v * 10.0)
