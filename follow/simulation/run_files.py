@@ -5,21 +5,18 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from follow.sim_world import world_files
 from shared.config import dump_toml
 from shared.platform import DESIGN_LIMITS
 
 
 def write_run_files(opts, run_dir: Path) -> Path:
     """Camera file, enrolled template and the TOML config every service reads (its path)."""
-    import cv2
-
-    from services.capture import render
     from shared.camera import sim_camera
 
     camera = sim_camera()
     camera.save(run_dir / "camera.json")
-    template = render.fronto_parallel_template(opts.desired_range_m)
-    cv2.imwrite(str(run_dir / "template.png"), template.image)
+    files = world_files(opts.world, run_dir, opts.desired_range_m, opts.seed, opts.matcher)  # EnrolError: the caller's
     # The code's default speed limits are the robot's safe ones (0.7 m/s); the scenarios walk
     # at 1-1.5 m/s, so the sim declares the thesis's design maxima (2 m/s, pi/2 rad/s).
     limits = dataclasses.asdict(DESIGN_LIMITS)
@@ -30,8 +27,9 @@ def write_run_files(opts, run_dir: Path) -> Path:
                 "start_distance_m": opts.desired_range_m, "pioneer_watchdog_s": opts.pioneer_watchdog_s},
         "hardware": {"pioneer_port": links["pioneer"], "ptu_port": links["ptu"], "limits": limits},
         "capture": {"source": "sim", "fps": opts.fps, "camera_file": str(run_dir / "camera.json"), "seed": opts.seed},
-        "perception": {"matcher": opts.matcher, "template": str(run_dir / "template.png"),
-                       "template_width_m": template.size_m[0], "camera": str(run_dir / "camera.json")},
+        "perception": {"matcher": opts.matcher, "template": str(files.template),
+                       "template_width_m": files.template_width_m, "camera": str(files.perception_camera)},
+        "world": files.table,
         "tracker": {},
         "controller": {"law": opts.controller, "desired_range_m": opts.desired_range_m, "limits": limits},
     }

@@ -19,7 +19,6 @@ import time
 import typing
 from typing import Annotated, ClassVar, Literal, Optional
 
-import msgspec
 from msgspec import Meta, field
 
 from shared.messages.codec import MAX_PAYLOAD_BYTES, Finite, Header, Message, MessageError, message_type
@@ -28,6 +27,8 @@ FRAME_ENCODINGS = {"bgr8": 3, "mono8": 1}
 
 #: TrackerState.status (see there).
 Status = Literal["tracking", "predicting", "lost", "blind"]
+#: FollowerState.state (see there).
+FollowerStateName = Literal["following", "searching", "given_up"]
 #: SimControl.command (see there).
 SimCommand = Literal["start", "serial-noise", "unplug:pioneer"]
 Count = Annotated[int, Meta(ge=0)]
@@ -155,7 +156,9 @@ class TrackerState(Message):
     pose message at all, detected or not, for the tracker's ``silent_after_s``: the chain
     upstream is broken, the controller stops at once; the estimate is the coasting one).
     ``bearing_rad`` = atan2(-tx, tz), the target's bearing in the robot base frame
-    (positive left: the pan that centres it). ``vx``/``vz`` are the target's velocity over
+    (positive left: the pan that centres it). A ``lost`` state carries the coasted prediction
+    (tx, tz, phi, bearing) for the tracker's ``reacquire_within_s`` after the last
+    measurement, where the controller searches; after that it is zero. ``vx``/``vz`` are the target's velocity over
     the ground expressed in the same frame (right, forward) and ``omega_rad_s`` its turn
     rate (counter-clockwise), when the model has them (``ctrv``), else 0.
     ``pan_error_rad``/``tilt_error_rad`` are the latest fused measurement's centroid angles.
@@ -179,6 +182,26 @@ class TrackerState(Message):
     gated: int = 0
 
     STATUSES: ClassVar[tuple[str, ...]] = typing.get_args(Status)
+
+
+class FollowerState(Message):
+    """What the follower is doing (controller -> monitor, sim, view), on every change and
+    about once a second: ``state`` ``following`` (a target is followed, or none was lost
+    yet), ``searching`` (the target was lost: the PTU looks at its predicted bearing, then
+    sweeps, the platform turns in place when that bearing is beyond the PTU's range),
+    ``given_up`` (searched for ``give_up_after_s`` without a consistent re-detection: the
+    robot stands). ``since`` is the stamp at which this state began; ``bearing_rad`` the
+    predicted bearing being searched (robot base frame, positive left; 0 when following);
+    ``pan_target_rad`` where the search points the PTU."""
+
+    TYPE: ClassVar[str] = "follower_state"
+
+    state: FollowerStateName = "following"
+    since: Finite = 0.0
+    bearing_rad: Finite = 0.0
+    pan_target_rad: Finite = 0.0
+
+    STATES: ClassVar[tuple[str, ...]] = typing.get_args(FollowerStateName)
 
 
 class VelocityCommand(Message):
@@ -299,6 +322,12 @@ class SimTruth(Message):
     robot_v_m_s: Finite = 0.0
     robot_omega_rad_s: Finite = 0.0
     person_speed_m_s: Finite = 0.0
+    #: The OTHER pedestrians, [x_m, y_m, yaw_rad] each (world frame; empty in the ideal world).
+    people: Annotated[list[Annotated[list[Finite], Meta(min_length=3, max_length=3)]], Meta(max_length=64)] = field(default_factory=list)
+    #: The target's print is inside the camera's field of view (occluders ignored).
+    target_in_view: bool = True
+    #: Fraction 0..1 of the print's in-frame pixels no nearer person hides (0 when not in view).
+    target_visible: Fraction = 1.0
 
 
 class SimControl(Message):
@@ -336,6 +365,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     Frame,
     PoseMeasurement,
     TrackerState,
+    FollowerState,
     VelocityCommand,
     PtuCommand,
     Odometry,

@@ -101,6 +101,9 @@ class PioneerEmulator:
         self.x_m = 0.0
         self.y_m = 0.0
         self.theta_rad = 0.0
+        #: What the SIPs report as odometry: None = the true pose; the sim world's
+        #: odometry-error model (services/sim/odometry.py) plugs in a callable (x, y, theta).
+        self.odometry = None
         self.v_m_s = 0.0
         self.omega_rad_s = 0.0
         self.target_v_m_s = 0.0
@@ -177,10 +180,15 @@ class PioneerEmulator:
         """Teleport the robot (odometry in later SIPs follows, like a real encoder reset)."""
         self.x_m, self.y_m, self.theta_rad = float(x_m), float(y_m), wrap_angle(float(theta_rad))
 
+    def _odometry_source(self) -> tuple[float, float, float]:
+        """The true pose, or the sim world's error model's when plugged in (before any origin)."""
+        return self.odometry() if self.odometry is not None else (self.x_m, self.y_m, self.theta_rad)
+
     @property
     def odometry_pose(self) -> tuple[float, float, float]:
-        """The pose the SIPs report: the true pose seen from the odometry's origin."""
-        x, y, theta = compose_pose(invert_pose(self.odometry_origin), (self.x_m, self.y_m, self.theta_rad))
+        """The pose the SIPs report: the true pose (or ``odometry()``'s, when the sim world's
+        error model is plugged in) seen from the odometry's origin."""
+        x, y, theta = compose_pose(invert_pose(self.odometry_origin), self._odometry_source())
         return x, y, wrap_angle(theta)
 
     @property
@@ -232,7 +240,7 @@ class PioneerEmulator:
             self.received.append(ReceivedCommand(self.t_s, number, "OPEN", None))
             self.is_open = True
             if self.odometry_resets_on_open:
-                self.odometry_origin = (self.x_m, self.y_m, self.theta_rad)
+                self.odometry_origin = self._odometry_source()
             self._last_command_t = self.t_s
             self._next_sip_t = self.t_s + self.sip_period_s
             self.watchdog_tripped = False
