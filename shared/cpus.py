@@ -2,21 +2,16 @@
 
 Why: a message between two processes is handed from thread to thread four times (the
 publisher's asyncio loop, Zenoh's send thread, Zenoh's receive thread in the subscriber,
-the subscriber's loop). On the development VM each hand-off to a vCPU that was idle costs
-about 0.1 ms, because the host must wake it. A frame took 0.81-0.95 ms with no
-pinning and 0.72-0.84 ms with every process's bus threads on one CPU, which is awake
-already. Zenoh's own floor for 116 bytes went from 0.71-0.74 to 0.49-0.52 ms (docs/bus.md).
-Heavy work must not be confined with them: compute thread pools (capture's renderer,
-perception's worker and OpenCV's threads started from it) call :func:`unpin_this_thread`,
-and processes are started under :func:`every_cpu`, because a child inherits the mask of
-the thread that starts it.
+the subscriber's loop), and a hand-off to an idle vCPU waits for the host to wake it; with
+every process's bus threads on one CPU, that CPU is awake already. Heavy work must not be
+confined with them: compute thread pools (capture's renderer, perception's worker and
+OpenCV's threads started from it) call :func:`unpin_this_thread`, and processes are started
+under :func:`every_cpu`, because a child inherits the mask of the thread that starts it.
+What pinning gains on the bus and costs the pipeline, measured: docs/bus.md ("The Zenoh
+floor and the pinning of the bus threads").
 
 ``[bus] cpus`` (:func:`parse_cpu_spec`): ``"auto"`` (the default) is the first allowed CPU
-when there are two or more, ``"none"`` no pinning, and ``"0,2"`` those CPUs. It has a cost.
-In seven `follow sim` pairs on two cores, pinning moved the per-frame latency p50 by -1.6 to
-+9.9 ms (mean +2.4 ms) and the p95 by -4.1 to +9.5 ms (mean +1.0 ms). Fps, following and
-estimation errors did not change. Without pinning, the bus median was over 1 ms in 3 of 16
-runs; with it, in none of 13 (docs/bus.md). Linux only;
+when there are two or more, ``"none"`` no pinning, and ``"0,2"`` those CPUs. Linux only;
 elsewhere nothing is pinned. Linux affinity is per thread: :func:`pin_this_thread` pins the
 calling thread, and the threads it starts afterwards inherit the pin.
 """
