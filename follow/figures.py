@@ -76,12 +76,14 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _sim_args(scenario: str, controller: str, speed: float, seed: int) -> list[str]:
+def _sim_args(scenario: str, controller: str, speed: float, seed: int, world: str = "ideal") -> list[str]:
+    # The controller and seed tables compare in the ideal world; the world tables say theirs.
     return ["sim", "--scenario", scenario, "--controller", controller, "--speed", f"{speed:g}",
-            "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed)]
+            "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed), "--world", world]
 
 
-def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar) -> tuple[list[list[str]], list]:
+def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar,
+              world: str = "ideal") -> tuple[list[list[str]], list]:
     """Run ``follow sim`` for every (row, column): ``rows`` are (label, scenario or "", seed),
     ``columns`` scenarios or controllers (whichever the rows do not fix)."""
     runs, table = [], []
@@ -89,7 +91,7 @@ def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float
         line = [label]
         for column in columns:
             run = {"scenario": scenario or column, "controller": column if scenario else "hybrid", "seed": seed}
-            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed))
+            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed, world))
             runs.append({**run, "summary": s})
             line.append(cell(s))
             bar.update(1)
@@ -107,6 +109,34 @@ def sim_seeds(speed: float, bar) -> tuple[str, list, str]:
     rows, runs = _sim_grid([(f"seed {n}", "", n) for n in (0, 1, 2)], list(TARGET_SCENARIOS), speed, seed_cell, bar)
     command = f"follow sim --scenario S --controller hybrid --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
     return markdown_table([f"hybrid, {speed:g} m/s", *TARGET_SCENARIOS], rows), runs, command
+
+
+def world_cell(s: dict) -> str:
+    """Issue 19's targets: lost beyond the longest occlusion + 1 s, wrong-target time, range
+    error, slowest re-acquisition, fps, latency p95; a target missed is in bold."""
+    if "failed" in s:
+        return f"run failed ({s['failed']})"
+    occlusions = s.get("occlusions") or []
+    longest_occlusion = max((o["duration_s"] for o in occlusions), default=0.0)
+    reacquired = [o.get("reacquired_after_s") for o in occlusions]
+    slowest = None if not reacquired else (float("inf") if None in reacquired else max(reacquired))
+    bold = lambda text, missed: f"**{text}**" if missed else text  # noqa: E731
+    gap = s["longest_loss_s"]
+    rng = s.get("range_error_rms_m")
+    lat = s["latency_ms"].get("p95")
+    parts = [bold(f"gap {gap:.1f} s / occl {longest_occlusion:.1f} s", gap > longest_occlusion + 1.0),
+             bold(f"wrong {_fmt(s.get('wrong_target_s'), '.1f')} s", (s.get("wrong_target_s") or 0.0) > 0.0),
+             bold(f"est {_fmt(rng, '.3f')} m", rng is None or rng > 0.10),
+             bold(f"reacq {'never' if slowest == float('inf') else _fmt(slowest, '.1f')} s", slowest is not None and slowest > 1.0),
+             bold(f"{_fmt(s.get('perception_fps'), '.0f')} fps", (s.get("perception_fps") or 0.0) < 15.0),
+             bold(f"p95 {_fmt(lat, '.0f')} ms", lat is None or lat > 100.0)]
+    return "; ".join(parts)
+
+
+def sim_worlds(world: str, speed: float, scenarios, seeds, bar) -> tuple[str, list, str]:
+    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in seeds], list(scenarios), speed, world_cell, bar, world)
+    command = f"follow sim --world {world} --scenario S --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    return markdown_table([f"{world}, {speed:g} m/s", *scenarios], rows), runs, command
 
 
 def pose_sim_table(bar) -> tuple[str, list, str]:
@@ -174,6 +204,10 @@ FIGURES = {f.name: f for f in [
     Figure("sim-controllers-1.5", len(SCENARIOS) * len(CONTROLLERS), lambda bar: sim_controllers(1.5, bar)),
     Figure("sim-seeds-1.0", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.0, bar)),
     Figure("sim-seeds-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.5, bar)),
+    Figure("world-realistic-1.0", 3 * len(SCENARIOS), lambda bar: sim_worlds("realistic", 1.0, SCENARIOS, (0, 1, 2), bar)),
+    Figure("world-realistic-1.5", 3 * len(TARGET_SCENARIOS),
+           lambda bar: sim_worlds("realistic", 1.5, TARGET_SCENARIOS, (0, 1, 2), bar)),
+    Figure("world-ideal-1.0", len(SCENARIOS), lambda bar: sim_worlds("ideal", 1.0, SCENARIOS, (0,), bar)),
     Figure("pose-sim", 1, pose_sim_table),
     Figure("controller-design", 1, controller_design_table),
 ]}

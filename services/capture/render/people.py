@@ -22,6 +22,8 @@ from shared.world import BODY_HEIGHT_M, BODY_RADIUS_M, SHIRT_Z_M
 UNWRAP_PX = 400
 PRINT_WIDTH_M = 0.36
 _TEXEL_M = 2.0 * math.pi * BODY_RADIUS_M / UNWRAP_PX
+#: Texels are twice as tall as wide (half the rows to gather per frame; prints stay legible).
+_ROW_M = 2.0 * _TEXEL_M
 
 
 def body_texture(print_image: np.ndarray, seed: int) -> np.ndarray:
@@ -29,16 +31,16 @@ def body_texture(print_image: np.ndarray, seed: int) -> np.ndarray:
     person's front, counter-clockwise seen from above): skin, a shirt of the print's mean
     colour with the print centred on the back (azimuth pi), dark trousers. BGR uint8."""
     rng = np.random.default_rng(seed)
-    rows = int(round(BODY_HEIGHT_M / _TEXEL_M))
+    rows = int(round(BODY_HEIGHT_M / _ROW_M))
     tex = np.empty((rows, UNWRAP_PX, 3), np.uint8)
-    z = BODY_HEIGHT_M - (np.arange(rows) + 0.5) * _TEXEL_M  # height of each row
+    z = BODY_HEIGHT_M - (np.arange(rows) + 0.5) * _ROW_M  # height of each row
     shirt = (z >= SHIRT_Z_M[0]) & (z < SHIRT_Z_M[1])
     tex[z >= SHIRT_Z_M[1]] = rng.uniform([60, 90, 140], [110, 150, 210])  # skin / hair
     tex[z < SHIRT_Z_M[0]] = rng.uniform(20, 70, 3)  # trousers
     tex[shirt] = print_image.reshape(-1, 3).mean(axis=0)
     width_px = int(round(PRINT_WIDTH_M / _TEXEL_M))
-    top = int(np.argmax(shirt)) + int(round(0.06 / _TEXEL_M))
-    height_px = min(int(round(PRINT_WIDTH_M * print_image.shape[0] / print_image.shape[1] / _TEXEL_M)), int(shirt.sum()) - 12)
+    top = int(np.argmax(shirt)) + int(round(0.06 / _ROW_M))
+    height_px = min(int(round(PRINT_WIDTH_M * print_image.shape[0] / print_image.shape[1] / _ROW_M)), int(shirt.sum()) - 6)
     # Seen from behind, azimuth grows from image left to right: the print is laid in unmirrored.
     patch = cv2.resize(print_image, (width_px, height_px), interpolation=cv2.INTER_AREA)
     x0 = UNWRAP_PX // 2 - width_px // 2
@@ -59,7 +61,7 @@ class Body:
         texture = body_texture(print_image, seed)
         columns = int(round(2 * BODY_RADIUS_M / _TEXEL_M))
         x = ((np.arange(columns) + 0.5) / columns * 2.0 - 1.0) * BODY_RADIUS_M
-        z = BODY_HEIGHT_M - (np.arange(texture.shape[0]) + 0.5) * _TEXEL_M
+        z = BODY_HEIGHT_M - (np.arange(texture.shape[0]) + 0.5) * _ROW_M
         head = z >= SHIRT_Z_M[1] + 0.02
         legs = z < SHIRT_Z_M[0] - 0.05
         alpha = np.full((texture.shape[0], columns), 255, np.uint8)
@@ -78,8 +80,10 @@ class Body:
         azimuth = (bearing_to_camera + slant - yaw) % (2.0 * math.pi)
         cols = np.minimum((azimuth / (2.0 * math.pi) * UNWRAP_PX).astype(np.intp), UNWRAP_PX - 1)
         shade = np.round(256.0 * (0.55 + 0.45 * np.cos(slant))).astype(np.uint16)
-        colour = ((self.texture[:, cols] * shade[None, :, None]) >> 8).astype(np.uint8)
-        return np.dstack([colour, self.alpha])
+        out = np.empty((self.texture.shape[0], self.columns, 4), np.uint8)
+        out[..., :3] = (self.texture[:, cols] * shade[None, :, None]) >> 8
+        out[..., 3] = self.alpha
+        return out
 
     @property
     def size_m(self) -> tuple[float, float]:
