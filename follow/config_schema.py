@@ -222,15 +222,19 @@ def collect_frames(args: argparse.Namespace, take, timeout_s: float) -> int:
     """Feed camera frames from the robot's bus (``camera/frame``, as the capture service
     publishes them) to ``take(image) -> bool`` until it returns True or ``timeout_s`` passes;
     returns the number of frames seen. ``take`` runs in the loop: the latest frame wins while
-    it works, nothing queues. ConfigError on a bad ``--config``."""
+    it works, nothing queues. ConfigError on a bad ``--config``, and when no frame came,
+    saying what the bus had instead (follow/bus_presence.py)."""
     import asyncio
     import time
 
+    from follow.bus_presence import BusPresence
     from shared.bus import Bus
     from shared.messages import Frame
 
     async def main() -> int:
-        bus = Bus.open(tool_bus_config(args))
+        cfg = tool_bus_config(args)
+        bus = Bus.open(cfg)
+        presence = BusPresence(bus, cfg)
         try:
             slot = bus.latest(bus.keys.frame, Frame)
             deadline = time.monotonic() + timeout_s
@@ -238,8 +242,11 @@ def collect_frames(args: argparse.Namespace, take, timeout_s: float) -> int:
                 frame = await slot.wait_new(timeout=max(0.01, deadline - time.monotonic()))
                 if frame is not None and take(frame.image()):
                     break
+            if slot.count == 0:
+                raise ConfigError(f"no camera frames in {timeout_s:g} s: {presence.hint([bus.keys.frame])}")
             return slot.count
         finally:
+            presence.close()
             bus.close()
 
     return asyncio.run(main())

@@ -85,3 +85,22 @@ def test_hint_wording():
     assert nothing_seen("a", ["tcp/h:1"], ["a"], peers=1) == "nothing seen on follow/a/** at tcp/h:1; no robot seen there either (a hub without services?)"
     assert nothing_seen("a", [], [], peers=0).startswith("nothing seen on follow/a/** at the configured Zenoh endpoints: no Zenoh peer")
     assert nothing_seen("a", ["e"], ["b", "a"], peers=1, keys=["follow/a/x"]) == "nothing seen on follow/a/x at e; robots seen there: b (--robot NAME)"
+
+
+async def test_calibrate_and_enrol_from_the_bus_say_what_was_there_instead(hub_endpoint, tmp_path):
+    hub = Bus.open(BusConfig(robot="realbot", connect=[], listen=[hub_endpoint]))
+    hub.liveliness_token(hub.keys.alive("capture"))
+    try:
+        calibrate = await run_tool("calibrate", "--from-bus", "--robot", "wrongbot", "--connect", hub_endpoint, "--timeout", "2",
+                                   "--out", str(tmp_path / "camera.json"))
+    finally:
+        hub.close()
+    assert calibrate.returncode == 2
+    assert calibrate.stderr.strip() == ("follow calibrate: error: no camera frames in 2 s: nothing seen on follow/wrongbot/camera/frame "
+                                        f"at {hub_endpoint}; robots seen there: realbot (--robot NAME)")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    enrol = await run_tool("enrol", "--from-bus", "--robot", "r", "--connect", endpoint, "--width-m", "0.3",
+                           "--out", str(tmp_path / "t.png"))
+    assert enrol.returncode == 2
+    assert enrol.stderr.strip().startswith(f"follow enrol: error: no camera frames in 20 s: nothing seen on follow/r/camera/frame at {endpoint}: "
+                                           "no Zenoh peer answers there")
