@@ -36,6 +36,8 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "ptu": ("follow.commands.ptu", "query and move a PTU-D46"),
     "run": ("follow.commands.run", "launch the services for the real robot"),
     "monitor": ("follow.commands.monitor", "live rates, latencies and state from the bus"),
+    "view": ("follow.commands.view", "live view of the camera, detection, paths and plots in a browser"),
+    "export": ("follow.commands.export", "a recording with Foxglove's schemas"),
     "record": ("follow.commands.record", "record bus keys to MCAP"),
     "replay": ("follow.commands.replay", "replay an MCAP recording, optionally with services"),
     "calibrate": ("follow.commands.calibrate", "chessboard camera calibration"),

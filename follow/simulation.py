@@ -116,6 +116,8 @@ class SimOptions:
     pioneer_watchdog_s: float = 2.0
     #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
     bus_cpus: str = "auto"
+    #: the hub's Zenoh endpoint (``--listen``); None: a free loopback port
+    listen: Optional[str] = None
 
 
 class Recorder:
@@ -231,9 +233,11 @@ async def simulate(opts: SimOptions) -> dict:
     run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix="follow-sim-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     robot = "sim"
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = opts.listen or f"tcp/127.0.0.1:{free_port()}"
     config_path = _write_run_files(opts, run_dir)
     bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=opts.bus_cpus))
+    if opts.progress:
+        print(f"bus: {hub} (robot {robot}); watch it with: follow monitor --connect {hub} --robot {robot}", file=sys.stderr, flush=True)
     child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=opts.bus_cpus)
     env = {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
     threads = {"perception": 2, "capture": 1}

@@ -436,7 +436,9 @@ class PoseMeasurement(Message):
     ``certainty`` = inliers / ideal feature count (thesis 4.2); ``weight`` is the
     inlier-ratio weight w = 1 - n_i / n_t that scales the tracker's R_k (3.5).
     ``roi`` is [x, y, w, h] in pixels of the searched window; ``centroid`` the
-    reprojected template centroid [u, v] in pixels; ``pan_error_rad`` and
+    reprojected template centroid [u, v] in pixels; ``corners`` the template's corners
+    (top-left, top-right, bottom-right, bottom-left) in the image, [u1, v1, ..., u4, v4]
+    pixels, when detected (else empty); ``pan_error_rad`` and
     ``tilt_error_rad`` the angles from the optical axis to that centroid
     (3.6: alpha = atan(s (cx - xc) / f)), pan positive left, tilt positive up.
     """
@@ -463,9 +465,11 @@ class PoseMeasurement(Message):
     frame_seq: int = 0
     matcher: str = ""
     processing_ms: float = 0.0
+    corners: list[float] = field(default_factory=list)
 
     def validate(self) -> None:
         _require(len(self.roi) == 4, "pose: roi must be [x, y, w, h]")
+        _require(len(self.corners) in (0, 8), "pose: corners must be [u1, v1, ..., u4, v4] or empty")
         _require(len(self.centroid) == 2, "pose: centroid must be [u, v]")
         _require(0.0 <= self.weight <= 1.0, f"pose: weight {self.weight} outside [0, 1]")
         _require(self.inliers >= 0 and self.matches >= 0, "pose: negative counts")

@@ -37,6 +37,18 @@ def emit_json(obj: dict) -> None:
     sys.stdout.flush()
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an IP literal, bracketed IPv6 too, or ``localhost``) is this machine only."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
 def existing_file(path: str | os.PathLike, what: str = "file") -> Path:
     p = Path(path)
     if not p.is_file():

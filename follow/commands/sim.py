@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json, parse_cpus
+from follow.commands.common import CliError, emit_json, is_loopback, parse_cpus
 
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
                              "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
+    parser.add_argument("--listen", metavar="ENDPOINT",
+                        help="the bus hub's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (default: a free loopback port; "
+                             "either way it is printed on stderr)")
+    parser.add_argument("--view", action="store_true", help="start `follow view` beside the sim (prints its address)")
+    parser.add_argument("--view-port", type=int, default=0, metavar="N",
+                        help="the view's HTTP port with --view (default: a free one)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -57,15 +63,24 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--plot: folder {args.plot.parent} does not exist")
     if args.record is not None and not args.record.parent.exists():
         raise CliError(f"--record: folder {args.record.parent} does not exist")
+    listen = parse_listen(args.listen) if args.listen else None
+    if args.view and listen is None:
+        from follow.supervisor import free_port
+
+        listen = f"tcp/127.0.0.1:{free_port()}"
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
                       run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog,
-                      bus_cpus=bus_cpus)
+                      bus_cpus=bus_cpus, listen=listen)
+    viewer = start_view(listen, args.view_port) if args.view else None
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:
         raise CliError(str(error)) from None
+    finally:
+        if viewer is not None:
+            stop_view(viewer)
     if args.json:
         emit_json(summary)
     else:
@@ -73,6 +88,47 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         print(f"plot: {args.plot}", file=sys.stderr)
     return 1 if summary.get("aborted") else 0
+
+
+def parse_listen(text: str) -> str:
+    """``tcp/HOST:PORT`` with a port that is free now (a clash is a one-line error, not a
+    Zenoh traceback); a host other than loopback exposes the bus unencrypted, so it is
+    refused: remote access goes through TLS (docs/operations.md)."""
+    import socket
+
+    proto, _, rest = text.partition("/")
+    host, _, port = rest.rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise CliError(f"--listen {text!r}: expected tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    if not is_loopback(host):
+        raise CliError(f"--listen {text!r}: the sim's bus stays on loopback; reach it remotely over TLS "
+                       "(docs/operations.md, remote monitoring)")
+    with socket.socket(socket.AF_INET6 if ":" in host.strip("[]") else socket.AF_INET) as probe:
+        try:
+            probe.bind((host.strip("[]"), int(port)))
+        except OSError as error:
+            raise CliError(f"--listen {text}: cannot listen there ({error.strerror})") from None
+    return text
+
+
+def start_view(listen: str, port: int):
+    """`follow view` as its own OS process on the sim's bus (it must not share the sim's
+    CPU time slice, and its cost is then measurable on its own)."""
+    import subprocess
+
+    command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port)]
+    return subprocess.Popen(command, stdin=subprocess.DEVNULL)
+
+
+def stop_view(process) -> None:
+    import subprocess
+
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 def _print_table(s: dict) -> None:

@@ -131,6 +131,8 @@ def to_message(d: Detection, frame: Frame, seq: int) -> PoseMeasurement:
             msg.detected = True
             msg.tx, msg.ty, msg.tz, msg.roll, msg.pitch, msg.yaw = (float(v) for v in values[:6])
             msg.centroid = [float(d.centroid[0]), float(d.centroid[1])]
+            if d.corners is not None and np.all(np.isfinite(d.corners)):
+                msg.corners = [float(v) for v in np.asarray(d.corners, dtype=float).reshape(-1)[:8]]
             msg.pan_error_rad, msg.tilt_error_rad = float(d.pan_error_rad), float(d.tilt_error_rad)
     return msg
 

@@ -1,0 +1,106 @@
+"""Debian's chromium, headless, driven over its DevTools protocol (websocket-client): open
+a page, evaluate JavaScript, take PNG screenshots. A test helper; no Python CDP client
+that uses a system browser was worth a Node driver (Playwright's) for these four calls."""
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+import urllib.request
+
+import cv2
+import numpy as np
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", "--no-first-run"]
+
+
+def chromium_path() -> str:
+    """The browser, or an AssertionError saying how the project installs it (never a skip)."""
+    path = shutil.which("chromium")
+    assert path, "chromium is missing: `make test` / .ci/run install it (apt-get install -y chromium)"
+    return path
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Browser:
+    """One headless chromium with an empty profile; ``close()`` ends it."""
+
+    def __init__(self, width: int = 1240, height: int = 900, timeout_s: float = 60.0) -> None:
+        import websocket
+
+        self.profile = tempfile.mkdtemp(prefix="follow-chromium-")
+        port = _free_port()
+        self.process = subprocess.Popen(
+            [chromium_path(), *FLAGS, f"--user-data-dir={self.profile}", f"--window-size={width},{height}",
+             f"--remote-debugging-port={port}", "about:blank"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + timeout_s
+        page = None
+        while page is None:
+            assert self.process.poll() is None, f"chromium exited with {self.process.returncode}"
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=5) as r:
+                    page = next((t for t in json.load(r) if t.get("type") == "page"), None)
+            except OSError:
+                pass
+            if page is None:
+                assert time.monotonic() < deadline, "chromium's DevTools endpoint did not come up"
+                time.sleep(0.2)
+        self.ws = websocket.create_connection(page["webSocketDebuggerUrl"], suppress_origin=True, timeout=timeout_s)
+        self._id = 0
+        # the whole page in the screenshot, whatever headless takes off the window for its frame
+        self.call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
+
+    def call(self, method: str, **params) -> dict:
+        self._id += 1
+        self.ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
+        while True:
+            reply = json.loads(self.ws.recv())
+            if reply.get("id") == self._id:
+                assert "error" not in reply, reply["error"]
+                return reply.get("result", {})
+
+    def open(self, url: str) -> None:
+        self.call("Page.navigate", url=url)
+
+    def evaluate(self, expression: str):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
+        assert "exceptionDetails" not in result, result["exceptionDetails"]
+        return result["result"].get("value")
+
+    def wait_for(self, expression: str, timeout_s: float, what: str):
+        """Poll ``expression`` until it is truthy; its value."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            value = self.evaluate(expression)
+            if value:
+                return value
+            assert time.monotonic() < deadline, f"timed out after {timeout_s:.0f} s waiting for {what}"
+            time.sleep(0.2)
+
+    def screenshot(self) -> np.ndarray:
+        """The page as a BGR image."""
+        data = base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+        return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+
+    def close(self) -> None:
+        try:
+            self.ws.close()
+        finally:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+            shutil.rmtree(self.profile, ignore_errors=True)

@@ -1,0 +1,122 @@
+"""`follow sim --view` seen in a real headless browser (Debian's chromium): the camera image
+and the detection overlay are on the page (checked on the screenshot's pixels), and the
+image moves (two screenshots differ where it is). The sim's printed bus endpoint works for
+`follow monitor --connect`. Set FOLLOW_VIEW_SCREENSHOT=FILE.png to keep the first
+screenshot (README's docs/view.png is made so)."""
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from chromium import Browser, chromium_path
+
+REPO = Path(__file__).resolve().parents[2]
+QUAD_BGR = (51, 255, 25)  # follow/view_page.html: #19ff33
+CENTROID_BGR = (51, 51, 255)  # #ff3333
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
+
+
+class _Lines:
+    """A process's stderr lines, read in a thread (the test waits on them)."""
+
+    def __init__(self, stream) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for raw in iter(stream.readline, b""):
+            self.lines.append(raw.decode(errors="replace"))
+
+    def wait(self, pattern: str, timeout_s: float, proc: subprocess.Popen) -> re.Match:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for line in self.lines:
+                match = re.search(pattern, line)
+                if match:
+                    return match
+            assert proc.poll() is None, "".join(self.lines)[-3000:]
+            assert time.monotonic() < deadline, f"no {pattern!r} on stderr: " + "".join(self.lines)[-3000:]
+            time.sleep(0.1)
+
+
+def _near(image: np.ndarray, bgr, x: float, y: float, radius: int = 3, tol: int = 60) -> int:
+    """Pixels of colour ``bgr`` (within ``tol`` per channel) around (x, y)."""
+    x0, y0 = int(round(x)) - radius, int(round(y)) - radius
+    patch = image[max(0, y0):y0 + 2 * radius + 1, max(0, x0):x0 + 2 * radius + 1].astype(int)
+    return int(np.all(np.abs(patch - np.array(bgr)) <= tol, axis=-1).sum())
+
+
+def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
+    x, y = int(round(rect["x"])), int(round(rect["y"]))
+    return shot[y:y + int(rect["height"]), x:x + int(rect["width"])]
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(600)
+def test_sim_view_in_headless_chromium(tmp_path):
+    chromium_path()  # fails loudly when the browser is missing
+    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "25", "--fps", "10", "--view",
+                            "--view-port", "0", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    stderr = _Lines(sim.stderr)
+    browser = None
+    try:
+        bus = stderr.wait(r"follow monitor --connect (\S+) --robot sim", 240, sim).group(1)
+        url = stderr.wait(r"view: (http://127\.0\.0\.1:\d+/)", 120, sim).group(1)
+        browser = Browser()
+        browser.open(url)
+        first = browser.wait_for("window.followView && followView.shownDetected && followView.camera && "
+                                 "followView.corners && followView.corners.length === 8 ? "
+                                 "JSON.parse(JSON.stringify(followView)) : null", 300, "a shown frame with a detection")
+        shot1 = browser.screenshot()
+        browser.wait_for(f"window.followView.shownSeq !== {first['shownSeq']}", 120, "the next frame")
+        time.sleep(0.3)  # let the compositor show the frame just drawn (no condition to wait on)
+        shot2 = browser.screenshot()
+        # the printed line, pasted: the monitor reaches the sim's bus
+        monitor = subprocess.run([sys.executable, "-m", "follow", "monitor", "--connect", bus, "--robot", "sim",
+                                  "--duration", "2", "--json"], env=_env(), cwd=REPO, capture_output=True, timeout=120)
+        assert monitor.returncode == 0, monitor.stderr.decode()[-2000:]
+        final = json.loads(monitor.stdout.decode().strip().splitlines()[-1])
+        assert final["messages"].get("tracker/state", 0) > 0 and final["services"].get("capture"), final
+        if os.environ.get("FOLLOW_VIEW_SCREENSHOT"):
+            cv2.imwrite(os.environ["FOLLOW_VIEW_SCREENSHOT"], shot1)
+        cv2.imwrite(str(tmp_path / "view1.png"), shot1)
+        cv2.imwrite(str(tmp_path / "view2.png"), shot2)
+
+        cam1, cam2 = _camera(shot1, first["camera"]), _camera(shot2, first["camera"])
+        assert cam1.shape[:2] == (480, 640)
+        # the camera image is there: a rendered scene has texture, an empty canvas has none
+        gray = cv2.cvtColor(cam1, cv2.COLOR_BGR2GRAY)
+        assert gray.std() > 15 and len(np.unique(gray)) > 64, (gray.std(), len(np.unique(gray)))
+        # the overlay is there: the quad's edges in the quad colour, the centroid in its own
+        c = np.asarray(first["corners"], float).reshape(4, 2)
+        for i in range(4):
+            mid = (c[i] + c[(i + 1) % 4]) / 2
+            assert _near(cam1, QUAD_BGR, *mid) >= 3, f"no quad edge at {mid} (corners {c.tolist()}), see {tmp_path}"
+        assert _near(cam1, CENTROID_BGR, *first["centroid"]) >= 9, f"no centroid at {first['centroid']}, see {tmp_path}"
+        # and it moves: the next frame's pixels differ where the image is
+        diff = np.abs(cam1.astype(int) - cam2.astype(int)).max(axis=-1)
+        assert (diff > 40).sum() > 200, f"the camera region did not change ({(diff > 40).sum()} pixels), see {tmp_path}"
+    finally:
+        if browser is not None:
+            browser.close()
+        try:
+            sim.wait(timeout=300)
+        finally:
+            if sim.poll() is None:
+                sim.kill()
+    out = sim.stdout.read().decode()
+    assert sim.returncode == 0, "".join(stderr.lines)[-3000:]
+    assert json.loads(out.strip().splitlines()[-1])["frames"] > 0

@@ -1,0 +1,32 @@
+"""`follow view` and `follow sim --listen/--view` refusals: one line, exit 2, nothing served."""
+import socket
+import subprocess
+import sys
+
+from follow.commands.sim import parse_listen
+
+
+def test_view_refuses_a_non_loopback_host_without_tls(follow_cli):
+    result = follow_cli("view", "--host", "0.0.0.0", "--port", "0")
+    assert result.returncode == 2 and "--tls-cert" in result.stderr and result.stderr.count("\n") == 1
+
+
+def test_view_refuses_half_tls_and_bad_numbers(follow_cli, tmp_path):
+    assert follow_cli("view", "--tls-cert", str(tmp_path / "c.pem")).returncode == 2
+    assert follow_cli("view", "--port", "70000").returncode == 2
+    assert follow_cli("view", "--image-hz", "0").returncode == 2
+    missing = follow_cli("view", "--tls-cert", str(tmp_path / "c.pem"), "--tls-key", str(tmp_path / "k.pem"))
+    assert missing.returncode == 2 and "not found" in missing.stderr
+
+
+def test_sim_listen_must_be_a_free_loopback_tcp_endpoint(follow_cli):
+    assert follow_cli("sim", "--listen", "udp/127.0.0.1:7447").returncode == 2
+    remote = follow_cli("sim", "--listen", "tcp/0.0.0.0:7447")
+    assert remote.returncode == 2 and "loopback" in remote.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        clash = follow_cli("sim", "--listen", f"tcp/127.0.0.1:{port}")
+        assert clash.returncode == 2 and "cannot listen there" in clash.stderr and clash.stderr.count("\n") == 1
+    assert parse_listen(f"tcp/127.0.0.1:{port}") == f"tcp/127.0.0.1:{port}"
