@@ -3,6 +3,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Hypothesis is deterministic unless asked otherwise: the same examples every run and no
+# example database, so a red run means a regression, not an unlucky draw. To explore new
+# examples locally: HYPOTHESIS_PROFILE=explore (falsifying ones found then get an @example).
+settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 REPO = Path(__file__).resolve().parents[1]
 GRAF = (REPO / ".." / "shared" / "data" / "graf").resolve()
@@ -13,8 +21,10 @@ os.environ.setdefault("FOLLOW_PROGRESS", "0")
 
 @pytest.fixture
 def graf_dir() -> Path:
+    """The Oxford graf pairs beside the repo (../shared/data/graf). Missing data fails the test:
+    a checkout without it must not pass by skipping what it cannot check."""
     if not (GRAF / "img1.png").is_file():
-        pytest.skip(f"the graf dataset is not at {GRAF}")
+        pytest.fail(f"the graf dataset is not at {GRAF} (../shared/data/graf beside the repo)", pytrace=False)
     return GRAF
 
 

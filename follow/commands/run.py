@@ -2,12 +2,16 @@
 
 1. Reads and validates the whole config (follow/config_schema.py): an unknown section or
    key, a wrong type, a missing calibration/template file or serial device is refused
-   before anything starts, with one line naming the key.
+   before anything starts, with one line naming the key; then opens the started services'
+   files (follow/preflight.py: the video or images and their size, the template, the
+   calibrations), refusing what the service would refuse.
 2. Opens the hub: this process's own Zenoh session listening on the ``[bus] connect``
    endpoints (or on ``[run] hub_zenoh_config``), which every service connects to.
 3. Starts ``[run] services`` (default hardware, controller, tracker, perception, capture),
    each ``python -m services.<name> --config FILE [--set ...] --threads N`` as its own OS
-   process (follow/supervisor.py: restarts with backoff, logs in ``[run] log_dir``).
+   process (follow/supervisor.py: restarts with backoff, logs in ``[run] log_dir``). A service
+   that exits 2 (its config, a file or a device is wrong) is not restarted: every service is
+   stopped and ``follow run`` exits 2 with that service's error line.
 4. Runs until Ctrl-C/SIGTERM (or ``--duration``), then stops the services in reverse order
    and closes the hub.
 
@@ -21,13 +25,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import importlib.util
+import json
 import os
 import sys
 import time
 from pathlib import Path
 
 from follow import config_schema
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, zenoh_error
 from shared.config import ConfigError, to_dict
 
 
@@ -43,14 +48,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
+    """The validated config, ``--services`` standing in for ``[run] services`` (only the
+    services started must have what they need)."""
+    overrides = list(args.set)
+    if args.hub_only:  # the hub alone starts no service: none of them needs its settings
+        overrides.append("run.services=[]")
+    elif args.services is not None:
+        overrides.append(f"run.services={json.dumps(parse_services(args.services))}")
     try:
-        cfg = config_schema.load(args.config, args.set) if args.config else config_schema.validate(
-            config_schema.configlib.apply_overrides({}, args.set), "defaults")
+        cfg = config_schema.load(args.config, overrides) if args.config else config_schema.validate(
+            config_schema.configlib.apply_overrides({}, overrides), "defaults")
     except ConfigError as error:
         raise CliError(str(error)) from None
     # The hub alone (the follow-bus unit) must come up whatever a service lacks: that
     # service's own unit fails and says why, and monitoring keeps working.
     problems = [] if args.hub_only else config_schema.missing_files(cfg)
+    if not problems and not args.hub_only:
+        from follow import preflight
+
+        problems = preflight.problems(cfg)
     if problems:
         raise CliError(f"{cfg.source}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
     if cfg.run.hub_zenoh_config:
@@ -60,15 +76,13 @@ def load_config(args: argparse.Namespace) -> config_schema.RobotConfig:
 
 def check_hub_file(cfg: config_schema.RobotConfig) -> None:
     """The hub's Zenoh file must parse and listen where the services connect."""
-    import json
-
     import zenoh
 
     path = cfg.run.hub_zenoh_config
     try:
         listen = json.loads(zenoh.Config.from_file(path).get_json("listen/endpoints"))
     except Exception as error:  # zenoh reports parse errors as its own exception type
-        detail = " ".join(str(error).split())  # zenoh's parse errors span several lines
+        detail = zenoh_error(error)  # zenoh's parse errors span several lines
         raise CliError(f"{cfg.source}: run.hub_zenoh_config: {path}: not a Zenoh config: {detail}") from None
     endpoints = listen if isinstance(listen, list) else [e for v in dict(listen).values() for e in v]
     missing = [e for e in cfg.bus.connect if e not in endpoints]
@@ -77,14 +91,17 @@ def check_hub_file(cfg: config_schema.RobotConfig) -> None:
                        f"run.hub_zenoh_config ({path}: {', '.join(endpoints) or 'none'})")
 
 
-def services_to_start(cfg: config_schema.RobotConfig, only: str | None) -> list[str]:
+def parse_services(text: str) -> list[str]:
+    """``--services a,b``: known service names, or CliError naming the unknown ones."""
+    wanted = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in config_schema.ROBOT_SERVICES]
+    if unknown or not wanted:
+        raise CliError(f"--services: unknown service(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(config_schema.ROBOT_SERVICES)}")
+    return wanted
+
+
+def services_to_start(cfg: config_schema.RobotConfig) -> list[str]:
     names = list(cfg.run.services)
-    if only is not None:
-        wanted = [n.strip() for n in only.split(",") if n.strip()]
-        unknown = [n for n in wanted if n not in config_schema.ROBOT_SERVICES]
-        if unknown or not wanted:
-            raise CliError(f"--services: unknown service(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(config_schema.ROBOT_SERVICES)}")
-        names = wanted
     missing = [n for n in names if importlib.util.find_spec(f"services.{n}.__main__") is None]
     if missing:
         raise CliError(f"service(s) {', '.join(missing)} not installed (no services/<name>/__main__.py)")
@@ -121,8 +138,8 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     try:
         hub = Bus.open(hub_bus_config(cfg))
     except Exception as error:  # zenoh refuses the endpoint (in use, bad TLS files)
-        detail = " ".join(str(error).split())
-        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: {detail}") from None
+        raise CliError(f"cannot open the hub on {', '.join(cfg.bus.connect) or cfg.run.hub_zenoh_config}: "
+                       f"{zenoh_error(error)}; give it another [bus] connect") from None
     print(f"follow run: hub on {', '.join(cfg.bus.connect)} (robot {cfg.bus.robot})", file=sys.stderr)
     alive: dict[str, bool] = {}
     alive_sub = None
@@ -147,6 +164,11 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
                 await asyncio.wait_for(stop.wait(), 1.0)
             except asyncio.TimeoutError:
                 pass
+            failures = supervisor.failures() if supervisor is not None else {}
+            if failures:
+                name, line = next(iter(failures.items()))
+                raise CliError(f"{name} exited with 2, not restarted: {line} (log: {supervisor.log_path(name)}); "
+                               "every service stopped")
             if names and not announced and all(alive.get(n) for n in names):
                 announced = True
                 print(f"follow run: all services alive after {time.monotonic() - started:.1f} s", file=sys.stderr)
@@ -176,6 +198,12 @@ async def _main(args: argparse.Namespace, cfg: config_schema.RobotConfig, names:
     return result
 
 
+def restarts_sentence(restarts: dict[str, int]) -> str:
+    """``{"capture": 2, "hardware": 0}`` -> "restarted capture 2 times"."""
+    done = [f"{name} {n} time{'s' if n != 1 else ''}" for name, n in restarts.items() if n]
+    return f"restarted {', '.join(done)}" if done else "no service restarted"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise CliError("--duration must be positive")
@@ -191,10 +219,10 @@ def run(args: argparse.Namespace) -> int:
             for name, source in config_schema.section_sources().items():
                 print(f"  [{name}] {source}")
         return 0
-    names = [] if args.hub_only else services_to_start(cfg, args.services)
+    names = [] if args.hub_only else services_to_start(cfg)
     result = asyncio.run(_main(args, cfg, names))
     if args.json:
         emit_json(result)
     else:
-        print(f"stopped after {result['duration_s']:.1f} s" + (f"; restarts {result['restarts']}" if names else ""))
+        print(f"stopped after {result['duration_s']:.1f} s" + (f"; {restarts_sentence(result['restarts'])}" if names else ""))
     return 0

@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--view", action="store_true", help="start `follow view` beside the sim (prints its address)")
     parser.add_argument("--view-port", type=int, default=0, metavar="N",
                         help="the view's HTTP port with --view (default: a free one)")
+    parser.add_argument("--view-image", choices=("detected", "latest"), default="detected",
+                        help="the view's --image (default detected)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
                       run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog,
                       bus_cpus=bus_cpus, listen=listen)
-    viewer = start_view(listen, args.view_port) if args.view else None
+    viewer = start_view(listen, args.view_port, args.view_image) if args.view else None
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:
@@ -111,12 +113,13 @@ def parse_listen(text: str) -> str:
     return text
 
 
-def start_view(listen: str, port: int):
+def start_view(listen: str, port: int, image: str = "detected"):
     """`follow view` as its own OS process on the sim's bus (it must not share the sim's
     CPU time slice, and its cost is then measurable on its own)."""
     import subprocess
 
-    command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port)]
+    command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port),
+               "--image", image]
     return subprocess.Popen(command, stdin=subprocess.DEVNULL)
 
 

@@ -51,8 +51,9 @@ STALE_S = 2.0
 class LiveView:
     """The view's server-side state, shared by the bus (asyncio loop) and the HTTP threads."""
 
-    def __init__(self, robot: str, image_hz: float = 10.0, jpeg_quality: int = 75) -> None:
+    def __init__(self, robot: str, image_hz: float = 10.0, jpeg_quality: int = 75, image: str = "detected") -> None:
         self.robot = robot
+        self.image_mode = image
         self.scene = ViewScene()
         self.lock = threading.Lock()
         self.frames: OrderedDict[int, object] = OrderedDict()  # seq -> Frame
@@ -82,15 +83,17 @@ class LiveView:
 
     # -- HTTP side -------------------------------------------------------------------------------
     def _pick_image(self, now: float) -> Optional[int]:
-        """The frame to show: the one the latest detection was made on when it is still
-        kept (so the quad sits on the pixels it came from), else the newest; a new one at
-        most every ``image_period_s``."""
+        """The frame to show, a new one at most every ``image_period_s``: with ``image_mode``
+        ``detected``, the one the latest detection was made on when it is still kept (the
+        quad sits on the pixels it came from; images come at perception's rate), else the
+        newest; with ``latest`` always the newest (the overlay only on its own frame)."""
         if self._image_seq is not None and now - self._image_at < self.image_period_s:
             return self._image_seq
         if not self.frames:
             return None
         pose = self.scene.pose
-        seq = pose.frame_seq if pose is not None and pose.frame_seq in self.frames else next(reversed(self.frames))
+        newest = next(reversed(self.frames))
+        seq = pose.frame_seq if self.image_mode == "detected" and pose is not None and pose.frame_seq in self.frames else newest
         if seq != self._image_seq:
             self._image_seq, self._image_at = seq, now
             self._image_frame = self.frames[seq]  # kept until the next pick, however slow the page is
@@ -194,6 +197,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "anything else needs --tls-cert and --tls-key)")
     parser.add_argument("--port", type=int, default=8765, help="HTTP port (default 8765; 0: a free one)")
     parser.add_argument("--image-hz", type=float, default=10.0, help="camera images per second at most (default 10)")
+    parser.add_argument("--image", choices=("detected", "latest"), default="detected",
+                        help="show the frame of the latest detection (default: the quad on its own pixels, at "
+                             "perception's rate) or the latest frame (at --image-hz; the quad only on its own frame)")
     parser.add_argument("--tls-cert", type=Path, help="PEM certificate: serve HTTPS")
     parser.add_argument("--tls-key", type=Path, help="PEM private key of --tls-cert")
     parser.add_argument("--foxglove-port", type=int, help="also serve Foxglove's WebSocket protocol on this port "
@@ -243,7 +249,7 @@ async def _main(args: argparse.Namespace, tls: Optional[ssl.SSLContext]) -> int:
     from shared.messages import Frame, MessageError, decode_any  # noqa: F401 - Frame: typed frame subscription
 
     cfg = tool_bus_config(args)
-    view = LiveView(cfg.robot, image_hz=args.image_hz)
+    view = LiveView(cfg.robot, image_hz=args.image_hz, image=args.image)
     try:
         server = serve(view, args.host, args.port, tls)
     except OSError as error:

@@ -8,7 +8,7 @@ every SIP (and once a second while the robot is unreachable), ``hardware/ptu_sta
 Config section ``[hardware]`` (:class:`HardwareConfig`): ``pioneer_port`` and
 ``ptu_port`` (a device path, a pyserial URL, or ``"none"``/empty to run without that
 device), ``baud``, ``switch_baud`` (HOSTBAUD after OPEN; 0 = stay), ``ptu_baud``, ``watchdog_s`` (host watchdog, default 0.4 s: a command is stale well before the 0.5 s stop target, so a silent controller's stop lands inside it),
-``limits`` (``max_v_m_s``, ``max_reverse_m_s``, ``max_omega_rad_s``), ``ptu_rate_hz``,
+``limits`` (``v_max_m_s``, ``v_reverse_max_m_s``, ``omega_max_rad_s``: shared.platform.SpeedLimits), ``ptu_rate_hz``,
 ``pan_sign``/``tilt_sign``, ``stop_guard`` (default true: a guardian process stops the robot
 when this service dies, even by SIGKILL; services/hardware/guard.py) and
 ``stop_guard_silence_s`` (0.4 s: it also stops the robot when this service stops running,
@@ -24,26 +24,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
 from dataclasses import dataclass, field
 
 from services.hardware import arcos
+from services.hardware.odometry import SipState
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
+from shared.backoff import Backoff
 from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
+from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
-
-
-@dataclass
-class LimitsConfig:
-    max_v_m_s: float = 2.0
-    max_reverse_m_s: float = 2.0
-    max_omega_rad_s: float = math.pi / 2.0
-
-    def validate(self) -> None:
-        if min(self.max_v_m_s, self.max_reverse_m_s, self.max_omega_rad_s) < 0:
-            raise ValueError("limits must not be negative")
+#: the PTU's reconnection schedule (shared/backoff.py)
+PTU_RECONNECT_FIRST_S = 0.1
+PTU_RECONNECT_MAX_S = 2.0
 
 
 @dataclass
@@ -61,7 +55,7 @@ class HardwareConfig:
     stop_guard: bool = True
     #: ... and when the driver's heartbeat pauses this long (SIGSTOP, a hang; 0: off)
     stop_guard_silence_s: float = 0.4
-    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    limits: SpeedLimits = field(default_factory=SpeedLimits)
 
     def validate(self) -> None:
         if not 0.05 <= self.watchdog_s <= 10.0:
@@ -94,7 +88,7 @@ async def main(ctx) -> None:
     if HardwareConfig.present(cfg.pioneer_port):
         driver, publish_status = _pioneer(ctx, cfg)
         tasks.append(asyncio.create_task(driver.run()))
-        tasks.append(asyncio.create_task(_status_while_down(driver, publish_status)))
+        tasks.append(asyncio.create_task(_status_while_down(ctx, driver, publish_status)))
         closers.append(driver.close)
     else:
         ctx.log.info("no pioneer_port: running without the robot base")
@@ -119,12 +113,11 @@ async def main(ctx) -> None:
 
 def _pioneer(ctx, cfg: HardwareConfig):
     """The driver, wired to the bus, and the function that publishes its PlatformStatus."""
-    limits = arcos.Limits(cfg.limits.max_v_m_s, cfg.limits.max_reverse_m_s, cfg.limits.max_omega_rad_s)
     odom_pub = ctx.bus.publisher(ctx.keys.odom)
     status_pub = ctx.bus.publisher(ctx.keys.status)
     driver: PioneerDriver
 
-    def publish_status(state: arcos.SipState | None) -> None:
+    def publish_status(state: SipState | None) -> None:
         status = PlatformStatus(header(0), connected=driver.connected, watchdog_stopped=driver.watchdog_stopped, rejected_packets=driver.rejected_packets)
         if state is not None:
             status.battery_v = state.battery_v
@@ -135,7 +128,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
             status.bumpers = state.bumpers
         status_pub.put(status)
 
-    def on_sip(state: arcos.SipState) -> None:
+    def on_sip(state: SipState) -> None:
         odom_pub.put(
             Odometry(
                 header(0),
@@ -163,7 +156,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
         if driver.robot_config is not None:
             ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
-    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=limits,
+    driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=cfg.limits,
                                                         stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
@@ -187,32 +180,38 @@ def _pioneer(ctx, cfg: HardwareConfig):
     return driver, publish_status
 
 
-async def _status_while_down(driver: PioneerDriver, publish_status) -> None:
-    """While no SIPs arrive, still say so once a second (connected=False)."""
+async def _status_while_down(ctx, driver: PioneerDriver, publish_status) -> None:
+    """While no SIPs arrive, still say so once a second (connected=False), with the failed
+    connection attempts in the heartbeat's counters."""
     while True:
         await asyncio.sleep(1.0)
         if not driver.connected:
             publish_status(driver.state)
+            ctx.counters["connect_failures"] = driver.connect_failures
 
 
 async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
     state_pub = ctx.bus.publisher(ctx.keys.ptu_state)
     commands = ctx.bus.latest(ctx.keys.ptu_cmd, PtuCommand)
     period = 1.0 / cfg.ptu_rate_hz
-    delay = 0.1
+    backoff = Backoff(PTU_RECONNECT_FIRST_S, PTU_RECONNECT_MAX_S)
     last_speed = None
     while True:
         if not ptu.connected or ptu.pan is None:
             try:
                 await ptu.open()
-                delay, last_speed = 0.1, None
+                backoff.reset()
+                last_speed = None
                 ctx.count("ptu_connects")
             except (PtuLinkError, PtuError) as error:
-                ctx.log.warning("ptu %s: %s; retrying in %.1f s", cfg.ptu_port, error, delay)
+                delay = backoff.next_delay()
+                ctx.count("ptu_connect_failures")
+                if backoff.should_report():  # once per backoff step, not at every attempt
+                    ctx.log.warning("ptu: %s; retrying in %.1f s (failure %d; said again at failure %d or within %.0f s)",
+                                    error, delay, backoff.failures, 2 * backoff.failures, backoff.report_max_s)
                 state_pub.put(PtuState(header(0), connected=False))
                 await ptu.close()
                 await asyncio.sleep(delay)
-                delay = min(2 * delay, 2.0)
                 continue
         try:
             command = commands.take()

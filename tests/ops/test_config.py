@@ -2,6 +2,7 @@
 refused with one line that names the key (`follow run` with real services:
 test_run_robot.py)."""
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -24,7 +25,7 @@ def test_example_robot_config_is_valid_against_the_services_schemas():
         assert type(cfg.sections[name]).__name__ == cls and type(cfg.sections[name]).__module__ == module
     assert cfg.sections["capture"].source == "camera"
     assert cfg.sections["controller"].gains.k1 == -1.5
-    assert cfg.sections["hardware"].limits.max_v_m_s == 0.7
+    assert cfg.sections["hardware"].limits.v_max_m_s == 0.7
     # On this machine the serial devices and calibration files do not exist: named, key first.
     problems = config_schema.missing_files(cfg)
     assert "hardware.pioneer_port: no such device: /dev/ttyUSB0" in problems
@@ -35,7 +36,7 @@ def test_example_robot_config_is_valid_against_the_services_schemas():
     ("[controller]\nlaw = 'hybrid'\nspeed = 3\n", "controller: unknown key(s) speed"),
     ("[controller.gains]\nk1 = 'fast'\n", "controller.gains.k1: expected a number"),
     ("[hardware]\nwatchdog_s = true\n", "hardware.watchdog_s: expected a number"),
-    ("[hardware.limits]\nmax_v_m_s = 1\nmax_w = 2\n", "hardware.limits: unknown key(s) max_w"),
+    ("[hardware.limits]\nv_max_m_s = 1\nmax_w = 2\n", "hardware.limits: unknown key(s) max_w"),
     ("[bus]\nconnect = 'tcp/127.0.0.1:7447'\n", "bus.connect: expected a list"),
     ("[run]\nservices = ['hardware', 'navigator']\n", "run: services: unknown service(s) navigator"),
     ("[camera]\nfps = 10\n", "unknown section(s) camera"),
@@ -95,3 +96,80 @@ def test_the_hub_alone_starts_when_a_service_lacks_its_files(tmp_path, follow_cl
     proc = follow_cli("run", "--config", str(path), "--hub-only", "--duration", "0.5", "--json")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1])["hub"] == [hub_endpoint]
+
+
+@pytest.fixture
+def files(tmp_path):
+    """A real 1280x720 video, a folder of images, a real template, and wrong files in their places."""
+    import cv2
+    import numpy as np
+
+    from services.capture.render import fronto_parallel_template
+
+    writer = cv2.VideoWriter(str(tmp_path / "hd.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10, (1280, 720))
+    for i in range(3):
+        writer.write(np.full((720, 1280, 3), 50 * i, np.uint8))
+    writer.release()
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "0.png"), np.zeros((480, 640, 3), np.uint8))
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "readme.txt").write_text("no images here")
+    cv2.imwrite(str(tmp_path / "template.png"), fronto_parallel_template(1.5).image)
+    (tmp_path / "template.txt").write_text("this is text, not a picture")
+    (tmp_path / "not-a-video.mp4").write_text("this is text, not a video")
+    (tmp_path / "camera.json").write_text("{not json")
+    return tmp_path
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    (["capture.source=video", "capture.path=nothere.mp4"], "capture.path: video 'nothere.mp4': no such file"),
+    (["capture.source=video", "capture.path={d}/not-a-video.mp4"], "capture.path: video '{d}/not-a-video.mp4': OpenCV cannot decode it"),
+    (["capture.source=images", "capture.path={d}/notes"], "capture.path: images '{d}/notes': no image files"),
+    (["capture.source=video", "capture.path={d}/hd.avi", "capture.width=640", "capture.height=480"],
+     "capture: configured size 640x480 differs from the source's 1280x720 (video {d}/hd.avi)"),
+    (["capture.source=images", "capture.path={d}/images", "capture.camera_file={d}/camera.json"], "capture.camera_file: "),
+    (["perception.template={d}/template.txt"], "perception.template: not a readable image: {d}/template.txt"),
+    (["perception.template={d}/template.png", "perception.camera={d}/camera.json"], "perception.camera: "),
+])
+def test_check_opens_the_files_it_names(files, follow_cli, overrides, expected):
+    """Issue 18.3: these passed --check and then crash-looped in `follow run`."""
+    base = ["capture.source=images", f"capture.path={files}/images", f"perception.template={files}/template.png"]
+    sets = [a for o in base + overrides for a in ("--set", o.format(d=files))]
+    proc = follow_cli("run", "--services", "capture,perception", *sets, "--check")
+    assert proc.returncode == 2, proc.stdout
+    assert len(proc.stderr.strip().splitlines()) == 1 and expected.format(d=files) in proc.stderr, proc.stderr
+
+
+def test_check_passes_good_files_at_the_sources_own_size(files, follow_cli):
+    proc = follow_cli("run", "--services", "capture,perception", "--set", "capture.source=video",
+                      "--set", f"capture.path={files}/hd.avi", "--set", f"perception.template={files}/template.png", "--check")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("defaults: valid")
+
+
+def test_check_validates_the_services_option(follow_cli, tmp_path):
+    proc = follow_cli("run", "--services", "hardware,percepton", "--check")
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == ("follow run: error: --services: unknown service(s) percepton; "
+                                   "known: hardware, controller, tracker, perception, capture")
+    # only the services started need their files: perception's missing template does not matter here
+    proc = follow_cli("run", "--services", "tracker", "--check")
+    assert proc.returncode == 0, proc.stderr
+    proc = follow_cli("run", "--services", "tracker,perception", "--check")
+    assert proc.returncode == 2 and "perception: template: set the template image file" in proc.stderr
+
+
+def test_an_infinite_approach_angle_is_accepted_and_other_infinities_are_not(tmp_path):
+    """docs/tracking-control.md: ``approach_max_rad = inf`` gives eq. 3.6.11 as printed; the one
+    gain whose type admits inf. A plain float stays finite, and nan or -inf is refused there too."""
+    path = tmp_path / "robot.toml"
+    head = "[run]\nservices = ['controller']\n[controller.gains]\n"
+    path.write_text(head + "approach_max_rad = inf\n")
+    assert math.isinf(config_schema.load(path).sections["controller"].gains.approach_max_rad)
+    for toml, key in [("approach_max_rad = -inf", "controller.gains.approach_max_rad"),
+                      ("approach_max_rad = nan", "controller.gains.approach_max_rad"),
+                      ("approach_max_rad = 0.0", "controller.gains.approach_max_rad"),
+                      ("k1 = inf", "controller.gains.k1: expected a finite number")]:
+        path.write_text(f"{head}{toml}\n")
+        with pytest.raises(ConfigError, match=key):
+            config_schema.load(path)

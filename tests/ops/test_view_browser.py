@@ -1,8 +1,7 @@
 """`follow sim --view` seen in a real headless browser (Debian's chromium): the camera image
 and the detection overlay are on the page (checked on the screenshot's pixels), and the
 image moves (two screenshots differ where it is). The sim's printed bus endpoint works for
-`follow monitor --connect`. Set FOLLOW_VIEW_SCREENSHOT=FILE.png to keep the first
-screenshot (README's docs/view.png is made so)."""
+`follow monitor --connect`. (README's docs/view.png: `follow bench view --screenshot`.)"""
 import json
 import os
 import re
@@ -16,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from chromium import Browser, chromium_path
+from follow.headless_browser import Browser, chromium_path
 
 REPO = Path(__file__).resolve().parents[2]
 QUAD_BGR = (51, 255, 25)  # follow/view_page.html: #19ff33
@@ -66,8 +65,8 @@ def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
 @pytest.mark.e2e
 @pytest.mark.timeout(600)
 def test_sim_view_in_headless_chromium(tmp_path):
-    chromium_path()  # fails loudly when the browser is missing
-    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "25", "--fps", "10", "--view",
+    chromium_path()  # fails loudly (BrowserError) when the browser is missing
+    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "40", "--fps", "10", "--view",
                             "--view-port", "0", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     stderr = _Lines(sim.stderr)
@@ -79,23 +78,30 @@ def test_sim_view_in_headless_chromium(tmp_path):
         browser.open(url)
         first = browser.wait_for("window.followView && followView.shownDetected && followView.camera && "
                                  "followView.corners && followView.corners.length === 8 ? "
-                                 "JSON.parse(JSON.stringify(followView)) : null", 300, "a shown frame with a detection")
+                                 "JSON.parse(JSON.stringify(followView)) : null", 300, "a shown frame with a detection",
+                                 alive=lambda: sim.poll() is None)
         shot1 = browser.screenshot()
-        browser.wait_for(f"window.followView.shownSeq !== {first['shownSeq']}", 120, "the next frame")
-        time.sleep(0.3)  # let the compositor show the frame just drawn (no condition to wait on)
-        shot2 = browser.screenshot()
+        # the walk starts once the pipeline has locked on: until then frames may be alike, so
+        # take later screenshots until one differs (or the sim ends)
+        cam1 = _camera(shot1, first["camera"])
+        changed, shot2 = 0, None
+        deadline = time.monotonic() + 120
+        while changed <= 200 and sim.poll() is None and time.monotonic() < deadline:
+            seq = browser.evaluate("window.followView.shownSeq")
+            browser.wait_for(f"window.followView.shownSeq !== {seq}", 60, "the next frame", alive=lambda: sim.poll() is None)
+            time.sleep(0.2)  # the compositor shows the frame just drawn (nothing to wait on)
+            shot2 = browser.screenshot()
+            diff = np.abs(cam1.astype(int) - _camera(shot2, first["camera"]).astype(int)).max(axis=-1)
+            changed = int((diff > 40).sum())
         # the printed line, pasted: the monitor reaches the sim's bus
         monitor = subprocess.run([sys.executable, "-m", "follow", "monitor", "--connect", bus, "--robot", "sim",
                                   "--duration", "2", "--json"], env=_env(), cwd=REPO, capture_output=True, timeout=120)
         assert monitor.returncode == 0, monitor.stderr.decode()[-2000:]
         final = json.loads(monitor.stdout.decode().strip().splitlines()[-1])
         assert final["messages"].get("tracker/state", 0) > 0 and final["services"].get("capture"), final
-        if os.environ.get("FOLLOW_VIEW_SCREENSHOT"):
-            cv2.imwrite(os.environ["FOLLOW_VIEW_SCREENSHOT"], shot1)
         cv2.imwrite(str(tmp_path / "view1.png"), shot1)
         cv2.imwrite(str(tmp_path / "view2.png"), shot2)
 
-        cam1, cam2 = _camera(shot1, first["camera"]), _camera(shot2, first["camera"])
         assert cam1.shape[:2] == (480, 640)
         # the camera image is there: a rendered scene has texture, an empty canvas has none
         gray = cv2.cvtColor(cam1, cv2.COLOR_BGR2GRAY)
@@ -106,9 +112,8 @@ def test_sim_view_in_headless_chromium(tmp_path):
             mid = (c[i] + c[(i + 1) % 4]) / 2
             assert _near(cam1, QUAD_BGR, *mid) >= 3, f"no quad edge at {mid} (corners {c.tolist()}), see {tmp_path}"
         assert _near(cam1, CENTROID_BGR, *first["centroid"]) >= 9, f"no centroid at {first['centroid']}, see {tmp_path}"
-        # and it moves: the next frame's pixels differ where the image is
-        diff = np.abs(cam1.astype(int) - cam2.astype(int)).max(axis=-1)
-        assert (diff > 40).sum() > 200, f"the camera region did not change ({(diff > 40).sum()} pixels), see {tmp_path}"
+        # and it moves: a later frame's pixels differ where the image is
+        assert changed > 200, f"the camera region did not change ({changed} pixels), see {tmp_path}"
     finally:
         if browser is not None:
             browser.close()

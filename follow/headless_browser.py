@@ -1,6 +1,7 @@
 """Debian's chromium, headless, driven over its DevTools protocol (websocket-client): open
-a page, evaluate JavaScript, take PNG screenshots. A test helper; no Python CDP client
-that uses a system browser was worth a Node driver (Playwright's) for these four calls."""
+a page, evaluate JavaScript, take screenshots. For the view's browser test and `follow
+bench view`. Hand-written over websocket-client: four DevTools calls did not seem worth
+Playwright's Node driver (which would also work with ``executable_path`` = this chromium)."""
 from __future__ import annotations
 
 import base64
@@ -19,10 +20,15 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
          "--disable-sync", "--no-first-run"]
 
 
+class BrowserError(RuntimeError):
+    """The browser is missing, did not start, or a page did not do what was waited for."""
+
+
 def chromium_path() -> str:
-    """The browser, or an AssertionError saying how the project installs it (never a skip)."""
+    """The browser, or BrowserError saying how the project installs it."""
     path = shutil.which("chromium")
-    assert path, "chromium is missing: `make test` / .ci/run install it (apt-get install -y chromium)"
+    if not path:
+        raise BrowserError("chromium is missing: `make test` installs it (apt-get install -y chromium)")
     return path
 
 
@@ -47,14 +53,17 @@ class Browser:
         deadline = time.monotonic() + timeout_s
         page = None
         while page is None:
-            assert self.process.poll() is None, f"chromium exited with {self.process.returncode}"
+            if self.process.poll() is not None:
+                raise BrowserError(f"chromium exited with {self.process.returncode}")
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=5) as r:
                     page = next((t for t in json.load(r) if t.get("type") == "page"), None)
             except OSError:
                 pass
             if page is None:
-                assert time.monotonic() < deadline, "chromium's DevTools endpoint did not come up"
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise BrowserError("chromium's DevTools endpoint did not come up")
                 time.sleep(0.2)
         self.ws = websocket.create_connection(page["webSocketDebuggerUrl"], suppress_origin=True, timeout=timeout_s)
         self._id = 0
@@ -67,7 +76,8 @@ class Browser:
         while True:
             reply = json.loads(self.ws.recv())
             if reply.get("id") == self._id:
-                assert "error" not in reply, reply["error"]
+                if "error" in reply:
+                    raise BrowserError(f"{method}: {reply['error']}")
                 return reply.get("result", {})
 
     def open(self, url: str) -> None:
@@ -75,17 +85,22 @@ class Browser:
 
     def evaluate(self, expression: str):
         result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
-        assert "exceptionDetails" not in result, result["exceptionDetails"]
+        if "exceptionDetails" in result:
+            raise BrowserError(f"page script failed: {result['exceptionDetails']}")
         return result["result"].get("value")
 
-    def wait_for(self, expression: str, timeout_s: float, what: str):
-        """Poll ``expression`` until it is truthy; its value."""
+    def wait_for(self, expression: str, timeout_s: float, what: str, alive=lambda: True):
+        """Poll ``expression`` until it is truthy; its value. Gives up early once ``alive()``
+        turns False (the server under test ended)."""
         deadline = time.monotonic() + timeout_s
         while True:
             value = self.evaluate(expression)
             if value:
                 return value
-            assert time.monotonic() < deadline, f"timed out after {timeout_s:.0f} s waiting for {what}"
+            if not alive():
+                raise BrowserError(f"the server ended while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise BrowserError(f"timed out after {timeout_s:.0f} s waiting for {what}")
             time.sleep(0.2)
 
     def screenshot(self) -> np.ndarray:
@@ -95,7 +110,8 @@ class Browser:
 
     def close(self) -> None:
         try:
-            self.ws.close()
+            if getattr(self, "ws", None) is not None:
+                self.ws.close()
         finally:
             self.process.terminate()
             try:
