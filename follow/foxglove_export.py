@@ -103,11 +103,11 @@ class FoxgloveLogger:
 
 
 def export(recording: Path, out: Path, samples: Iterable = None, progress=None) -> dict:
-    """Convert a recording (follow/recording.py format) to ``out`` with Foxglove schemas.
+    """Convert a recording (shared/recording.py format) to ``out`` with Foxglove schemas.
     Returns {messages_in, rejected, channels: {topic: count}}."""
     import foxglove
 
-    from follow import recording as rec
+    from shared import recording as rec
     from shared.messages import MessageError, decode_any
 
     context = foxglove.Context()

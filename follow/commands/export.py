@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from follow import recording as rec
+    from shared import recording as rec
     from follow.foxglove_export import export
 
     source = existing_file(args.recording, "recording")

@@ -32,7 +32,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Optional
 
-from follow.commands.common import CliError, _jsonable, is_loopback
+from follow.commands.common import CliError, is_loopback, json_safe
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from follow.view_scene import ViewScene
 from shared.config import ConfigError
@@ -157,7 +157,7 @@ def make_handler(view: LiveView, page: bytes):
             if path in ("/", "/index.html"):
                 self._send(200, page, "text/html; charset=utf-8")
             elif path == "/state.json":
-                self._send(200, json.dumps(_jsonable(view.state()), allow_nan=False).encode(), "application/json")
+                self._send(200, json.dumps(json_safe(view.state()), allow_nan=False).encode(), "application/json")
             elif path == "/frame.jpg":
                 params = dict(p.partition("=")[::2] for p in query.split("&") if p)
                 try:

@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from follow import recording
+from shared import recording
 from shared.messages import (Frame, Odometry, PoseMeasurement, SimTruth, TrackerState, VelocityCommand, header)
 
 ROOT = "follow/exp"
