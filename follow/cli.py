@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "bench": {
         "bus": ("follow.commands.bench_bus", "frame latency and throughput between two processes"),
         "perception": ("follow.commands.bench_perception", "perception speed on 640x480 frames"),
+        "view": ("follow.commands.bench_view", "CPU cost of the live view; sim fps and latency with and without it"),
         "codec": ("follow.commands.bench_codec", "hot and cold cost of encoding and decoding each bus message"),
         "track": ("follow.commands.bench_track", "the pipeline vs plain OpenCV SIFT on a real clip with ground truth"),
     },
@@ -39,6 +40,8 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "ptu": ("follow.commands.ptu", "query and move a PTU-D46"),
     "run": ("follow.commands.run", "launch the services for the real robot"),
     "monitor": ("follow.commands.monitor", "live rates, latencies and state from the bus"),
+    "view": ("follow.commands.view", "live view of the camera, detection, paths and plots in a browser"),
+    "export": ("follow.commands.export", "a recording with Foxglove's schemas"),
     "record": ("follow.commands.record", "record bus keys to MCAP"),
     "replay": ("follow.commands.replay", "replay an MCAP recording, optionally with services"),
     "calibrate": ("follow.commands.calibrate", "chessboard camera calibration"),

@@ -25,7 +25,7 @@ from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
 from follow.sim_world import EnrolError
-from follow.supervisor import ServiceSpec, Supervisor, hosted_services, rss_mb
+from follow.supervisor import ServiceSpec, Supervisor, free_port, hosted_services, rss_mb
 from shared.messages import SimControl, header
 from shared.world import WorldConfig
 
@@ -59,6 +59,8 @@ class SimOptions:
     bus_cpus: str = "auto"
     #: the world's realism parts ([world]; follow/sim_world.py writes what they need)
     world: WorldConfig = field(default_factory=WorldConfig)
+    #: the hub's Zenoh endpoint (``--listen``); None: a free loopback port
+    listen: Optional[str] = None
 
 
 async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:
@@ -80,7 +82,9 @@ async def simulate(opts: SimOptions) -> dict:
     threads = {"perception": 2, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
              for name in SERVICES]
-    bus, supervisor = hosted_services("sim", opts.bus_cpus, specs, run_dir / "logs")
+    hub = opts.listen or f"tcp/127.0.0.1:{free_port()}"
+    bus, supervisor = hosted_services("sim", opts.bus_cpus, specs, run_dir / "logs", listen=hub)
+    print(f"bus: {hub} (robot sim); watch it with: follow monitor --connect {hub} --robot sim", file=sys.stderr, flush=True)
     recorder = Recorder(bus)
     rec = recorder.recording
     control = bus.publisher(bus.keys.sim_control)

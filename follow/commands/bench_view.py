@@ -1,0 +1,148 @@
+"""`follow bench view`: what the live view costs the robot. Runs `follow sim` twice, without
+and with ``--view`` (the view's page open in headless chromium, so images are really
+served), and reports the view process's CPU (from /proc: user + system time over the
+walk, in % of one core), the image rate the page got, and the sim's perception fps and
+latency both ways. The machine's load average is part of the result: on a shared machine
+the sim's own figures move with it."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+
+from follow.commands.common import CliError, emit_json
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """user + system CPU seconds of a process (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(p) for p in f.read().split()]
+    except OSError:
+        return []
+
+
+def load_average() -> list[float]:
+    return [round(v, 2) for v in os.getloadavg()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=30.0, help="each sim's walk (default 30 s)")
+    parser.add_argument("--fps", type=float, default=10.0, help="camera frame rate (default 10, the view's image rate)")
+    parser.add_argument("--image", choices=("detected", "latest"), default="latest",
+                        help="the view's --image (default latest: images at the camera's rate, up to 10 Hz, "
+                             "whatever perception keeps up with)")
+    parser.add_argument("--screenshot", metavar="FILE.png", help="save the page as the measurement ends")
+    parser.add_argument("--json", action="store_true")
+
+
+def _sim(args, view: bool) -> dict:
+    command = [sys.executable, "-m", "follow", "sim", "--duration", str(args.duration), "--fps", str(args.fps), "--json"]
+    if view:
+        command += ["--view", "--view-port", "0", "--view-image", args.image]
+    env = {**os.environ, "FOLLOW_PROGRESS": "0"}
+    sim = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in iter(sim.stderr.readline, b"")],
+                              daemon=True)
+    reader.start()
+    out: dict = {"load_start": load_average()}
+    browser = None
+    try:
+        if view:
+            out.update(_measure_view(sim, lines, args))
+            browser = out.pop("_browser")
+        stdout, _ = sim.communicate(timeout=args.duration + 600)
+    finally:
+        if browser is not None:
+            browser.close()
+        if sim.poll() is None:
+            sim.kill()
+            sim.wait()
+    if sim.returncode not in (0, 1):
+        raise CliError(f"follow sim exited {sim.returncode}: {''.join(lines)[-500:]}")
+    summary = json.loads(stdout.decode().strip().splitlines()[-1])
+    out["load_end"] = load_average()
+    out["perception_fps"] = summary.get("perception_fps")
+    out["latency_ms"] = summary.get("latency_ms")
+    out["frames"] = summary.get("frames")
+    out["frames_with_detection"] = summary.get("frames_with_detection")
+    return out
+
+
+def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
+    from follow.headless_browser import Browser
+
+    deadline = time.monotonic() + 300
+    url = None
+    while url is None:
+        match = next((re.search(r"view: (http://\S+)", line) for line in lines if "view: http" in line), None)
+        if match:
+            url = match.group(1)
+        elif sim.poll() is not None or time.monotonic() > deadline:
+            raise CliError("the sim's view did not start: " + "".join(lines)[-500:])
+        else:
+            time.sleep(0.2)
+    view_pid = next((p for p in children(sim.pid) if "view" in open(f"/proc/{p}/cmdline").read()), None)
+    if view_pid is None:
+        raise CliError("cannot find the view's process")
+    browser = Browser()
+    browser.open(url)
+    # the walk starts after the first detection; measure from the first tracker state on
+    while not _state(url).get("tracker"):
+        if sim.poll() is not None:
+            raise CliError("the sim ended before the tracker started")
+        time.sleep(0.5)
+    t0, c0 = time.monotonic(), cpu_seconds(view_pid)
+    window = max(5.0, args.duration * 0.6)
+    image_hz = []
+    while time.monotonic() - t0 < window and sim.poll() is None:
+        time.sleep(5.0)
+        image_hz.append(_state(url).get("image_hz", 0.0))
+    t1, c1 = time.monotonic(), cpu_seconds(view_pid)
+    if args.screenshot:
+        import cv2
+
+        cv2.imwrite(args.screenshot, browser.screenshot())
+    return {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
+            "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
+
+
+def _state(url: str) -> dict:
+    with urllib.request.urlopen(url + "state.json", timeout=30) as r:
+        return json.load(r)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 5 <= args.duration <= 600:
+        raise CliError("--duration must be between 5 and 600 s")
+    if not 1 <= args.fps <= 30:
+        raise CliError("--fps must be between 1 and 30")
+    result = {"duration_s": args.duration, "fps": args.fps, "cpus": os.cpu_count()}
+    result["without_view"] = _sim(args, view=False)
+    result["with_view"] = _sim(args, view=True)
+    if args.json:
+        emit_json(result)
+    else:
+        w, v = result["without_view"], result["with_view"]
+        print(f"view: {v['view_cpu_percent_of_one_core']:.1f} % of one core over {v['view_window_s']} s, "
+              f"images served {v['image_hz_served']} Hz")
+        for name, r in (("without --view", w), ("with --view", v)):
+            lat = r["latency_ms"] or {}
+            print(f"{name}: perception {r['perception_fps']} fps, latency p50 {lat.get('p50')} p95 {lat.get('p95')} ms, "
+                  f"load {r['load_start']} -> {r['load_end']}")
+    return 0
