@@ -76,20 +76,38 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _sim_args(scenario: str, controller: str, speed: float, seed: int) -> list[str]:
-    return ["sim", "--scenario", scenario, "--controller", controller, "--speed", f"{speed:g}",
-            "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed)]
+def realistic_cell(s: dict) -> str:
+    """followed or lost; longest loss against the longest occlusion; time on another person;
+    range estimation error; slowest re-acquisition; fps; latency p95."""
+    if "failed" in s:
+        return f"run failed ({s['failed']})"
+    state = "**lost**" if s["lost"] else "followed"
+    occlusions = s.get("occlusions") or []
+    longest = max((o["duration_s"] for o in occlusions), default=0.0)
+    reacquired = [o["reacquired_after_s"] for o in occlusions]
+    slowest = "-" if not reacquired else ("never" if None in reacquired else f"{max(reacquired):.1f} s")
+    return (f"{state}; loss {_fmt(s['longest_loss_s'], '.1f')} s (occl. {len(occlusions)}, longest {longest:.1f} s); "
+            f"re-acq. {slowest}; wrong {_fmt(s.get('wrong_target_s'), '.1f')} s; est {_fmt(s.get('range_error_rms_m'), '.3f')} m; "
+            f"{_fmt(s.get('perception_fps'), '.0f')} fps; p95 {_fmt(s['latency_ms'].get('p95'), '.0f')} ms")
 
 
-def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar) -> tuple[list[list[str]], list]:
+def _sim_args(scenario: str, controller: str | None, speed: float, seed: int, world: str) -> list[str]:
+    """``follow sim`` arguments; ``controller`` None: the default controller."""
+    return ["sim", "--world", world, "--scenario", scenario, *(["--controller", controller] if controller else []),
+            "--speed", f"{speed:g}", "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed)]
+
+
+def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar,
+              world: str = "ideal", controller: str | None = "hybrid") -> tuple[list[list[str]], list]:
     """Run ``follow sim`` for every (row, column): ``rows`` are (label, scenario or "", seed),
-    ``columns`` scenarios or controllers (whichever the rows do not fix)."""
+    ``columns`` scenarios or controllers (whichever the rows do not fix; with scenario columns
+    every run uses ``controller``, None: the default one)."""
     runs, table = [], []
     for label, scenario, seed in rows:
         line = [label]
         for column in columns:
-            run = {"scenario": scenario or column, "controller": column if scenario else "hybrid", "seed": seed}
-            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed))
+            run = {"scenario": scenario or column, "controller": column if scenario else controller, "seed": seed}
+            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed, world))
             runs.append({**run, "summary": s})
             line.append(cell(s))
             bar.update(1)
@@ -99,14 +117,21 @@ def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float
 
 def sim_controllers(speed: float, bar) -> tuple[str, list, str]:
     rows, runs = _sim_grid([(s, s, 0) for s in SCENARIOS], list(CONTROLLERS), speed, sim_cell, bar)
-    command = f"follow sim --scenario S --controller C --speed {speed:g} --duration {SIM_DURATION_S:g} --seed 0"
+    command = f"follow sim --world ideal --scenario S --controller C --speed {speed:g} --duration {SIM_DURATION_S:g} --seed 0"
     return markdown_table([f"scenario ({speed:g} m/s)", *CONTROLLERS], rows), runs, command
 
 
 def sim_seeds(speed: float, bar) -> tuple[str, list, str]:
     rows, runs = _sim_grid([(f"seed {n}", "", n) for n in (0, 1, 2)], list(TARGET_SCENARIOS), speed, seed_cell, bar)
-    command = f"follow sim --scenario S --controller hybrid --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    command = f"follow sim --world ideal --scenario S --controller hybrid --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
     return markdown_table([f"hybrid, {speed:g} m/s", *TARGET_SCENARIOS], rows), runs, command
+
+
+def sim_realistic(speed: float, scenarios: tuple[str, ...], bar) -> tuple[str, list, str]:
+    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in (0, 1, 2)], list(scenarios), speed, realistic_cell, bar,
+                           world="realistic", controller=None)
+    command = f"follow sim --world realistic --scenario S --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    return markdown_table([f"realistic, default controller, {speed:g} m/s", *scenarios], rows), runs, command
 
 
 def pose_sim_table(bar) -> tuple[str, list, str]:
@@ -174,6 +199,8 @@ FIGURES = {f.name: f for f in [
     Figure("sim-controllers-1.5", len(SCENARIOS) * len(CONTROLLERS), lambda bar: sim_controllers(1.5, bar)),
     Figure("sim-seeds-1.0", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.0, bar)),
     Figure("sim-seeds-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.5, bar)),
+    Figure("sim-realistic-1.0", 3 * len(SCENARIOS), lambda bar: sim_realistic(1.0, SCENARIOS, bar)),
+    Figure("sim-realistic-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_realistic(1.5, TARGET_SCENARIOS, bar)),
     Figure("pose-sim", 1, pose_sim_table),
     Figure("controller-design", 1, controller_design_table),
 ]}

@@ -28,9 +28,9 @@ class TruthSample:
     cmd_omega: float
     #: the other pedestrians, ((x, y, yaw), ...) in the world frame; () in a world without them
     people: tuple = ()
-    #: the target's print inside the camera's field of view, ignoring occluders (None: not reported)
+    #: the target's print inside the camera's field of view, ignoring occluders (None: unknown)
     target_in_view: bool | None = None
-    #: the fraction of the print's pixels actually visible, occluders included (None: not reported)
+    #: the fraction of the print's pixels actually visible, occluders included (None: unknown)
     target_visible: float | None = None
 
 

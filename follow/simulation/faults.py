@@ -16,6 +16,7 @@ from follow.sim_records import CommandSample, PlatformSample, Recording
 from follow.supervisor import Supervisor
 from shared.bus import Bus
 from shared.messages import (
+    FollowerState,
     Frame,
     MAX_SMALL_PAYLOAD_BYTES,
     Odometry,
@@ -100,7 +101,7 @@ async def inject(faults, started_wall: float, supervisor: Supervisor, bus: Bus, 
 
 #: The message type on each key ``garbage`` attacks (the pipeline's keys and a heartbeat key).
 GARBAGE_TARGETS = {"frame": Frame, "pose": PoseMeasurement, "state": TrackerState, "cmd_vel": VelocityCommand,
-                   "ptu_cmd": PtuCommand, "odom": Odometry, "status": PlatformStatus, "ptu_state": PtuState,
+                   "follower": FollowerState, "ptu_cmd": PtuCommand, "odom": Odometry, "status": PlatformStatus, "ptu_state": PtuState,
                    "truth": SimTruth, "sim_control": SimControl}
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from follow.sim_records import (
     CommandSample,
+    FollowerSample,
     PlatformSample,
     PoseSample,
     Recording,
@@ -12,6 +13,7 @@ from follow.sim_records import (
 )
 from shared.bus import Bus
 from shared.messages import (
+    FollowerState,
     Frame,
     PlatformStatus,
     PoseMeasurement,
@@ -23,15 +25,10 @@ from shared.messages import (
 
 
 def truth_sample(m: SimTruth) -> TruthSample:
-    """The sample of one ``SimTruth``; a world that does not report people or visibility
-    (fields missing) records an empty world: no people, visibility unknown."""
-    people = tuple(tuple(float(v) for v in p) for p in getattr(m, "people", ()) or ())
-    in_view = getattr(m, "target_in_view", None)
-    visible = getattr(m, "target_visible", None)
+    """The sample of one ``SimTruth`` (the other people as ((x, y, yaw), ...))."""
     return TruthSample(m.header.stamp, m.t_s, m.person_x_m, m.person_y_m, m.person_heading_rad, m.robot_x_m,
                        m.robot_y_m, m.robot_theta_rad, m.pan_rad, m.tilt_rad, m.cmd_v_m_s, m.cmd_omega_rad_s,
-                       people, None if in_view is None else bool(in_view),
-                       None if visible is None else float(visible))
+                       tuple(tuple(p) for p in m.people), m.target_in_view, m.target_visible)
 
 
 class Recorder:
@@ -51,6 +48,7 @@ class Recorder:
             StateSample(m.header.stamp, m.header.capture_stamp, m.status, m.tx, m.tz, m.phi, m.bearing_rad)))
         bus.subscribe(k.cmd_vel, VelocityCommand, lambda m: rec.commands.append(
             CommandSample(m.header.stamp, m.header.capture_stamp, m.v_m_s, m.omega_rad_s, m.reason)))
+        bus.subscribe(k.follower, FollowerState, lambda m: rec.follower.append(FollowerSample(m.header.stamp, m.state, m.since)))
         bus.subscribe(k.status, PlatformStatus, lambda m: rec.platform.append(PlatformSample(m.header.stamp, m.connected)))
         bus.subscribe(k.diag("*"), ServiceStatus, self._on_status)
         # Frames are only counted, but decoded (on Zenoh's thread: about a copy of the pixels) so

@@ -29,6 +29,22 @@ def test_cells_say_followed_or_lost_and_the_figures():
     assert figures.sim_cell({"failed": "exit 2: boom"}) == "run failed (exit 2: boom)"
 
 
+def test_realistic_cell_compares_the_loss_with_the_occlusions():
+    run = {**RUN, "wrong_target_s": 0.0, "occlusions": [{"start_s": 3.0, "duration_s": 1.2, "reacquired_after_s": 0.4},
+                                                         {"start_s": 9.0, "duration_s": 0.6, "reacquired_after_s": 0.2}]}
+    assert figures.realistic_cell(run) == ("followed; loss 0.1 s (occl. 2, longest 1.2 s); re-acq. 0.4 s; wrong 0.0 s; "
+                                           "est 0.008 m; 20 fps; p95 83 ms")
+    never = {**run, "lost": True, "occlusions": [{"start_s": 3.0, "duration_s": 2.0, "reacquired_after_s": None}]}
+    assert "re-acq. never" in figures.realistic_cell(never)
+    assert "(occl. 0, longest 0.0 s); re-acq. -" in figures.realistic_cell({**run, "occlusions": []})
+
+
+def test_sim_arguments_name_the_world_and_the_controller_only_when_chosen():
+    assert figures._sim_args("turn", None, 1.5, 2, "realistic") == [
+        "sim", "--world", "realistic", "--scenario", "turn", "--speed", "1.5", "--duration", "20", "--seed", "2"]
+    assert figures._sim_args("turn", "fov", 1.0, 0, "ideal")[4:7] == ["turn", "--controller", "fov"]
+
+
 def test_markdown_table_and_provenance():
     assert figures.markdown_table(["a", "b"], [["1", "2"]]) == "| a | b |\n|---|---|\n| 1 | 2 |"
     line = figures.provenance("follow sim")
