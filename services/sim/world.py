@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
 import numpy as np
 
+from services.hardware.sonar_world import PERSON_RADIUS_M, SonarWorld
 from services.sim.odometry import OdometryErrors
 from services.sim.people import default_pedestrians, pedestrian_poses, target_visibility
 from services.sim.scenarios import DEFAULT_SPEED_M_S, SCENARIOS, PersonState, Scenario
@@ -53,6 +54,8 @@ class SimConfig:
     camera_height_m: float = 1.20
     pioneer_watchdog_s: float = 2.0
     faults: list[str] = field(default_factory=list)  # see parse_fault
+    #: walls the sonar hears: [x1, y1, x2, y2] segments in the world frame (the robot starts at the origin facing +x)
+    walls: list[list[float]] = field(default_factory=list)
 
     def validate(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -69,6 +72,9 @@ class SimConfig:
             raise ValueError(f"camera_height_m must be in [0.2, 2.5], not {self.camera_height_m}")
         for fault in self.faults:
             parse_fault(fault)
+        for wall in self.walls:
+            if len(wall) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in wall):
+                raise ValueError(f"wall {wall!r}: expected [x1, y1, x2, y2], finite metres")
 
 
 @dataclass(frozen=True)
@@ -223,6 +229,9 @@ class World:
         self.started_at_s: Optional[float] = 0.0 if config.autostart else None
         self.person: PersonState = self.scenario.state(0.0)
         self.people: list[list[float]] = self._people_now()
+        # what the emulated sonar ring hears: the walls, and the people (updated every step)
+        pioneer.sonar_world = SonarWorld(segments=[tuple(float(v) for v in wall) for wall in config.walls])
+        self._update_sonar_world()
 
     @property
     def started(self) -> bool:
@@ -249,9 +258,15 @@ class World:
         self.t_s += dt_s
         self.person = self.scenario.state(self.scenario_t_s)
         self.people = self._people_now()
+        self._update_sonar_world()
         if self.odometry is not None:
             self.odometry.update(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, dt_s)
         self.steps += 1
+
+    def _update_sonar_world(self) -> None:
+        """The people the sonar can hear, as circles: the target and the other pedestrians."""
+        self.pioneer.sonar_world.circles = [(self.person.x_m, self.person.y_m, PERSON_RADIUS_M)] + [
+            (x, y, PERSON_RADIUS_M) for x, y, *_ in self.people]
 
     def _path(self, t_s: float) -> tuple[float, float, float]:
         state = self.scenario.state(max(0.0, t_s))
