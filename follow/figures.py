@@ -76,37 +76,21 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def realistic_cell(s: dict) -> str:
-    """followed or lost; longest loss against the longest occlusion; time on another person;
-    range estimation error; slowest re-acquisition; fps; latency p95."""
-    if "failed" in s:
-        return f"run failed ({s['failed']})"
-    state = "**lost**" if s["lost"] else "followed"
-    occlusions = s.get("occlusions") or []
-    longest = max((o["duration_s"] for o in occlusions), default=0.0)
-    reacquired = [o["reacquired_after_s"] for o in occlusions]
-    slowest = "-" if not reacquired else ("never" if None in reacquired else f"{max(reacquired):.1f} s")
-    return (f"{state}; loss {_fmt(s['longest_loss_s'], '.1f')} s (occl. {len(occlusions)}, longest {longest:.1f} s); "
-            f"re-acq. {slowest}; wrong {_fmt(s.get('wrong_target_s'), '.1f')} s; est {_fmt(s.get('range_error_rms_m'), '.3f')} m; "
-            f"{_fmt(s.get('perception_fps'), '.0f')} fps; p95 {_fmt(s['latency_ms'].get('p95'), '.0f')} ms")
-
-
-def _sim_args(scenario: str, controller: str | None, speed: float, seed: int, world: str) -> list[str]:
-    """``follow sim`` arguments; ``controller`` None: the default controller."""
-    return ["sim", "--world", world, "--scenario", scenario, *(["--controller", controller] if controller else []),
-            "--speed", f"{speed:g}", "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed)]
+def _sim_args(scenario: str, controller: str, speed: float, seed: int, world: str = "ideal") -> list[str]:
+    # The controller and seed tables compare in the ideal world; the world tables say theirs.
+    return ["sim", "--scenario", scenario, "--controller", controller, "--speed", f"{speed:g}",
+            "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed), "--world", world]
 
 
 def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar,
-              world: str = "ideal", controller: str | None = "hybrid") -> tuple[list[list[str]], list]:
+              world: str = "ideal") -> tuple[list[list[str]], list]:
     """Run ``follow sim`` for every (row, column): ``rows`` are (label, scenario or "", seed),
-    ``columns`` scenarios or controllers (whichever the rows do not fix; with scenario columns
-    every run uses ``controller``, None: the default one)."""
+    ``columns`` scenarios or controllers (whichever the rows do not fix)."""
     runs, table = [], []
     for label, scenario, seed in rows:
         line = [label]
         for column in columns:
-            run = {"scenario": scenario or column, "controller": column if scenario else controller, "seed": seed}
+            run = {"scenario": scenario or column, "controller": column if scenario else "hybrid", "seed": seed}
             s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed, world))
             runs.append({**run, "summary": s})
             line.append(cell(s))
@@ -117,21 +101,42 @@ def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float
 
 def sim_controllers(speed: float, bar) -> tuple[str, list, str]:
     rows, runs = _sim_grid([(s, s, 0) for s in SCENARIOS], list(CONTROLLERS), speed, sim_cell, bar)
-    command = f"follow sim --world ideal --scenario S --controller C --speed {speed:g} --duration {SIM_DURATION_S:g} --seed 0"
+    command = f"follow sim --scenario S --controller C --speed {speed:g} --duration {SIM_DURATION_S:g} --seed 0"
     return markdown_table([f"scenario ({speed:g} m/s)", *CONTROLLERS], rows), runs, command
 
 
 def sim_seeds(speed: float, bar) -> tuple[str, list, str]:
     rows, runs = _sim_grid([(f"seed {n}", "", n) for n in (0, 1, 2)], list(TARGET_SCENARIOS), speed, seed_cell, bar)
-    command = f"follow sim --world ideal --scenario S --controller hybrid --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    command = f"follow sim --scenario S --controller hybrid --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
     return markdown_table([f"hybrid, {speed:g} m/s", *TARGET_SCENARIOS], rows), runs, command
 
 
-def sim_realistic(speed: float, scenarios: tuple[str, ...], bar) -> tuple[str, list, str]:
-    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in (0, 1, 2)], list(scenarios), speed, realistic_cell, bar,
-                           world="realistic", controller=None)
-    command = f"follow sim --world realistic --scenario S --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
-    return markdown_table([f"realistic, default controller, {speed:g} m/s", *scenarios], rows), runs, command
+def world_cell(s: dict) -> str:
+    """Issue 19's targets: lost beyond the longest occlusion + 1 s, wrong-target time, range
+    error, slowest re-acquisition, fps, latency p95; a target missed is in bold."""
+    if "failed" in s:
+        return f"run failed ({s['failed']})"
+    occlusions = s.get("occlusions") or []
+    longest_occlusion = max((o["duration_s"] for o in occlusions), default=0.0)
+    reacquired = [o.get("reacquired_after_s") for o in occlusions]
+    slowest = None if not reacquired else (float("inf") if None in reacquired else max(reacquired))
+    bold = lambda text, missed: f"**{text}**" if missed else text  # noqa: E731
+    gap = s["longest_loss_s"]
+    rng = s.get("range_error_rms_m")
+    lat = s["latency_ms"].get("p95")
+    parts = [bold(f"gap {gap:.1f} s / occl {longest_occlusion:.1f} s", gap > longest_occlusion + 1.0),
+             bold(f"wrong {_fmt(s.get('wrong_target_s'), '.1f')} s", (s.get("wrong_target_s") or 0.0) > 0.0),
+             bold(f"est {_fmt(rng, '.3f')} m", rng is None or rng > 0.10),
+             bold(f"reacq {'never' if slowest == float('inf') else _fmt(slowest, '.1f')} s", slowest is not None and slowest > 1.0),
+             bold(f"{_fmt(s.get('perception_fps'), '.0f')} fps", (s.get("perception_fps") or 0.0) < 15.0),
+             bold(f"p95 {_fmt(lat, '.0f')} ms", lat is None or lat > 100.0)]
+    return "; ".join(parts)
+
+
+def sim_worlds(world: str, speed: float, scenarios, seeds, bar) -> tuple[str, list, str]:
+    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in seeds], list(scenarios), speed, world_cell, bar, world)
+    command = f"follow sim --world {world} --scenario S --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    return markdown_table([f"{world}, {speed:g} m/s", *scenarios], rows), runs, command
 
 
 def pose_sim_table(bar) -> tuple[str, list, str]:
@@ -199,8 +204,10 @@ FIGURES = {f.name: f for f in [
     Figure("sim-controllers-1.5", len(SCENARIOS) * len(CONTROLLERS), lambda bar: sim_controllers(1.5, bar)),
     Figure("sim-seeds-1.0", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.0, bar)),
     Figure("sim-seeds-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.5, bar)),
-    Figure("sim-realistic-1.0", 3 * len(SCENARIOS), lambda bar: sim_realistic(1.0, SCENARIOS, bar)),
-    Figure("sim-realistic-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_realistic(1.5, TARGET_SCENARIOS, bar)),
+    Figure("world-realistic-1.0", 3 * len(SCENARIOS), lambda bar: sim_worlds("realistic", 1.0, SCENARIOS, (0, 1, 2), bar)),
+    Figure("world-realistic-1.5", 3 * len(TARGET_SCENARIOS),
+           lambda bar: sim_worlds("realistic", 1.5, TARGET_SCENARIOS, (0, 1, 2), bar)),
+    Figure("world-ideal-1.0", len(SCENARIOS), lambda bar: sim_worlds("ideal", 1.0, SCENARIOS, (0,), bar)),
     Figure("pose-sim", 1, pose_sim_table),
     Figure("controller-design", 1, controller_design_table),
 ]}
