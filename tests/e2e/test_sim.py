@@ -39,9 +39,11 @@ def test_short_run_follows_the_target(tmp_path):
     for key in ("scenario", "controller", "matcher", "speed_m_s", "duration_s", "frames", "frames_with_detection",
                 "longest_loss_s", "lost", "range_error_rms_m", "bearing_error_rms_deg", "orientation_error_rms_deg",
                 "perception_fps", "latency_ms", "robot_distance_m", "target_distance_m", "processes", "rejected_messages",
-                "tracker_lost_s", "wrong_target_s", "occlusions", "searches", "min_distance_m", "following_error_rms_m"):
+                "tracker_lost_s", "wrong_target_s", "occlusions", "searches", "min_distance_m", "following_error_rms_m",
+                "world"):
         assert key in summary, key
     assert set(summary["latency_ms"]) >= {"p50", "p95", "max"}
+    assert summary["world"]["name"] == "ideal" and summary["occlusions"] == [] and summary["searches"] == []
     # Per-service memory from /proc (sampled every 5 s by the supervisor) and latency over time.
     assert set(summary["memory"]) == set(pids) | {"supervisor"}
     for name, mem in summary["memory"].items():
