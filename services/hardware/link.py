@@ -29,3 +29,15 @@ async def close_link(pump_task: Optional[asyncio.Task], stream: Optional[tuple])
     if stream:
         with contextlib.suppress(Exception):
             stream[1].close()
+
+
+def port_fd(port) -> int | None:
+    """The file descriptor under a pyserial port: a device's ``fd``, a ``socket://`` URL's socket."""
+    fd = getattr(port, "fd", None)
+    if isinstance(fd, int) and fd >= 0:
+        return fd
+    sock = getattr(port, "_socket", None)
+    if sock is not None:
+        with contextlib.suppress(OSError, ValueError):
+            return sock.fileno()
+    return None

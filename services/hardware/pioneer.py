@@ -4,39 +4,25 @@ SIPs, host-side watchdog, keep-alive, reconnection.
 The port is a device path or any pyserial URL, e.g. ``socket://127.0.0.1:8101`` for a
 simulator; it is opened with ``serial_asyncio.open_serial_connection(url=...)``.
 
-Life cycle:
+Life cycle (docs/hardware.md has the details and the reasons):
 
 1. open the port, flush stale input;
-2. handshake: SYNC0, SYNC1, SYNC2, each answered by its echo within ``sync_timeout_s``
-   (the SYNC2 reply names the robot, its class and subclass; the subclass picks the
-   conversion factors, e.g. DistConv 0.465 for ``p3at``, 1.0 for ``p3at-sh``). An
-   out-of-order or missing reply restarts from SYNC0; a SIP (or any other server
-   packet) during the handshake means the robot is still open from an earlier client:
-   send CLOSE and start again. Up to ``sync_attempts`` rounds;
-3. OPEN, PULSE; with ``switch_baud`` set, HOSTBAUD and the same rate locally (P3-AT
-   parameters ask for 38400; a reconnection that finds the robot still open at the
-   higher rate is tried at that rate too); ENABLE 1; CONFIG (the reply gives the firmware
-   watchdog: a warning when it is longer than ``stop_target_s``, and the keep-alive is
-   kept within a third of it); with ``sonar``, SONAR 1 (the SIPs then carry the ring's
-   readings, kept per transducer in :attr:`PioneerDriver.sonar`); wait for the first SIP; with ``stop_guard``, start the
-   stop guardian (guard.py) on the open port;
-4. session: every ``command_period_s`` send VEL (mm/s) and RVEL (deg/s) when the wanted
-   velocity changed or ``resend_s`` passed, else PULSE when nothing was sent for
-   ``pulse_s``. Commands are clamped to ``limits``. **Host watchdog**: when no fresh
-   velocity arrived through :meth:`set_velocity` within ``watchdog_s`` the wanted
-   velocity becomes zero (``watchdog_stopped``), independently of the firmware's own
-   watchdog (about 2 s);
-5. any link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session
-   (the guardian, if any, is dismissed quietly; one that died during a session is
-   replaced and counted in ``guard_failures``);
-   :meth:`run` then reconnects with exponential backoff (``reconnect_min_s`` doubling to
-   ``reconnect_max_s``, shared/backoff.py) until :meth:`close`. A failure that repeats
-   (a missing port) is logged at failures 1, 2, 4, 8, ... and at least once a minute.
+2. handshake (pioneer_handshake.py); the SYNC2 subclass picks the conversion factors
+   (DistConv 0.465 for ``p3at``, 1.0 for ``p3at-sh``);
+3. OPEN, PULSE, optionally HOSTBAUD (``switch_baud``), ENABLE 1, CONFIG (the reply's
+   firmware watchdog: a warning above ``stop_target_s``, the keep-alive within a third of
+   it), SONAR 1 (``sonar``: ranges in :attr:`PioneerDriver.sonar`), the first SIP, the stop
+   guardian (``stop_guard``, guard.py); every connection re-anchors the odometry (odometry.py);
+4. session: every ``command_period_s`` the writer's step (command_schedule.py: the host
+   watchdog zeroes a velocity not refreshed within ``watchdog_s``; VEL + RVEL or PULSE);
+5. a link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session;
+   :meth:`run` reconnects with backoff (``reconnect_min_s`` doubling to ``reconnect_max_s``,
+   shared/backoff.py; a repeating failure is logged at failures 1, 2, 4, 8, ...) until
+   :meth:`close`.
 
-The reader resynchronises through noise, truncated and bad-checksum packets and bodies
-no robot sends (:class:`arcos.PacketReader` with :func:`arcos.server_body_fault`); every
-rejected packet is counted in
-``rejected_packets`` and logged. Nothing the device sends can raise out of the driver.
+The reader resynchronises through noise, truncated and bad-checksum packets and bodies no
+robot sends (``arcos.PacketReader`` with ``arcos.server_body_fault``); every rejection is
+counted in ``rejected_packets`` and logged. Nothing the device sends can raise out of the driver.
 """
 from __future__ import annotations
 
@@ -44,7 +30,6 @@ import asyncio
 import contextlib
 import logging
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import serial
@@ -53,10 +38,12 @@ import serial_asyncio
 from services.hardware import arcos, odometry
 from services.hardware.odometry import SipState
 from services.hardware.sonar import SonarRing, readings_m as sonar_readings_m
+from services.hardware.command_schedule import CommandSchedule, firmware_watchdog_note
 from services.hardware.guard import StopGuard
+from services.hardware.pioneer_config import PioneerConfig  # noqa: F401  (re-exported: callers import it from here)
+from services.hardware.pioneer_handshake import HandshakeError, handshake
 from shared.backoff import Backoff
-from services.hardware.link import close_link, open_error_text
-from shared.platform import SpeedLimits
+from services.hardware.link import close_link, open_error_text, port_fd
 
 log = logging.getLogger("follow.hardware.pioneer")
 
@@ -67,37 +54,6 @@ class PioneerError(Exception):
 
 class LinkLost(Exception):
     """The serial link failed during a session."""
-
-
-@dataclass(frozen=True)
-class PioneerConfig:
-    """Driver settings (seconds, SI units). Defaults follow AriaCoda where it has one."""
-
-    baud: int = 9600
-    switch_baud: int = 0  # 0: stay at ``baud``; else HOSTBAUD to this rate after OPEN (serial ports only)
-    watchdog_s: float = 0.4
-    command_period_s: float = 0.05
-    resend_s: float = 1.0
-    pulse_s: float = 0.5
-    sync_timeout_s: float = 1.0
-    sync_attempts: int = 6
-    sip_timeout_s: float = 2.0
-    reconnect_min_s: float = 0.1
-    #: a cable plugged back in is found within this (2 s cost a `follow sim` unplug about 1 s of
-    #: following; an attempt on a missing port is one failed open)
-    reconnect_max_s: float = 0.5
-    enable_motors: bool = True
-    #: send SONAR 1 after OPEN: the SIPs then carry the ring's readings (:attr:`PioneerDriver.sonar`)
-    sonar: bool = True
-    limits: SpeedLimits = SpeedLimits()
-    #: start a stop guardian (guard.py) for every connection: it stops the robot when this
-    #: process dies without the chance to (SIGKILL, a crash)
-    stop_guard: bool = False
-    #: the guardian also sends STOP when the driver's heartbeat (one byte per session tick)
-    #: pauses this long: the service is stopped or hung (0: only on its death)
-    guard_silence_s: float = 0.4
-    #: the stop target: a firmware watchdog longer than this draws a warning at connect
-    stop_target_s: float = 0.5
 
 
 class PioneerDriver:
@@ -112,7 +68,6 @@ class PioneerDriver:
         self.params: arcos.RobotParams | None = None
         self.state: SipState | None = None
         self.connected = False
-        self.watchdog_stopped = True  # nothing commanded yet
         # counters
         self.sips = 0
         self.parse_rejected = 0
@@ -120,8 +75,6 @@ class PioneerDriver:
         self.connects = 0
         self.reconnects = 0
         self.connect_failures = 0  # attempts under run() that did not connect
-        self.watchdog_stops = 0
-        self.clamped_commands = 0
         self.packets_sent = 0
         self.guard_spawns = 0
         self.guard_failures = 0
@@ -129,18 +82,14 @@ class PioneerDriver:
         self._last_beat_t: float | None = None
         self.guard: StopGuard | None = None
         self.robot_config: arcos.RobotConfig | None = None  # the CONFIG packet, once it came
-        self._pulse_s = config.pulse_s  # shortened below a short firmware watchdog
+        #: the writer's decisions: host watchdog, VEL + RVEL or PULSE (its pulse_s is shortened below a short firmware watchdog)
+        self.schedule = CommandSchedule(config.limits, config.watchdog_s, config.resend_s, config.pulse_s)
         self._config_asked_t: float | None = None  # CONFIG requested, no reply yet
 
         #: the sonar ring's latest ranges (monotonic clock), filled from the SIPs once SONAR 1 is sent
         self.sonar = SonarRing()
         self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
         self._odometer: odometry.Odometer | None = None
-        self._wanted = (0.0, 0.0)
-        self._wanted_stamp: float | None = None  # monotonic time of the last fresh set_velocity
-        self._sent_velocity: tuple[float, float] | None = None
-        self._last_velocity_t = 0.0
-        self._last_send_t = 0.0
         self._last_sip_t = 0.0
         self._sync_queue: asyncio.Queue[bytes] | None = None
         self._stream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
@@ -167,19 +116,26 @@ class PioneerDriver:
         """Bytes outside any packet (line noise) skipped by the reader."""
         return self._reader_bytes.skipped_bytes
 
+    @property
+    def watchdog_stopped(self) -> bool:
+        """The host watchdog (or a STOP) holds the robot at zero: no fresh command."""
+        return self.schedule.watchdog_stopped
+
+    @property
+    def watchdog_stops(self) -> int:
+        return self.schedule.watchdog_stops
+
+    @property
+    def clamped_commands(self) -> int:
+        return self.schedule.clamped_commands
+
     def set_velocity(self, v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
         """A fresh velocity command (forward m/s, yaw rate rad/s); returns it after clamping."""
-        v, w, clamped = self.config.limits.clamp(float(v_m_s), float(omega_rad_s))
-        if clamped:
-            self.clamped_commands += 1
-        self._wanted = (v, w)
-        self._wanted_stamp = time.monotonic()
-        return v, w
+        return self.schedule.want(v_m_s, omega_rad_s, time.monotonic())
 
     def command_zero(self) -> None:
         """Zero velocity now, without counting as a fresh command (stale input)."""
-        self._wanted = (0.0, 0.0)
-        self._wanted_stamp = None
+        self.schedule.zero()
 
     async def start(self) -> None:
         """Connect once (PioneerError on failure), then keep the link up in the background."""
@@ -209,17 +165,13 @@ class PioneerDriver:
 
     async def stop(self) -> None:
         """STOP (decelerate to zero, motors stay enabled) and forget the wanted velocity."""
-        self.command_zero()
-        self.watchdog_stopped = True  # stopped on purpose: no watchdog warning follows
+        self.schedule.stopped()  # on purpose: no watchdog warning follows
         self._send(arcos.command(arcos.STOP))
-        self._sent_velocity = (0.0, 0.0)
 
     async def e_stop(self) -> None:
         """E_STOP: halt at once, overriding deceleration."""
-        self.command_zero()
-        self.watchdog_stopped = True
+        self.schedule.stopped()
         self._send(arcos.command(arcos.E_STOP))
-        self._sent_velocity = (0.0, 0.0)
 
     async def close(self) -> None:
         """Stop the robot, disable the motors, CLOSE the server connection, close the port."""
@@ -346,7 +298,7 @@ class PioneerDriver:
             self._start_guard()
 
     def _start_guard(self) -> None:
-        fd = _port_fd(self._stream[1].transport.serial)
+        fd = port_fd(self._stream[1].transport.serial)
         try:
             if fd is None:
                 raise OSError("the port has no file descriptor")
@@ -359,40 +311,17 @@ class PioneerDriver:
         log.info("pioneer %s: stop guardian pid %d", self.port, self.guard.pid)
 
     async def _handshake(self) -> None:
-        syncs = (arcos.SYNC0, arcos.SYNC1, arcos.SYNC2)
-        for attempt in range(self.config.sync_attempts):
-            self._drain_sync_queue()
-            step = 0
-            while step < 3:
-                self._send(arcos.command(syncs[step]))
-                body = await self._next_sync_packet(self.config.sync_timeout_s)
-                if body is None:
-                    log.info("pioneer %s: no reply to SYNC%d (attempt %d)", self.port, step, attempt + 1)
-                    break
-                if body[0] == step and (len(body) == 1 or step == 2):
-                    if step == 2:
-                        try:
-                            self.identity = arcos.parse_sync2(body)
-                            params = arcos.params_for(self.identity[2])
-                        except (arcos.PacketError, KeyError) as error:
-                            raise PioneerError(f"bad SYNC2 reply: {error}") from None
-                        if self.params is not None and params != self.params:
-                            self._odometer = None  # a different robot: start odometry afresh
-                        self.params = params
-                        if self._odometer is None:
-                            self._odometer = odometry.Odometer(params)
-                    step += 1
-                    continue
-                if body[0] in arcos.SIP_TYPES or len(body) > 1:
-                    log.info("pioneer %s: robot still open from an earlier client: CLOSE and retry", self.port)
-                    self._send(arcos.command(arcos.CLOSE))
-                    await asyncio.sleep(0.2)
-                else:
-                    log.info("pioneer %s: out-of-order reply %d to SYNC%d: restart", self.port, body[0], step)
-                break
-            else:
-                return
-        raise PioneerError(f"no handshake after {self.config.sync_attempts} attempts")
+        try:
+            self.identity = await handshake(self._send, self._next_sync_packet, self._drain_sync_queue,
+                                            attempts=self.config.sync_attempts, timeout_s=self.config.sync_timeout_s, port=self.port)
+        except HandshakeError as error:
+            raise PioneerError(str(error)) from None
+        params = arcos.params_for(self.identity[2])
+        if self.params is not None and params != self.params:
+            self._odometer = None  # a different robot: start odometry afresh
+        self.params = params
+        if self._odometer is None:
+            self._odometer = odometry.Odometer(params)
 
     def _drain_sync_queue(self) -> None:
         while self._sync_queue is not None and not self._sync_queue.empty():
@@ -420,7 +349,7 @@ class PioneerDriver:
         await close_link(self._pump_task, self._stream)
         self._pump_task = None
         self._stream = None
-        self._sent_velocity = None
+        self.schedule.new_link()
         if was:
             log.info("pioneer %s: disconnected", self.port)
 
@@ -449,36 +378,15 @@ class PioneerDriver:
                     self.beat_gap_max_s = max(self.beat_gap_max_s, now - self._last_beat_t)
                 self._last_beat_t = now
                 self.guard.beat()
-            self._tick(now)
-            # the next tick, or the moment the host watchdog expires if that comes first: a
-            # silent controller is stopped watchdog_s after its last command, not up to a tick later
-            wait = cfg.command_period_s
-            if self._wanted_stamp is not None and not self.watchdog_stopped:
-                wait = min(wait, max(0.001, self._wanted_stamp + cfg.watchdog_s + 0.001 - time.monotonic()))
+            data, watchdog_fired = self.schedule.tick(now)
+            if watchdog_fired:
+                log.warning("pioneer %s: no fresh velocity command for %.2f s: stopping", self.port, cfg.watchdog_s)
+            if data:
+                self._send(data)
             try:
-                await asyncio.wait_for(self._link_down.wait(), wait)
+                await asyncio.wait_for(self._link_down.wait(), self.schedule.wait_s(time.monotonic(), cfg.command_period_s))
             except asyncio.TimeoutError:
                 pass
-
-    def _tick(self, now: float) -> None:
-        """One writer step: host watchdog, then VEL/RVEL or PULSE."""
-        cfg = self.config
-        fresh = self._wanted_stamp is not None and now - self._wanted_stamp <= cfg.watchdog_s
-        if fresh:
-            wanted = self._wanted
-            self.watchdog_stopped = False
-        else:
-            wanted = (0.0, 0.0)
-            if not self.watchdog_stopped:
-                self.watchdog_stopped = True
-                self.watchdog_stops += 1
-                log.warning("pioneer %s: no fresh velocity command for %.2f s: stopping", self.port, cfg.watchdog_s)
-        if wanted != self._sent_velocity or now - self._last_velocity_t > cfg.resend_s:
-            self._send(arcos.velocity_commands(*wanted))
-            self._sent_velocity = wanted
-            self._last_velocity_t = now
-        elif now - self._last_send_t > self._pulse_s:
-            self._send(arcos.command(arcos.PULSE))
 
     def _send(self, data: bytes) -> None:
         if not self._stream:
@@ -492,7 +400,7 @@ class PioneerDriver:
             self._lose_link(error)
             return
         self.packets_sent += 1
-        self._last_send_t = time.monotonic()
+        self.schedule.sent(time.monotonic())
 
     # ---------------------------------------------------------------------- reader
     async def _pump(self, reader: asyncio.StreamReader) -> None:
@@ -521,22 +429,10 @@ class PioneerDriver:
             return
         changed = self.robot_config is None or self.robot_config.watchdog_ms != config.watchdog_ms
         self.robot_config = config
-        watchdog = config.watchdog_s
-        if watchdog > 0:
-            # every command resets the firmware watchdog: keep the link alive well inside it
-            self._pulse_s = min(self.config.pulse_s, watchdog / 3.0)
-        if not changed:
-            return
-        if watchdog <= 0:
-            log.warning("pioneer %s: the firmware watchdog is off (WatchDog 0): an unplugged cable leaves the robot "
-                        "driving at its last set-point until it hits something; set WatchDog (ms) with ARCOScf", self.port)
-        elif watchdog > self.config.stop_target_s:
-            log.warning("pioneer %s: firmware watchdog %d ms, longer than the %.1f s stop target: an unplugged serial "
-                        "cable leaves the robot driving at its last set-point for %.1f s. Lower the FLASH parameter "
-                        "WatchDog with ARCOScf (e.g. 400 ms: the driver then sends a command at least every third of it)",
-                        self.port, config.watchdog_ms, self.config.stop_target_s, watchdog)
-        else:
-            log.info("pioneer %s: firmware watchdog %d ms (keep-alive every %.2f s)", self.port, config.watchdog_ms, self._pulse_s)
+        self.schedule.keep_alive_within(config.watchdog_s)
+        if changed:
+            warn, text = firmware_watchdog_note(config.watchdog_ms, self.config.stop_target_s, self.schedule.pulse_s)
+            log.log(logging.WARNING if warn else logging.INFO, "pioneer %s: %s", self.port, text)
 
     def _lose_link(self, error: BaseException) -> None:
         if not self._link_down.is_set():
@@ -578,14 +474,3 @@ class PioneerDriver:
                 log.exception("pioneer %s: on_sip callback failed", self.port)
 
 
-
-def _port_fd(port) -> int | None:
-    """The file descriptor under a pyserial port: a device's ``fd``, a ``socket://`` URL's socket."""
-    fd = getattr(port, "fd", None)
-    if isinstance(fd, int) and fd >= 0:
-        return fd
-    sock = getattr(port, "_socket", None)
-    if sock is not None:
-        with contextlib.suppress(OSError, ValueError):
-            return sock.fileno()
-    return None

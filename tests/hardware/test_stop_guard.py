@@ -128,7 +128,7 @@ async def test_driver_reads_the_firmware_watchdog_and_warns(tmp_path, caplog):
                 try:
                     await until(lambda: driver.robot_config is not None, what="the CONFIG packet")
                     assert driver.robot_config.watchdog_ms == round(watchdog_s * 1000)
-                    assert driver._pulse_s == pytest.approx(min(FAST.pulse_s, watchdog_s / 3))
+                    assert driver.schedule.pulse_s == pytest.approx(min(FAST.pulse_s, watchdog_s / 3))
                     # the keep-alive holds a short firmware watchdog off while nothing changes
                     driver.set_velocity(0.0, 0.0)
                     await asyncio.sleep(1.0)
@@ -158,7 +158,7 @@ async def test_driver_warns_when_no_config_packet_answers(tmp_path, caplog):
             try:
                 await until(lambda: any("no CONFIG packet" in r.getMessage() for r in caplog.records),
                             what="the warning")
-                assert driver.robot_config is None and driver._pulse_s == FAST.pulse_s
+                assert driver.robot_config is None and driver.schedule.pulse_s == FAST.pulse_s
             finally:
                 await driver.close()
 
