@@ -33,7 +33,8 @@ def test_config_section_and_staleness():
 
 async def test_service_end_to_end(tmp_path, hub_endpoint):
     robot_name = "hwtest"
-    robot = PioneerEmulator(trans_accel_m_s2=2.0)
+    # a peer that starts its position at 0 on every OPEN (issue 16): the odometry on the bus must not jump
+    robot = PioneerEmulator(trans_accel_m_s2=2.0, odometry_resets_on_open=True)
     unit = PtuEmulator()
     p3at_link, ptu_link = str(tmp_path / "p3at"), str(tmp_path / "ptu")
     bus = Bus.open(BusConfig(robot=robot_name, connect=[], listen=[hub_endpoint]))
@@ -101,10 +102,15 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             await until(lambda: diag and diag[-1].rejected >= 4 and diag[-1].counters.get("cmd_vel_stale", 0) >= 1, what="heartbeat counters")
             assert diag[-1].counters["rejected_packets"] > 0 and diag[-1].counters["serial_noise_bytes"] > 0
             # the serial link vanishes: status says so while it is down, then the driver is back
+            before = odom[-1]
+            assert before.x_m > 0.3  # it drove: a reset to 0 would show
             pioneer_ep.unplug(1.5)
             await until(lambda: not status[-1].connected, what="status: disconnected")
             await until(lambda: status[-1].connected, timeout=15, what="status: reconnected")
             await until(lambda: diag[-1].counters.get("reconnects", 0) >= 1, what="reconnect counted")
+            n = len(odom)
+            await until(lambda: len(odom) > n + 2, what="odometry after the reconnection")
+            assert (odom[-1].x_m, odom[-1].y_m) == pytest.approx((before.x_m, before.y_m), abs=0.01)  # no jump
             assert child.returncode is None, "the service died"
         finally:
             bus.close()
