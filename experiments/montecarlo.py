@@ -33,7 +33,8 @@ design rate of eq. 3.6.5):
 All controllers see the same targets and the same noise draws. Controllers: ``p2p``,
 ``direction``, ``hybrid-printed`` and ``hybrid-prose`` (eq. 3.6.14 both ways; ``hybrid`` in
 the JSON is the weighting chosen, the prose one) on the delayed measurement, and ``fov``
-(this project's) on the ctrv tracker's estimate (see :class:`Controller`). JSON: ``runs``,
+and ``hold`` (this project's; ``hold`` is the default) on the ctrv tracker's estimate (see
+:class:`Controller`). JSON: ``runs``,
 ``seed``, ``hybrid_weighting``, ``controllers`` {NAME: {success_rate, failures,
 failure_causes}}, ``elapsed_s``, ``plot`` when one was written.
 """
@@ -47,7 +48,7 @@ import numpy as np
 from services.controller import laws
 from services.controller.laws import DEFAULT_GAINS, DESIGN_LIMITS, Gains, Limits
 
-CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov")
+CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov", "hold")
 CAUSES = ("fov", "range", "yaw", "features")
 #: the per-frame noise model holds (runs, 16, 2, 6) arrays: keep them within a few hundred MB
 MAX_RUNS = 20_000

@@ -12,7 +12,7 @@ from follow.commands.common import CliError, emit_json, json_safe, parse_cpus
 from services.sim.scenarios import SCENARIOS
 from shared.world import WORLDS, world_preset
 
-CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
+CONTROLLERS = ("p2p", "direction", "hybrid", "fov", "hold")
 MATCHERS = ("sift", "orb", "klt", "ferns")
 
 

@@ -51,6 +51,8 @@ Laws (REP-103 signs, gains from tables 3.2/3.3)
   ``hybrid`` is the weighting chosen from the Monte Carlo (docs/tracking-control.md);
   both are available by name.
 - ``fov``: this project's controller (added with the Monte Carlo, see docs/tracking-control.md).
+- ``hold``: this project's default, the hybrid's turn with the person's velocity fed
+  forward (services/controller/hold.py).
 
 Limits: :func:`limit` clips speeds to the platform's (shared/platform.py; the thesis's
 design maxima are |v| <= 2 m/s, |omega| <= pi/2 rad/s, section 3.6.3) and rates to the
@@ -132,6 +134,10 @@ class Gains:
     fov_yaw_sigma_rad: float = math.radians(15.0)  # eq. 4.2.1's yaw spread
     fov_bearing_soft_rad: float = math.radians(70.0)  # beyond this bearing, blend towards omega1 ...
     fov_bearing_hard_rad: float = math.radians(110.0)  # ... reaching it fully here (PTU range, blur)
+    # hold law (ours, the default), see services/controller/hold.py
+    hold_k: float = 1.5  # 1/s, on the range error (the magnitude of K1)
+    hold_feedforward: float = 1.0  # scale of the person's velocity fed forward along the line of sight
+    hold_min_closing: float = 0.5  # cos(bearing) floor: the speed asked for a target off to the side
 
     def validate(self) -> None:
         if self.phi_max_rad <= 0:
@@ -345,7 +351,7 @@ LAWS: dict[str, Law] = {
 #: Which weighting of eq. 3.6.14 ``hybrid`` means: the Monte Carlo decides (docs/tracking-control.md).
 HYBRID_WEIGHTING = "hybrid-prose"
 LAWS["hybrid"] = LAWS[HYBRID_WEIGHTING]
-LAW_NAMES = (*LAWS, "fov")
+LAW_NAMES = (*LAWS, "fov", "hold")
 
 
 class StatelessLaw:
@@ -385,6 +391,10 @@ def make_law(name: str, gains: Gains = DEFAULT_GAINS, desired_range_m: float = D
         return StatelessLaw(name, gains, desired_range_m)
     if name == "fov":
         return FovLaw(name, gains, desired_range_m)
+    if name == "hold":
+        from services.controller.hold import HoldLaw  # hold.py builds on this module
+
+        return HoldLaw(name, gains, desired_range_m)
     raise ValueError(f"unknown control law {name!r}; choose from {', '.join(LAW_NAMES)}")
 
 

@@ -16,8 +16,10 @@ one). Per call:
    and forget the PI integral; while searching (search.py) the platform may turn in place
    toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``);
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
-   (conditional anti-windup) and :func:`laws.limit` -> ``track`` (fresh measurement) or
-   ``predict`` (the tracker is coasting through a gap).
+   (conditional anti-windup), the safety limits (safety.py: never closer than 0.8 m to the
+   person; slow for and stop 0.4 m before a sonar echo in the direction of travel) and
+   :func:`laws.limit` -> ``track`` (fresh measurement) or ``predict`` (the tracker is
+   coasting through a gap).
 
 The step interval used for integration and acceleration limiting is the measured one,
 clamped to [0, 2 / rate_hz] so a late tick cannot authorise a large jump.
@@ -33,6 +35,7 @@ import numpy as np
 from services.controller import laws
 from services.controller.laws import Gains, Limits
 from services.controller.ptu import PtuConfig
+from services.controller.safety import SafetyConfig, obstacle_speed_limit, person_speed_limit
 from services.controller.search import SearchConfig
 
 
@@ -41,7 +44,7 @@ class ControllerConfig:
     """The [controller] config section; ``[controller.gains]``, ``[controller.limits]``,
     ``[controller.ptu]`` sub-tables (shared.config builds it strictly)."""
 
-    law: str = "hybrid"
+    law: str = "hold"
     desired_range_m: float = laws.DESIRED_RANGE_M  # the template's enrolment distance
     rate_hz: float = 20.0
     #: also step at once when a state fused from a fresh measurement arrives, besides the fixed
@@ -53,6 +56,7 @@ class ControllerConfig:
     limits: Limits = field(default_factory=Limits)
     ptu: PtuConfig = field(default_factory=PtuConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def validate(self) -> None:
         if self.law not in laws.LAW_NAMES:
@@ -90,6 +94,24 @@ class StateInput:
 
 
 @dataclass(frozen=True)
+class SonarInput:
+    """What the loop needs of a Sonar message (shared.messages.Sonar): ranges and transducer
+    poses in the base frame, and the reading's stamp."""
+
+    stamp: float
+    max_range_m: float
+    ranges_m: tuple
+    x_m: tuple
+    y_m: tuple
+    heading_rad: tuple
+
+    @classmethod
+    def from_message(cls, msg) -> "SonarInput":
+        return cls(msg.header.stamp, msg.max_range_m, tuple(msg.ranges_m), tuple(msg.x_m), tuple(msg.y_m),
+                   tuple(msg.heading_rad))
+
+
+@dataclass(frozen=True)
 class Command:
     v_m_s: float
     omega_rad_s: float
@@ -106,7 +128,8 @@ class ControlLoop:
         self.omega = 0.0
         self.integral = 0.0
         self._last_now: Optional[float] = None
-        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0}
+        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0,
+                         "person_limited": 0, "obstacle_limited": 0, "sonar_stale": 0}
 
     def _zero(self, reason: str, capture_stamp: float) -> Command:
         self.v = self.omega = 0.0
@@ -114,9 +137,12 @@ class ControlLoop:
         self.counters[reason] += 1
         return Command(0.0, 0.0, reason, self.config.law, capture_stamp)
 
-    def step(self, state: Optional[StateInput], now: float, search_omega: float = 0.0) -> Command:
+    def step(self, state: Optional[StateInput], now: float, search_omega: float = 0.0,
+             sonar: Optional[SonarInput] = None) -> Command:
         """One tick of the loop at wall-clock ``now`` with the latest state (or None);
-        ``search_omega``: the search's turn in place, used only while the target is lost."""
+        ``search_omega``: the search's turn in place, used only while the target is lost;
+        ``sonar``: the latest sonar reading (None: no sonar; older than ``sonar_stale_s``:
+        not used, counted ``sonar_stale``)."""
         c = self.config
         nominal = 1.0 / c.rate_hz
         if not math.isfinite(now) or (self._last_now is not None and now < self._last_now):
@@ -148,9 +174,32 @@ class ControlLoop:
         v_raw, omega_raw = self.law(state.tx, state.tz, state.phi, self.integral, state.vx, state.vz, state.omega)
         geo = self.law.geometry(state.tx, state.tz, state.phi)
         self.integral = float(laws.integrate(self.integral, geo.range_error_m, dt, v_raw, c.limits))
+        away = (state.vx * state.tx + state.vz * state.tz) / max(float(geo.range_m), 1e-6)
+        v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now)
         v, omega = laws.limit(v_raw, omega_raw, self.v, self.omega, dt, c.limits)
         self.v, self.omega = float(v), float(omega)
         reason = "track" if state.status == "tracking" else "predict"
         self.counters[reason] += 1
         return Command(self.v, self.omega, reason, c.law, capture)
+
+    def _safe(self, v: float, range_m: float, bearing_rad: float, away_m_s: float, sonar: Optional[SonarInput],
+              now: float) -> float:
+        """``v`` within the safe distance to the person and clear of sonar echoes ahead."""
+        c = self.config.safety
+        if not math.isfinite(v):
+            return v  # laws.limit makes it zero
+        cap = person_speed_limit(range_m, bearing_rad, away_m_s, c)
+        if v > cap:
+            v = cap
+            self.counters["person_limited"] += 1
+        if sonar is not None:
+            if now - sonar.stamp > c.sonar_stale_s:
+                self.counters["sonar_stale"] += 1
+            else:
+                slowed = obstacle_speed_limit(v, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
+                                              sonar.max_range_m, c)
+                if slowed != v:
+                    v = slowed
+                    self.counters["obstacle_limited"] += 1
+        return v
 

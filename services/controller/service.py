@@ -1,7 +1,7 @@
 """The controller service: the fixed-rate loop tracker/state -> controller/cmd_vel + controller/ptu.
 
 Config section ``[controller]`` (:class:`ControllerConfig`, services/controller/loop.py):
-``law`` (p2p, direction, hybrid, hybrid-printed, hybrid-prose, fov), ``desired_range_m``,
+``law`` (hold, the default; p2p, direction, hybrid, hybrid-printed, hybrid-prose, fov), ``desired_range_m``,
 ``rate_hz`` (20), ``stale_after_s`` (0.3), ``[controller.gains]``,
 ``[controller.limits]``, ``[controller.ptu]``.
 
@@ -17,7 +17,9 @@ sweep after a loss (search.py, ``[controller.search]``: it also turns the platfo
 toward a bearing beyond the PTU's reach, and gives up after ``give_up_after_s``); it is
 published when it changes and at least every ``PTU_KEEPALIVE_S``. The follower's state
 (following, searching, given_up) goes out as a FollowerState on ``controller/state`` when it
-changes and every ``FOLLOWER_KEEPALIVE_S``. On the way out a zero command is sent.
+changes and every ``FOLLOWER_KEEPALIVE_S``. The latest ``hardware/sonar`` reading (when the
+hardware publishes one) limits the forward speed before obstacles (safety.py,
+``[controller.safety]``). On the way out a zero command is sent.
 Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``, ``measurement_steps``, ``blind_steps``,
 ``searches``, ``given_up``, ``found_again``.
 """
@@ -27,10 +29,10 @@ import asyncio
 import math
 import time
 
-from services.controller.loop import Command, ControllerConfig, ControlLoop, StateInput
+from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim
 from services.controller.search import Search
-from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, TrackerState, VelocityCommand, header
+from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, Sonar, TrackerState, VelocityCommand, header
 
 PTU_KEEPALIVE_S = 0.5
 FOLLOWER_KEEPALIVE_S = 1.0
@@ -53,6 +55,7 @@ async def main(ctx) -> None:
     last_follower = 0.0  # monotonic time of the last FollowerState
     state_slot = ctx.bus.latest(ctx.keys.state, TrackerState)
     pose_slot = ctx.bus.latest(ctx.keys.pose, PoseMeasurement)
+    sonar_slot = ctx.bus.latest(ctx.keys.sonar, Sonar)
     cmd_pub = ctx.bus.publisher(ctx.keys.cmd_vel)
     ptu_pub = ctx.bus.publisher(ctx.keys.ptu_cmd)
     ctx.log.info("controller law=%s rate_hz=%.1f stale_after_s=%.2f desired_range_m=%.2f", config.law,
@@ -80,7 +83,8 @@ async def main(ctx) -> None:
                 follower_pub.put(FollowerState(header(follower_seq), looking.state, looking.since, looking.bearing_rad,
                                                looking.pan_rad if looking.pan_rad is not None else aim.pan))
                 last_follower = time.monotonic()
-            cmd = loop.step(state, wall, looking.omega_rad_s)
+            sonar = SonarInput.from_message(sonar_slot.value) if sonar_slot.value is not None else None
+            cmd = loop.step(state, wall, looking.omega_rad_s, sonar)
             seq += 1
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")

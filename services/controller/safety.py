@@ -1,0 +1,80 @@
+"""Safety limits on a forward speed: the distance kept to the person, and obstacles seen by the sonar.
+
+Both are pure functions over numbers and numpy arrays, applied by the loop (loop.py) after
+every law and before the platform's limits, so that no law, thesis or ours, can break them.
+
+- :func:`person_speed_limit`: never closer than ``safe_distance_m`` (0.8 m) to the person.
+  The robot closes on the person at v cos(alpha) while the person moves away at v_away
+  (the tracker's velocity estimate along the line of sight, negative when stepping back
+  toward the robot), so the forward speed is capped at
+  ``(v_away + k (rho - d_safe)) / max(cos alpha, 0.2)``: the person's own speed at the safe
+  distance (0 when standing), less (backing away) inside it, out of the way beyond.
+- :func:`obstacle_speed_limit`: slow for and stop before an obstacle in the direction of
+  travel. Each transducer i at (x_i, y_i) pointing along h_i with range r_i saw an echo at
+  ``p_i = (x_i + r_i cos h_i, y_i + r_i sin h_i)`` (base frame, REP-103); echoes inside the
+  robot's corridor (|p_y| <= ``corridor_half_width_m``) ahead of the front transducers when
+  driving forward (behind the rear ones when reversing) give the clearance c (m from the
+  robot's edge). The speed toward them is capped at ``k (c - stop_m)`` (``stop_m`` = 0.4 m:
+  zero there, and zero closer), so the robot slows from ``stop_m + v / k`` on. Readings at
+  ``max_range_m`` are no echo. Turning on the spot is never limited.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The ``[controller.safety]`` config section."""
+
+    safe_distance_m: float = 0.8  # to the person (camera to the person's back)
+    person_gain: float = 1.5  # 1/s
+    obstacle_stop_m: float = 0.4  # clearance at which the robot stands
+    obstacle_gain: float = 1.0  # 1/s: at 1 m clearance, 0.6 m/s
+    corridor_half_width_m: float = 0.35  # the P3-AT is 0.50 m wide; plus a margin
+    sonar_stale_s: float = 1.0  # older sonar readings are not used (and counted)
+
+    def validate(self) -> None:
+        values = (self.safe_distance_m, self.person_gain, self.obstacle_stop_m, self.obstacle_gain,
+                  self.corridor_half_width_m, self.sonar_stale_s)
+        if not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError("safety: distances, gains and times must be finite and positive")
+
+
+def person_speed_limit(range_m: float, bearing_rad: float, away_m_s: float = 0.0,
+                       config: SafetyConfig = SafetyConfig()) -> float:
+    """The largest forward speed (m/s; negative: back away) that keeps ``safe_distance_m``
+    from a person ``range_m`` away at ``bearing_rad``, moving away at ``away_m_s``."""
+    closing = max(math.cos(bearing_rad), 0.2)
+    return (away_m_s + config.person_gain * (range_m - config.safe_distance_m)) / closing
+
+
+def obstacle_clearance(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
+                       corridor_half_width_m: float = 0.35) -> float:
+    """Clearance (m) to the nearest echo in the direction of travel of ``v_m_s``; inf when none."""
+    r = np.asarray(ranges_m, float)
+    if r.size == 0 or v_m_s == 0.0:
+        return math.inf
+    x, y, h = np.asarray(x_m, float), np.asarray(y_m, float), np.asarray(heading_rad, float)
+    px, py = x + r * np.cos(h), y + r * np.sin(h)
+    echo = (r < max_range_m) & (np.abs(py) <= corridor_half_width_m)
+    if v_m_s > 0:
+        ahead = echo & (px > 0)
+        clearance = px[ahead] - x.max()
+    else:
+        ahead = echo & (px < 0)
+        clearance = x.min() - px[ahead]
+    return float(max(clearance.min(), 0.0)) if clearance.size else math.inf
+
+
+def obstacle_speed_limit(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
+                         config: SafetyConfig = SafetyConfig()) -> float:
+    """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) an obstacle in its direction."""
+    clearance = obstacle_clearance(v_m_s, ranges_m, x_m, y_m, heading_rad, max_range_m, config.corridor_half_width_m)
+    if math.isinf(clearance):
+        return v_m_s
+    cap = max(config.obstacle_gain * (clearance - config.obstacle_stop_m), 0.0)
+    return min(v_m_s, cap) if v_m_s > 0 else max(v_m_s, -cap)

@@ -1,0 +1,105 @@
+"""Safety limits: the distance kept to the person, and the sonar's obstacle stop (also in a closed loop)."""
+import math
+
+import numpy as np
+import pytest
+
+from services.controller.loop import ControllerConfig, ControlLoop, SonarInput, StateInput
+from services.controller.safety import SafetyConfig, obstacle_clearance, obstacle_speed_limit, person_speed_limit
+from services.hardware.sonar import P3AT_RING, P3AT_SONAR_MAX_RANGE_M
+
+X = [t.x_m for t in P3AT_RING]
+Y = [t.y_m for t in P3AT_RING]
+H = [t.heading_rad for t in P3AT_RING]
+
+
+def wall_ranges(distance_m: float, facing: float = 0.0) -> list[float]:
+    """Each P3-AT transducer's range to a wall across the robot's path ``distance_m`` ahead of
+    the base origin (facing 0) or behind it (facing pi); no echo beyond reach or looking away."""
+    out = []
+    for x, y, h in zip(X, Y, H):
+        direction = math.cos(h - facing)
+        along = distance_m - (x if facing == 0.0 else -x)
+        r = along / direction if direction > 0.05 else math.inf
+        out.append(min(r, P3AT_SONAR_MAX_RANGE_M) if r > 0 else P3AT_SONAR_MAX_RANGE_M)
+    return out
+
+
+def test_person_limit_is_zero_at_the_safe_distance_and_backs_away_inside_it():
+    c = SafetyConfig()
+    assert person_speed_limit(0.8, 0.0, 0.0, c) == pytest.approx(0.0)
+    assert person_speed_limit(0.6, 0.0, 0.0, c) == pytest.approx(-0.3)
+    assert person_speed_limit(2.0, 0.0, 0.0, c) == pytest.approx(1.8)
+    assert person_speed_limit(1.0, math.radians(60), 0.0, c) == pytest.approx(0.6)  # closes at v cos(60)
+    assert person_speed_limit(0.8, 0.0, -0.4, c) == pytest.approx(-0.4)  # stepping back: back away as fast
+
+
+def test_obstacle_in_the_direction_of_travel_slows_then_stops_and_other_echoes_do_not():
+    front_x = max(X)
+    ranges = wall_ranges(front_x + 0.9)  # a wall 0.9 m ahead of the front sonars
+    assert obstacle_clearance(0.5, ranges, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == pytest.approx(0.9, abs=1e-6)
+    assert obstacle_speed_limit(0.7, ranges, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == pytest.approx(0.5, abs=1e-6)
+    stop = wall_ranges(front_x + 0.35)
+    assert obstacle_speed_limit(0.7, stop, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == 0.0
+    assert obstacle_speed_limit(-0.3, stop, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == -0.3  # backing away: free
+    # an echo off to the side (a passer-by 1 m to the left) is not in the corridor
+    side = [P3AT_SONAR_MAX_RANGE_M] * len(X)
+    side[0] = 0.5  # the leftmost front transducer points left
+    assert obstacle_speed_limit(0.7, side, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == 0.7
+    # nothing within reach
+    assert obstacle_speed_limit(0.7, [P3AT_SONAR_MAX_RANGE_M] * len(X), X, Y, H, P3AT_SONAR_MAX_RANGE_M) == 0.7
+    # reversing toward a wall behind
+    behind = wall_ranges(-min(X) + 0.3, facing=math.pi)
+    assert obstacle_speed_limit(-0.3, behind, X, Y, H, P3AT_SONAR_MAX_RANGE_M) == 0.0
+
+
+def test_closed_loop_stops_before_an_obstacle_between_robot_and_person():
+    """The loop follows a person 3 m ahead (it wants to drive); a wall stands 2 m ahead of the
+    robot's front: the robot slows and stands 0.4 m before it, never closer."""
+    loop = ControlLoop(ControllerConfig(law="hold", desired_range_m=1.5))
+    front_x = max(X)
+    wall_x = front_x + 2.0  # world frame: the robot starts at x = 0 heading +x
+    xr, t = 0.0, 0.0
+    clearances = []
+    for _ in range(200):  # 10 s at 20 Hz
+        person_ahead = 3.0 + 0.5 * t - xr  # the person walks on at 0.5 m/s beyond the wall (a glass door)
+        state = StateInput(t, "tracking", 0.0, person_ahead, 0.0, vz=0.5, capture_stamp=t)
+        sonar = SonarInput(t, P3AT_SONAR_MAX_RANGE_M, tuple(wall_ranges(wall_x - xr)), tuple(X), tuple(Y), tuple(H))
+        cmd = loop.step(state, t, sonar=sonar)
+        xr += cmd.v_m_s * 0.05
+        t += 0.05
+        clearances.append(wall_x - xr - front_x)
+    assert min(clearances) >= 0.4 - 0.02  # one tick of travel at the last speed
+    assert clearances[-1] == pytest.approx(0.4, abs=0.05) and abs(cmd.v_m_s) < 0.01
+    assert loop.counters["obstacle_limited"] > 0
+
+
+def test_stale_sonar_is_not_used_and_counted():
+    loop = ControlLoop(ControllerConfig(law="hold", desired_range_m=1.5))
+    stop = wall_ranges(max(X) + 0.2)
+    old = SonarInput(-5.0, P3AT_SONAR_MAX_RANGE_M, tuple(stop), tuple(X), tuple(Y), tuple(H))
+    for k in range(20):
+        cmd = loop.step(StateInput(k * 0.05, "tracking", 0.0, 3.0, 0.0, capture_stamp=k * 0.05), k * 0.05, sonar=old)
+    assert cmd.v_m_s > 0.3 and loop.counters["sonar_stale"] == 20
+
+
+def walk_back(safety: SafetyConfig):
+    """A thesis law set to follow at 0.5 m (closer than safe) behind a person 1.5 m ahead who
+    stands 2 s, then steps back toward the robot at 0.25 m/s: the distances over 8 s."""
+    loop = ControlLoop(ControllerConfig(law="p2p", desired_range_m=0.5, safety=safety))
+    xr, xp, t = 0.0, 1.5, 0.0
+    distances = []
+    for _ in range(160):
+        back = 0.25 if t > 2.0 else 0.0
+        xp -= back * 0.05
+        state = StateInput(t, "tracking", 0.0, xp - xr, 0.0, vz=-back, capture_stamp=t)
+        xr += loop.step(state, t).v_m_s * 0.05
+        t += 0.05
+        distances.append(xp - xr)
+    return np.array(distances)
+
+
+def test_the_loop_never_drives_closer_than_the_safe_distance_whatever_the_law_asks():
+    kept = walk_back(SafetyConfig())
+    assert kept.min() >= 0.8 - 0.03 and kept[-20:].mean() == pytest.approx(0.8, abs=0.08)
+    assert walk_back(SafetyConfig(safe_distance_m=0.01)).min() < 0.6  # the law alone closes in
