@@ -109,7 +109,9 @@ class PoseMeasurement(Message):
     ``certainty`` = inliers / ideal feature count (thesis 4.2); ``weight`` is the
     inlier-ratio weight w = 1 - n_i / n_t that scales the tracker's R_k (3.5).
     ``roi`` is [x, y, w, h] in pixels of the searched window; ``centroid`` the
-    reprojected template centroid [u, v] in pixels; ``pan_error_rad`` and
+    reprojected template centroid [u, v] in pixels; ``corners`` the template's corners
+    (top-left, top-right, bottom-right, bottom-left) in the image, [u1, v1, ..., u4, v4]
+    pixels, when detected (else empty); ``pan_error_rad`` and
     ``tilt_error_rad`` the angles from the optical axis to that centroid
     (3.6: alpha = atan(s (cx - xc) / f)), pan positive left, tilt positive up.
     """
@@ -136,8 +138,11 @@ class PoseMeasurement(Message):
     frame_seq: int = 0
     matcher: str = ""
     processing_ms: Finite = 0.0
+    corners: Annotated[list[Finite], Meta(max_length=8)] = field(default_factory=list)
 
     def validate(self) -> None:
+        if len(self.corners) not in (0, 8):
+            raise MessageError("pose: corners must be [u1, v1, ..., u4, v4] or empty")
         if self.detected and not self.tz > 0.0:
             raise MessageError(f"pose: detected target must be in front of the camera (tz={self.tz})")
 
