@@ -5,22 +5,24 @@ anything: an unknown section, an unknown key or a wrong type is refused with a m
 naming the key (``controller.gains.k1: expected a number, got 'fast'``), and every
 service then reads its own section from the same file (``--config FILE``).
 
-Sections and where their schema lives (each service owns its section's dataclass; this
+Sections and where their schema lives (each service owns its section's class; this
 module only assembles them, and defines here only what a service does not define yet):
 
 - ``[bus]``: :class:`shared.bus.BusConfig` (robot name, Zenoh endpoints, a Zenoh JSON5 file);
 - ``[run]``: :class:`RunConfig` (this module: which services, the hub's Zenoh file, logs);
 - ``[capture]``, ``[perception]``, ``[tracker]``, ``[controller]``, ``[hardware]``: the
-  dataclass each service reads its section with (:data:`SECTION_CLASSES`).
+  class each service reads its section with (:data:`SECTION_CLASSES`; dataclasses still,
+  where ``[bus]`` and ``[run]`` are msgspec Structs: shared.config builds both).
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import msgspec
 
 from shared import config as configlib
 from shared.bus import BusConfig
@@ -31,8 +33,7 @@ from shared.config import ConfigError
 ROBOT_SERVICES = ("hardware", "controller", "tracker", "perception", "capture")
 
 
-@dataclass
-class RunConfig:
+class RunConfig(msgspec.Struct, forbid_unknown_fields=True):
     """``[run]``: how ``follow run`` launches the robot.
 
     The hub (the supervisor's own Zenoh session, or the ``follow-bus`` unit) listens on
@@ -43,11 +44,11 @@ class RunConfig:
     per service process (``--threads``); ``log_dir``: one ``<service>.log`` each.
     """
 
-    services: list[str] = field(default_factory=lambda: list(ROBOT_SERVICES))
+    services: list[str] = msgspec.field(default_factory=lambda: list(ROBOT_SERVICES))
     hub_zenoh_config: str = ""
     log_dir: str = "logs"
     restart: bool = True
-    threads: dict[str, int] = field(default_factory=dict)
+    threads: dict[str, int] = msgspec.field(default_factory=dict)
 
     def validate(self) -> None:
         unknown = [s for s in self.services if s not in ROBOT_SERVICES]
@@ -62,7 +63,7 @@ class RunConfig:
             raise ValueError("threads: each count must be 1..64")
 
 
-#: Where each service defines its section's dataclass (the one its service.py reads with
+#: Where each service defines its section's class (the one its service.py reads with
 #: ``ctx.section``). Imported lazily: validating a config needs the service packages, not
 #: their running.
 SECTION_CLASSES = {
@@ -80,7 +81,7 @@ def _section_class(name: str) -> type:
 
 
 def section_classes() -> dict[str, type]:
-    """Section name -> dataclass, for every section a robot config may have."""
+    """Section name -> section class, for every section a robot config may have."""
     out: dict[str, type] = {"bus": BusConfig, "run": RunConfig}
     for name in ROBOT_SERVICES:
         out[name] = _section_class(name)
@@ -88,7 +89,7 @@ def section_classes() -> dict[str, type]:
 
 
 def section_sources() -> dict[str, str]:
-    """Section name -> the dataclass behind it (``follow run --check`` prints this)."""
+    """Section name -> the class behind it (``follow run --check`` prints this)."""
     return {"bus": "shared.bus.BusConfig", "run": "follow.config_schema.RunConfig",
             **{name: ".".join(SECTION_CLASSES[name]) for name in ROBOT_SERVICES}}
 
@@ -148,19 +149,19 @@ def missing_files(cfg: RobotConfig) -> list[str]:
     problems = []
 
     def walk(obj: Any, where: str) -> None:
-        if not dataclasses.is_dataclass(obj):
+        if not configlib.is_section(type(obj)):
             return
-        for f in dataclasses.fields(obj):
-            value = getattr(obj, f.name)
-            key = f"{where}.{f.name}"
-            if dataclasses.is_dataclass(value):
+        for name in configlib.field_names(type(obj)):
+            value = getattr(obj, name)
+            key = f"{where}.{name}"
+            if configlib.is_section(type(value)):
                 walk(value, key)
             elif isinstance(value, str) and value.strip():
                 if key == "perception.camera" and value == "sim":
                     continue
-                if (key in FILE_KEYS or f.name.endswith("_file")) and not Path(value).expanduser().is_file():
+                if (key in FILE_KEYS or name.endswith("_file")) and not Path(value).expanduser().is_file():
                     problems.append(f"{key}: file not found: {value}")
-                elif f.name.endswith("_port") and value.startswith("/dev/") and not Path(value).exists():
+                elif name.endswith("_port") and value.startswith("/dev/") and not Path(value).exists():
                     problems.append(f"{key}: no such device: {value}")
 
     for name, section_obj in cfg.sections.items():

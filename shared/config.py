@@ -88,7 +88,8 @@ def is_section(cls: Any) -> bool:
     return isinstance(cls, type) and (dataclasses.is_dataclass(cls) or issubclass(cls, msgspec.Struct))
 
 
-def _field_names(cls: type) -> list[str]:
+def field_names(cls: type) -> list[str]:
+    """The keys of section class ``cls``, in declaration order."""
     if dataclasses.is_dataclass(cls):
         return [f.name for f in dataclasses.fields(cls)]
     return list(cls.__struct_fields__)
@@ -114,7 +115,7 @@ def _check_keys(cls: type, raw: Any, where: str) -> None:
     where the field is a plain float, through nested sections."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: expected a table, got {type(raw).__name__}")
-    names = _field_names(cls)
+    names = field_names(cls)
     unknown = sorted(set(raw) - set(names))
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; known: {', '.join(sorted(names))}")
@@ -139,7 +140,7 @@ def _not_finite(value: Any) -> bool:
 
 def _validate(obj: Any, where: str) -> None:
     """Each section's own ``validate()`` (ValueError: what is wrong), nested ones first."""
-    for key in _field_names(type(obj)):
+    for key in field_names(type(obj)):
         value = getattr(obj, key)
         if is_section(type(value)):
             _validate(value, f"{where}.{key}")
@@ -182,9 +183,9 @@ def dump_toml(config: dict[str, Any]) -> str:
 
 
 def to_dict(obj: Any) -> Any:
-    """A config dataclass back to plain TOML-able values."""
-    if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    """A config section back to plain TOML-able values."""
+    if is_section(type(obj)):
+        return {name: to_dict(getattr(obj, name)) for name in field_names(type(obj))}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

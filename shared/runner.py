@@ -94,7 +94,7 @@ class ServiceContext:
     started: float = field(default_factory=time.monotonic)
 
     def section(self, cls, name: Optional[str] = None):
-        """This service's config section as dataclass ``cls`` (strict; ConfigError on bad keys)."""
+        """This service's config section as ``cls`` (a dataclass or msgspec Struct; strict: ConfigError on bad keys)."""
         name = name or self.name
         return configlib.section(cls, self.config.get(name), name)
 

@@ -13,9 +13,9 @@ import logging
 import os
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Callable, Optional, TypeVar
 
+import msgspec
 import zenoh
 
 from shared.bus.bridge import call_in_loop
@@ -31,13 +31,12 @@ DEFAULT_HUB = "tcp/127.0.0.1:7447"
 M = TypeVar("M", bound=Message)
 
 
-@dataclass
-class BusConfig:
-    """Where the bus lives. ``connect``/``listen`` are Zenoh endpoint strings."""
+class BusConfig(msgspec.Struct, forbid_unknown_fields=True):
+    """Where the bus lives (the ``[bus]`` section). ``connect``/``listen`` are Zenoh endpoint strings."""
 
     robot: str = "robot"
-    connect: list[str] = field(default_factory=lambda: [DEFAULT_HUB])
-    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = msgspec.field(default_factory=lambda: [DEFAULT_HUB])
+    listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     mode: str = "peer"
     multicast_scouting: bool = False
     shared_memory: bool = True  # large payloads (frames) between local processes skip the TCP copy

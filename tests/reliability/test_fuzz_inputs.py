@@ -88,7 +88,7 @@ _toml_values = st.recursive(
 @given(name=st.sampled_from(sorted(_SECTIONS)), data=st.data())
 def test_config_sections_refuse_bad_values_by_key(name, data):
     cls = _SECTIONS[name]
-    keys = sorted(f.name for f in cls.__dataclass_fields__.values())
+    keys = sorted(configlib.field_names(cls))
     raw = data.draw(st.dictionaries(st.sampled_from(keys) | st.text(max_size=6), _toml_values, max_size=4), label="raw")
     try:
         obj = configlib.section(cls, raw, name)

@@ -65,3 +65,33 @@ def test_dump_toml_writes_what_load_file_reads_back_including_inf(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(configlib.dump_toml(config))
     assert configlib.load_file(path) == config
+
+
+class Link(msgspec.Struct, forbid_unknown_fields=True):
+    port: str = "/dev/null"
+    baud: int = 9600
+
+
+class Device(msgspec.Struct, forbid_unknown_fields=True):
+    """A section as a msgspec Struct: built and refused the same way as a dataclass."""
+
+    name: str = "d"
+    link: Link = msgspec.field(default_factory=Link)
+    rate_hz: float = 10.0
+
+    def validate(self) -> None:
+        if self.rate_hz <= 0:
+            raise ValueError("rate_hz must be positive")
+
+
+def test_a_struct_section_is_built_and_refused_like_a_dataclass():
+    assert configlib.section(Device, {"link": {"baud": 19200}}, "dev") == Device(link=Link(baud=19200))
+    for raw, text in [({"speed": 1}, "dev: unknown key(s) speed; known: link, name, rate_hz"),
+                      ({"link": {"parity": "n"}}, "dev.link: unknown key(s) parity"),
+                      ({"link": {"baud": "fast"}}, "dev.link.baud: expected an integer, got 'fast'"),
+                      ({"rate_hz": math.inf}, "dev.rate_hz: expected a finite number"),
+                      ({"rate_hz": 0}, "dev: rate_hz must be positive")]:
+        with pytest.raises(ConfigError) as error:
+            configlib.section(Device, raw, "dev")
+        assert str(error.value).startswith(text)
+    assert configlib.to_dict(Device()) == {"name": "d", "link": {"port": "/dev/null", "baud": 9600}, "rate_hz": 10.0}
