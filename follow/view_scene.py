@@ -4,7 +4,7 @@
 frame (its consumer encodes it), the latest detection (quad, centroid), the tracker and
 follower states, the robot's path in the odometry frame, the person's estimated path in
 the same frame, the sim's truth (robot, person, other people) in the world frame, and
-time series of range, bearing, v and omega.
+time series of range, bearing, v and omega, and the sonar's echoes (the safety view).
 
 Frames (REP-103): ``odom`` is the robot's odometry frame (x forward at start, y left);
 ``base_link`` the robot; the tracker's state is in the base-aligned camera frame
@@ -80,6 +80,7 @@ class ViewScene:
         self.cmd = None  # the last VelocityCommand
         self.odom = None  # the last Odometry
         self.truth = None  # the last SimTruth
+        self.sonar = None  # the last Sonar (hardware/sonar)
         self.robot_path: deque = deque(maxlen=history)
         self.person_path: deque = deque(maxlen=history)
         self.truth_robot_path: deque = deque(maxlen=history)
@@ -114,8 +115,10 @@ class ViewScene:
             extend_path(self.robot_path, (msg.x_m, msg.y_m))
         elif kind == "truth":
             self._on_truth(msg, self._t(stamp))
-        elif hasattr(msg, "state") and hasattr(msg, "since"):  # FollowerState, whatever its TYPE name
+        elif kind == "follower_state":
             self.follower = msg
+        elif kind == "sonar":
+            self.sonar = msg
 
     def _on_tracker(self, msg, t: float) -> None:
         self.tracker = msg
@@ -142,6 +145,20 @@ class ViewScene:
         return person_in_odom(self.odom.x_m, self.odom.y_m, self.odom.theta_rad, self.tracker.tx, self.tracker.tz,
                               self.pan_forward_m)
 
+    def sonar_echoes(self) -> list[list[float]]:
+        """The sonar's echoes (ranges short of its maximum) as points in ``odom``: the robot
+        pose composed with each transducer's pose and range."""
+        sonar, od = self.sonar, self.odom
+        if sonar is None or od is None:
+            return []
+        c, s = math.cos(od.theta_rad), math.sin(od.theta_rad)
+        out = []
+        for r, x, y, h in zip(sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad):
+            if r < sonar.max_range_m:
+                bx, by = x + r * math.cos(h), y + r * math.sin(h)
+                out.append([round(od.x_m + c * bx - s * by, 3), round(od.y_m + s * bx + c * by, 3)])
+        return out
+
     def snapshot(self) -> dict:
         """Everything but the image, as plain JSON types (what the page draws)."""
         t0 = self.t0 or 0.0
@@ -158,8 +175,10 @@ class ViewScene:
             "status": tr.status, "tx_m": tr.tx, "tz_m": tr.tz, "phi_rad": tr.phi, "range_m": math.hypot(tr.tx, tr.tz),
             "bearing_rad": tr.bearing_rad, "since_measurement_s": tr.since_measurement_s}
         fs = self.follower
-        out["follower"] = None if fs is None else {"state": fs.state, "since": fs.since,
-                                                   "bearing_rad": getattr(fs, "bearing_rad", None)}
+        out["follower"] = None if fs is None else {"state": fs.state, "since": fs.since, "bearing_rad": fs.bearing_rad}
+        so = self.sonar
+        out["sonar"] = None if so is None else {"nearest_m": min(so.ranges_m, default=so.max_range_m),
+                                                "max_range_m": so.max_range_m, "echoes": self.sonar_echoes()}
         out["cmd"] = None if self.cmd is None else {"v_m_s": self.cmd.v_m_s, "omega_rad_s": self.cmd.omega_rad_s,
                                                     "law": self.cmd.law, "reason": self.cmd.reason}
         od = self.odom

@@ -41,7 +41,7 @@ log = logging.getLogger("follow.view")
 
 PAGE = Path(__file__).resolve().parent.parent / "view_page.html"
 #: The topics the view subscribes to (not the heartbeats, not the PTU commands).
-VIEW_TOPICS = ("frame", "pose", "state", "cmd_vel", "odom", "truth")
+VIEW_TOPICS = ("frame", "pose", "state", "cmd_vel", "odom", "truth", "follower", "sonar")
 #: Frames kept so the image shown is the one the latest detection was computed on.
 FRAMES_KEPT = 12
 #: No message for this long: the page says so.
@@ -279,7 +279,6 @@ async def _main(args: argparse.Namespace, tls: Optional[ssl.SSLContext]) -> int:
 
         for name in VIEW_TOPICS[1:]:
             bus.subscribe_raw(bus.keys.topic(name), on_sample)
-        bus.subscribe_raw(f"{bus.keys.root}/controller/state", on_sample)  # FollowerState, once the controller sends it
         scheme = "https" if tls is not None else "http"
         host, port = server.server_address[:2]
         print(f"view: {scheme}://{host}:{port}/  (robot {cfg.robot}, bus {','.join(cfg.connect) or 'listen ' + ','.join(cfg.listen)})",

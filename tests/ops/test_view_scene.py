@@ -74,3 +74,19 @@ def test_lost_tracker_has_no_estimate_and_adds_no_range():
     scene.on_message(TrackerState(_hdr(0, 5.0), status="lost", tx=3.0, tz=9.0))
     snap = scene.snapshot()
     assert snap["person_estimate"] is None and snap["series"]["range_m"] == [] and snap["paths"]["person"] == []
+
+
+def test_follower_state_and_sonar_echoes_in_odom():
+    from shared.messages import FollowerState, Sonar
+
+    scene = ViewScene()
+    scene.on_message(Odometry(_hdr(0, 5.0), x_m=1.0, y_m=2.0, theta_rad=math.pi / 2))
+    scene.on_message(FollowerState(_hdr(0, 5.0), state="searching", since=4.0, bearing_rad=0.5))
+    # one transducer 0.1 m ahead looking forward with an echo at 1 m, one without an echo
+    scene.on_message(Sonar(_hdr(0, 5.0), max_range_m=5.0, ranges_m=[1.0, 5.0], ages_s=[0.0, 0.0], x_m=[0.1, 0.0],
+                           y_m=[0.0, 0.0], heading_rad=[0.0, math.pi]))
+    snap = scene.snapshot()
+    assert snap["follower"] == {"state": "searching", "since": 4.0, "bearing_rad": 0.5}
+    assert snap["sonar"]["nearest_m"] == 1.0
+    # facing +y: 1.1 m forward of (1, 2) is (1, 3.1)
+    assert snap["sonar"]["echoes"] == [[pytest.approx(1.0), pytest.approx(3.1)]]
