@@ -1,9 +1,16 @@
-"""`follow bench view`: what the live view costs the robot. Runs `follow sim` twice, without
-and with ``--view`` (the view's page open in headless chromium, so images are really
-served), and reports the view process's CPU (from /proc: user + system time over the
-walk, in % of one core), the image rate the page got, and the sim's perception fps and
-latency both ways. The machine's load average is part of the result: on a shared machine
-the sim's own figures move with it."""
+"""`follow bench view`: what the live view costs the robot.
+
+``--source bus`` (default): this process hosts a hub and publishes what a robot's bus
+carries for the view (640x480 camera frames at ``--fps``, with each a pose with a quad, a
+tracker state, odometry and a command); `follow view` runs as its own process with its
+page open in headless chromium (so images are really encoded and served). Reported: the
+view process's CPU (from /proc: user + system time over the window, in % of one core)
+and the image rate the page got. This isolates the view's cost from the sim's, which on
+a loaded machine swings by more than the view costs.
+
+``--source sim``: `follow sim` twice, without and with ``--view`` (page open likewise):
+the view's CPU during a real run, and the sim's perception fps and latency both ways.
+The machine's load average is part of each result."""
 from __future__ import annotations
 
 import argparse
@@ -41,7 +48,9 @@ def load_average() -> list[float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=30.0, help="each sim's walk (default 30 s)")
+    parser.add_argument("--source", choices=("bus", "sim"), default="bus",
+                        help="bus: the view alone on a published stream (default); sim: follow sim without and with --view")
+    parser.add_argument("--duration", type=float, default=30.0, help="the measurement (bus) or each sim's walk (default 30 s)")
     parser.add_argument("--fps", type=float, default=10.0, help="camera frame rate (default 10, the view's image rate)")
     parser.add_argument("--image", choices=("detected", "latest"), default="latest",
                         help="the view's --image (default latest: images at the camera's rate, up to 10 Hz, "
@@ -122,6 +131,81 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
             "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
 
 
+async def _bus_source(args) -> dict:
+    """The view alone on a hub this process publishes to (see the module docstring)."""
+    import asyncio
+
+    import cv2
+    import numpy as np
+
+    from follow.headless_browser import Browser
+    from follow.supervisor import free_port
+    from shared.bus import Bus, BusConfig
+    from shared.messages import Frame, Odometry, PoseMeasurement, TrackerState, VelocityCommand, header
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    bus = Bus.open(BusConfig(robot="bench", connect=[], listen=[hub]))
+    rng = np.random.default_rng(0)
+    base = cv2.GaussianBlur(rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), (0, 0), 3)  # a textured scene
+    frames_pub = bus.publisher(bus.keys.frame, shared_memory=True)
+    pubs = {k: bus.publisher(getattr(bus.keys, k)) for k in ("pose", "state", "odom", "cmd_vel")}
+    view = subprocess.Popen([sys.executable, "-m", "follow", "view", "--connect", hub, "--robot", "bench", "--port", "0",
+                             "--image", "latest"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env={**os.environ, "FOLLOW_PROGRESS": "0"})
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(r.decode(errors="replace")) for r in iter(view.stderr.readline, b"")],
+                     daemon=True).start()
+    browser = None
+    out: dict = {"load_start": load_average()}
+    try:
+        deadline = time.monotonic() + 120
+        while not any("view: http" in line for line in lines):
+            if view.poll() is not None or time.monotonic() > deadline:
+                raise CliError("follow view did not start: " + "".join(lines)[-500:])
+            await asyncio.sleep(0.1)
+        url = re.search(r"view: (http://\S+)", "".join(lines)).group(1)
+        browser = Browser()
+        browser.open(url)
+        period = 1.0 / args.fps
+        t_start = time.monotonic()
+        c0 = t0 = None
+        image_hz = []
+        i = 0
+        while True:
+            now = time.monotonic()
+            if t0 is None and now - t_start > 5.0:  # the page and the view are warm
+                t0, c0 = now, cpu_seconds(view.pid)
+            if t0 is not None and now - t0 >= args.duration:
+                break
+            shift = (i * 7) % 640
+            frames_pub.put(Frame.from_image(np.roll(base, shift, axis=1), header(i)))
+            pubs["pose"].put(PoseMeasurement(header(i), detected=True, tz=1.5, centroid=[320.0, 240.0], frame_seq=i,
+                                             corners=[250, 150, 390, 150, 390, 330, 250, 330], inliers=80, matches=120))
+            pubs["state"].put(TrackerState(header(i), status="tracking", tx=0.1, tz=1.5, bearing_rad=-0.07))
+            pubs["odom"].put(Odometry(header(i), x_m=0.05 * i))
+            pubs["cmd_vel"].put(VelocityCommand(header(i), v_m_s=0.5, omega_rad_s=0.1))
+            if t0 is not None and i % max(1, int(5 * args.fps)) == 0:
+                image_hz.append(_state(url).get("image_hz", 0.0))
+            i += 1
+            await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
+        t1, c1 = time.monotonic(), cpu_seconds(view.pid)
+        if args.screenshot:
+            cv2.imwrite(args.screenshot, browser.screenshot())
+        out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
+                    "image_hz_served": image_hz, "frames_published": i})
+    finally:
+        if browser is not None:
+            browser.close()
+        view.terminate()
+        try:
+            view.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            view.kill()
+        bus.close()
+    out["load_end"] = load_average()
+    return out
+
+
 def _state(url: str) -> dict:
     with urllib.request.urlopen(url + "state.json", timeout=30) as r:
         return json.load(r)
@@ -132,7 +216,17 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--duration must be between 5 and 600 s")
     if not 1 <= args.fps <= 30:
         raise CliError("--fps must be between 1 and 30")
-    result = {"duration_s": args.duration, "fps": args.fps, "cpus": os.cpu_count()}
+    result = {"source": args.source, "duration_s": args.duration, "fps": args.fps, "cpus": os.cpu_count()}
+    if args.source == "bus":
+        import asyncio
+
+        result.update(asyncio.run(_bus_source(args)))
+        if args.json:
+            emit_json(result)
+        else:
+            print(f"view: {result['view_cpu_percent_of_one_core']:.1f} % of one core over {result['view_window_s']} s, "
+                  f"images served {result['image_hz_served']} Hz, load {result['load_start']} -> {result['load_end']}")
+        return 0
     result["without_view"] = _sim(args, view=False)
     result["with_view"] = _sim(args, view=True)
     if args.json:

@@ -99,16 +99,28 @@ class LiveView:
             self._image_frame = self.frames[seq]  # kept until the next pick, however slow the page is
         return self._image_seq
 
+    def image(self) -> Optional[dict]:
+        """The frame to show now and, when it has one, its detection (the page's image loop)."""
+        with self.lock:
+            return self._image_locked(time.monotonic())
+
+    def _image_locked(self, now: float) -> Optional[dict]:
+        seq = self._pick_image(now)
+        if seq is None:
+            return None
+        pose = self.scene.pose
+        detection = None
+        if pose is not None and pose.frame_seq == seq:
+            detection = {"detected": pose.detected, "corners": list(pose.corners),
+                         "centroid": list(pose.centroid) if pose.detected else None}
+        return {"seq": seq, "detection": detection}
+
     def state(self) -> dict:
+        """Everything the page draws besides the image (the page's slower state loop)."""
         now = time.monotonic()
         with self.lock:
             snap = self.scene.snapshot()
-            seq = self._pick_image(now)
-            detection = None
-            pose = self.scene.pose
-            if seq is not None and pose is not None and pose.frame_seq == seq:
-                detection = snap["detection"]
-            snap["image"] = None if seq is None else {"seq": seq, "detection": detection}
+            snap["image"] = self._image_locked(now)
             snap["rejected"] = self.rejected
             snap["robot_name"] = self.robot
             snap["stale"] = self.last_message == 0.0 or now - self.last_message > STALE_S
@@ -156,6 +168,8 @@ def make_handler(view: LiveView, page: bytes):
             path, _, query = self.path.partition("?")
             if path in ("/", "/index.html"):
                 self._send(200, page, "text/html; charset=utf-8")
+            elif path == "/image.json":
+                self._send(200, json.dumps(view.image()).encode(), "application/json")
             elif path == "/state.json":
                 self._send(200, json.dumps(json_safe(view.state()), allow_nan=False).encode(), "application/json")
             elif path == "/frame.jpg":

@@ -66,7 +66,7 @@ def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
 @pytest.mark.timeout(600)
 def test_sim_view_in_headless_chromium(tmp_path):
     chromium_path()  # fails loudly (BrowserError) when the browser is missing
-    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "40", "--fps", "10", "--view",
+    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "60", "--fps", "10", "--view",
                             "--view-port", "0", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     stderr = _Lines(sim.stderr)

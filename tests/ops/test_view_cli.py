@@ -30,3 +30,21 @@ def test_sim_listen_must_be_a_free_loopback_tcp_endpoint(follow_cli):
         clash = follow_cli("sim", "--listen", f"tcp/127.0.0.1:{port}")
         assert clash.returncode == 2 and "cannot listen there" in clash.stderr and clash.stderr.count("\n") == 1
     assert parse_listen(f"tcp/127.0.0.1:{port}") == f"tcp/127.0.0.1:{port}"
+
+
+def test_bench_view_refuses_bad_numbers(follow_cli):
+    assert follow_cli("bench", "view", "--duration", "1").returncode == 2
+    assert follow_cli("bench", "view", "--fps", "100").returncode == 2
+
+
+def test_bench_view_cpu_seconds_reads_proc():
+    import os
+    import time
+
+    from follow.commands.bench_view import cpu_seconds
+
+    before = cpu_seconds(os.getpid())
+    end = time.process_time() + 0.2
+    while time.process_time() < end:  # burn 0.2 s of CPU in this process
+        pass
+    assert cpu_seconds(os.getpid()) - before >= 0.15
