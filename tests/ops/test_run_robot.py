@@ -54,7 +54,7 @@ async def test_follow_run_drives_the_emulated_robot_from_camera_frames(tmp_path)
                 break
             await asyncio.sleep(0.05)
         run = subprocess.Popen([sys.executable, "-m", "follow", "run", "--config", str(REPO / "deploy" / "config" / "bench.toml"),
-                                *[a for o in overrides for a in ("--set", o)], "--duration", "9", "--json"],
+                                *[a for o in overrides for a in ("--set", o)], "--json"],
                                env=env, cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         bus = Bus.open(BusConfig(robot=ROBOT, connect=[hub], listen=["tcp/127.0.0.1:0"]))
         poses: list[PoseMeasurement] = []
@@ -63,9 +63,14 @@ async def test_follow_run_drives_the_emulated_robot_from_camera_frames(tmp_path)
         bus.subscribe(bus.keys.pose, PoseMeasurement, poses.append)
         bus.subscribe(bus.keys.cmd_vel, VelocityCommand, commands.append)
         bus.subscribe(bus.keys.odom, Odometry, odometry.append)
-        deadline = time.monotonic() + 60
-        while run.poll() is None and time.monotonic() < deadline:
+        def driven() -> bool:  # what the assertions below need, whatever the machine's load
+            return (any(p.detected for p in poses) and any(c.reason == "track" and c.v_m_s > 0.05 for c in commands)
+                    and bool(odometry) and odometry[-1].x_m > 0.02)
+
+        deadline = time.monotonic() + 180
+        while run.poll() is None and time.monotonic() < deadline and not driven():
             await asyncio.sleep(0.1)
+        run.send_signal(signal.SIGINT)  # Ctrl-C, as a user stops it
         out, err = run.communicate(timeout=30)
     finally:
         if bus is not None:
