@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="straight", choices=SCENARIOS)
     parser.add_argument("--speed", type=float, default=1.0, metavar="M_S", help="walking speed (default 1.0 m/s)")
     parser.add_argument("--duration", type=float, default=30.0, metavar="S", help="scenario length (default 30 s)")
-    parser.add_argument("--controller", default="hybrid", choices=CONTROLLERS)
+    parser.add_argument("--controller", default="hold", choices=CONTROLLERS,
+                        help="control law (default hold; p2p, direction, hybrid: the thesis's, section 3.6)")
     parser.add_argument("--matcher", default="sift", choices=MATCHERS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--inject", action="append", default=[], metavar="FAULT",

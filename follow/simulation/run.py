@@ -42,7 +42,7 @@ class SimOptions:
     scenario: str = "straight"
     speed_m_s: float = 1.0
     duration_s: float = 30.0
-    controller: str = "hybrid"
+    controller: str = "hold"  # the default law (services/controller/hold.py)
     matcher: str = "sift"
     seed: int = 0
     faults: list[Fault] = field(default_factory=list)
