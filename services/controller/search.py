@@ -33,9 +33,9 @@ class SearchConfig:
     """The ``[controller.search]`` config section."""
 
     give_up_after_s: float = 10.0
-    look_s: float = 1.0
+    look_s: float = 0.3
     sweep_half_width_rad: float = math.radians(45.0)
-    sweep_rate_rad_s: float = math.radians(60.0)
+    sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
 

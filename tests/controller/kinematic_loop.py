@@ -1,0 +1,106 @@
+"""A kinematic closed loop of the pure tracker, search and control loop over the sim's scenarios.
+
+Not `follow sim`: no rendering, no perception, no processes. The person walks a scenario
+(services/sim/scenarios.py); the robot is a unicycle with the controller's limits; the PTU
+pans toward its set-point at ``PTU_RATE_RAD_S``; an idealised detector sees the person every
+``FRAME_S`` while they are inside the camera's field of view (+-``HALF_FOV_RAD`` about the
+pan), 0.5-4 m away and at most 60 deg of yaw to the line of sight (Table 4.1), with Gaussian
+noise, and delivers the measurement ``DELAY_S`` after capture. It checks the controller's
+own logic (search, gate, feed-forward, safe distance) on the scenarios when the machine is
+too loaded for the real pipeline to run.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.controller import laws
+from services.controller.loop import ControllerConfig, ControlLoop, StateInput
+from services.controller.ptu import PtuAim
+from services.controller.search import Search
+from services.sim.scenarios import Scenario
+from services.tracker.ekf import Tracker, TrackerConfig
+from services.tracker.models import PoseSample
+from shared.geometry import wrap_angle as wrap
+
+DT_S = 0.05  # control ticks (20 Hz)
+FRAME_S = 0.1  # detections at 10 Hz
+DELAY_S = 0.1  # capture to measurement
+HALF_FOV_RAD = math.radians(30.0)  # the sim camera: atan(320 / 525) = 31 deg
+PTU_RATE_RAD_S = 2.0
+NOISE = (0.03, 0.05, math.radians(4.0))  # tx, tz (m), phi
+
+
+@dataclass
+class Result:
+    range_error_rms_m: float
+    min_distance_m: float
+    #: [{lost_at_s, found_after_s or None, out_of_view_for_s}]: when the follower went searching,
+    #: how long until it followed again, and how long the person had then been out of view
+    searches: list = field(default_factory=list)
+    given_up: bool = False
+
+
+def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: float = 30.0,
+        desired_range_m: float = 1.5) -> Result:
+    sc = Scenario(scenario, speed, seed)
+    rng = np.random.default_rng(seed)
+    config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS)
+    loop, search, aim = ControlLoop(config), Search(config.search), PtuAim(config.ptu)
+    tracker = Tracker(TrackerConfig())
+    xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
+    pending: deque = deque()
+    errors, distances, searches = [], [], []
+    capture = 0.0
+    last_seen = 0.0
+    for k in range(int(duration_s / DT_S)):
+        t = k * DT_S
+        p = sc.state(t)
+        dx, dy = p.x_m - xr, p.y_m - yr
+        tz, tx = dx * math.cos(th) + dy * math.sin(th), dx * math.sin(th) - dy * math.cos(th)
+        phi = wrap(th - p.heading_rad)
+        rho, bearing = math.hypot(tx, tz), math.atan2(-tx, tz)
+        errors.append(rho - desired_range_m)
+        distances.append(rho)
+        seen = (abs(wrap(bearing - pan)) < HALF_FOV_RAD and abs(wrap(phi + bearing)) < math.radians(60.0)
+                and 0.5 < rho < 4.0)
+        if seen:
+            last_seen = t
+        if seen and k % round(FRAME_S / DT_S) == 0:
+            noisy = np.array([tx, tz, phi]) + rng.normal(0.0, NOISE)
+            pending.append((t + DELAY_S, t, noisy, pan, wrap(bearing - pan)))
+        tracker.add_odometry(t, xr, yr, th, loop.v, loop.omega)
+        centroid = None
+        while pending and pending[0][0] <= t + 1e-9:
+            _, t_capture, z, frame_pan, pan_error = pending.popleft()
+            if tracker.update(PoseSample(t_capture, *z, 0.3)) in ("init", "fused", "reset"):
+                centroid, capture = (frame_pan, pan_error), t_capture
+        est = tracker.estimate(t)
+        predicted = math.atan2(-est.tx, est.tz) if est.status == "lost" and est.coasted else None
+        looking = search.step(est.status, predicted, t)
+        if looking.changed and looking.state == "searching":
+            searches.append({"lost_at_s": t, "found_after_s": None})
+        elif looking.changed and looking.state == "following" and searches:
+            searches[-1]["found_after_s"] = round(t - searches[-1]["lost_at_s"], 3)
+            searches[-1]["out_of_view_for_s"] = round(t - searches[-1]["left_view_at_s"], 3)
+        if looking.changed and looking.state == "searching":
+            searches[-1]["left_view_at_s"] = last_seen
+        state = StateInput(t, est.status, est.tx, est.tz, est.phi, est.vx, est.vz, est.omega, capture)
+        cmd = loop.step(state, t, looking.omega_rad_s)
+        if looking.pan_rad is not None:
+            aim.toward(looking.pan_rad)
+        elif centroid is not None:
+            aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0)
+        elif cmd.reason == "predict":
+            aim.from_bearing(est.tx, est.tz)
+        step = PTU_RATE_RAD_S * DT_S
+        pan += min(max(aim.pan - pan, -step), step)
+        xr += cmd.v_m_s * math.cos(th) * DT_S
+        yr += cmd.v_m_s * math.sin(th) * DT_S
+        th = wrap(th + cmd.omega_rad_s * DT_S)
+    start = round(2.0 / DT_S)  # after the start-up
+    return Result(float(np.sqrt(np.mean(np.square(errors[start:])))), float(min(distances)), searches,
+                  search.state == "given_up")
