@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test demo figures clean
+.PHONY: venv test demo figures clean browser
 
 venv: $(STAMP)
 
@@ -14,15 +14,20 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-test: venv
+# The live view's browser test needs Debian's chromium (CI is a fresh machine, as root).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; \
+	  else echo "chromium missing: sudo apt-get install -y chromium (the view's browser test needs it)" >&2; fi; }
+
+test: venv browser
 	$(PY) -m pytest -q
 
 demo: venv
 	mkdir -p out
-	$(VENV)/bin/follow sim --plot out/demo.png --json > out/demo.json
+	$(VENV)/bin/follow sim --plot out/demo.png --summary out/demo.json
 	@echo "summary: out/demo.json"
 	@echo "plot:    out/demo.png"
-	@tail -n 1 out/demo.json
 
 # Every README table from the current code (README.md says which commit made each; about an
 # hour for all the sim tables on two cores: `python -m follow.figures --list`, `--only NAME`).

@@ -33,7 +33,8 @@ design rate of eq. 3.6.5):
 All controllers see the same targets and the same noise draws. Controllers: ``p2p``,
 ``direction``, ``hybrid-printed`` and ``hybrid-prose`` (eq. 3.6.14 both ways; ``hybrid`` in
 the JSON is the weighting chosen, the prose one) on the delayed measurement, and ``fov``
-(this project's) on the ctrv tracker's estimate (see :class:`Controller`). JSON: ``runs``,
+and ``hold`` (this project's; ``hold`` is the default) on the ctrv tracker's estimate (see
+:class:`Controller`). JSON: ``runs``,
 ``seed``, ``hybrid_weighting``, ``controllers`` {NAME: {success_rate, failures,
 failure_causes}}, ``elapsed_s``, ``plot`` when one was written.
 """
@@ -45,9 +46,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.controller import laws
-from services.controller.laws import DEFAULT_GAINS, DEFAULT_LIMITS, Gains, Limits
+from services.controller.laws import DEFAULT_GAINS, DESIGN_LIMITS, Gains, Limits
 
-CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov")
+CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov", "hold")
 CAUSES = ("fov", "range", "yaw", "features")
 #: the per-frame noise model holds (runs, 16, 2, 6) arrays: keep them within a few hundred MB
 MAX_RUNS = 20_000
@@ -218,7 +219,7 @@ class Controller:
 
 
 def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains = DEFAULT_GAINS,
-             limits: Limits = DEFAULT_LIMITS, bar=None, filtered: bool = False) -> Outcome:
+             limits: Limits = DESIGN_LIMITS, bar=None, filtered: bool = False) -> Outcome:
     """Run every target against controller ``name``; vectorised over runs.
 
     ``filtered`` feeds a thesis law through the ctrv tracker too (the ablation that tells the

@@ -6,9 +6,11 @@ Topics (publisher -> subscribers):
 - ``tracker/state``      tracker -> controller                (TrackerState)
 - ``controller/cmd_vel`` controller -> hardware               (VelocityCommand)
 - ``controller/ptu``     controller -> hardware               (PtuCommand)
+- ``controller/state``   controller -> monitor, sim, view     (FollowerState)
 - ``hardware/odom``      hardware -> tracker, controller      (Odometry)
 - ``hardware/status``    hardware -> monitor                  (PlatformStatus)
 - ``hardware/ptu_state`` hardware -> capture, controller      (PtuState)
+- ``hardware/sonar``     hardware -> controller, monitor      (Sonar)
 - ``sim/truth``          sim world -> sim supervisor, capture (SimTruth)
 - ``sim/control``        sim supervisor -> sim world          (SimControl)
 - ``diag/<service>``     every service's runner               (ServiceStatus)
@@ -29,9 +31,11 @@ TOPICS = {
     "state": "tracker/state",
     "cmd_vel": "controller/cmd_vel",
     "ptu_cmd": "controller/ptu",
+    "follower": "controller/state",
     "odom": "hardware/odom",
     "status": "hardware/status",
     "ptu_state": "hardware/ptu_state",
+    "sonar": "hardware/sonar",
     "truth": "sim/truth",
     "sim_control": "sim/control",
 }
@@ -62,9 +66,11 @@ class Keys:
     state = property(lambda self: self.topic("state"))
     cmd_vel = property(lambda self: self.topic("cmd_vel"))
     ptu_cmd = property(lambda self: self.topic("ptu_cmd"))
+    follower = property(lambda self: self.topic("follower"))
     odom = property(lambda self: self.topic("odom"))
     status = property(lambda self: self.topic("status"))
     ptu_state = property(lambda self: self.topic("ptu_state"))
+    sonar = property(lambda self: self.topic("sonar"))
     truth = property(lambda self: self.topic("truth"))
     sim_control = property(lambda self: self.topic("sim_control"))
 

@@ -7,7 +7,8 @@ Every ``--interval`` seconds (1 s) it prints a compact table (stdout; redrawn in
 terminal), or with ``--json`` one JSON object per refresh on its own line; ``--duration S``
 stops after S seconds and ends with a summary object (``"final": true``).
 
-Also shown: the robot's odometry pose, and every non-zero ``*_refused`` counter of a
+Also shown: perception's last result (``target``: detected or not, in how many of the
+interval's frames, inliers, certainty), the robot's odometry pose, the sonar's nearest echo ahead and behind, and every non-zero ``*_refused`` counter of a
 service's heartbeat with its reason (capture's ``frames_refused``: "size 1280x720, expected
 640x480"). When nothing at all arrives for the robot, each refresh and the summary carry
 ``nothing_seen``: one line naming ``follow/<robot>/**``, the endpoint and the robot names
@@ -35,12 +36,15 @@ from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
 from shared.config import ConfigError
 from shared.keys import TOPICS
 from shared.messages import (
+    FollowerState,
     MessageError,
     Odometry,
     PlatformStatus,
+    PoseMeasurement,
     PtuCommand,
     PtuState,
     ServiceStatus,
+    Sonar,
     TrackerState,
     VelocityCommand,
     decode_any,
@@ -61,6 +65,8 @@ class MonitorState:
         self.latest: dict[str, tuple[float, object]] = {}  # topic -> (received at, message)
         self.diag: dict[str, tuple[float, ServiceStatus]] = {}
         self.alive: dict[str, bool] = {}
+        self.window_poses = 0  # perception results in this window, and those with the target
+        self.window_detections = 0
         self.rejected = 0
         self.rejected_by_topic: dict[str, int] = defaultdict(int)
         self.window_start = time.time()
@@ -81,6 +87,9 @@ class MonitorState:
             return
         self.window_counts[topic] += 1
         self.total_counts[topic] += 1
+        if isinstance(msg, PoseMeasurement):
+            self.window_poses += 1
+            self.window_detections += int(msg.detected)
         self.window_latency[topic].append(now - msg.header.capture_stamp)
         if isinstance(msg, ServiceStatus):
             self.diag[msg.service or topic.rsplit("/", 1)[-1]] = (now, msg)
@@ -111,10 +120,18 @@ class MonitorState:
                 ms = np.asarray(values) * 1e3
                 latency[topic] = {"p50": float(np.percentile(ms, 50)), "max": float(ms.max()), "n": int(ms.size)}
         out: dict = {"t": now, "interval_s": span, "rates_hz": rates, "latency_ms": latency}
+        age, pose = self._latest(PoseMeasurement, now)
+        out["target"] = None if pose is None else {
+            "detected": pose.detected, "inliers": pose.inliers, "matches": pose.matches, "certainty": pose.certainty,
+            "tz_m": pose.tz, "poses": self.window_poses, "detections": self.window_detections, "age_s": age}
         age, state = self._latest(TrackerState, now)
         out["tracker"] = None if state is None else {
             "status": state.status, "tx_m": state.tx, "tz_m": state.tz, "phi_rad": state.phi,
             "bearing_rad": state.bearing_rad, "since_measurement_s": state.since_measurement_s, "age_s": age}
+        age, follower = self._latest(FollowerState, now)
+        out["follower"] = None if follower is None else {
+            "state": follower.state, "for_s": max(now - follower.since, 0.0), "bearing_rad": follower.bearing_rad,
+            "age_s": age}
         age, cmd = self._latest(VelocityCommand, now)
         out["cmd_vel"] = None if cmd is None else {
             "v_m_s": cmd.v_m_s, "omega_rad_s": cmd.omega_rad_s, "law": cmd.law, "reason": cmd.reason, "age_s": age}
@@ -132,6 +149,8 @@ class MonitorState:
         out["platform"] = None if status is None else {
             "connected": status.connected, "motors_enabled": status.motors_enabled, "estop": status.estop,
             "stall": status.stall_left or status.stall_right, "watchdog_stopped": status.watchdog_stopped, "age_s": age}
+        age, ring = self._latest(Sonar, now)
+        out["sonar"] = None if ring is None else sonar_summary(ring, age)
         services = {}
         for name in sorted(set(self.alive) | set(self.diag)):
             entry: dict = {"alive": self.alive.get(name, False)}
@@ -145,6 +164,7 @@ class MonitorState:
         out["rejected"] = self.rejected
         self.window_counts.clear()
         self.window_latency.clear()
+        self.window_poses = self.window_detections = 0
         self.window_start = now
         self.refreshes += 1
         return out
@@ -165,6 +185,20 @@ class MonitorState:
         }
 
 
+def sonar_summary(ring: Sonar, age_s: float) -> dict:
+    """The nearest echo ahead (transducers with x > 0 on the base) and behind, the oldest reading."""
+    def nearest(indices: list[int]) -> Optional[dict]:
+        if not indices:
+            return None
+        i = min(indices, key=lambda k: ring.ranges_m[k])
+        return {"range_m": ring.ranges_m[i], "transducer": i, "echo": ring.ranges_m[i] < ring.max_range_m}
+
+    front = [i for i, x in enumerate(ring.x_m) if x > 0]
+    rear = [i for i, x in enumerate(ring.x_m) if x <= 0]
+    return {"front": nearest(front), "rear": nearest(rear), "ranges_m": list(ring.ranges_m),
+            "max_range_m": ring.max_range_m, "oldest_reading_s": max(ring.ages_s, default=0.0), "age_s": age_s}
+
+
 def refusals(beat: ServiceStatus) -> dict[str, dict]:
     """The refusal counters of a heartbeat (``*_refused``, e.g. capture's ``frames_refused``)
     that are not zero: name -> {count, reason} (reason: the service's note, or null)."""
@@ -183,9 +217,17 @@ def render_table(snap: dict, robot: str) -> str:
         p50 = f"{lat['p50']:.1f}" if lat else "-"
         mx = f"{lat['max']:.1f}" if lat else "-"
         lines.append(f"{topic:<24}{rate:>9.1f}{p50:>12}{mx:>12}")
+    tg = snap.get("target")
+    lines.append("target   " + ("-" if tg is None else
+                 f"{'DETECTED' if tg['detected'] else 'not seen'}  in {tg['detections']} of {tg['poses']} frames  "
+                 f"inliers {tg['inliers']}/{tg['matches']}  certainty {tg['certainty']:.2f}"
+                 + (f"  tz {tg['tz_m']:.2f} m" if tg["detected"] else "")))
     tr = snap["tracker"]
     lines.append("tracker  " + ("-" if tr is None else
                  f"{tr['status']:<10} tx {tr['tx_m']:+.2f} m  tz {tr['tz_m']:.2f} m  phi {np.degrees(tr['phi_rad']):+.0f} deg"))
+    fs = snap.get("follower")
+    lines.append("follower " + ("-" if fs is None else f"{fs['state']:<10} for {fs['for_s']:.1f} s" + (
+        f"  searching at {np.degrees(fs['bearing_rad']):+.0f} deg" if fs["state"] != "following" else "")))
     cmd = snap["cmd_vel"]
     lines.append("cmd_vel  " + ("-" if cmd is None else
                  f"v {cmd['v_m_s']:+.2f} m/s  omega {np.degrees(cmd['omega_rad_s']):+.0f} deg/s  {cmd['law']} {cmd['reason']}"))
@@ -199,6 +241,15 @@ def render_table(snap: dict, robot: str) -> str:
     lines.append("platform " + ("-" if pl is None else
                  f"battery {snap['battery_v']:.1f} V  {'connected' if pl['connected'] else 'DISCONNECTED'}"
                  f"{'  ESTOP' if pl['estop'] else ''}{'  STALL' if pl['stall'] else ''}{'  watchdog-stop' if pl['watchdog_stopped'] else ''}"))
+    sonar = snap.get("sonar")
+
+    def echo(side: Optional[dict]) -> str:
+        if side is None:
+            return "-"
+        return f"{side['range_m']:.2f} m (#{side['transducer']})" if side["echo"] else f"nothing within {sonar['max_range_m']:.1f} m"
+
+    lines.append("sonar    " + ("-" if sonar is None else
+                 f"front {echo(sonar['front'])}  rear {echo(sonar['rear'])}  oldest reading {sonar['oldest_reading_s']:.1f} s"))
     cells = []
     for name, s in snap["services"].items():
         state = "alive" if s["alive"] and not s.get("stale") else ("stale" if s["alive"] else "DOWN")

@@ -3,14 +3,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import sys
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json, parse_cpus
+from follow.commands.common import CliError, emit_json, is_loopback, json_safe, parse_cpus
+from services.sim.scenarios import SCENARIOS
+from shared.world import WORLDS, world_preset
 
-SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
-CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
+CONTROLLERS = ("p2p", "direction", "hybrid", "fov", "hold")
 MATCHERS = ("sift", "orb", "klt", "ferns")
 
 
@@ -18,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="straight", choices=SCENARIOS)
     parser.add_argument("--speed", type=float, default=1.0, metavar="M_S", help="walking speed (default 1.0 m/s)")
     parser.add_argument("--duration", type=float, default=30.0, metavar="S", help="scenario length (default 30 s)")
-    parser.add_argument("--controller", default="hybrid", choices=CONTROLLERS)
+    parser.add_argument("--controller", default="hold", choices=CONTROLLERS,
+                        help="control law (default hold; p2p, direction, hybrid: the thesis's, section 3.6)")
     parser.add_argument("--matcher", default="sift", choices=MATCHERS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--inject", action="append", default=[], metavar="FAULT",
@@ -34,7 +37,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the CPUs of every process's bus threads (asyncio loop and Zenoh's), as [bus] cpus: "
                              "auto (default: the first CPU, when there are two or more), none, or a list such as 0; "
                              "compute threads keep every CPU (docs/bus.md)")
-    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--listen", metavar="ENDPOINT",
+                        help="the bus hub's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (default: a free loopback port; "
+                             "either way it is printed on stderr)")
+    parser.add_argument("--view", action="store_true", help="start `follow view` beside the sim (prints its address)")
+    parser.add_argument("--view-port", type=int, default=0, metavar="N",
+                        help="the view's HTTP port with --view (default: a free one)")
+    parser.add_argument("--view-image", choices=("detected", "latest"), default="detected",
+                        help="the view's --image (default detected)")
+    parser.add_argument("--world", default="realistic", choices=WORLDS,
+                        help="realistic (default: other people, light, cloth, sensor errors) or ideal (the best case, for regressions)")
+    parser.add_argument("--summary", type=Path, metavar="FILE.json", help="also write the JSON summary to this file")
+    parser.add_argument("--json", action="store_true", help="print the JSON summary instead of sentences")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,48 +69,120 @@ def run(args: argparse.Namespace) -> int:
     bus_cpus = parse_cpus(args.bus_cpus, "--bus-cpus")
     if args.plot is not None and not args.plot.parent.exists():
         raise CliError(f"--plot: folder {args.plot.parent} does not exist")
+    if args.summary is not None and not args.summary.parent.exists():
+        raise CliError(f"--summary: folder {args.summary.parent} does not exist")
     if args.record is not None and not args.record.parent.exists():
         raise CliError(f"--record: folder {args.record.parent} does not exist")
+    listen = parse_listen(args.listen) if args.listen else None
+    if args.view and listen is None:
+        from follow.supervisor import free_port
+
+        listen = f"tcp/127.0.0.1:{free_port()}"
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     opts = SimOptions(scenario=args.scenario, speed_m_s=args.speed, duration_s=args.duration, controller=args.controller,
                       matcher=args.matcher, seed=args.seed, faults=faults, record=args.record, plot=args.plot,
                       run_dir=args.run_dir, fps=args.fps, pioneer_watchdog_s=args.pioneer_watchdog,
-                      bus_cpus=bus_cpus)
+                      bus_cpus=bus_cpus, world=world_preset(args.world), listen=listen)
+    viewer = start_view(listen, args.view_port, args.view_image) if args.view else None
     try:
         summary = asyncio.run(simulate(opts))
     except SimError as error:
         raise CliError(str(error)) from None
+    finally:
+        if viewer is not None:
+            stop_view(viewer)
+    if args.summary is not None:
+        args.summary.write_text(json.dumps(json_safe(summary), allow_nan=False) + "\n")
     if args.json:
         emit_json(summary)
     else:
-        _print_table(summary)
+        print(human_summary(summary))
     if args.plot:
         print(f"plot: {args.plot}", file=sys.stderr)
     return 1 if summary.get("aborted") else 0
 
 
-def _print_table(s: dict) -> None:
-    def fmt(v, unit=""):
-        return "-" if v is None else (f"{v:.3f}{unit}" if isinstance(v, float) else f"{v}{unit}")
+def parse_listen(text: str) -> str:
+    """``tcp/HOST:PORT`` with a port that is free now (a clash is a one-line error, not a
+    Zenoh traceback); a host other than loopback exposes the bus unencrypted, so it is
+    refused: remote access goes through TLS (docs/operations.md)."""
+    import socket
 
-    lat = s.get("latency_ms", {})
-    rows = [
-        ("scenario", f"{s['scenario']} at {s['speed_m_s']} m/s, {s['controller']} controller, {s['matcher']} matcher"),
-        ("frames", f"{s['frames']} ({s['frames_with_detection']} with detection)"),
-        ("lost", f"{s['lost']} (longest loss {fmt(s['longest_loss_s'], ' s')})"),
-        ("range error rms", fmt(s.get("range_error_rms_m"), " m")),
-        ("bearing error rms", fmt(s.get("bearing_error_rms_deg"), " deg")),
-        ("orientation error rms", fmt(s.get("orientation_error_rms_deg"), " deg")),
-        ("following error rms", fmt(s.get("following_error_rms_m"), " m")),
-        ("perception", fmt(s.get("perception_fps"), " fps")),
-        ("latency p50/p95/max", f"{fmt(lat.get('p50'))} / {fmt(lat.get('p95'))} / {fmt(lat.get('max'))} ms"),
-        ("distance robot/target", f"{fmt(s.get('robot_distance_m'))} / {fmt(s.get('target_distance_m'))} m"),
-        ("rejected messages", str(s.get("rejected_messages"))),
-    ]
+    proto, _, rest = text.partition("/")
+    host, _, port = rest.rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise CliError(f"--listen {text!r}: expected tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    if not is_loopback(host):
+        raise CliError(f"--listen {text!r}: the sim's bus stays on loopback; reach it remotely over TLS "
+                       "(docs/operations.md, remote monitoring)")
+    with socket.socket(socket.AF_INET6 if ":" in host.strip("[]") else socket.AF_INET) as probe:
+        try:
+            probe.bind((host.strip("[]"), int(port)))
+        except OSError as error:
+            raise CliError(f"--listen {text}: cannot listen there ({error.strerror})") from None
+    return text
+
+
+def start_view(listen: str, port: int, image: str = "detected"):
+    """`follow view` as its own OS process on the sim's bus (it must not share the sim's
+    CPU time slice, and its cost is then measurable on its own)."""
+    import subprocess
+
+    command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port),
+               "--image", image]
+    return subprocess.Popen(command, stdin=subprocess.DEVNULL)
+
+
+def stop_view(process) -> None:
+    import subprocess
+
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+def _num(value, spec: str, unit: str = "") -> str:
+    return "n/a" if value is None else f"{format(value, spec)}{unit}"
+
+
+def human_summary(s: dict) -> str:
+    """A few sentences a person reads after a run: followed or not, the errors, occlusions,
+    speed and latency (the JSON has everything)."""
+    world = (s.get("world") or {}).get("name")
+    lines = [f"{'LOST the person' if s['lost'] else 'Followed the person'}: {s['scenario']} at {s['speed_m_s']:g} m/s "
+             f"for {s['duration_s']:.1f} s ({s['controller']} controller, {s['matcher']} matcher"
+             + (f", {world} world)." if world else ").")]
+    tracker = ("the tracker never said lost" if not s.get("tracker_lost_s")
+               else f"the tracker said lost for {s['tracker_lost_s']:.1f} s")
+    lines.append(f"Longest time without a detection {_num(s['longest_loss_s'], '.1f', ' s')}; {tracker}; "
+                 f"{s['frames_with_detection']} of {s['frames']} frames detected.")
+    lines.append(f"Following error {_num(s.get('following_error_rms_m'), '.2f', ' m')} rms (the distance kept against the "
+                 f"one wanted); estimation error {_num(s.get('range_error_rms_m'), '.3f', ' m')} in range, "
+                 f"{_num(s.get('bearing_error_rms_deg'), '.1f', ' deg')} in bearing, "
+                 f"{_num(s.get('orientation_error_rms_deg'), '.1f', ' deg')} in orientation (rms).")
+    occlusions = s.get("occlusions") or []
+    if occlusions:
+        parts = [f"{o['duration_s']:.1f} s at {o['start_s']:.1f} s, "
+                 + ("never re-acquired" if o["reacquired_after_s"] is None else f"re-acquired after {o['reacquired_after_s']:.1f} s")
+                 for o in occlusions]
+        lines.append(f"Occlusions: {len(occlusions)} ({'; '.join(parts)}).")
+    else:
+        lines.append("Occlusions: none.")
+    if s.get("wrong_target_s") or s.get("min_distance_m") is not None:
+        lines.append(f"On another person: {_num(s.get('wrong_target_s'), '.1f', ' s')}; nearest person to the camera "
+                     f"{_num(s.get('min_distance_m'), '.2f', ' m')}.")
+    for search in s.get("searches") or []:
+        found = "gave up or not found" if search["found_after_s"] is None else f"found after {search['found_after_s']:.1f} s"
+        lines.append(f"Searched from {search['lost_at_s']:.1f} s: {found}.")
+    lat = s.get("latency_ms") or {}
+    lines.append(f"Perception {_num(s.get('perception_fps'), '.1f', ' fps')}; capture to command "
+                 f"{_num(lat.get('p50'), '.0f')} ms median, {_num(lat.get('p95'), '.0f')} ms p95.")
     for fault in s.get("faults", []):
-        rows.append((f"fault {fault['fault']}", f"stop latency {fmt(fault['stop_latency_s'], ' s')}, recovered {fault['recovered']}"))
+        lines.append(f"Fault {fault['fault']}: stopped after {_num(fault['stop_latency_s'], '.2f', ' s')}, "
+                     f"{'recovered' if fault['recovered'] else 'did not recover'}.")
     if s.get("aborted"):
-        rows.append(("ABORTED", s["aborted"]))
-    width = max(len(r[0]) for r in rows)
-    for name, value in rows:
-        print(f"{name:<{width}}  {value}")
+        lines.append(f"ABORTED: {s['aborted']}")
+    return "\n".join(lines)

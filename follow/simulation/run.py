@@ -20,13 +20,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from follow import sim_metrics
+from follow import reliability_metrics, sim_metrics
 from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
-from follow.supervisor import ServiceSpec, Supervisor, free_port, rss_mb
-from shared.bus import Bus, BusConfig
+from follow.sim_world import EnrolError
+from follow.supervisor import ServiceSpec, Supervisor, free_port, hosted_services, rss_mb
 from shared.messages import SimControl, header
+from shared.world import WorldConfig
 
 STARTUP_TIMEOUT_S = 60.0
 LOCK_TIMEOUT_S = 30.0
@@ -41,7 +42,7 @@ class SimOptions:
     scenario: str = "straight"
     speed_m_s: float = 1.0
     duration_s: float = 30.0
-    controller: str = "hybrid"
+    controller: str = "hold"  # the default law (services/controller/hold.py)
     matcher: str = "sift"
     seed: int = 0
     faults: list[Fault] = field(default_factory=list)
@@ -56,15 +57,10 @@ class SimOptions:
     pioneer_watchdog_s: float = 2.0
     #: the CPUs of the services' bus threads ([bus] cpus: auto, none, "0,1")
     bus_cpus: str = "auto"
-
-
-def open_hub(robot: str, cpus: str) -> tuple[Bus, dict[str, str]]:
-    """This process's bus, hosting the hub on a free loopback port, and the environment that
-    connects a child service to it."""
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub], cpus=cpus))
-    child_bus = BusConfig(robot=robot, connect=[hub], listen=["tcp/127.0.0.1:0"], cpus=cpus)
-    return bus, {**child_bus.env(), "FOLLOW_PROGRESS": "0", "PYTHONUNBUFFERED": "1"}
+    #: the world's realism parts ([world]; follow/sim_world.py writes what they need)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    #: the hub's Zenoh endpoint (``--listen``); None: a free loopback port
+    listen: Optional[str] = None
 
 
 async def _wait_for(predicate, timeout_s: float, what: str, supervisor: Supervisor) -> None:
@@ -79,12 +75,16 @@ async def simulate(opts: SimOptions) -> dict:
     """Run the closed loop as ``opts`` says; the summary (the contract's JSON fields)."""
     run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix="follow-sim-"))
     run_dir.mkdir(parents=True, exist_ok=True)
-    config_path = write_run_files(opts, run_dir)
-    bus, env = open_hub("sim", opts.bus_cpus)
+    try:
+        config_path = write_run_files(opts, run_dir)
+    except EnrolError as error:
+        raise SimError(str(error)) from None
     threads = {"perception": 2, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
              for name in SERVICES]
-    supervisor = Supervisor(specs, env, run_dir / "logs")
+    hub = opts.listen or f"tcp/127.0.0.1:{free_port()}"
+    bus, supervisor = hosted_services("sim", opts.bus_cpus, specs, run_dir / "logs", listen=hub)
+    print(f"bus: {hub} (robot sim); watch it with: follow monitor --connect {hub} --robot sim", file=sys.stderr, flush=True)
     recorder = Recorder(bus)
     rec = recorder.recording
     control = bus.publisher(bus.keys.sim_control)
@@ -101,7 +101,12 @@ async def simulate(opts: SimOptions) -> dict:
     try:
         await supervisor.start()
         await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
-        await _wait_for(lambda: any(p.detected for p in rec.poses[-5:]), LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
+        # locked on: perception sees the person and the tracker has an estimate (the walk's metrics
+        # count from its start, so a tracker still without one then would count as a loss)
+        def locked() -> bool:
+            return any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status not in sim_metrics.NO_ESTIMATE
+
+        await _wait_for(locked, LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
         started_wall = time.time()
         for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
             control.put(SimControl(header(0), command="start"))
@@ -122,6 +127,10 @@ async def simulate(opts: SimOptions) -> dict:
             if opts.progress and now - last_print >= (1.0 if sys.stderr.isatty() else 5.0):
                 last_print = now
                 _progress_line(recorder, now - started_wall, opts.duration_s)
+            failed = supervisor.failures()  # exit 2: a config or file error, never restarted
+            if failed:
+                aborted = "; ".join(f"{name} exited with 2: {line}" for name, line in failed.items())
+                break
             crashed = [n for n in SERVICES if not supervisor.alive(n) and not any(f.kind == "kill" for f in faults)]
             if crashed and all(supervisor.services[n].starts > 5 for n in crashed):
                 aborted = f"{', '.join(crashed)} keep crashing"
@@ -142,12 +151,12 @@ async def simulate(opts: SimOptions) -> dict:
     rec = recorder.finish()
     t_ref = started_wall or ended_wall
     setup = {"scenario": opts.scenario, "controller": opts.controller, "matcher": opts.matcher,
-             "speed_m_s": opts.speed_m_s}
+             "speed_m_s": opts.speed_m_s, "world": opts.world.summary()}
     summary = sim_metrics.summarise(rec, setup, opts.desired_range_m, t_ref, ended_wall, aborted)
     summary["processes"] = pids
     summary["restarts"] = restarts
     series = {**supervisor.rss, "supervisor": own_rss}
-    summary["memory"] = sim_metrics.memory_summary(series, t_ref)
+    summary["memory"] = reliability_metrics.memory_summary(series, t_ref)
     summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
     summary["run_dir"] = str(run_dir)
     if recorded is not None:
@@ -172,5 +181,5 @@ def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:
     cmd_text = f"v {cmd.v:+.2f} m/s w {cmd.omega:+.2f} rad/s" if cmd else "no command"
     tty = sys.stderr.isatty()
     lead = "\r" if tty else ""
-    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {len(rec.frame_times)}  detections {detected}  "
+    print(f"{lead}sim {elapsed:5.1f}/{total:.0f} s  frames {len(rec.frame_stamps)}  detections {detected}  "
           f"tracker {state:<10} {cmd_text}   ", end="" if tty else "\n", file=sys.stderr, flush=True)

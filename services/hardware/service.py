@@ -1,7 +1,8 @@
 """The hardware service: bus in (velocity, PTU set-points), drivers, bus out (odometry, status, PTU state).
 
 Subscribes ``controller/cmd_vel`` (VelocityCommand) and ``controller/ptu`` (PtuCommand);
-publishes ``hardware/odom`` (Odometry) and ``hardware/status`` (PlatformStatus) on
+publishes ``hardware/odom`` (Odometry), ``hardware/status`` (PlatformStatus) and, with
+``sonar`` (default true), ``hardware/sonar`` (Sonar: the ring's latest ranges) on
 every SIP (and once a second while the robot is unreachable), ``hardware/ptu_state``
 (PtuState) at ``ptu_rate_hz``.
 
@@ -24,15 +25,22 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from dataclasses import dataclass, field
 
 from services.hardware import arcos
+from services.hardware.odometry import SipState
 from services.hardware.pioneer import PioneerConfig, PioneerDriver
 from services.hardware.ptu_d46 import PtuD46, PtuError, PtuLinkError
-from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, VelocityCommand, header, now
+from shared.backoff import Backoff
+from services.hardware.sonar import SonarRing
+from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, Sonar, VelocityCommand, header, now
 from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
+#: the PTU's reconnection schedule (shared/backoff.py)
+PTU_RECONNECT_FIRST_S = 0.1
+PTU_RECONNECT_MAX_S = 2.0
 
 
 @dataclass
@@ -50,6 +58,8 @@ class HardwareConfig:
     stop_guard: bool = True
     #: ... and when the driver's heartbeat pauses this long (SIGSTOP, a hang; 0: off)
     stop_guard_silence_s: float = 0.4
+    #: enable the sonar ring (SONAR 1) and publish its ranges on hardware/sonar
+    sonar: bool = True
     limits: SpeedLimits = field(default_factory=SpeedLimits)
 
     def validate(self) -> None:
@@ -83,7 +93,7 @@ async def main(ctx) -> None:
     if HardwareConfig.present(cfg.pioneer_port):
         driver, publish_status = _pioneer(ctx, cfg)
         tasks.append(asyncio.create_task(driver.run()))
-        tasks.append(asyncio.create_task(_status_while_down(driver, publish_status)))
+        tasks.append(asyncio.create_task(_status_while_down(ctx, driver, publish_status)))
         closers.append(driver.close)
     else:
         ctx.log.info("no pioneer_port: running without the robot base")
@@ -110,9 +120,10 @@ def _pioneer(ctx, cfg: HardwareConfig):
     """The driver, wired to the bus, and the function that publishes its PlatformStatus."""
     odom_pub = ctx.bus.publisher(ctx.keys.odom)
     status_pub = ctx.bus.publisher(ctx.keys.status)
+    sonar_pub = ctx.bus.publisher(ctx.keys.sonar)
     driver: PioneerDriver
 
-    def publish_status(state: arcos.SipState | None) -> None:
+    def publish_status(state: SipState | None) -> None:
         status = PlatformStatus(header(0), connected=driver.connected, watchdog_stopped=driver.watchdog_stopped, rejected_packets=driver.rejected_packets)
         if state is not None:
             status.battery_v = state.battery_v
@@ -123,7 +134,7 @@ def _pioneer(ctx, cfg: HardwareConfig):
             status.bumpers = state.bumpers
         status_pub.put(status)
 
-    def on_sip(state: arcos.SipState) -> None:
+    def on_sip(state: SipState) -> None:
         odom_pub.put(
             Odometry(
                 header(0),
@@ -137,6 +148,9 @@ def _pioneer(ctx, cfg: HardwareConfig):
             )
         )
         publish_status(state)
+        if cfg.sonar and driver.sonar.started:
+            sonar_pub.put(sonar_message(driver.sonar, time.monotonic()))
+            ctx.counters.update(sonar_readings=driver.sonar.readings, sonar_refused=driver.sonar.refused)
         ctx.counters.update(
             sips=driver.sips,
             rejected_packets=driver.rejected_packets,
@@ -152,7 +166,8 @@ def _pioneer(ctx, cfg: HardwareConfig):
             ctx.counters["firmware_watchdog_ms"] = driver.robot_config.watchdog_ms
 
     driver = PioneerDriver(cfg.pioneer_port, PioneerConfig(baud=cfg.baud, switch_baud=cfg.switch_baud, watchdog_s=cfg.watchdog_s, limits=cfg.limits,
-                                                        stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s), on_sip=on_sip)
+                                                        stop_guard=cfg.stop_guard, guard_silence_s=cfg.stop_guard_silence_s,
+                                                        sonar=cfg.sonar), on_sip=on_sip)
 
     def on_cmd_vel(msg: VelocityCommand) -> None:
         ctx.count("cmd_vel_in")
@@ -175,32 +190,45 @@ def _pioneer(ctx, cfg: HardwareConfig):
     return driver, publish_status
 
 
-async def _status_while_down(driver: PioneerDriver, publish_status) -> None:
-    """While no SIPs arrive, still say so once a second (connected=False)."""
+def sonar_message(ring: SonarRing, t_s: float) -> Sonar:
+    """The ring's latest ranges and their ages at ``t_s`` (the driver's monotonic clock) as a Sonar message."""
+    return Sonar(header(0), max_range_m=ring.max_range_m, ranges_m=list(ring.ranges_m), ages_s=ring.ages_s(t_s),
+                 x_m=[t.x_m for t in ring.transducers], y_m=[t.y_m for t in ring.transducers],
+                 heading_rad=[t.heading_rad for t in ring.transducers])
+
+
+async def _status_while_down(ctx, driver: PioneerDriver, publish_status) -> None:
+    """While no SIPs arrive, still say so once a second (connected=False), with the failed
+    connection attempts in the heartbeat's counters."""
     while True:
         await asyncio.sleep(1.0)
         if not driver.connected:
             publish_status(driver.state)
+            ctx.counters["connect_failures"] = driver.connect_failures
 
 
 async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
     state_pub = ctx.bus.publisher(ctx.keys.ptu_state)
     commands = ctx.bus.latest(ctx.keys.ptu_cmd, PtuCommand)
     period = 1.0 / cfg.ptu_rate_hz
-    delay = 0.1
+    backoff = Backoff(PTU_RECONNECT_FIRST_S, PTU_RECONNECT_MAX_S)
     last_speed = None
     while True:
         if not ptu.connected or ptu.pan is None:
             try:
                 await ptu.open()
-                delay, last_speed = 0.1, None
+                backoff.reset()
+                last_speed = None
                 ctx.count("ptu_connects")
             except (PtuLinkError, PtuError) as error:
-                ctx.log.warning("ptu %s: %s; retrying in %.1f s", cfg.ptu_port, error, delay)
+                delay = backoff.next_delay()
+                ctx.count("ptu_connect_failures")
+                if backoff.should_report():  # once per backoff step, not at every attempt
+                    ctx.log.warning("ptu: %s; retrying in %.1f s (failure %d; said again at failure %d or within %.0f s)",
+                                    error, delay, backoff.failures, 2 * backoff.failures, backoff.report_max_s)
                 state_pub.put(PtuState(header(0), connected=False))
                 await ptu.close()
                 await asyncio.sleep(delay)
-                delay = min(2 * delay, 2.0)
                 continue
         try:
             command = commands.take()

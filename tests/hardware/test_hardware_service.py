@@ -13,7 +13,7 @@ from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoin
 from services.hardware.service import HardwareConfig, is_stale
 from shared.bus import Bus, BusConfig
 from shared.config import ConfigError, section
-from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, VelocityCommand, header, now
+from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, Sonar, VelocityCommand, header, now
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -33,7 +33,8 @@ def test_config_section_and_staleness():
 
 async def test_service_end_to_end(tmp_path, hub_endpoint):
     robot_name = "hwtest"
-    robot = PioneerEmulator(trans_accel_m_s2=2.0)
+    # a peer that starts its position at 0 on every OPEN (issue 16): the odometry on the bus must not jump
+    robot = PioneerEmulator(trans_accel_m_s2=2.0, odometry_resets_on_open=True)
     unit = PtuEmulator()
     p3at_link, ptu_link = str(tmp_path / "p3at"), str(tmp_path / "ptu")
     bus = Bus.open(BusConfig(robot=robot_name, connect=[], listen=[hub_endpoint]))
@@ -41,6 +42,8 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
     status: list[PlatformStatus] = []
     ptu_state: list[PtuState] = []
     diag: list[ServiceStatus] = []
+    sonar: list[Sonar] = []
+    bus.subscribe(bus.keys.sonar, Sonar, sonar.append)
     bus.subscribe(bus.keys.odom, Odometry, odom.append)
     bus.subscribe(bus.keys.status, PlatformStatus, status.append)
     bus.subscribe(bus.keys.ptu_state, PtuState, ptu_state.append)
@@ -58,6 +61,12 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
         )
         try:
             await until(lambda: odom and status and status[-1].connected, timeout=20, what="odometry from the service")
+            # the sonar ring: enabled by the driver, every transducer's range on hardware/sonar
+            assert robot.sonar_enabled
+            robot.sonar_ranges_mm = [500 + 100 * i for i in range(16)]
+            await until(lambda: sonar and sonar[-1].ranges_m == pytest.approx([0.5 + 0.1 * i for i in range(16)]),
+                        what="sonar ranges on the bus")
+            assert len(sonar[-1].x_m) == 16 and max(sonar[-1].ages_s) < 1.0 and sonar[-1].max_range_m == pytest.approx(4.335)
             # fresh commands drive the robot (clamped to the configured 0.5 m/s)
             for _ in range(20):
                 cmd_vel.put(VelocityCommand(header(0), v_m_s=0.8, omega_rad_s=0.0))
@@ -93,10 +102,15 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             await until(lambda: diag and diag[-1].rejected >= 4 and diag[-1].counters.get("cmd_vel_stale", 0) >= 1, what="heartbeat counters")
             assert diag[-1].counters["rejected_packets"] > 0 and diag[-1].counters["serial_noise_bytes"] > 0
             # the serial link vanishes: status says so while it is down, then the driver is back
+            before = odom[-1]
+            assert before.x_m > 0.3  # it drove: a reset to 0 would show
             pioneer_ep.unplug(1.5)
             await until(lambda: not status[-1].connected, what="status: disconnected")
             await until(lambda: status[-1].connected, timeout=15, what="status: reconnected")
             await until(lambda: diag[-1].counters.get("reconnects", 0) >= 1, what="reconnect counted")
+            n = len(odom)
+            await until(lambda: len(odom) > n + 2, what="odometry after the reconnection")
+            assert (odom[-1].x_m, odom[-1].y_m) == pytest.approx((before.x_m, before.y_m), abs=0.01)  # no jump
             assert child.returncode is None, "the service died"
         finally:
             bus.close()
@@ -105,3 +119,30 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             _, err = await asyncio.wait_for(child.communicate(), 20)
         assert child.returncode == 0, err.decode()[-3000:]
         await until(lambda: not robot.is_open, what="service CLOSEd the robot on exit")
+
+
+async def test_a_missing_serial_port_is_said_once_per_backoff_step(tmp_path, hub_endpoint):
+    """Issue 18 item 7 with the real service process: ten failed attempts on a missing port
+    give four lines (failures 1, 2, 4, 8), each naming the port once."""
+    robot_name = "hwmissing"
+    missing = str(tmp_path / "ttyUSB9")
+    bus = Bus.open(BusConfig(robot=robot_name, connect=[], listen=[hub_endpoint]))
+    diag: list[ServiceStatus] = []
+    bus.subscribe(bus.keys.diag("hardware"), ServiceStatus, diag.append)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    child = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "services.hardware", "--robot", robot_name,
+        "--connect", hub_endpoint, "--listen", "tcp/127.0.0.1:0", "--set", f'hardware.pioneer_port="{missing}"',
+        env=env, stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )
+    try:
+        await until(lambda: diag and diag[-1].counters.get("connect_failures", 0) >= 10, timeout=30,
+                    what="ten failed attempts in the heartbeat")
+    finally:
+        bus.close()
+        child.send_signal(signal.SIGTERM)
+        _, err = await asyncio.wait_for(child.communicate(), 20)
+    lines = [line for line in err.decode().splitlines() if "cannot open" in line]
+    said_at = [int(line.split("(failure ")[1].split(";")[0]) for line in lines]
+    assert said_at[:4] == [1, 2, 4, 8] and said_at == [2**i for i in range(len(said_at))], lines  # not every 0.5 s
+    assert all(line.count(missing) == 1 and "No such file or directory" in line for line in lines)

@@ -15,6 +15,8 @@ import time
 import pytest
 from sockets import descendants, sockets_of
 
+from follow import sim_metrics
+
 pytestmark = pytest.mark.e2e
 
 SERVICES = {"sim", "hardware", "capture", "perception", "tracker", "controller"}
@@ -25,7 +27,7 @@ def _run_sim(args, inspect=None, timeout=240):
     while all six services (and their Zenoh sessions) are up, again until it returns something other
     than None. Returns (summary, inspect's result)."""
     env = {**os.environ, "FOLLOW_PROGRESS": "0"}
-    proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", *args], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--json", "--world", "ideal", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     seen = None
     try:
@@ -122,7 +124,10 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_h
     hw = summary["counters"]["hardware"]
     assert hw["serial_noise_bytes"] > 0 or hw["rejected_packets"] > 0
     assert summary["restarts"]["controller"] == 1 and summary["restarts"]["tracker"] == 1
-    assert summary["lost"] is False
+    # Perception never lost the person; the tracker had no estimate only while it was dead and
+    # restarting (so the run counts as lost: the restarted tracker starts without a track).
+    assert summary["longest_loss_s"] <= 1.0
+    assert summary["tracker_lost_s"] <= faults["kill:tracker"]["resumed_after_s"] + sim_metrics.STATE_HOLD_S
     print(json.dumps(summary["faults"]))
 
 
