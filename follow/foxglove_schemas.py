@@ -158,7 +158,7 @@ def scene_update(scene: ViewScene, stamp: float):
         body("person_truth", truth.person_x_m, truth.person_y_m, truth.person_heading_rad, (0.0, 0.8, 0.3))
         for i, person in enumerate(getattr(truth, "people", []) or []):
             body(f"people/{i}", person[0], person[1], person[2] if len(person) > 2 else None, (0.5, 0.5, 0.5))
-    path("robot", list(scene.robot_path), (0.2, 0.4, 1.0))
+    path("robot", list(scene.robot_path), (0.2, 0.4, 1.0))  # [x, y] lists
     path("person_estimate", list(scene.person_path), (1.0, 0.6, 0.0))
     path("person_truth", list(scene.truth_person_path), (0.0, 0.8, 0.3))
     return SceneUpdate(entities=entities)
@@ -168,9 +168,9 @@ def plots(scene: ViewScene) -> Optional[dict]:
     """The latest range, bearing, v and omega as one JSON object (None before any)."""
     out = {}
     for name in ("range_m", "bearing_rad", "v_m_s", "omega_rad_s"):
-        series = scene.series[name]
-        if series.v:
-            out[name] = series.v[-1]
+        points = scene.series[name].points
+        if points:
+            out[name] = points[-1][1]
     return out or None
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Optional
 
 #: How much history the plots and paths keep: samples at most every ``SAMPLE_PERIOD_S``.
@@ -27,21 +26,24 @@ HISTORY = 600
 SAMPLE_PERIOD_S = 0.1
 
 
-@dataclass
 class Series:
-    """One time series: (t_s, value) pairs, oldest dropped past ``HISTORY``."""
+    """One time series: [t_s, value] pairs (t relative to ``t0``, rounded when added, so that
+    a snapshot only copies them), at most one per ``SAMPLE_PERIOD_S``, oldest dropped past
+    ``maxlen``."""
 
-    t: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    v: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    def __init__(self, maxlen: int = HISTORY) -> None:
+        self.points: deque = deque(maxlen=maxlen)
+        self._last_t = -math.inf
 
-    def add(self, t: float, value: float) -> None:
+    def add(self, t: float, value: float, t0: float) -> None:
         """Keep (t, value) unless the last kept sample is under ``SAMPLE_PERIOD_S`` old."""
-        if math.isfinite(value) and (not self.t or t - self.t[-1] >= SAMPLE_PERIOD_S - 1e-6):  # stamps jitter
-            self.t.append(t)
-            self.v.append(value)
+        if math.isfinite(value) and t - self._last_t >= SAMPLE_PERIOD_S - 1e-6:  # stamps jitter
+            self._last_t = t
+            self.points.append([round(t - t0, 3), round(value, 4)])
 
-    def since(self, t0: float) -> list[list[float]]:
-        return [[round(t - t0, 3), round(v, 4)] for t, v in zip(self.t, self.v)]
+    @property
+    def values(self) -> list[float]:
+        return [v for _, v in self.points]
 
 
 #: A path gets a new point once it is this far from the last one.
@@ -53,7 +55,7 @@ def extend_path(path: deque, point: tuple[float, float]) -> None:
     if not (math.isfinite(point[0]) and math.isfinite(point[1])):
         return
     if not path or math.hypot(point[0] - path[-1][0], point[1] - path[-1][1]) >= PATH_STEP_M:
-        path.append((float(point[0]), float(point[1])))
+        path.append([round(float(point[0]), 3), round(float(point[1]), 3)])
 
 
 def person_in_odom(robot_x: float, robot_y: float, robot_theta: float, tx: float, tz: float,
@@ -85,8 +87,7 @@ class ViewScene:
         self.person_path: deque = deque(maxlen=history)
         self.truth_robot_path: deque = deque(maxlen=history)
         self.truth_person_path: deque = deque(maxlen=history)
-        self.series = {name: Series(deque(maxlen=history), deque(maxlen=history))
-                       for name in ("range_m", "bearing_rad", "v_m_s", "omega_rad_s", "truth_range_m", "truth_bearing_rad")}
+        self.series = {name: Series(history) for name in ("range_m", "bearing_rad", "v_m_s", "omega_rad_s", "truth_range_m", "truth_bearing_rad")}
         self.messages = 0
 
     def _t(self, stamp: float) -> float:
@@ -107,8 +108,8 @@ class ViewScene:
             self._on_tracker(msg, self._t(stamp))
         elif kind == "cmd_vel":
             self.cmd = msg
-            self.series["v_m_s"].add(self._t(stamp), msg.v_m_s)
-            self.series["omega_rad_s"].add(stamp, msg.omega_rad_s)
+            self.series["v_m_s"].add(self._t(stamp), msg.v_m_s, self.t0)
+            self.series["omega_rad_s"].add(stamp, msg.omega_rad_s, self.t0)
         elif kind == "odom":
             self.odom = msg
             self._t(stamp)
@@ -123,8 +124,8 @@ class ViewScene:
     def _on_tracker(self, msg, t: float) -> None:
         self.tracker = msg
         if msg.status in ("tracking", "predicting"):
-            self.series["range_m"].add(t, math.hypot(msg.tx, msg.tz))
-            self.series["bearing_rad"].add(t, msg.bearing_rad)
+            self.series["range_m"].add(t, math.hypot(msg.tx, msg.tz), self.t0)
+            self.series["bearing_rad"].add(t, msg.bearing_rad, self.t0)
             if self.odom is not None:
                 extend_path(self.person_path, person_in_odom(self.odom.x_m, self.odom.y_m, self.odom.theta_rad,
                                                              msg.tx, msg.tz, self.pan_forward_m))
@@ -134,9 +135,9 @@ class ViewScene:
         extend_path(self.truth_robot_path, (msg.robot_x_m, msg.robot_y_m))
         extend_path(self.truth_person_path, (msg.person_x_m, msg.person_y_m))
         dx, dy = msg.person_x_m - msg.robot_x_m, msg.person_y_m - msg.robot_y_m
-        self.series["truth_range_m"].add(t, math.hypot(dx, dy))
+        self.series["truth_range_m"].add(t, math.hypot(dx, dy), self.t0)
         bearing = math.atan2(dy, dx) - msg.robot_theta_rad
-        self.series["truth_bearing_rad"].add(t, math.atan2(math.sin(bearing), math.cos(bearing)))
+        self.series["truth_bearing_rad"].add(t, math.atan2(math.sin(bearing), math.cos(bearing)), self.t0)
 
     def estimate(self) -> Optional[tuple[float, float]]:
         """The person's estimated position in ``odom`` now (None before odometry and a track)."""
@@ -160,8 +161,8 @@ class ViewScene:
         return out
 
     def snapshot(self) -> dict:
-        """Everything but the image, as plain JSON types (what the page draws)."""
-        t0 = self.t0 or 0.0
+        """Everything but the image, as plain JSON types (what the page draws). Paths and
+        series are finite by construction; the rest is validated messages' fields."""
         out: dict = {"messages": self.messages, "frames": self.frame_count}
         frame = self.latest_frame
         out["frame"] = None if frame is None else {"seq": frame.header.seq, "width": frame.width, "height": frame.height}
@@ -190,8 +191,7 @@ class ViewScene:
             "robot": {"x_m": truth.robot_x_m, "y_m": truth.robot_y_m, "theta_rad": truth.robot_theta_rad},
             "person": {"x_m": truth.person_x_m, "y_m": truth.person_y_m, "heading_rad": truth.person_heading_rad},
             "people": [list(p) for p in getattr(truth, "people", []) or []]}
-        out["paths"] = {name: [[round(x, 3), round(y, 3)] for x, y in path] for name, path in (
-            ("robot", self.robot_path), ("person", self.person_path), ("truth_robot", self.truth_robot_path),
-            ("truth_person", self.truth_person_path))}
-        out["series"] = {name: s.since(t0) for name, s in self.series.items()}
+        out["paths"] = {"robot": list(self.robot_path), "person": list(self.person_path),
+                        "truth_robot": list(self.truth_robot_path), "truth_person": list(self.truth_person_path)}
+        out["series"] = {name: list(s.points) for name, s in self.series.items()}
         return out

@@ -56,6 +56,7 @@ class LiveView:
         self.image_mode = image
         self.scene = ViewScene()
         self.lock = threading.Lock()
+        self.new_frame = threading.Condition(self.lock)  # the image long-poll waits on it
         self.frames: OrderedDict[int, object] = OrderedDict()  # seq -> Frame
         self.jpegs: OrderedDict[int, bytes] = OrderedDict()
         self.image_period_s = 1.0 / image_hz
@@ -76,6 +77,7 @@ class LiveView:
                 self.frames[msg.header.seq] = msg
                 while len(self.frames) > FRAMES_KEPT:
                     self.frames.popitem(last=False)
+                self.new_frame.notify_all()
 
     def on_rejected(self) -> None:
         with self.lock:
@@ -99,10 +101,20 @@ class LiveView:
             self._image_frame = self.frames[seq]  # kept until the next pick, however slow the page is
         return self._image_seq
 
-    def image(self) -> Optional[dict]:
-        """The frame to show now and, when it has one, its detection (the page's image loop)."""
+    def image(self, after: Optional[int] = None, wait_s: float = 1.0) -> Optional[dict]:
+        """The frame to show and, when it has one, its detection (the page's image loop).
+        With ``after``, waits up to ``wait_s`` for a frame other than that one (a long poll:
+        the page asks once per image, not in a busy loop)."""
+        deadline = time.monotonic() + wait_s
         with self.lock:
-            return self._image_locked(time.monotonic())
+            shown = self._image_locked(time.monotonic())
+            while after is not None and (shown is None or shown["seq"] == after):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self.new_frame.wait(left)
+                shown = self._image_locked(time.monotonic())
+            return shown
 
     def _image_locked(self, now: float) -> Optional[dict]:
         seq = self._pick_image(now)
@@ -169,14 +181,15 @@ def make_handler(view: LiveView, page: bytes):
             if path in ("/", "/index.html"):
                 self._send(200, page, "text/html; charset=utf-8")
             elif path == "/image.json":
-                self._send(200, json.dumps(view.image()).encode(), "application/json")
+                after = _int_param(query, "after")
+                self._send(200, json.dumps(view.image(after)).encode(), "application/json")
             elif path == "/state.json":
-                self._send(200, json.dumps(json_safe(view.state()), allow_nan=False).encode(), "application/json")
+                state = view.state()
+                bulk = {k: state.pop(k) for k in ("paths", "series")}  # finite by construction: not walked again
+                self._send(200, json.dumps({**json_safe(state), **bulk}, allow_nan=False).encode(), "application/json")
             elif path == "/frame.jpg":
-                params = dict(p.partition("=")[::2] for p in query.split("&") if p)
-                try:
-                    seq = int(params.get("seq", ""))
-                except ValueError:
+                seq = _int_param(query, "seq")
+                if seq is None:
                     self._send(400, b"seq must be an integer\n", "text/plain")
                     return
                 data = view.jpeg(seq)
@@ -193,6 +206,15 @@ def make_handler(view: LiveView, page: bytes):
         do_PUT = do_DELETE = do_POST
 
     return Handler
+
+
+def _int_param(query: str, name: str) -> Optional[int]:
+    """An integer query parameter, None when absent or not an integer."""
+    value = dict(p.partition("=")[::2] for p in query.split("&") if p).get(name, "")
+    try:
+        return int(value)
+    except ValueError:
+        return None
 
 
 def serve(view: LiveView, host: str, port: int, tls: Optional[ssl.SSLContext]) -> ThreadingHTTPServer:

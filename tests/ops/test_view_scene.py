@@ -30,16 +30,16 @@ def test_extend_path_keeps_steps_and_refuses_non_finite():
     extend_path(path, (PATH_STEP_M / 2, 0.0))  # too close: dropped
     extend_path(path, (PATH_STEP_M * 1.5, 0.0))
     extend_path(path, (float("nan"), 0.0))
-    assert list(path) == [(0.0, 0.0), (PATH_STEP_M * 1.5, 0.0)]
+    assert list(path) == [[0.0, 0.0], [PATH_STEP_M * 1.5, 0.0]]
 
 
 def test_series_decimates_and_drops_non_finite():
-    s = Series(deque(maxlen=5), deque(maxlen=5))
+    s = Series(maxlen=5)
     for i in range(20):
-        s.add(100.0 + i * SAMPLE_PERIOD_S / 2, float(i))
-    s.add(200.0, float("inf"))
-    assert list(s.v) == [10.0, 12.0, 14.0, 16.0, 18.0]  # every other sample, the newest five
-    assert s.since(100.0)[0] == [pytest.approx(0.5), 10.0]
+        s.add(100.0 + i * SAMPLE_PERIOD_S / 2, float(i), t0=100.0)
+    s.add(200.0, float("inf"), t0=100.0)
+    assert s.values == [10.0, 12.0, 14.0, 16.0, 18.0]  # every other sample, the newest five
+    assert s.points[0] == [pytest.approx(0.5), 10.0]  # time from t0
 
 
 def test_snapshot_from_a_short_run():
