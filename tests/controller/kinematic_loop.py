@@ -104,3 +104,23 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
     start = round(2.0 / DT_S)  # after the start-up
     return Result(float(np.sqrt(np.mean(np.square(errors[start:])))), float(min(distances)), searches,
                   search.state == "given_up")
+
+
+def main() -> None:
+    """A markdown table of hold vs hybrid on every scenario, seed 0, at 1.0 and 1.5 m/s."""
+    from services.sim.scenarios import SCENARIOS
+
+    print("| scenario | speed | law | range error rms (m) | min distance (m) | searches: out of view for (s) |")
+    print("|---|---|---|---|---|---|")
+    for speed in (1.0, 1.5):
+        for scenario in SCENARIOS:
+            for law in ("hold", "hybrid"):
+                r = run(scenario, speed, 0, law)
+                found = ", ".join("never" if s["found_after_s"] is None else f"{s['out_of_view_for_s']:.2f}"
+                                  for s in r.searches) or "-"
+                print(f"| {scenario} | {speed:g} | {law} | {r.range_error_rms_m:.3f} | {r.min_distance_m:.2f} | {found} |",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
