@@ -192,6 +192,14 @@ def controller_design_table(bar) -> tuple[str, dict, str]:
     return markdown_table(["loop", "computed", "thesis"], rows), report, "follow experiment controller-design"
 
 
+def pot_tracking_table(bar) -> tuple[str, dict, str]:
+    from experiments import planar_tracking
+
+    report = planar_tracking.run(REPO.parent / "shared" / "data" / "pot-V25_2", ("sift", "klt"))
+    bar.update(1)
+    return planar_tracking.markdown(report), report, "follow bench track --dataset ../shared/data/pot-V25_2 --markdown"
+
+
 @dataclass(frozen=True)
 class Figure:
     name: str
@@ -209,6 +217,7 @@ FIGURES = {f.name: f for f in [
            lambda bar: sim_worlds("realistic", 1.5, TARGET_SCENARIOS, (0, 1, 2), bar)),
     Figure("world-ideal-1.0", len(SCENARIOS), lambda bar: sim_worlds("ideal", 1.0, SCENARIOS, (0,), bar)),
     Figure("pose-sim", 1, pose_sim_table),
+    Figure("pot-tracking", 1, pot_tracking_table),
     Figure("controller-design", 1, controller_design_table),
 ]}
 
