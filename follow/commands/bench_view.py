@@ -124,9 +124,7 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
         image_hz.append(_state(url).get("image_hz", 0.0))
     t1, c1 = time.monotonic(), cpu_seconds(view_pid)
     if args.screenshot:
-        import cv2
-
-        cv2.imwrite(args.screenshot, browser.screenshot())
+        _screenshot(browser, args.screenshot, alive=lambda: sim.poll() is None)
     return {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
             "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
 
@@ -190,7 +188,7 @@ async def _bus_source(args) -> dict:
             await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
         t1, c1 = time.monotonic(), cpu_seconds(view.pid)
         if args.screenshot:
-            cv2.imwrite(args.screenshot, browser.screenshot())
+            _screenshot(browser, args.screenshot, alive=lambda: view.poll() is None)
         out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
                     "image_hz_served": image_hz, "frames_published": i})
     finally:
@@ -204,6 +202,20 @@ async def _bus_source(args) -> dict:
         bus.close()
     out["load_end"] = load_average()
     return out
+
+
+def _screenshot(browser, path: str, alive) -> None:
+    """Save the page, preferably while it shows a frame with a detection (up to 10 s; the
+    page as it is otherwise: the picture says what the run was)."""
+    import cv2
+
+    from follow.headless_browser import BrowserError
+
+    try:
+        browser.wait_for("window.followView && followView.shownDetected", 10, "a detected frame", alive=alive)
+    except BrowserError:
+        pass
+    cv2.imwrite(path, browser.screenshot())
 
 
 def _state(url: str) -> dict:
