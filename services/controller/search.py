@@ -13,7 +13,8 @@ compensated, for its ``reacquire_within_s``) and the time, and says what to do:
   until it is within reach (it does not drive: the person's whereabouts are a guess). A
   fresh measurement (status ``tracking``) ends the search: the tracker fuses a detection
   after a loss only when it is consistent with the prediction (its re-acquisition gate,
-  services/tracker/ekf.py), so a look-alike elsewhere never ends it.
+  services/tracker/ekf.py), so a look-alike elsewhere never ends it. ``predicting`` counts
+  as a live track too (the loop may tick only on the coasting states between two fusions).
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
@@ -83,7 +84,7 @@ class Search:
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
             self.bearing = predicted_bearing  # the last prediction is kept when it runs out
-        if status == "tracking":
+        if status in ("tracking", "predicting"):  # a live track (after a loss: one the gate let in)
             self._seen_target = True
             if self.state != "following":
                 self._enter("following", now)

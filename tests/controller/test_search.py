@@ -58,6 +58,13 @@ def test_re_detection_ends_the_search_and_blind_or_stale_change_nothing():
     assert search.step("tracking", None, 4.0).state == "following"
 
 
+def test_a_coasting_track_counts_as_followed_and_ends_a_search():
+    search = Search(CONFIG)
+    search.step("predicting", None, 0.0)  # the loop ticked only between fusions
+    assert search.step("lost", 0.3, 1.0).state == "searching"
+    assert search.step("predicting", None, 2.0).state == "following"
+
+
 def test_config_validation():
     with pytest.raises(ValueError):
         SearchConfig(give_up_after_s=0.0).validate()
