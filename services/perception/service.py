@@ -14,7 +14,10 @@ Config section ``[perception]`` (:class:`PerceptionServiceConfig`): the algorith
 ``template_width_m`` (its physical width; or ``template = "sim"`` / ``"sim:D"`` to enrol
 the capture renderer's fronto-parallel view at D metres, default 1.5, width taken from
 the render), ``template_box`` ([x, y, w, h] or empty),
-``camera`` (calibration JSON, or ``"sim"`` for shared.camera.sim_camera()), ``threads``
+``camera`` (calibration JSON, or ``"sim"`` for shared.camera.sim_camera(); empty, the default:
+the sim's lens when the template is the sim's, else none: no pose, and a loud warning at start
+and in every heartbeat's ``no_calibration`` counter, never the sim's lens on real footage),
+``threads``
 (cv2.setNumThreads, default 1; docs/perception.md "Speed at 640x480" has the measurements) and
 ``max_frame_age_s``.
 
@@ -46,7 +49,7 @@ class PerceptionServiceConfig(PerceptionConfig):
     template: str = ""
     template_width_m: float = 0.4
     template_box: list[int] = field(default_factory=list)
-    camera: str = "sim"
+    camera: str = ""
     threads: int = 1
     max_frame_age_s: float = 0.5
 
@@ -62,9 +65,17 @@ class PerceptionServiceConfig(PerceptionConfig):
             raise ValueError("threads in 1..16 and max_frame_age_s > 0 required")
 
 
-def load_camera(spec: str) -> CameraModel:
-    if spec == "sim":
+def is_sim_template(spec: str) -> bool:
+    return spec == "sim" or spec.startswith("sim:")
+
+
+def load_camera(spec: str, template: str = "") -> CameraModel | None:
+    """The calibration of ``[perception] camera``; unset: the sim's lens for the sim's own
+    template, else None (no pose: a real camera's lens is not the simulator's)."""
+    if spec == "sim" or (not spec and is_sim_template(template)):
         return sim_camera()
+    if not spec:
+        return None
     try:
         return CameraModel.load(spec)
     except CameraFileError as error:
@@ -85,9 +96,9 @@ def sim_enrolment(spec: str, camera: CameraModel):
 
 def build_perception(cfg: PerceptionServiceConfig) -> Perception:
     """The pipeline from the config, or ConfigError naming the file at fault."""
-    camera = load_camera(cfg.camera)
+    camera = load_camera(cfg.camera, cfg.template)
     try:
-        if cfg.template == "sim" or cfg.template.startswith("sim:"):
+        if is_sim_template(cfg.template):
             image, width_m = sim_enrolment(cfg.template, camera)
         else:
             image, width_m = read_image(cfg.template), cfg.template_width_m
@@ -155,6 +166,10 @@ async def main(ctx) -> None:
     ctx.log.info("template %dx%d px, %.3f m wide, matcher=%s pose=%s ideal_features=%d threads=%d",
                  *perception.template.size, perception.template.width_m, cfg.matcher, cfg.pose_method,
                  perception.ideal_features, threads)
+    if perception.undistort is None:
+        ctx.log.warning("NO CAMERA CALIBRATION: [perception] camera is not set, so no pose is published (detections "
+                        "stay image-only and the robot will not follow); set camera = \"camera.json\" from follow calibrate")
+        ctx.counters["no_calibration"] = 1
     for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "frames_rewritten", "published"):
         ctx.counters.setdefault(name, 0)
     # Frames are read in place from capture's shared-memory ring (no copy of 900 KB on the

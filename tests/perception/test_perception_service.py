@@ -113,3 +113,14 @@ def test_sim_template_is_the_renderers_enrolment_view():
     assert perception.template.width_m == pytest.approx(106 * 2.0 / 525.0)
     with pytest.raises(ConfigError, match="perception.template"):
         build_perception(PerceptionServiceConfig(template="sim:far"))
+
+
+def test_no_calibration_means_no_pose_never_the_sims_lens_on_a_real_template(tmp_path, enrolment):
+    """Issue 18 item 2: outside the sim an unset [perception] camera gives no pose (the service
+    warns loudly), not the simulator's 640x480 lens; the sim's own template keeps the sim's lens."""
+    from services.perception.service import PerceptionServiceConfig, build_perception
+
+    cv2.imwrite(str(tmp_path / "shirt.png"), enrolment[0])
+    real = build_perception(PerceptionServiceConfig(template=str(tmp_path / "shirt.png"), template_width_m=enrolment[1]))
+    assert real.undistort is None
+    assert build_perception(PerceptionServiceConfig(template="sim:2.0")).undistort is not None
