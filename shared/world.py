@@ -21,6 +21,7 @@ truth (``SimTruth.target_visible``) and the camera's drawing of people agree on.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Optional
 
 WORLDS = ("ideal", "realistic")
 
@@ -37,13 +38,22 @@ STEP_M = 0.65
 
 @dataclass
 class WorldConfig:
-    """Config section ``[world]`` (defaults: the realistic world)."""
+    """Config section ``[world]``: ``name`` picks the preset (default the realistic world); a part
+    left out takes the preset's value, a part given overrides it (``name = "ideal"`` alone is
+    the ideal world; ``people = 0`` alone is the realistic world without other people)."""
 
     name: str = "realistic"
-    people: int = 3
-    lighting: bool = True
-    cloth: bool = True
-    sensor_errors: bool = True
+    people: Optional[int] = None
+    lighting: Optional[bool] = None
+    cloth: Optional[bool] = None
+    sensor_errors: Optional[bool] = None
+
+    def __post_init__(self) -> None:
+        on = self.name != "ideal"
+        self.people = (3 if on else 0) if self.people is None else self.people
+        self.lighting = on if self.lighting is None else self.lighting
+        self.cloth = on if self.cloth is None else self.cloth
+        self.sensor_errors = on if self.sensor_errors is None else self.sensor_errors
 
     def validate(self) -> None:
         if self.name not in WORLDS:
@@ -59,9 +69,6 @@ class WorldConfig:
 def world_preset(name: str) -> WorldConfig:
     """The ``ideal`` world (today's best case: the target alone, constant light, a rigid
     plane, exact sensors) or the ``realistic`` one (every part on)."""
-    if name == "ideal":
-        config = WorldConfig("ideal", people=0, lighting=False, cloth=False, sensor_errors=False)
-    else:
-        config = WorldConfig(name)
+    config = WorldConfig(name)
     config.validate()
     return config

@@ -11,9 +11,11 @@ def test_the_ideal_world_has_every_part_off_and_the_realistic_every_part_on():
     assert WorldConfig() == world_preset("realistic")  # a missing [world] table is the realistic world
 
 
-def test_each_part_is_its_own_config_key():
+def test_each_part_is_its_own_config_key_and_the_rest_follow_the_name():
     config = section(WorldConfig, {"name": "realistic", "people": 5, "lighting": False}, "world")
     assert (config.people, config.lighting, config.cloth) == (5, False, True)
+    assert section(WorldConfig, {"name": "ideal"}, "world") == world_preset("ideal")
+    assert section(WorldConfig, {"name": "ideal", "cloth": True}, "world").summary()["cloth"] is True
 
 
 @pytest.mark.parametrize("raw", [{"name": "moon"}, {"people": -1}, {"people": 9}, {"people": True}, {"shadows": True}])

@@ -51,9 +51,11 @@ async def test_world_and_capture_publish_agreeing_truth_and_frames(hub_endpoint,
     robot = "simtest"
     bus = Bus.open(BusConfig(robot=robot, connect=[], listen=[hub_endpoint]))
     world = spawn("services.sim", ["--scenario", "circle", "--speed", "1.0", "--duration", "30",
-                                   "--pioneer-link", str(tmp_path / "p3at"), "--ptu-link", str(tmp_path / "ptu")],
+                                   "--pioneer-link", str(tmp_path / "p3at"), "--ptu-link", str(tmp_path / "ptu"),
+                                   "--set", "world.name=ideal"],  # frames and truth agree exactly in the ideal world
                   hub_endpoint, robot, tmp_path / "sim.log")
-    capture = spawn("services.capture", ["--fps", "10", "--set", "capture.noise_std=0"], hub_endpoint, robot, tmp_path / "capture.log")
+    capture = spawn("services.capture", ["--fps", "10", "--set", "capture.noise_std=0", "--set", "world.name=ideal"],
+                    hub_endpoint, robot, tmp_path / "capture.log")
     try:
         truths: dict[float, SimTruth] = {}
         frames: list[Frame] = []
