@@ -196,8 +196,9 @@ class ControlLoop:
             if now - sonar.stamp > c.sonar_stale_s:
                 self.counters["sonar_stale"] += 1
             else:
+                person_xy = (range_m * math.cos(bearing_rad), range_m * math.sin(bearing_rad))  # base frame
                 slowed = obstacle_speed_limit(v, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
-                                              sonar.max_range_m, c)
+                                              sonar.max_range_m, c, person_xy)
                 if slowed != v:
                     v = slowed
                     self.counters["obstacle_limited"] += 1

@@ -16,7 +16,11 @@ every law and before the platform's limits, so that no law, thesis or ours, can 
   driving forward (behind the rear ones when reversing) give the clearance c (m from the
   robot's edge). The speed toward them is capped at ``k (c - stop_m)`` (``stop_m`` = 0.4 m:
   zero there, and zero closer), so the robot slows from ``stop_m + v / k`` on. Readings at
-  ``max_range_m`` are no echo. Turning on the spot is never limited.
+  ``max_range_m`` are no echo. Turning on the spot is never limited. The sonar also hears the
+  person being followed (about 1 m ahead): echoes within ``person_echo_radius_m`` of the
+  tracker's estimate of the person are the person, whom :func:`person_speed_limit` keeps at
+  the safe distance, not an obstacle (otherwise following would be capped near
+  ``k (1.0 - 0.4)`` m/s).
 """
 from __future__ import annotations
 
@@ -36,10 +40,11 @@ class SafetyConfig:
     obstacle_gain: float = 1.0  # 1/s: at 1 m clearance, 0.6 m/s
     corridor_half_width_m: float = 0.35  # the P3-AT is 0.50 m wide; plus a margin
     sonar_stale_s: float = 1.0  # older sonar readings are not used (and counted)
+    person_echo_radius_m: float = 0.5  # a torso's radius (~0.25 m) plus the estimate's error
 
     def validate(self) -> None:
         values = (self.safe_distance_m, self.person_gain, self.obstacle_stop_m, self.obstacle_gain,
-                  self.corridor_half_width_m, self.sonar_stale_s)
+                  self.corridor_half_width_m, self.sonar_stale_s, self.person_echo_radius_m)
         if not all(math.isfinite(v) and v > 0 for v in values):
             raise ValueError("safety: distances, gains and times must be finite and positive")
 
@@ -53,14 +58,19 @@ def person_speed_limit(range_m: float, bearing_rad: float, away_m_s: float = 0.0
 
 
 def obstacle_clearance(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
-                       corridor_half_width_m: float = 0.35) -> float:
-    """Clearance (m) to the nearest echo in the direction of travel of ``v_m_s``; inf when none."""
+                       corridor_half_width_m: float = 0.35, person_xy=None, person_echo_radius_m: float = 0.5) -> float:
+    """Clearance (m) to the nearest echo in the direction of travel of ``v_m_s``; inf when none.
+
+    ``person_xy``: the followed person's position in the base frame (m), or None; echoes within
+    ``person_echo_radius_m`` of it are the person, not an obstacle."""
     r = np.asarray(ranges_m, float)
     if r.size == 0 or v_m_s == 0.0:
         return math.inf
     x, y, h = np.asarray(x_m, float), np.asarray(y_m, float), np.asarray(heading_rad, float)
     px, py = x + r * np.cos(h), y + r * np.sin(h)
     echo = (r < max_range_m) & (np.abs(py) <= corridor_half_width_m)
+    if person_xy is not None:
+        echo &= np.hypot(px - person_xy[0], py - person_xy[1]) > person_echo_radius_m
     if v_m_s > 0:
         ahead = echo & (px > 0)
         clearance = px[ahead] - x.max()
@@ -71,9 +81,11 @@ def obstacle_clearance(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_
 
 
 def obstacle_speed_limit(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
-                         config: SafetyConfig = SafetyConfig()) -> float:
-    """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) an obstacle in its direction."""
-    clearance = obstacle_clearance(v_m_s, ranges_m, x_m, y_m, heading_rad, max_range_m, config.corridor_half_width_m)
+                         config: SafetyConfig = SafetyConfig(), person_xy=None) -> float:
+    """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) an obstacle in its direction
+    (the followed person at ``person_xy``, base frame, excepted)."""
+    clearance = obstacle_clearance(v_m_s, ranges_m, x_m, y_m, heading_rad, max_range_m, config.corridor_half_width_m,
+                                   person_xy, config.person_echo_radius_m)
     if math.isinf(clearance):
         return v_m_s
     cap = max(config.obstacle_gain * (clearance - config.obstacle_stop_m), 0.0)

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri  # scipy.stats would cost ~2.7 s CPU at import for one quantile
 
 from services.tracker import models
 from services.tracker.models import PoseSample
@@ -142,7 +142,7 @@ def mahalanobis_gate(y: np.ndarray, S: np.ndarray, threshold: float) -> bool:
 
 def gate_threshold(probability: float, dof: int = 3) -> float:
     """The chi-square quantile a gate with acceptance ``probability`` uses."""
-    return float(chi2.ppf(probability, dof))
+    return float(chdtri(dof, 1.0 - probability))
 
 
 class Tracker:

@@ -103,3 +103,37 @@ def test_the_loop_never_drives_closer_than_the_safe_distance_whatever_the_law_as
     kept = walk_back(SafetyConfig())
     assert kept.min() >= 0.8 - 0.03 and kept[-20:].mean() == pytest.approx(0.8, abs=0.08)
     assert walk_back(SafetyConfig(safe_distance_m=0.01)).min() < 0.6  # the law alone closes in
+
+
+def person_ranges(px: float, py: float, radius: float = 0.2) -> list[float]:
+    """Each transducer's range to a torso (a circle of ``radius``) at (px, py) in the base frame."""
+    out = []
+    for x, y, h in zip(X, Y, H):
+        d = np.array([math.cos(h), math.sin(h)])
+        rel = np.array([px - x, py - y])
+        along = float(rel @ d)
+        miss = float(np.linalg.norm(rel - along * d))
+        r = along - math.sqrt(radius ** 2 - miss ** 2) if along > 0 and miss < radius else math.inf
+        out.append(min(r, P3AT_SONAR_MAX_RANGE_M))
+    return out
+
+
+def test_the_followed_persons_echo_is_not_an_obstacle():
+    ranges = person_ranges(1.2, 0.0)
+    assert min(ranges) < 1.1  # the front sonars do hear the person
+    # without knowing where the person is, the echo is an obstacle in the corridor ...
+    assert obstacle_speed_limit(0.7, ranges, X, Y, H, P3AT_SONAR_MAX_RANGE_M) < 0.7
+    # ... at the person's estimated position it is the person, kept by the person limit instead
+    assert obstacle_speed_limit(0.7, ranges, X, Y, H, P3AT_SONAR_MAX_RANGE_M, person_xy=(1.2, 0.05)) == 0.7
+    # an obstacle between the robot and the person (beyond the person's echo radius) still counts
+    wall = [min(a, b) for a, b in zip(ranges, wall_ranges(max(X) + 0.3))]
+    assert obstacle_speed_limit(0.7, wall, X, Y, H, P3AT_SONAR_MAX_RANGE_M, person_xy=(1.2, 0.0)) == 0.0
+
+
+def test_closed_loop_following_is_not_braked_by_the_persons_own_echo():
+    loop = ControlLoop(ControllerConfig(law="hold", desired_range_m=1.5))
+    for k in range(40):
+        t = k * 0.05
+        sonar = SonarInput(t, P3AT_SONAR_MAX_RANGE_M, tuple(person_ranges(2.0, 0.0)), tuple(X), tuple(Y), tuple(H))
+        loop.step(StateInput(t, "tracking", 0.0, 2.0, 0.0, vz=1.0, capture_stamp=t), t, sonar=sonar)
+    assert loop.counters["obstacle_limited"] == 0
