@@ -77,7 +77,7 @@ async def test_dead_perception_makes_the_target_lost_before_the_loss_timeout(hub
     procs = []
     try:
         procs.append(await _spawn("-m", "services.tracker", *_common("rel2", hub_endpoint),
-                                  "--set", "tracker.lost_after_s=30.0"))
+                                  "--set", "tracker.lost_after_s=30.0", "--set", "tracker.reacquire_within_s=30.0"))
         perception = await _spawn(str(HERE / "standin.py"), *_common("rel2", hub_endpoint), standin="perception")
         procs.append(perception)
         await until(lambda: states and states[-1].status == "tracking", 30, "the tracker tracking")
