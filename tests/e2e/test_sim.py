@@ -21,7 +21,8 @@ def _sim(*args, timeout=240):
 def test_short_run_follows_the_target(tmp_path):
     plot = tmp_path / "run.png"
     recording = tmp_path / "run.mcap"
-    summary = _sim("--scenario", "straight", "--speed", "1.0", "--duration", "10", "--plot", str(plot),
+    # the ideal world: this checks the pipeline end to end; the realistic world has its own targets (#19)
+    summary = _sim("--world", "ideal", "--scenario", "straight", "--speed", "1.0", "--duration", "10", "--plot", str(plot),
                    "--record", str(recording))
     # Every service is its own OS process, none of them this one.
     pids = summary["processes"]
