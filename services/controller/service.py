@@ -20,7 +20,8 @@ published when it changes and at least every ``PTU_KEEPALIVE_S``. The follower's
 changes and every ``FOLLOWER_KEEPALIVE_S``. The latest ``hardware/sonar`` reading (when the
 hardware publishes one) limits the forward speed before obstacles (safety.py,
 ``[controller.safety]``). On the way out a zero command is sent.
-Counters: ``ticks``, ``cmd_<reason>``, ``ptu_out``, ``measurement_steps``, ``blind_steps``,
+Counters: ``ticks``, ``cmd_<reason>``, ``person_limited``/``obstacle_limited``/``sonar_stale`` (safety.py's
+limits applied), ``ptu_out``, ``measurement_steps``, ``blind_steps``,
 ``searches``, ``given_up``, ``found_again``.
 """
 from __future__ import annotations
@@ -89,6 +90,8 @@ async def main(ctx) -> None:
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")
             ctx.count(f"cmd_{cmd.reason}")
+            for name in ("person_limited", "obstacle_limited", "sonar_stale"):  # the safety limits' own counts
+                ctx.counters[name] = loop.counters[name]
             # -- PTU
             pose = pose_slot.take()
             setpoint = None

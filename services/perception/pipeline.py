@@ -4,7 +4,9 @@ match, robust homography, pose, certainty, next ROI. State across frames lives i
 
 Windowing (3.2.5): after a detection the next search covers the detected box grown by
 ``roi_grow`` (2/3) of its width and height (a third on each side), downsampled when it
-holds more than ``roi_max_pixels``; after a loss, the whole frame at full resolution.
+holds more than ``roi_max_pixels``. After a loss, search.py's plan: each search costs about
+one window (the last-seen place, the whole frame downsampled, a full-resolution quarter in
+turn), so a loss never stalls the frame rate.
 
 Certainty (4.2) = inliers / ideal feature count, clipped to [0, 1]; the weight of the
 tracker's R_k (3.5) is w = 1 - n_i / n_t (n_i inliers, n_t matches).
@@ -25,8 +27,9 @@ from services.perception.camera import Undistorter
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
 from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Correspondences, require_features
-from services.perception.plausibility import implausible, inlier_floor, quad_area
+from services.perception.plausibility import implausible, inlier_floor
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
+from services.perception.search import bounding_box, grow_box, search_region
 from services.perception.template import Template, TemplateError, as_gray
 from shared.camera import CameraFileError, CameraModel
 
@@ -66,6 +69,10 @@ class PerceptionConfig:
     use_roi: bool = True
     roi_grow: float = 2.0 / 3.0
     roi_max_pixels: int = 240 * 180
+    #: after a loss (search.py): the whole frame is searched downsampled to at most this many
+    #: pixels, and the last detected box grown by ``lost_grow``
+    search_max_pixels: int = 320 * 240
+    lost_grow: float = 2.0
     klt_min_inlier_ratio: float = 0.6
     klt_min_tracks: int = 20
     klt_reseed_fraction: float = 0.5
@@ -89,8 +96,10 @@ class PerceptionConfig:
                 and self.max_aspect_change > 1 and self.min_template_features >= 4):
             raise ValueError("min_inlier_fraction in [0, 1), outside_margin >= 0, max_area_change > 1, "
                              "max_aspect_change > 1 and min_template_features >= 4 required")
-        if not (0 <= self.roi_grow <= 4 and self.roi_max_pixels >= 64 * 48 and self.threshold_px > 0):
-            raise ValueError("roi_grow in [0, 4], roi_max_pixels >= 3072 and threshold_px > 0 required")
+        if not (0 <= self.roi_grow <= 4 and 0 <= self.lost_grow <= 8 and self.roi_max_pixels >= 64 * 48
+                and self.search_max_pixels >= 64 * 48 and self.threshold_px > 0):
+            raise ValueError("roi_grow in [0, 4], lost_grow in [0, 8], roi_max_pixels and search_max_pixels >= 3072 "
+                             "and threshold_px > 0 required")
 
 
 @dataclass
@@ -110,18 +119,9 @@ class Detection:
     tilt_error_rad: float = 0.0
     processing_ms: float = 0.0
     matcher: str = ""
-    source: str = ""  # which path produced it: "roi", "full", "klt"
+    source: str = ""  # which path produced it: "klt" or a search.py region kind ("roi", "window", "coarse", "tile", "full")
     timestamp: float = 0.0
     extra: dict = field(default_factory=dict)
-
-
-def grow_box(box: tuple[float, float, float, float], grow: float, width: int, height: int) -> tuple[int, int, int, int]:
-    """Box (x, y, w, h) grown by ``grow`` of its size (half on each side), clipped to the image."""
-    x, y, w, h = box
-    x0, y0 = math.floor(x - grow * w / 2), math.floor(y - grow * h / 2)
-    x1, y1 = math.ceil(x + w + grow * w / 2), math.ceil(y + h + grow * h / 2)
-    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(width, x1), min(height, y1)
-    return int(x0), int(y0), int(max(0, x1 - x0)), int(max(0, y1 - y0))
 
 
 def check_frame(image) -> np.ndarray:
@@ -153,11 +153,24 @@ class Perception:
         self.roi: tuple[int, int, int, int] | None = None
         self.prior_R: np.ndarray | None = None
         self.previous_quad: np.ndarray | None = None  # the last frame's detection, for the jump checks
+        #: after a loss (search.py): the last detection before it, the searches since, and
+        #: whether any frame was searched yet
+        self.lost_quad: np.ndarray | None = None
+        self.attempt = 0
+        self.searched = False
 
     def reset(self) -> None:
-        self.roi, self.prior_R, self.previous_quad = None, None, None
+        """Forget the target: the next search is an acquisition of the whole frame."""
+        self.roi, self.prior_R, self.previous_quad, self.lost_quad, self.attempt, self.searched = None, None, None, None, 0, False
         if self.klt:
             self.klt.reset()
+
+    def _miss(self) -> None:
+        """A frame without the target: remember where it was last seen for the search plan."""
+        lost_quad = self.previous_quad if self.previous_quad is not None else self.lost_quad
+        attempt = 0 if self.previous_quad is not None else self.attempt + 1
+        self.reset()
+        self.lost_quad, self.attempt, self.searched = lost_quad, attempt, True
 
     # -- one frame ---------------------------------------------------------------------
     def process(self, image: np.ndarray, timestamp: float | None = None) -> Detection:
@@ -180,10 +193,7 @@ class Perception:
         if detection is None:
             detection = self._search(gray, camera, width, height)
         if detection.detected:
-            quad = detection.corners
-            x0, y0 = quad.min(axis=0)
-            x1, y1 = quad.max(axis=0)
-            self.roi = grow_box((x0, y0, x1 - x0, y1 - y0), self.config.roi_grow, width, height)
+            self.roi = grow_box(bounding_box(detection.corners), self.config.roi_grow, width, height)
             if self.roi[2] < 16 or self.roi[3] < 16 or not self.config.use_roi:
                 self.roi = None
             if self.klt is not None and detection.source != "klt":
@@ -191,8 +201,9 @@ class Perception:
             if detection.pose is not None:
                 self.prior_R = detection.pose.R
             self.previous_quad = detection.corners
+            self.lost_quad, self.attempt, self.searched = None, 0, True
         else:
-            self.reset()
+            self._miss()
         return self._finish(detection, start, stamp)
 
     def _finish(self, detection: Detection, start: float, stamp: float) -> Detection:
@@ -202,24 +213,21 @@ class Perception:
         return detection
 
     def _search(self, gray: np.ndarray, camera, width: int, height: int) -> Detection:
-        roi = self.roi if self.roi is not None else (0, 0, width, height)
-        x, y, w, h = roi
-        crop = gray[y:y + h, x:x + w]
+        cfg = self.config
         tw, th = self.template.size
-        # Expected target area: the last detection's in the ROI; after a loss, the template's own
-        # (enrolled at the following distance, where the robot keeps the target).
-        target_area = quad_area(self.previous_quad) if self.roi is not None and self.previous_quad is not None else float(tw * th)
-        scale = 1.0
-        if self.roi is not None:
-            # Never finer than the template has detail for, never more pixels than roi_max_pixels.
-            scale = min(1.0, math.sqrt(self.config.roi_max_pixels / (w * h)), math.sqrt(tw * th / max(target_area, 1.0)))
+        region = search_region(self.attempt, width, height, self.template.size, self.roi, self.previous_quad, self.lost_quad,
+                               roi_max_pixels=cfg.roi_max_pixels, search_max_pixels=cfg.search_max_pixels,
+                               lost_grow=cfg.lost_grow, acquire=not self.searched or not cfg.use_roi)
+        x, y, w, h = region.box
+        scale = region.scale
+        crop = gray[y:y + h, x:x + w]
         if scale < 1.0:
             crop = cv2.resize(crop, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
         # The target shows about as many features as the template at the template's scale, fewer when smaller.
-        target_features = self.template_features * min(1.0, scale * scale * target_area / (tw * th))
-        budget = feature_budget(target_features, w * h, target_area, self.config.max_features)
+        target_features = self.template_features * min(1.0, scale * scale * region.target_area / (tw * th))
+        budget = feature_budget(target_features, w * h, region.target_area, cfg.max_features)
         corr = self.matcher.match(self.template, crop, budget).mapped(scale, (x, y))
-        return self._estimate(corr, camera, roi, "roi" if self.roi is not None else "full", gray)
+        return self._estimate(corr, camera, region.box, region.kind, gray)
 
     def _try_klt(self, gray: np.ndarray, camera) -> Detection | None:
         """Track; None (fall back to the descriptor matcher) when the tracks are no longer trustworthy."""

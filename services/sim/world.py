@@ -264,8 +264,12 @@ class World:
         self.steps += 1
 
     def _update_sonar_world(self) -> None:
-        """The people the sonar can hear, as circles: the target and the other pedestrians."""
-        self.pioneer.sonar_world.circles = [(self.person.x_m, self.person.y_m, PERSON_RADIUS_M)] + [
+        """The people the sonar can hear, as circles: the target and the other pedestrians. The
+        target's position is its back (the shirt's plane), so its body's centre is a torso radius
+        ahead of it along its heading: the sonar hears the back, as the camera sees it."""
+        p = self.person
+        centre = (p.x_m + PERSON_RADIUS_M * math.cos(p.heading_rad), p.y_m + PERSON_RADIUS_M * math.sin(p.heading_rad))
+        self.pioneer.sonar_world.circles = [(*centre, PERSON_RADIUS_M)] + [
             (x, y, PERSON_RADIUS_M) for x, y, *_ in self.people]
 
     def _path(self, t_s: float) -> tuple[float, float, float]:

@@ -63,8 +63,29 @@ def test_roi_windowing_follows_the_target_and_resets_after_a_loss(enrolment, cam
     empty = np.full((480, 640, 3), 90, np.uint8)
     lost = perception.process(empty)
     assert not lost.detected and lost.source == "roi"
+    # the first search after the loss is where the target was last seen (search.py)
     again = perception.process(frame)
-    assert again.detected and again.source == "full"
+    assert again.detected and again.source == "window"
+    assert again.roi[2] * again.roi[3] < 640 * 480
+
+
+def test_a_target_that_reappears_elsewhere_is_found_within_one_search_cycle(enrolment, camera, render):
+    """Lost on the left, it comes back on the right: not in the last-seen window, found by
+    the coarse frame or a quarter within the plan's cycle, each search cheaper than the frame."""
+    perception = make(enrolment, camera, matcher="sift")
+    assert perception.process(render(yaw_deg=0, tz=1.8, tx=-0.45)[0]).detected
+    assert not perception.process(np.full((480, 640, 3), 90, np.uint8)).detected
+    elsewhere = render(yaw_deg=-15, tz=2.2, tx=0.45)[0]
+    found = None
+    for attempt in range(16):
+        d = perception.process(elsewhere)
+        assert d.roi[2] * d.roi[3] < 640 * 480 or d.source == "coarse"
+        if d.detected:
+            found = (attempt, d)
+            break
+    assert found is not None, "not found again in 16 searches"
+    attempt, d = found
+    assert d.source in ("coarse", "tile") and abs(d.pose.tz - 2.2) < 0.1
 
 
 def test_large_target_roi_is_downsampled(enrolment, camera, render):
@@ -87,8 +108,9 @@ def test_klt_tracks_then_reinitialises(enrolment, camera, render):
     assert sources[0] == "full" and set(sources[1:]) == {"klt"}
     # the target jumps away: tracks are lost, the descriptor matcher finds it again
     assert not perception.process(np.full((480, 640, 3), 90, np.uint8)).detected
-    d = perception.process(render(yaw_deg=-20, tz=2.5, tx=-0.4)[0])
-    assert d.detected and d.source == "full"
+    frame = render(yaw_deg=-20, tz=2.5, tx=-0.4)[0]
+    d = next((d for d in (perception.process(frame) for _ in range(16)) if d.detected), None)
+    assert d is not None and d.source in ("window", "coarse", "tile")
 
 
 @pytest.mark.parametrize("frame", [

@@ -206,7 +206,8 @@ def test_the_sonar_hears_the_person_and_the_walls_placed_in_the_sim():
         if body[0] in arcos.SIP_TYPES:
             latest.update(dict(arcos.parse_sip(body).sonars))
     person_ahead_m = world.person.x_m - robot.x_m - 0.245  # front transducers 3, 4 sit 0.245 m forward
-    assert latest[3] / 1000 == pytest.approx(person_ahead_m - 0.25, abs=0.02)  # the torso's near side
+    # the person's position is the back of the shirt: the torso's near side, what the sonar hears
+    assert latest[3] / 1000 == pytest.approx(person_ahead_m, abs=0.02)
     assert latest[11] / 1000 == pytest.approx(1.5 - 0.241, abs=0.02)  # the wall behind
     with pytest.raises(ValueError):
         SimConfig(walls=[[0, 0, 1]]).validate()
