@@ -12,7 +12,7 @@ interval counts from the start of the walk to its end. Definitions (also in the 
 - ``tracker_lost_s``: the time the tracker said ``lost`` (or ``blind``), or said nothing
   for longer than ``STATE_HOLD_S``.
 - ``lost``: the run aborted, or the target went undetected for longer than the tracker's own
-  loss timeout (``lost_after_s``, 1 s: the tracker declares it lost then), or the tracker said
+  loss timeout (``lost_after_s``, 2 s: the tracker declares it lost then), or the tracker said
   lost at any time (``tracker_lost_s`` > 0).
 - ``wrong_target_s``: the time the tracker's estimate (placed in the world from the camera's
   true pose) was nearer another person than the target.
@@ -47,7 +47,7 @@ from follow.sim_records import Recording, TruthSample
 from shared.geometry import camera_pose, wrap_angle as wrap  # the one angle wrap
 
 #: The tracker's loss timeout (services/tracker/ekf.py TrackerConfig.lost_after_s) unless told.
-LOST_AFTER_S = 1.0
+LOST_AFTER_S = 2.0
 #: A tracker state speaks for at most this long; silence beyond counts as no estimate.
 STATE_HOLD_S = 0.5
 #: The target counts as occluded when less than this fraction of its print is visible.

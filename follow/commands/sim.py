@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=30.0, metavar="S", help="scenario length (default 30 s)")
     parser.add_argument("--controller", default="hold", choices=CONTROLLERS,
                         help="control law (default hold; p2p, direction, hybrid: the thesis's, section 3.6)")
-    parser.add_argument("--matcher", default="sift", choices=MATCHERS)
+    parser.add_argument("--matcher", default="klt", choices=MATCHERS,
+                        help="default klt (SIFT detection, LK tracking between; sift: SIFT on every frame)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--inject", action="append", default=[], metavar="FAULT",
                         help="kill:SERVICE@T, stall:SERVICE@T, garbage@T, serial-noise@T, unplug:pioneer@T (repeatable; "

@@ -43,7 +43,7 @@ class SimOptions:
     speed_m_s: float = 1.0
     duration_s: float = 30.0
     controller: str = "hold"  # the default law (services/controller/hold.py)
-    matcher: str = "sift"
+    matcher: str = "klt"
     seed: int = 0
     faults: list[Fault] = field(default_factory=list)
     record: Optional[Path] = None

@@ -41,7 +41,9 @@ REFINEMENTS = ("none", "lk", "ecc")
 class PerceptionConfig:
     """The ``[perception]`` config section's algorithm part (service.py adds the files)."""
 
-    matcher: str = "sift"
+    #: klt: pyramidal LK tracks between SIFT detections (re-initialised from SIFT when they thin
+    #: out); measured faster than per-frame SIFT with no loss of precision (docs/perception.md)
+    matcher: str = "klt"
     pose_method: str = "best"
     homography: str = "magsac"
     threshold_px: float = 3.0

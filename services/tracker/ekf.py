@@ -55,7 +55,10 @@ class TrackerConfig:
     typical_variation_phi_rad: float = math.radians(20.0)
     min_weight: float = 0.05
     nominal_rate_hz: float = 12.0  # Q_k is per frame interval at this rate
-    lost_after_s: float = 1.0
+    #: a brief loss (thesis 3.5: the filter predicts through it) lasts up to this; a passer-by
+    #: hides the person for 0.5-2 s, which the robot should drive through on the prediction
+    #: rather than stop and fall out of recognition range
+    lost_after_s: float = 2.0
     #: after a loss, a re-detection must be consistent with the coasted prediction this long
     reacquire_within_s: float = 20.0
     reacquire_gate_probability: float = 0.99

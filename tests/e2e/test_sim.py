@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from follow.sim_metrics import LOST_AFTER_S
+
 pytestmark = pytest.mark.e2e
 
 
@@ -28,9 +30,9 @@ def test_short_run_follows_the_target(tmp_path):
     pids = summary["processes"]
     assert set(pids) == {"sim", "hardware", "capture", "perception", "tracker", "controller"}
     assert len(set(pids.values())) == 6 and os.getpid() not in pids.values()
-    # The target is followed: never lost (no gap over the tracker's 1 s, the tracker never said
-    # lost), the robot walked with it. How many frames a loaded machine processes is not asserted.
-    assert summary["lost"] is False and summary["tracker_lost_s"] == 0.0 and summary["longest_loss_s"] <= 1.0
+    # The target is followed: never lost (no gap over the tracker's loss timeout, the tracker never
+    # said lost), the robot walked with it. How many frames a loaded machine processes is not asserted.
+    assert summary["lost"] is False and summary["tracker_lost_s"] == 0.0 and summary["longest_loss_s"] <= LOST_AFTER_S
     assert 0 < summary["frames_with_detection"] <= summary["frames"]
     assert summary["wrong_target_s"] == 0.0 and summary["min_distance_m"] > 0.5
     assert summary["robot_distance_m"] >= 0.6 * summary["target_distance_m"] > 5.0

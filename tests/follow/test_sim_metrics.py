@@ -185,10 +185,11 @@ def test_summarise_a_constructed_walk():
 
 
 def test_a_gap_within_the_trackers_timeout_is_no_loss_and_an_aborted_run_is_lost():
-    short = _summary(_walk(blind=(3.0, 3.9)))
-    assert short["lost"] is False and short["longest_loss_s"] == pytest.approx(0.95)
-    just_over = _summary(_walk(blind=(3.0, 4.1)))
-    assert just_over["lost"] is True and just_over["longest_loss_s"] == pytest.approx(1.15, abs=0.06)
+    timeout = sim_metrics.LOST_AFTER_S
+    short = _summary(_walk(blind=(3.0, 3.0 + timeout - 0.1)))
+    assert short["lost"] is False and short["longest_loss_s"] == pytest.approx(timeout - 0.05)
+    just_over = _summary(_walk(blind=(3.0, 3.0 + timeout + 0.1)))
+    assert just_over["lost"] is True and just_over["longest_loss_s"] == pytest.approx(timeout + 0.15, abs=0.06)
     aborted = _summary(_walk(blind=(0.0, 0.0)), aborted="perception keeps crashing")
     assert aborted["lost"] is True and aborted["aborted"] == "perception keeps crashing"
 
@@ -199,8 +200,8 @@ def test_a_loss_at_the_start_of_the_walk_counts():
 
 
 def test_a_loss_at_the_end_of_the_walk_counts():
-    out = _summary(_walk(blind=(8.5, 99.0)))
-    assert out["longest_loss_s"] == pytest.approx(1.55) and out["lost"] is True
+    out = _summary(_walk(blind=(10.0 - sim_metrics.LOST_AFTER_S - 0.5, 99.0)))
+    assert out["longest_loss_s"] == pytest.approx(sim_metrics.LOST_AFTER_S + 0.55) and out["lost"] is True
 
 
 def test_the_trackers_own_loss_is_timed_and_makes_the_run_lost():

@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 
+from services.perception.pipeline import PerceptionConfig
 from shared.bus import Bus, BusConfig
 from shared.messages import Frame, Header, PoseMeasurement, ServiceStatus
 
@@ -64,11 +65,14 @@ async def test_frames_in_poses_out_garbage_and_stale_refused(hub_endpoint, tmp_p
             await asyncio.sleep(0.15)
         old = time.time() - 5.0
         frame_pub.put(Frame.from_image(frame, Header(999, old, old)))  # stale: 5 s old
+        warm_up = lambda: [p for p in poses if p.frame_seq == 1]  # noqa: E731 (late answers to the warm-up frames)
         for _ in range(200):  # the heartbeat comes once a second
             last = status["last"]
-            if len(poses) >= 6 and last.counters.get("stale_frames", 0) >= 1 and last.rejected >= rejected_before + 8:
+            if len(poses) - len(warm_up()) >= 6 and last.counters.get("stale_frames", 0) >= 1 and last.rejected >= rejected_before + 8:
                 break
             await asyncio.sleep(0.05)
+        for late in warm_up():
+            poses.remove(late)
         assert len(poses) >= 6
         by_seq = {f.header.seq: f for f in sent}
         for pose in poses:
@@ -76,7 +80,7 @@ async def test_frames_in_poses_out_garbage_and_stale_refused(hub_endpoint, tmp_p
             source = by_seq[pose.frame_seq]
             assert pose.header.capture_stamp == source.header.capture_stamp
             assert pose.frame_pan_rad == pytest.approx(source.pan_rad) and pose.frame_tilt_rad == pytest.approx(-0.02)
-            assert abs(pose.tz - 1.8) < 0.05 and abs(pose.yaw - 0.349) < 0.03 and pose.matcher == "sift"
+            assert abs(pose.tz - 1.8) < 0.05 and abs(pose.yaw - 0.349) < 0.03 and pose.matcher == PerceptionConfig().matcher
             assert 0 < pose.certainty <= 1 and 0 <= pose.weight < 1 and pose.inliers <= pose.matches
         counters = status["last"].counters
         assert counters["stale_frames"] >= 1 and status["last"].rejected >= rejected_before + 8

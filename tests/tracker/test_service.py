@@ -60,6 +60,6 @@ def test_silence_is_blind_at_once_an_occlusion_is_not():
 def test_silent_after_s_is_configurable_and_checked():
     cfg = configlib.section(TrackerConfig, {"silent_after_s": 0.4}, "tracker")
     assert cfg.silent_after_s == 0.4 and TrackerConfig().silent_after_s == 0.3
-    for bad in (0.0, -1.0, 2.0):  # 2 s: beyond lost_after_s, it could never act first
+    for bad in (0.0, -1.0, 2.5):  # 2.5 s: beyond lost_after_s, it could never act first
         with pytest.raises(configlib.ConfigError):
             configlib.section(TrackerConfig, {"silent_after_s": bad}, "tracker")
