@@ -8,6 +8,10 @@ import re
 from typing import Optional
 
 
+class LinkLost(Exception):
+    """The serial link failed during a session."""
+
+
 def open_error_text(error: BaseException) -> str:
     """Why a port did not open, once: ``No such file or directory`` rather than pyserial's
     ``[Errno 2] could not open port /dev/x: [Errno 2] No such file or directory: '/dev/x'``

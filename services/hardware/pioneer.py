@@ -13,8 +13,9 @@ Life cycle (docs/hardware.md has the details and the reasons):
    firmware watchdog: a warning above ``stop_target_s``, the keep-alive within a third of
    it), SONAR 1 (``sonar``: ranges in :attr:`PioneerDriver.sonar`), the first SIP, the stop
    guardian (``stop_guard``, guard.py); every connection re-anchors the odometry (odometry.py);
-4. session: every ``command_period_s`` the writer's step (command_schedule.py: the host
-   watchdog zeroes a velocity not refreshed within ``watchdog_s``; VEL + RVEL or PULSE);
+4. session (keep_alive.py): every ``command_period_s`` the writer's step (command_schedule.py:
+   the host watchdog zeroes a velocity not refreshed within ``watchdog_s``; VEL + RVEL or
+   PULSE); every SIP into :attr:`PioneerDriver.state` (sip_intake.py);
 5. a link failure (port vanished, EOF, no SIP for ``sip_timeout_s``) ends the session;
    :meth:`run` reconnects with backoff (``reconnect_min_s`` doubling to ``reconnect_max_s``,
    shared/backoff.py; a repeating failure is logged at failures 1, 2, 4, 8, ...) until
@@ -35,25 +36,23 @@ from typing import Callable
 import serial
 import serial_asyncio
 
-from services.hardware import arcos, odometry
+from services.hardware import arcos
 from services.hardware.odometry import SipState
-from services.hardware.sonar import SonarRing, readings_m as sonar_readings_m
+from services.hardware.sonar import SonarRing
 from services.hardware.command_schedule import CommandSchedule, firmware_watchdog_note
 from services.hardware.guard import StopGuard
+from services.hardware.keep_alive import keep_alive
 from services.hardware.pioneer_config import PioneerConfig  # noqa: F401  (re-exported: callers import it from here)
 from services.hardware.pioneer_handshake import HandshakeError, handshake
+from services.hardware.sip_intake import SipIntake
 from shared.backoff import Backoff
-from services.hardware.link import close_link, open_error_text, port_fd
+from services.hardware.link import LinkLost, close_link, open_error_text, port_fd
 
 log = logging.getLogger("follow.hardware.pioneer")
 
 
 class PioneerError(Exception):
     """The robot could not be reached or did not complete the handshake."""
-
-
-class LinkLost(Exception):
-    """The serial link failed during a session."""
 
 
 class PioneerDriver:
@@ -65,12 +64,9 @@ class PioneerDriver:
         self.config = config
         self._on_sip = on_sip
         self.identity: tuple[str, str, str] | None = None
-        self.params: arcos.RobotParams | None = None
-        self.state: SipState | None = None
         self.connected = False
         # counters
-        self.sips = 0
-        self.parse_rejected = 0
+        self.config_rejected = 0  # CONFIG packets that framed well but did not decode
         self.ignored_packets = 0
         self.connects = 0
         self.reconnects = 0
@@ -88,8 +84,8 @@ class PioneerDriver:
 
         #: the sonar ring's latest ranges (monotonic clock), filled from the SIPs once SONAR 1 is sent
         self.sonar = SonarRing()
+        self._intake = SipIntake(port, self.sonar)
         self._reader_bytes = arcos.PacketReader(arcos.server_body_fault)
-        self._odometer: odometry.Odometer | None = None
         self._last_sip_t = 0.0
         self._sync_queue: asyncio.Queue[bytes] | None = None
         self._stream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
@@ -101,6 +97,25 @@ class PioneerDriver:
         self._closing = False
 
     # ------------------------------------------------------------------ public API
+    @property
+    def state(self) -> SipState | None:
+        """The latest SIP in SI units (None before the first)."""
+        return self._intake.state
+
+    @property
+    def sips(self) -> int:
+        return self._intake.sips
+
+    @property
+    def params(self) -> arcos.RobotParams | None:
+        """The conversion factors of the robot the last handshake found."""
+        return self._intake.params
+
+    @property
+    def parse_rejected(self) -> int:
+        """CONFIG packets and SIPs that framed well but did not decode."""
+        return self.config_rejected + self._intake.rejected
+
     @property
     def rejected_packets(self) -> int:
         return self._reader_bytes.rejected + self.parse_rejected
@@ -205,7 +220,7 @@ class PioneerDriver:
                     continue
             backoff.reset()
             try:
-                await self._session()
+                await keep_alive(self)
             except LinkLost as error:
                 log.warning("pioneer %s: link lost: %s", self.port, error)
                 if not self._closing:
@@ -264,7 +279,7 @@ class PioneerDriver:
         self._pump_task = asyncio.get_running_loop().create_task(self._pump(reader))
         try:
             await self._handshake()
-            self._odometer.new_session()  # the pose continues, whatever OPEN does to the robot's position
+            self._intake.new_session()  # the pose continues, whatever OPEN does to the robot's position
             sips_before = self.sips
             self._sync_queue = None
             self._send(arcos.command(arcos.OPEN))
@@ -316,12 +331,7 @@ class PioneerDriver:
                                             attempts=self.config.sync_attempts, timeout_s=self.config.sync_timeout_s, port=self.port)
         except HandshakeError as error:
             raise PioneerError(str(error)) from None
-        params = arcos.params_for(self.identity[2])
-        if self.params is not None and params != self.params:
-            self._odometer = None  # a different robot: start odometry afresh
-        self.params = params
-        if self._odometer is None:
-            self._odometer = odometry.Odometer(params)
+        self._intake.robot(arcos.params_for(self.identity[2]))  # a different robot starts its odometry afresh
 
     def _drain_sync_queue(self) -> None:
         while self._sync_queue is not None and not self._sync_queue.empty():
@@ -353,41 +363,7 @@ class PioneerDriver:
         if was:
             log.info("pioneer %s: disconnected", self.port)
 
-    # --------------------------------------------------------------------- session
-    async def _session(self) -> None:
-        cfg = self.config
-        while not self._closing:
-            if self._link_down.is_set():
-                raise LinkLost(str(self._link_error))
-            now = time.monotonic()
-            if now - self._last_sip_t > cfg.sip_timeout_s:
-                raise LinkLost(f"no SIP for {now - self._last_sip_t:.1f} s")
-            if self._config_asked_t is not None and now - self._config_asked_t > 2.0:
-                self._config_asked_t = None
-                log.warning("pioneer %s: no CONFIG packet in reply: the firmware watchdog is unknown (2 s as shipped); "
-                            "an unplugged cable leaves the robot driving until it fires", self.port)
-            if self.guard is not None and self.guard.process.poll() is not None:
-                # someone killed the guardian: this session would be unguarded
-                self.guard_failures += 1
-                log.error("pioneer %s: stop guardian pid %d died (%s): starting another", self.port, self.guard.pid,
-                          self.guard.process.returncode)
-                self.guard = None
-                self._start_guard()
-            if self.guard is not None:
-                if self._last_beat_t is not None:
-                    self.beat_gap_max_s = max(self.beat_gap_max_s, now - self._last_beat_t)
-                self._last_beat_t = now
-                self.guard.beat()
-            data, watchdog_fired = self.schedule.tick(now)
-            if watchdog_fired:
-                log.warning("pioneer %s: no fresh velocity command for %.2f s: stopping", self.port, cfg.watchdog_s)
-            if data:
-                self._send(data)
-            try:
-                await asyncio.wait_for(self._link_down.wait(), self.schedule.wait_s(time.monotonic(), cfg.command_period_s))
-            except asyncio.TimeoutError:
-                pass
-
+    # --------------------------------------------------------------------- writer
     def _send(self, data: bytes) -> None:
         if not self._stream:
             return
@@ -424,7 +400,7 @@ class PioneerDriver:
         try:
             config = arcos.parse_config(body)
         except arcos.PacketError as error:
-            self.parse_rejected += 1
+            self.config_rejected += 1
             log.warning("pioneer %s: rejected CONFIG packet: %s", self.port, error)
             return
         changed = self.robot_config is None or self.robot_config.watchdog_ms != config.watchdog_ms
@@ -452,18 +428,11 @@ class PioneerDriver:
             self.ignored_packets += 1
             log.debug("pioneer %s: ignoring packet type 0x%02X", self.port, kind)
             return
-        try:
-            raw = arcos.parse_sip(body)
-            state = odometry.sip_state(raw, self._odometer)
-        except arcos.PacketError as error:
-            self.parse_rejected += 1
-            log.warning("pioneer %s: rejected SIP (%d rejected so far): %s", self.port, self.rejected_packets, error)
+        now = time.monotonic()
+        state = self._intake.take(body, now, self.rejected_packets)
+        if state is None:
             return
-        self.state = state
-        self.sips += 1
-        self._last_sip_t = time.monotonic()
-        if raw.sonars and self.sonar.update(sonar_readings_m(raw.sonars, self.params.range_conv), self._last_sip_t):
-            log.warning("pioneer %s: sonar readings for transducers the P3-AT does not have: %s", self.port, raw.sonars)
+        self._last_sip_t = now
         for future in self._sip_waiters:
             if not future.done():
                 future.set_result(state)
