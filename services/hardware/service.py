@@ -38,6 +38,10 @@ from shared.messages import Odometry, PlatformStatus, PtuCommand, PtuState, Sona
 from shared.platform import SpeedLimits
 
 FUTURE_TOLERANCE_S = 1.0
+#: the SipState fields an Odometry message carries, under the same names
+ODOMETRY_FIELDS = ("x_m", "y_m", "theta_rad", "v_m_s", "omega_rad_s", "left_m_s", "right_m_s")
+#: the SipState fields a PlatformStatus carries once a SIP came, under the same names
+STATUS_FIELDS = ("battery_v", "motors_enabled", "estop", "stall_left", "stall_right", "bumpers")
 #: the PTU's reconnection schedule (shared/backoff.py)
 PTU_RECONNECT_FIRST_S = 0.1
 PTU_RECONNECT_MAX_S = 2.0
@@ -126,27 +130,12 @@ def _pioneer(ctx, cfg: HardwareConfig):
     def publish_status(state: SipState | None) -> None:
         status = PlatformStatus(header(0), connected=driver.connected, watchdog_stopped=driver.watchdog_stopped, rejected_packets=driver.rejected_packets)
         if state is not None:
-            status.battery_v = state.battery_v
-            status.motors_enabled = state.motors_enabled
-            status.estop = state.estop
-            status.stall_left = state.stall_left
-            status.stall_right = state.stall_right
-            status.bumpers = state.bumpers
+            for name in STATUS_FIELDS:
+                setattr(status, name, getattr(state, name))
         status_pub.put(status)
 
     def on_sip(state: SipState) -> None:
-        odom_pub.put(
-            Odometry(
-                header(0),
-                x_m=state.x_m,
-                y_m=state.y_m,
-                theta_rad=state.theta_rad,
-                v_m_s=state.v_m_s,
-                omega_rad_s=state.omega_rad_s,
-                left_m_s=state.left_m_s,
-                right_m_s=state.right_m_s,
-            )
-        )
+        odom_pub.put(odometry_message(state))
         publish_status(state)
         if cfg.sonar and driver.sonar.started:
             sonar_pub.put(sonar_message(driver.sonar, time.monotonic()))
@@ -188,6 +177,11 @@ def _pioneer(ctx, cfg: HardwareConfig):
     ctx.bus.subscribe(ctx.keys.cmd_vel, VelocityCommand, on_cmd_vel)
     ctx.bus.watch_alive(ctx.keys.alive("controller"), on_alive)
     return driver, publish_status
+
+
+def odometry_message(state: SipState) -> Odometry:
+    """The driver's latest SIP as an Odometry message: pose and wheel speeds, SI units, stamped now."""
+    return Odometry(header(0), **{name: getattr(state, name) for name in ODOMETRY_FIELDS})
 
 
 def sonar_message(ring: SonarRing, t_s: float) -> Sonar:

@@ -10,7 +10,8 @@ import pytest
 from hw_helpers import until
 
 from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoint
-from services.hardware.service import HardwareConfig, is_stale
+from services.hardware.odometry import SipState
+from services.hardware.service import HardwareConfig, is_stale, odometry_message
 from shared.bus import Bus, BusConfig
 from shared.config import ConfigError, section
 from shared.messages import Header, Odometry, PlatformStatus, PtuCommand, PtuState, ServiceStatus, Sonar, VelocityCommand, header, now
@@ -146,3 +147,12 @@ async def test_a_missing_serial_port_is_said_once_per_backoff_step(tmp_path, hub
     said_at = [int(line.split("(failure ")[1].split(";")[0]) for line in lines]
     assert said_at[:4] == [1, 2, 4, 8] and said_at == [2**i for i in range(len(said_at))], lines  # not every 0.5 s
     assert all(line.count(missing) == 1 and "No such file or directory" in line for line in lines)
+
+
+def test_odometry_message_carries_the_pose_and_wheel_speeds_of_the_sip():
+    state = SipState(x_m=1.5, y_m=-0.25, theta_rad=0.75, left_m_s=0.2, right_m_s=0.4, v_m_s=0.3, omega_rad_s=0.5,
+                     battery_v=12.5, stall_left=False, stall_right=False, front_bumpers=0, rear_bumpers=0,
+                     motors_enabled=True, estop=False, moving=True)
+    odom = Odometry.decode(odometry_message(state).encode())
+    assert (odom.x_m, odom.y_m, odom.theta_rad) == (1.5, -0.25, 0.75)
+    assert (odom.v_m_s, odom.omega_rad_s, odom.left_m_s, odom.right_m_s) == (0.3, 0.5, 0.2, 0.4)
