@@ -23,7 +23,7 @@ import threading
 import time
 import urllib.request
 
-from follow.commands.common import CliError, emit_json
+from follow.commands.common import CliError, emit_json, stop_process
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -194,11 +194,7 @@ async def _bus_source(args) -> dict:
     finally:
         if browser is not None:
             browser.close()
-        view.terminate()
-        try:
-            view.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            view.kill()
+        stop_process(view)
         bus.close()
     out["load_end"] = load_average()
     return out

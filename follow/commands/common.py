@@ -79,6 +79,32 @@ def existing_file(path: str | os.PathLike, what: str = "file") -> Path:
     return p
 
 
+def camera_from_arg(path: str | None):
+    """The calibration named by a ``--camera`` option (a CameraModel), None when it is not
+    given; CliError when the file is missing or not a calibration."""
+    if not path:
+        return None
+    from shared.camera import CameraFileError, CameraModel
+
+    try:
+        return CameraModel.load(existing_file(path, "camera file"))
+    except CameraFileError as error:
+        raise CliError(str(error)) from None
+
+
+def stop_process(process, timeout_s: float = 10.0) -> None:
+    """End a child process (a ``subprocess.Popen``): SIGTERM, then SIGKILL if it has not
+    ended within ``timeout_s``; reaped either way."""
+    import subprocess
+
+    process.terminate()
+    try:
+        process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
 def progress(iterable: Iterable | None = None, total: int | None = None, desc: str = "", **kw):
     """A tqdm progress bar on stderr (off with FOLLOW_PROGRESS=0)."""
     from tqdm import tqdm

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import cv2
 
-from follow.commands.common import CliError, emit_json, existing_file, parse_box
+from follow.commands.common import CliError, camera_from_arg, emit_json, parse_box
 from services.perception.matchers import MATCHERS
 from services.perception.pipeline import Perception, PerceptionConfig, build_template
 from services.perception.pose import POSE_METHODS
 from services.perception.template import WARP_PRESETS, TemplateError, read_image
-from shared.camera import CameraFileError, CameraModel
 
 
 def add_arguments(parser) -> None:
@@ -31,12 +30,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     cv2.setNumThreads(1)
-    camera = None
-    if args.camera:
-        try:
-            camera = CameraModel.load(existing_file(args.camera, "camera file"))
-        except CameraFileError as error:
-            raise CliError(str(error)) from None
+    camera = camera_from_arg(args.camera)
     if not (args.width_m > 0):
         raise CliError("--width-m must be positive")
     box = parse_box(args.box) if args.box else None

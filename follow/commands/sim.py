@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from follow.commands.common import CliError, emit_json, is_loopback, json_safe, parse_cpus
+from follow.commands.common import CliError, emit_json, is_loopback, json_safe, parse_cpus, stop_process
 from services.sim.scenarios import SCENARIOS
 from shared.world import WORLDS, world_preset
 
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(error)) from None
     finally:
         if viewer is not None:
-            stop_view(viewer)
+            stop_process(viewer)
     if args.summary is not None:
         args.summary.write_text(json.dumps(json_safe(summary), allow_nan=False) + "\n")
     if args.json:
@@ -131,17 +131,6 @@ def start_view(listen: str, port: int, image: str = "detected"):
     command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port),
                "--image", image]
     return subprocess.Popen(command, stdin=subprocess.DEVNULL)
-
-
-def stop_view(process) -> None:
-    import subprocess
-
-    process.terminate()
-    try:
-        process.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
 
 
 def _num(value, spec: str, unit: str = "") -> str:

@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from follow.commands.common import CliError, emit_json, existing_file, progress
+from follow.commands.common import CliError, camera_from_arg, emit_json, existing_file, progress
 from services.perception.matchers import MATCHERS
 from services.perception.pose import POSE_METHODS
 
@@ -70,7 +70,6 @@ def build(args: argparse.Namespace):
     from services.perception.pipeline import Perception, PerceptionConfig, build_template
     from services.perception.service import PerceptionServiceConfig
     from services.perception.template import TemplateError, read_image
-    from shared.camera import CameraFileError, CameraModel
 
     if not (math.isfinite(args.width_m) and args.width_m > 0):
         raise CliError("--width-m must be a positive number of metres")
@@ -78,12 +77,7 @@ def build(args: argparse.Namespace):
     algorithm = PerceptionConfig(**{k: getattr(service, k) for k in PerceptionConfig.__dataclass_fields__})
     algorithm.matcher = args.matcher or algorithm.matcher
     algorithm.pose_method = args.pose_method or algorithm.pose_method
-    camera = None
-    if args.camera:
-        try:
-            camera = CameraModel.load(existing_file(args.camera, "camera file"))
-        except CameraFileError as error:
-            raise CliError(str(error)) from None
+    camera = camera_from_arg(args.camera)
     try:
         template = build_template(algorithm.matcher, read_image(existing_file(args.template, "template")), args.width_m, None, service.warps)
         return Perception(template, camera, algorithm), camera
