@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.controller import laws
+from services.controller.law_registry import make_law
 from services.controller.laws import DEFAULT_GAINS, DESIGN_LIMITS, Gains, Limits
 
 CONTROLLERS = ("p2p", "direction", "hybrid-printed", "hybrid-prose", "fov", "hold")
@@ -181,7 +182,7 @@ class Controller:
 
     def __init__(self, name: str, runs: int, dt: float, gains: Gains, limits: Limits, desired_range_m: float,
                  filtered: bool = False):
-        self.law = laws.make_law(name, gains, desired_range_m)
+        self.law = make_law(name, gains, desired_range_m)
         self.dt = dt
         self.limits = limits
         self.integral = np.zeros(runs)

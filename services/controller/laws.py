@@ -351,7 +351,6 @@ LAWS: dict[str, Law] = {
 #: Which weighting of eq. 3.6.14 ``hybrid`` means: the Monte Carlo decides (docs/tracking-control.md).
 HYBRID_WEIGHTING = "hybrid-prose"
 LAWS["hybrid"] = LAWS[HYBRID_WEIGHTING]
-LAW_NAMES = (*LAWS, "fov", "hold")
 
 
 class StatelessLaw:
@@ -383,19 +382,6 @@ class FovLaw(StatelessLaw):
 
     def __call__(self, tx, tz, phi, integral_m_s, target_vx=0.0, target_vz=0.0, target_omega=0.0):
         return fov_command(tx, tz, phi, target_vx, target_vz, target_omega, self.gains, self.desired_range_m)
-
-
-def make_law(name: str, gains: Gains = DEFAULT_GAINS, desired_range_m: float = DESIRED_RANGE_M):
-    """The law called ``name`` (one of :data:`LAW_NAMES`) as a callable; ValueError otherwise."""
-    if name in LAWS:
-        return StatelessLaw(name, gains, desired_range_m)
-    if name == "fov":
-        return FovLaw(name, gains, desired_range_m)
-    if name == "hold":
-        from services.controller.hold import HoldLaw  # hold.py builds on this module
-
-        return HoldLaw(name, gains, desired_range_m)
-    raise ValueError(f"unknown control law {name!r}; choose from {', '.join(LAW_NAMES)}")
 
 
 def integrate(integral_m_s, range_error_m, dt_s, v_unclipped, limits: Limits = DEFAULT_LIMITS):

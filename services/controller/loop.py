@@ -33,6 +33,7 @@ from typing import Optional
 import numpy as np
 
 from services.controller import laws
+from services.controller.law_registry import LAW_NAMES, make_law
 from services.controller.laws import Gains, Limits
 from services.controller.ptu import PtuConfig
 from services.controller.safety import SafetyConfig, obstacle_speed_limit, person_speed_limit
@@ -59,8 +60,8 @@ class ControllerConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def validate(self) -> None:
-        if self.law not in laws.LAW_NAMES:
-            raise ValueError(f"law {self.law!r}: choose from {', '.join(laws.LAW_NAMES)}")
+        if self.law not in LAW_NAMES:
+            raise ValueError(f"law {self.law!r}: choose from {', '.join(LAW_NAMES)}")
         if not (0.5 <= self.rate_hz <= 200.0):
             raise ValueError(f"rate_hz {self.rate_hz}: expected 0.5..200")
         if not 0.3 <= self.desired_range_m <= 5.0:
@@ -123,7 +124,7 @@ class Command:
 class ControlLoop:
     def __init__(self, config: ControllerConfig = ControllerConfig()):
         self.config = config
-        self.law = laws.make_law(config.law, config.gains, config.desired_range_m)
+        self.law = make_law(config.law, config.gains, config.desired_range_m)
         self.v = 0.0
         self.omega = 0.0
         self.integral = 0.0

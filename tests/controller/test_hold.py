@@ -5,6 +5,7 @@ import pytest
 
 from services.controller import laws
 from services.controller.hold import hold_command
+from services.controller.law_registry import make_law
 
 
 def test_feed_forward_matches_the_persons_speed_at_the_set_point():
@@ -25,7 +26,7 @@ def test_the_turn_is_the_hybrids():
 def closed_loop(name, speed=1.0, duration=20.0, dt=1 / 12):
     """The robot starts 1.5 m behind a target walking straight along x at ``speed``; the laws
     get the exact target state and velocity. Returns the mean range error of the last 10 s."""
-    law = laws.make_law(name, desired_range_m=1.5)
+    law = make_law(name, desired_range_m=1.5)
     xr = yr = th = 0.0
     xt = 1.5
     v = w = integral = 0.0

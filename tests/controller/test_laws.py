@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services.controller import laws
+from services.controller.law_registry import LAW_NAMES, make_law
 
 
 def test_geometry_of_a_target_ahead_left_facing_like_the_robot():
@@ -46,7 +47,7 @@ def test_hybrid_weightings_are_the_printed_and_the_prose_reading_of_eq_3_6_14():
 
 def test_unknown_law_is_refused():
     with pytest.raises(ValueError, match="unknown control law"):
-        laws.make_law("zigzag")
+        make_law("zigzag")
 
 
 def closed_loop(law, target, heading_rad, duration, dt=1 / 12):
@@ -77,11 +78,11 @@ def closed_loop(law, target, heading_rad, duration, dt=1 / 12):
     return g, largest_bearing
 
 
-@pytest.mark.parametrize("name", laws.LAW_NAMES)
+@pytest.mark.parametrize("name", LAW_NAMES)
 def test_every_law_settles_behind_a_straight_walking_target(name):
     # figure 3.28/3.32/3.33's disturbance: the target 0.5 m too far and 0.5 m to the right,
     # walking straight at 1 m/s, the platform turned 45 deg away
-    g, _ = closed_loop(laws.make_law(name), (1.5, -0.5, 0.0, 1.0), math.radians(45), 20.0)
+    g, _ = closed_loop(make_law(name), (1.5, -0.5, 0.0, 1.0), math.radians(45), 20.0)
     # 1 m/s under a PI with a slow integral: some lag remains, but bounded and behind
     assert abs(float(g.range_error_m)) < 0.7
     assert abs(float(g.cross_track_m)) < 0.1 and abs(float(g.theta_rad)) < math.radians(5)
@@ -92,7 +93,7 @@ def after_a_left_turn(gains):
     left and walks north at 1 m/s along x = 1.5 m; the robot, at the origin heading east, is
     1.5 m to the left of that line. Direction-based law. Returns the largest bearing |alpha|
     seen and the final (cross-track, theta, range error)."""
-    g, largest_bearing = closed_loop(laws.make_law("direction", gains), (1.5, 0.3, math.pi / 2, 1.0), 0.0, 12.0)
+    g, largest_bearing = closed_loop(make_law("direction", gains), (1.5, 0.3, math.pi / 2, 1.0), 0.0, 12.0)
     return largest_bearing, float(g.cross_track_m), float(g.theta_rad), float(g.range_error_m)
 
 
@@ -148,8 +149,8 @@ def test_limit_is_finite_and_within_speed_and_acceleration(v, w, v_prev, w_prev,
 
 
 @settings(max_examples=200)
-@given(st.sampled_from(laws.LAW_NAMES), st.floats(-50, 50), st.floats(0.01, 50), st.floats(-10, 10),
+@given(st.sampled_from(LAW_NAMES), st.floats(-50, 50), st.floats(0.01, 50), st.floats(-10, 10),
        st.floats(-1e3, 1e3), st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5))
 def test_every_law_gives_finite_raw_commands(name, tx, tz, phi, integral, vx, vz, om):
-    v, w = laws.make_law(name)(tx, tz, phi, integral, vx, vz, om)
+    v, w = make_law(name)(tx, tz, phi, integral, vx, vz, om)
     assert np.isfinite(v) and np.isfinite(w)
