@@ -13,19 +13,16 @@ fails or the driver closes:
   or PULSE, sent.
 
 It runs on the driver's own state (pioneer.py), split out of the driver for size: the
-driver owns the link, this loop only reads it and writes through ``driver._send``.
+driver owns the link and the guardian, this loop reads them and writes through
+``driver._send``.
 """
 from __future__ import annotations
 
 import asyncio
 import logging
 import time
-from typing import TYPE_CHECKING
 
 from services.hardware.link import LinkLost
-
-if TYPE_CHECKING:
-    from services.hardware.pioneer import PioneerDriver
 
 log = logging.getLogger("follow.hardware.pioneer")
 
@@ -33,8 +30,9 @@ log = logging.getLogger("follow.hardware.pioneer")
 CONFIG_REPLY_S = 2.0
 
 
-async def keep_alive(driver: PioneerDriver) -> None:
-    """Run one session of ``driver`` until it closes (returns) or its link fails (LinkLost)."""
+async def keep_alive(driver) -> None:
+    """Run one session of ``driver`` (a connected pioneer.PioneerDriver; not imported here,
+    which imports this) until it closes (returns) or its link fails (LinkLost)."""
     cfg = driver.config
     while not driver._closing:
         if driver._link_down.is_set():

@@ -16,7 +16,7 @@ import logging
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import Callable, Optional
 
 import zenoh
 
@@ -24,9 +24,6 @@ from shared.bus.bridge import call_in_loop
 from shared.frame_ref import FRAME_REF_MAGIC, FrameRef
 from shared.frame_ring import FrameRing, RingError, RingMissing, RingReaders, SlotOverwritten
 from shared.messages import FRAME_ENCODINGS, Frame, Message, MessageError, frame_shape
-
-if TYPE_CHECKING:
-    from shared.bus.session import Bus
 
 log = logging.getLogger("follow.bus")
 
@@ -53,10 +50,9 @@ class Publisher:
     complete (at most :data:`SLOT_WAIT_S`).
     """
 
-    def __init__(self, bus: "Bus", key: str, shared_memory: bool = False) -> None:
-        self._bus = bus
+    def __init__(self, session: zenoh.Session, key: str, shared_memory: bool = False) -> None:
         self.key = key
-        self._pub = bus.session.declare_publisher(key)
+        self._pub = session.declare_publisher(key)
         self.seq = 0
         self.count = 0
         self._ring: Optional[FrameRing] = None
@@ -64,8 +60,8 @@ class Publisher:
         self._full_listener = None
         self._full_wanted = False
         self._warned_whole = False
-        if shared_memory and bus.shared_memory:
-            self._full = bus.session.declare_publisher(full_frames_key(key))
+        if shared_memory:
+            self._full = session.declare_publisher(full_frames_key(key))
             self._full_listener = self._full.declare_matching_listener(self._on_full_matching)
             self._full_wanted = self._full.matching_status.matching
 
@@ -229,23 +225,27 @@ def unfull(key: str) -> str:
 class WholeFrames:
     """One subscription's fallback: while the frame refs on a key name a ring this host
     cannot open, also subscribe to :func:`full_frames_key` of it (``on_whole`` gets those
-    samples); once a ref on that key can be read again, stop. Declared from the loop."""
+    samples); once a ref on that key can be read again, stop. Declared from the loop, on
+    ``session`` (closed: ``is_closed()`` true), nothing declared any more."""
 
-    def __init__(self, bus: "Bus", on_whole: Callable[[zenoh.Sample], None]) -> None:
-        self.bus = bus
+    def __init__(self, session: zenoh.Session, loop, is_closed: Callable[[], bool],
+                 on_whole: Callable[[zenoh.Sample], None]) -> None:
+        self.session = session
+        self.loop = loop
+        self.is_closed = is_closed
         self.on_whole = on_whole
         self.subscribers: dict[str, object] = {}
 
     def want(self, key: str, wanted: bool) -> None:
         if wanted != (key in self.subscribers):
-            call_in_loop(self.bus.loop, self._set, key, wanted)
+            call_in_loop(self.loop, self._set, key, wanted)
 
     def _set(self, key: str, wanted: bool) -> None:
-        if self.bus._closed or wanted == (key in self.subscribers):
+        if self.is_closed() or wanted == (key in self.subscribers):
             return
         if wanted:
             log.info("frames on %s come from another host: receiving them whole", key)
-            self.subscribers[key] = self.bus.session.declare_subscriber(full_frames_key(key), self.on_whole)
+            self.subscribers[key] = self.session.declare_subscriber(full_frames_key(key), self.on_whole)
         else:
             log.info("frames on %s readable from shared memory again", key)
             self.subscribers.pop(key).undeclare()

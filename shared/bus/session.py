@@ -134,7 +134,7 @@ class Bus:
 
     # -- publishing ---------------------------------------------------------
     def publisher(self, key: str, shared_memory: bool = False) -> Publisher:
-        pub = Publisher(self, key, shared_memory)
+        pub = Publisher(self.session, key, shared_memory and self.shared_memory)
         self._declared.append(pub)
         return pub
 
@@ -198,7 +198,7 @@ class Bus:
                 return
             deliver(msg)
 
-        whole = WholeFrames(self, on_whole) if frames else None
+        whole = self._whole_frames(on_whole) if frames else None
         if whole is not None:
             self._declared.append(whole)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
@@ -227,9 +227,12 @@ class Bus:
             if not self._closed:
                 deliver(unfull(str(sample.key_expr)), sample.payload.to_bytes())
 
-        whole = WholeFrames(self, on_whole)
+        whole = self._whole_frames(on_whole)
         self._declared.append(whole)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def _whole_frames(self, on_whole: Callable[[zenoh.Sample], None]) -> WholeFrames:
+        return WholeFrames(self.session, self.loop, lambda: self._closed, on_whole)
 
     def latest(self, key: str, msg_type: type[M], copy: bool = True) -> Latest[M]:
         """A :class:`Latest` slot fed by :meth:`subscribe` (``copy`` as there, for frames)."""
