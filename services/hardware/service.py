@@ -26,7 +26,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from dataclasses import dataclass, field
+
+import msgspec
 
 from services.hardware import arcos
 from services.hardware.odometry import SipState
@@ -47,8 +48,9 @@ PTU_RECONNECT_FIRST_S = 0.1
 PTU_RECONNECT_MAX_S = 2.0
 
 
-@dataclass
-class HardwareConfig:
+class HardwareConfig(msgspec.Struct, forbid_unknown_fields=True):
+    """``[hardware]``: the serial ports and their drivers' settings (the module docstring says what each key does)."""
+
     pioneer_port: str = "none"
     ptu_port: str = "none"
     baud: int = 9600
@@ -64,7 +66,7 @@ class HardwareConfig:
     stop_guard_silence_s: float = 0.4
     #: enable the sonar ring (SONAR 1) and publish its ranges on hardware/sonar
     sonar: bool = True
-    limits: SpeedLimits = field(default_factory=SpeedLimits)
+    limits: SpeedLimits = msgspec.field(default_factory=SpeedLimits)
 
     def validate(self) -> None:
         if not 0.05 <= self.watchdog_s <= 10.0:

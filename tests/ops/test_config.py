@@ -173,3 +173,48 @@ def test_an_infinite_approach_angle_is_accepted_and_other_infinities_are_not(tmp
         path.write_text(f"{head}{toml}\n")
         with pytest.raises(ConfigError, match=key):
             config_schema.load(path)
+
+
+def _sections() -> dict:
+    from services.sim.world import SimConfig
+
+    return {**config_schema.section_classes(), "sim": SimConfig}
+
+
+def _leaks(value, where: str) -> list[str]:
+    """Where a section's default holds a field declaration instead of a value (a
+    ``dataclasses.field`` in a msgspec Struct, or the other way round)."""
+    import dataclasses
+
+    import msgspec
+
+    from shared import config as configlib
+
+    if isinstance(value, (dataclasses.Field, type(msgspec.field()))):
+        return [where]
+    if configlib.is_section(type(value)):
+        return [w for key in configlib.field_names(type(value)) for w in _leaks(getattr(value, key), f"{where}.{key}")]
+    return []
+
+
+@pytest.mark.parametrize("name", sorted(_sections()))
+def test_every_section_default_is_plain_values_and_builds_from_what_it_writes(name):
+    import msgspec
+
+    from shared import config as configlib
+
+    cls = _sections()[name]
+    required = {"perception": {"template": "shirt.png"}}.get(name, {})  # a key with no default that validates
+    default = cls(**required)
+    assert _leaks(default, name) == []
+    assert configlib.section(cls, required, name) == default
+    assert configlib.section(cls, configlib.to_dict(default), name) == default  # what `follow config` writes reads back
+    if issubclass(cls, msgspec.Struct):
+        assert msgspec.structs.replace(default) == default
+
+
+def test_the_converted_sections_are_msgspec_structs():
+    import msgspec
+
+    structs = {name for name, cls in _sections().items() if issubclass(cls, msgspec.Struct)}
+    assert {"bus", "run", "hardware"} <= structs
