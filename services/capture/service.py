@@ -26,12 +26,10 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import dataclasses
 import functools
 import time
-from dataclasses import dataclass
-
 import cv2
+import msgspec
 
 from services.capture import render
 from services.capture.sources import (SOURCES, CameraSource, ImagesSource, ReplaySource, SimSource, SourceError,
@@ -47,8 +45,9 @@ PTU_STATE_FRESH_S = 0.5
 SIM_SIZE = (640, 480)  # the simulated camera's (shared.camera.sim_camera)
 
 
-@dataclass
-class CaptureConfig:
+class CaptureConfig(msgspec.Struct, forbid_unknown_fields=True):
+    """``[capture]``: the frame source and its rate and size (the module docstring says more)."""
+
     source: str = "sim"
     fps: float = 20.0
     width: int = 0  # 0: the source's own size (sim: SIM_SIZE)
@@ -86,13 +85,13 @@ def add_arguments(parser) -> None:
 def capture_config(ctx) -> CaptureConfig:
     cfg = ctx.section(CaptureConfig, "capture")
     a = ctx.args
-    cfg = dataclasses.replace(cfg, **{k: v for k, v in dict(source=a.source, fps=a.fps, path=a.path, device=a.device).items() if v is not None})
+    cfg = msgspec.structs.replace(cfg, **{k: v for k, v in dict(source=a.source, fps=a.fps, path=a.path, device=a.device).items() if v is not None})
     try:
         cfg.validate()
     except ValueError as error:
         raise configlib.ConfigError(f"capture: {error}") from None
     if cfg.source == "sim" and (cfg.width, cfg.height) == (0, 0):
-        cfg = dataclasses.replace(cfg, width=SIM_SIZE[0], height=SIM_SIZE[1])
+        cfg = msgspec.structs.replace(cfg, width=SIM_SIZE[0], height=SIM_SIZE[1])
     return cfg
 
 
@@ -259,7 +258,7 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     except SourceError as error:
         raise configlib.ConfigError(str(error)) from None
     try:
-        cfg = dataclasses.replace(cfg, **dict(zip(("width", "height"), frame_size(cfg, source))))
+        cfg = msgspec.structs.replace(cfg, **dict(zip(("width", "height"), frame_size(cfg, source))))
     except configlib.ConfigError:
         source.close()
         raise
