@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
+import msgspec
 import numpy as np
 from scipy.special import chdtri  # scipy.stats would cost ~2.7 s CPU at import for one quantile
 
@@ -44,8 +45,7 @@ from services.tracker.odometry import OdometryHistory
 MODELS = tuple(models.MODELS)
 
 
-@dataclass(frozen=True)
-class TrackerConfig:
+class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """The [tracker] config section."""
 
     model: str = "ctrv"
