@@ -17,7 +17,8 @@ the process exits by itself after that many seconds.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
+
+import msgspec
 
 from services.hardware.emulators import PioneerEmulator, PtuEmulator, PtyEndpoint
 from services.sim.world import Fault, NoisyLine, SimConfig, World, parse_fault
@@ -48,7 +49,7 @@ def sim_config(ctx) -> SimConfig:
     overrides = {"scenario": a.scenario, "speed_m_s": a.speed, "seed": a.seed, "pioneer_link": a.pioneer_link,
                  "ptu_link": a.ptu_link, "duration_s": a.duration, "start_distance_m": a.start_distance,
                  "autostart": a.autostart, "faults": (cfg.faults + a.inject) if a.inject else None}
-    cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    cfg = msgspec.structs.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     try:
         cfg.validate()
     except ValueError as error:

@@ -16,9 +16,10 @@ shared/geometry.py (its docstring documents the frames).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Iterable, Optional
 
+import msgspec
 import numpy as np
 
 from services.hardware.sonar_world import PERSON_RADIUS_M, SonarWorld
@@ -37,8 +38,7 @@ if TYPE_CHECKING:  # the emulators package also holds the asyncio pty hosts; the
 DEFAULT_START_DISTANCE_M = 1.5
 
 
-@dataclass
-class SimConfig:
+class SimConfig(msgspec.Struct, forbid_unknown_fields=True):
     """Config section ``[sim]``; the world's command-line options override it."""
 
     scenario: str = "straight"
@@ -53,9 +53,9 @@ class SimConfig:
     ptu_link: str = ""
     camera_height_m: float = 1.20
     pioneer_watchdog_s: float = 2.0
-    faults: list[str] = field(default_factory=list)  # see parse_fault
+    faults: list[str] = msgspec.field(default_factory=list)  # see parse_fault
     #: walls the sonar hears: [x1, y1, x2, y2] segments in the world frame (the robot starts at the origin facing +x)
-    walls: list[list[float]] = field(default_factory=list)
+    walls: list[list[float]] = msgspec.field(default_factory=list)
 
     def validate(self) -> None:
         if self.scenario not in SCENARIOS:
