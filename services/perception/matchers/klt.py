@@ -7,6 +7,12 @@ seeded from a homography (Shi-Tomasi corners inside the projected template, mapp
 back to template pixels by H^-1) and pruned by a forward-backward check (Kalal et al.
 2010) and by the homography's inlier mask. The pipeline re-initialises them from a
 descriptor matcher when too few survive or the inlier ratio drops (pipeline.py).
+
+Both frames are cropped to the tracks' bounding box grown by LK's capture range (half the
+window at the coarsest level, plus a window): a point that moves farther between two frames
+is lost by the pyramid anyway, and the pyramids of the crop cost a fraction of the frame's
+(the target is a fifth of a 640x480 frame; building the four full-frame pyramids of a
+forward-backward check was most of a tracked frame's 35-40 ms on two cores).
 """
 from __future__ import annotations
 
@@ -67,13 +73,24 @@ class KltTracker:
             return Correspondences.empty(0)
         params = dict(winSize=(self.window, self.window), maxLevel=self.levels,
                       criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-        nxt, status, _ = cv2.calcOpticalFlowPyrLK(self.prev, image, self.points.reshape(-1, 1, 2), None, **params)
-        back, status_b, _ = cv2.calcOpticalFlowPyrLK(image, self.prev, nxt, None, **params)
-        nxt, back = nxt.reshape(-1, 2), back.reshape(-1, 2)
+        x0, y0, x1, y1 = self.crop(image.shape)
+        offset = np.array([x0, y0], np.float32)
+        prev, cur = self.prev[y0:y1, x0:x1], image[y0:y1, x0:x1]
+        start = (self.points - offset).reshape(-1, 1, 2)
+        nxt, status, _ = cv2.calcOpticalFlowPyrLK(prev, cur, start, None, **params)
+        back, status_b, _ = cv2.calcOpticalFlowPyrLK(cur, prev, nxt, None, **params)
+        nxt, back = nxt.reshape(-1, 2) + offset, back.reshape(-1, 2) + offset
         fb = np.linalg.norm(back - self.points, axis=1)
         good = (status.ravel() == 1) & (status_b.ravel() == 1) & (fb < self.fb_max_px) & np.all(np.isfinite(nxt), axis=1)
         self.prev, self.points, self.template_pts = image, nxt[good].astype(np.float32), self.template_pts[good]
         return Correspondences(self.template_pts.copy(), self.points.astype(np.float64), len(self.points))
+
+    def crop(self, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the tracks' bounding box grown by LK's capture range, in the frame."""
+        margin = self.window * 2 ** self.levels // 2 + self.window
+        (x0, y0), (x1, y1) = np.floor(self.points.min(axis=0)) - margin, np.ceil(self.points.max(axis=0)) + margin
+        height, width = shape[:2]
+        return max(0, int(x0)), max(0, int(y0)), min(width, int(x1)), min(height, int(y1))
 
     def keep(self, mask: np.ndarray) -> None:
         """Drop the tracks the homography rejected."""
