@@ -26,6 +26,8 @@ from typing import Callable
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 TARGET_SCENARIOS = ("straight", "turn", "circle", "figure8")
+#: issue 19's six and issue 14's two (the person steps back; the person sidesteps out of view)
+WORLD_SCENARIOS = SCENARIOS + ("approach", "escape")
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov")
 SIM_DURATION_S = 20.0
 
@@ -76,22 +78,24 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _sim_args(scenario: str, controller: str, speed: float, seed: int, world: str = "ideal") -> list[str]:
+def _sim_args(scenario: str, controller: str, speed: float, seed: int, world: str = "ideal",
+              duration_s: float = SIM_DURATION_S) -> list[str]:
     # The controller and seed tables compare in the ideal world; the world tables say theirs.
     return ["sim", "--scenario", scenario, "--controller", controller, "--speed", f"{speed:g}",
-            "--duration", f"{SIM_DURATION_S:g}", "--seed", str(seed), "--world", world]
+            "--duration", f"{duration_s:g}", "--seed", str(seed), "--world", world]
 
 
 def _sim_grid(rows: list[tuple[str, str, int]], columns: list[str], speed: float, cell, bar,
-              world: str = "ideal") -> tuple[list[list[str]], list]:
+              world: str = "ideal", controller: str = "hybrid", duration_s: float = SIM_DURATION_S) -> tuple[list[list[str]], list]:
     """Run ``follow sim`` for every (row, column): ``rows`` are (label, scenario or "", seed),
-    ``columns`` scenarios or controllers (whichever the rows do not fix)."""
+    ``columns`` scenarios or controllers (whichever the rows do not fix; ``controller`` when
+    the columns are scenarios)."""
     runs, table = [], []
     for label, scenario, seed in rows:
         line = [label]
         for column in columns:
-            run = {"scenario": scenario or column, "controller": column if scenario else "hybrid", "seed": seed}
-            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed, world))
+            run = {"scenario": scenario or column, "controller": column if scenario else controller, "seed": seed}
+            s = follow_json(_sim_args(run["scenario"], run["controller"], speed, seed, world, duration_s))
             runs.append({**run, "summary": s})
             line.append(cell(s))
             bar.update(1)
@@ -113,9 +117,16 @@ def sim_seeds(speed: float, bar) -> tuple[str, list, str]:
 
 def world_cell(s: dict) -> str:
     """Issue 19's targets: lost beyond the longest occlusion + 1 s, wrong-target time, range
-    error, slowest re-acquisition, fps, latency p95; a target missed is in bold."""
+    error, slowest re-acquisition, fps, latency p95; issue 14's: following error (0.15 m at
+    1 m/s, 0.25 m faster), nearest person (0.8 m), a search found within 3 s; a target missed
+    is in bold."""
     if "failed" in s:
         return f"run failed ({s['failed']})"
+    speed = s.get("speed_m_s") or 1.0
+    follow_target = 0.15 if speed <= 1.0 else 0.25
+    follow = s.get("following_error_rms_m")
+    nearest = s.get("min_distance_m")
+    found = [x.get("found_after_s") for x in s.get("searches") or []]
     occlusions = s.get("occlusions") or []
     longest_occlusion = max((o["duration_s"] for o in occlusions), default=0.0)
     reacquired = [o.get("reacquired_after_s") for o in occlusions]
@@ -127,15 +138,25 @@ def world_cell(s: dict) -> str:
     parts = [bold(f"gap {gap:.1f} s / occl {longest_occlusion:.1f} s", gap > longest_occlusion + 1.0),
              bold(f"wrong {_fmt(s.get('wrong_target_s'), '.1f')} s", (s.get("wrong_target_s") or 0.0) > 0.0),
              bold(f"est {_fmt(rng, '.3f')} m", rng is None or rng > 0.10),
-             bold(f"reacq {'never' if slowest == float('inf') else _fmt(slowest, '.1f')} s", slowest is not None and slowest > 1.0),
+             bold("reacq never" if slowest == float("inf") else f"reacq {_fmt(slowest, '.1f')} s", slowest is not None and slowest > 1.0),
              bold(f"{_fmt(s.get('perception_fps'), '.0f')} fps", (s.get("perception_fps") or 0.0) < 15.0),
-             bold(f"p95 {_fmt(lat, '.0f')} ms", lat is None or lat > 100.0)]
+             bold(f"p95 {_fmt(lat, '.0f')} ms", lat is None or lat > 100.0),
+             bold(f"follow {_fmt(follow, '.2f')} m", follow is None or follow > follow_target),
+             bold(f"nearest {_fmt(nearest, '.2f')} m", nearest is None or nearest < 0.8)]
+    if found:
+        parts.append(bold("search: never found" if None in found else f"found in {max(found):.1f} s",
+                          None in found or max(found) > 3.0))
     return "; ".join(parts)
 
 
 def sim_worlds(world: str, speed: float, scenarios, seeds, bar) -> tuple[str, list, str]:
-    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in seeds], list(scenarios), speed, world_cell, bar, world)
-    command = f"follow sim --world {world} --scenario S --speed {speed:g} --duration {SIM_DURATION_S:g} --seed N"
+    """The issues' own runs: the default controller, the default 30 s walk."""
+    from follow.simulation.run import SimOptions
+
+    default = SimOptions()
+    rows, runs = _sim_grid([(f"seed {n}", "", n) for n in seeds], list(scenarios), speed, world_cell, bar, world,
+                           default.controller, default.duration_s)
+    command = f"follow sim --world {world} --scenario S --speed {speed:g} --seed N (controller {default.controller}, {default.duration_s:g} s)"
     return markdown_table([f"{world}, {speed:g} m/s", *scenarios], rows), runs, command
 
 
@@ -220,7 +241,7 @@ FIGURES = {f.name: f for f in [
     Figure("sim-controllers-1.5", len(SCENARIOS) * len(CONTROLLERS), lambda bar: sim_controllers(1.5, bar)),
     Figure("sim-seeds-1.0", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.0, bar)),
     Figure("sim-seeds-1.5", 3 * len(TARGET_SCENARIOS), lambda bar: sim_seeds(1.5, bar)),
-    Figure("world-realistic-1.0", 3 * len(SCENARIOS), lambda bar: sim_worlds("realistic", 1.0, SCENARIOS, (0, 1, 2), bar)),
+    Figure("world-realistic-1.0", 3 * len(WORLD_SCENARIOS), lambda bar: sim_worlds("realistic", 1.0, WORLD_SCENARIOS, (0, 1, 2), bar)),
     Figure("world-realistic-1.5", 3 * len(TARGET_SCENARIOS),
            lambda bar: sim_worlds("realistic", 1.5, TARGET_SCENARIOS, (0, 1, 2), bar)),
     Figure("world-ideal-1.0", len(SCENARIOS), lambda bar: sim_worlds("ideal", 1.0, SCENARIOS, (0,), bar)),
