@@ -129,7 +129,10 @@ def world_cell(s: dict) -> str:
     found = [x.get("found_after_s") for x in s.get("searches") or []]
     occlusions = s.get("occlusions") or []
     longest_occlusion = max((o["duration_s"] for o in occlusions), default=0.0)
-    reacquired = [o.get("reacquired_after_s") for o in occlusions]
+    # An occlusion not re-acquired counts as never only when the run watched for the 1 s the
+    # target allows; one still going on at the end, or ending within its last second, is unjudged.
+    judged = [o for o in occlusions if o.get("reacquired_after_s") is not None or (o.get("observed_after_s") or 0.0) >= 1.0]
+    reacquired = [o.get("reacquired_after_s") for o in judged]
     slowest = None if not reacquired else (float("inf") if None in reacquired else max(reacquired))
     bold = lambda text, missed: f"**{text}**" if missed else text  # noqa: E731
     gap = s["longest_loss_s"]

@@ -203,7 +203,10 @@ def occlusions(truth_t, in_view, visible, detection_times, start: float, end: fl
     """The intervals in [start, end] in which the target was in the camera's view but less than
     ``occluded_below`` of its print was visible: ``start_s`` (after ``start``), ``duration_s``
     (to ``end`` when it never ended) and ``reacquired_after_s``, from its end to the first
-    detection after it and before the next occlusion; None when there was none."""
+    detection after it and before the next occlusion; None when there was none.
+    ``observed_after_s``: how long the run watched for that detection (from the end to the next
+    occlusion or the end of the run; None when it never ended), so a None there says whether
+    the target was not found or the run stopped looking first."""
     t = np.asarray(truth_t, dtype=float)
     inside = (t >= start) & (t <= end)
     hidden = np.asarray(in_view, dtype=bool) & (np.asarray(visible, dtype=float) < occluded_below)
@@ -211,13 +214,14 @@ def occlusions(truth_t, in_view, visible, detection_times, start: float, end: fl
     det = np.sort(np.asarray(detection_times, dtype=float))
     out = []
     for i, (t0, t1) in enumerate(spans):
-        reacquired = None
+        reacquired = observed = None
         if t1 is not None:
             limit = spans[i + 1][0] if i + 1 < len(spans) else end
             after = det[(det >= t1) & (det <= limit)]
             reacquired = round(float(after[0] - t1), 3) if after.size else None
+            observed = round(float(limit - t1), 3)
         out.append({"start_s": round(t0 - start, 3), "duration_s": round((end if t1 is None else t1) - t0, 3),
-                    "reacquired_after_s": reacquired})
+                    "reacquired_after_s": reacquired, "observed_after_s": observed})
     return out
 
 

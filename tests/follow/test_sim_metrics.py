@@ -229,8 +229,10 @@ def test_wrong_target_interval():
 
 def test_occlusions_recovered_and_never_recovered():
     out = _summary(_walk(blind=(3.0, 4.7), hidden=((3.0, 4.5), (8.0, 99.0))))
-    assert out["occlusions"] == [{"start_s": pytest.approx(3.0), "duration_s": pytest.approx(1.5), "reacquired_after_s": pytest.approx(0.2)},
-                                 {"start_s": pytest.approx(8.0), "duration_s": pytest.approx(2.0), "reacquired_after_s": None}]
+    assert out["occlusions"] == [{"start_s": pytest.approx(3.0), "duration_s": pytest.approx(1.5), "reacquired_after_s": pytest.approx(0.2),
+                                  "observed_after_s": pytest.approx(3.5)},  # to the next occlusion
+                                 {"start_s": pytest.approx(8.0), "duration_s": pytest.approx(2.0), "reacquired_after_s": None,
+                                  "observed_after_s": None}]  # still hidden at the end
     # out of view is not an occlusion; neither is a world that does not report visibility
     assert _summary(_walk(hidden=((3.0, 4.5),), in_view=False))["occlusions"] == []
     assert _summary(_walk(hidden=((3.0, 4.5),), in_view=None))["occlusions"] == []
@@ -267,6 +269,11 @@ def test_occlusions_function():
     assert [o["start_s"] for o in out] == pytest.approx([2.0, 4.0, 9.0])
     assert [o["duration_s"] for o in out] == pytest.approx([1.0, 0.5, 1.0])
     assert [o["reacquired_after_s"] for o in out] == [pytest.approx(0.3), pytest.approx(0.5), None]
+    assert [o["observed_after_s"] for o in out] == [pytest.approx(1.0), pytest.approx(4.5), None]
+    # an occlusion that ends 0.4 s before the run: not found, and watched for only 0.4 s
+    late = sim_metrics.occlusions(t, np.ones_like(t, bool), np.where((t >= 8.0) & (t < 9.6), 0.2, 0.9), [], 0.0, 10.0)
+    assert late == [{"start_s": pytest.approx(8.0), "duration_s": pytest.approx(1.6), "reacquired_after_s": None,
+                     "observed_after_s": pytest.approx(0.4)}]
     # a detection after the next occlusion began does not re-acquire the one before
     out = sim_metrics.occlusions(t, np.ones_like(t, bool), visible, [4.2, 9.5], 0.0, 10.0)
     assert out[0]["reacquired_after_s"] is None
