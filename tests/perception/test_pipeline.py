@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from services.perception.pipeline import Perception, PerceptionConfig, build_template, grow_box
+from services.perception.pipeline import Perception, PerceptionConfig, build_template
 
 
 _TEMPLATES = {}
@@ -132,11 +132,6 @@ def test_scrambled_target_is_not_detected(matcher, enrolment, camera, render):
     perception = make(enrolment, camera, matcher=matcher)
     assert not perception.process(scrambled).detected
     assert not perception.process(np.random.default_rng(1).integers(0, 255, (480, 640, 3), dtype=np.uint8)).detected
-
-
-def test_grow_box():
-    assert grow_box((100, 100, 60, 30), 2 / 3, 640, 480) == (80, 90, 100, 50)
-    assert grow_box((0, 0, 600, 470), 2 / 3, 640, 480) == (0, 0, 640, 480)
 
 
 @pytest.mark.parametrize("yaw", [0, 5, 45])

@@ -16,6 +16,11 @@ def plan(attempts, lost_quad, acquire=False):
     return [search_region(a, W, H, TEMPLATE, None, None, lost_quad, acquire=acquire, **LIMITS) for a in attempts]
 
 
+def test_grow_box():
+    assert grow_box((100, 100, 60, 30), 2 / 3, 640, 480) == (80, 90, 100, 50)
+    assert grow_box((0, 0, 600, 470), 2 / 3, 640, 480) == (0, 0, 640, 480)
+
+
 def test_tracking_searches_the_window_at_the_templates_detail():
     box = (200, 100, 150, 200)
     region = search_region(5, W, H, TEMPLATE, box, quad(230, 140, 90, 120), None, acquire=False, **LIMITS)
