@@ -1,7 +1,8 @@
 """`follow enrol`: make the target template (thesis 3.7, step 1).
 
 Take (``--device``, or ``--from-bus`` from the capture service's frames while the robot
-runs) or load (``--image``) a picture of the shirt, seen square on
+runs, giving up after ``--timeout`` seconds without one, default 20) or load (``--image``)
+a picture of the shirt, seen square on
 (fronto-parallel: the camera's optical axis perpendicular to the shirt) at the following
 distance the robot should keep, pick the region with ``--box X Y W H`` (pixels, also
 ``X,Y,W,H``; default the whole image), or, for a print seen at an angle, give its four
@@ -43,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--device", help="take the picture: camera index, URL or video file")
     source.add_argument("--from-bus", action="store_true", help="take the picture from the robot's bus (capture running)")
     parser.add_argument("--warmup", type=int, default=10, help="--device: frames to skip while the camera settles (default 10)")
+    parser.add_argument("--timeout", type=float, default=20.0, metavar="S",
+                        help="--from-bus: give up after S seconds without camera frames (default 20)")
     region = parser.add_mutually_exclusive_group()
     region.add_argument("--box", nargs="+", metavar="X Y W H", help="the region, pixels: X Y W H or X,Y,W,H (default: whole image)")
     region.add_argument("--quad", nargs="+", metavar="x1,y1,...,x4,y4",
@@ -69,11 +72,11 @@ def grab_bus_frame(args: argparse.Namespace, warmup: int):
         return len(frames) > warmup
 
     try:
-        collect_frames(args, take, timeout_s=20.0)
+        collect_frames(args, take, timeout_s=args.timeout)
     except ConfigError as error:
         raise CliError(str(error)) from None
     if not frames:
-        raise CliError("no camera frames on the bus in 20 s (is capture running? --config/--connect/--robot)")
+        raise CliError(f"no camera frames on the bus in {args.timeout:g} s (is capture running? --config/--connect/--robot)")
     return frames[-1]
 
 
@@ -123,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--width-m must be a positive number of metres")
     if args.distance_m is not None and not (math.isfinite(args.distance_m) and args.distance_m > 0):
         raise CliError("--distance-m must be a positive number of metres")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise CliError("--timeout must be a positive number of seconds")
     if args.matcher not in MATCHERS:
         raise CliError(f"--matcher {args.matcher!r}: use one of {', '.join(MATCHERS)}")
     out = Path(args.out)

@@ -99,8 +99,8 @@ async def test_calibrate_and_enrol_from_the_bus_say_what_was_there_instead(hub_e
     assert calibrate.stderr.strip() == ("follow calibrate: error: no camera frames in 2 s: nothing seen on follow/wrongbot/camera/frame "
                                         f"at {hub_endpoint}; robots seen there: realbot (--robot NAME)")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    enrol = await run_tool("enrol", "--from-bus", "--robot", "r", "--connect", endpoint, "--width-m", "0.3",
+    enrol = await run_tool("enrol", "--from-bus", "--robot", "r", "--connect", endpoint, "--width-m", "0.3", "--timeout", "2",
                            "--out", str(tmp_path / "t.png"))
     assert enrol.returncode == 2
-    assert enrol.stderr.strip().startswith(f"follow enrol: error: no camera frames in 20 s: nothing seen on follow/r/camera/frame at {endpoint}: "
+    assert enrol.stderr.strip().startswith(f"follow enrol: error: no camera frames in 2 s: nothing seen on follow/r/camera/frame at {endpoint}: "
                                            "no Zenoh peer answers there")

@@ -72,6 +72,9 @@ def test_enrol_refuses_textureless_regions_and_bad_boxes(tmp_path, follow_cli):
     assert outside.returncode == 2 and "not inside" in outside.stderr
     missing = follow_cli("enrol", "--image", str(tmp_path / "nope.png"), "--width-m", "0.3", "--out", str(tmp_path / "t.png"))
     assert missing.returncode == 2 and "not found" in missing.stderr
+    for timeout in ("0", "-1", "nan"):
+        bad = follow_cli("enrol", "--from-bus", "--timeout", timeout, "--width-m", "0.3", "--out", str(tmp_path / "t.png"))
+        assert bad.returncode == 2 and bad.stderr.strip().endswith("--timeout must be a positive number of seconds"), bad.stderr
     assert not (tmp_path / "t.png").exists()
 
 
