@@ -48,7 +48,10 @@ def test_first_order_pose_covariance_matches_least_squares_pose_from_noisy_point
 
 
 def test_the_thesis_finding_and_ours_on_the_same_runs():
-    targets, results = mc.run_all(240, seed=11)
+    # only the laws asserted on below (hybrid-printed and hold, a third of the cost, are not);
+    # simulate() draws each controller's noise afresh from the seed, so these outcomes are the ones
+    # a run of every controller gives
+    targets, results = mc.run_all(240, seed=11, controllers=("p2p", "direction", "hybrid-prose", "fov"))
     rate = {name: float(out.success.mean()) for name, out in results.items()}
     print(rate)
     # figure 4.12: the hybrid (prose weighting) beats both of its components
