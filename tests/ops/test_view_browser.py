@@ -66,20 +66,27 @@ def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
 @pytest.mark.timeout(600)
 def test_sim_view_in_headless_chromium(tmp_path):
     chromium_path()  # fails loudly (BrowserError) when the browser is missing
-    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "60", "--fps", "10", "--view",
+    # 25 s of walk (counted from the pipeline's lock-on): the checks below need the first
+    # seconds of it, the rest is slack for a loaded machine
+    sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "25", "--fps", "10", "--view",
                             "--view-port", "0", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     stderr = _Lines(sim.stderr)
-    browser = None
+    browser = monitor = None
     try:
+        browser = Browser()  # starts while the sim starts its services
         bus = stderr.wait(r"follow monitor --connect (\S+) --robot sim", 240, sim).group(1)
         url = stderr.wait(r"view: (http://127\.0\.0\.1:\d+/)", 120, sim).group(1)
-        browser = Browser()
         browser.open(url)
         first = browser.wait_for("window.followView && followView.shownDetected && followView.camera && "
                                  "followView.corners && followView.corners.length === 8 ? "
                                  "JSON.parse(JSON.stringify(followView)) : null", 300, "a shown frame with a detection",
                                  alive=lambda: sim.poll() is None)
+        # the printed line, pasted: the monitor reaches the sim's bus (it listens while the
+        # screenshots below are taken)
+        monitor = subprocess.Popen([sys.executable, "-m", "follow", "monitor", "--connect", bus, "--robot", "sim",
+                                    "--duration", "2", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         shot1 = browser.screenshot()
         # the walk starts once the pipeline has locked on: until then frames may be alike, so
         # take later screenshots until one differs (or the sim ends)
@@ -93,11 +100,9 @@ def test_sim_view_in_headless_chromium(tmp_path):
             shot2 = browser.screenshot()
             diff = np.abs(cam1.astype(int) - _camera(shot2, first["camera"]).astype(int)).max(axis=-1)
             changed = int((diff > 40).sum())
-        # the printed line, pasted: the monitor reaches the sim's bus
-        monitor = subprocess.run([sys.executable, "-m", "follow", "monitor", "--connect", bus, "--robot", "sim",
-                                  "--duration", "2", "--json"], env=_env(), cwd=REPO, capture_output=True, timeout=120)
-        assert monitor.returncode == 0, monitor.stderr.decode()[-2000:]
-        final = json.loads(monitor.stdout.decode().strip().splitlines()[-1])
+        monitor_out, monitor_err = monitor.communicate(timeout=120)
+        assert monitor.returncode == 0, monitor_err.decode()[-2000:]
+        final = json.loads(monitor_out.decode().strip().splitlines()[-1])
         assert final["messages"].get("tracker/state", 0) > 0 and final["services"].get("capture"), final
         cv2.imwrite(str(tmp_path / "view1.png"), shot1)
         cv2.imwrite(str(tmp_path / "view2.png"), shot2)
@@ -115,6 +120,9 @@ def test_sim_view_in_headless_chromium(tmp_path):
         # and it moves: a later frame's pixels differ where the image is
         assert changed > 200, f"the camera region did not change ({changed} pixels), see {tmp_path}"
     finally:
+        if monitor is not None and monitor.poll() is None:
+            monitor.kill()
+            monitor.wait()
         if browser is not None:
             browser.close()
         try:
