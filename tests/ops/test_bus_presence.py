@@ -38,9 +38,9 @@ async def test_wrong_robot_name_lists_the_robots_seen(hub_endpoint, tmp_path):
 
     beating = asyncio.create_task(heartbeat())
     try:
-        record = await run_tool("record", str(tmp_path / "x.mcap"), "--robot", "wrongbot", "--connect", hub_endpoint,
-                                "--duration", "2", "--json")
-        monitor = await run_tool("monitor", "--robot", "wrongbot", "--connect", hub_endpoint, "--duration", "2", "--json")
+        record, monitor = await asyncio.gather(  # side by side on the same hub
+            run_tool("record", str(tmp_path / "x.mcap"), "--robot", "wrongbot", "--connect", hub_endpoint, "--duration", "2", "--json"),
+            run_tool("monitor", "--robot", "wrongbot", "--connect", hub_endpoint, "--duration", "2", "--json"))
     finally:
         beating.cancel()
         other.close()
@@ -90,17 +90,18 @@ def test_hint_wording():
 async def test_calibrate_and_enrol_from_the_bus_say_what_was_there_instead(hub_endpoint, tmp_path):
     hub = Bus.open(BusConfig(robot="realbot", connect=[], listen=[hub_endpoint]))
     hub.liveliness_token(hub.keys.alive("capture"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # nobody listens there
     try:
-        calibrate = await run_tool("calibrate", "--from-bus", "--robot", "wrongbot", "--connect", hub_endpoint, "--timeout", "2",
-                                   "--out", str(tmp_path / "camera.json"))
+        calibrate, enrol = await asyncio.gather(  # side by side: calibrate at the hub, enrol where nobody is
+            run_tool("calibrate", "--from-bus", "--robot", "wrongbot", "--connect", hub_endpoint, "--timeout", "2",
+                     "--out", str(tmp_path / "camera.json")),
+            run_tool("enrol", "--from-bus", "--robot", "r", "--connect", endpoint, "--width-m", "0.3", "--timeout", "2",
+                     "--out", str(tmp_path / "t.png")))
     finally:
         hub.close()
     assert calibrate.returncode == 2
     assert calibrate.stderr.strip() == ("follow calibrate: error: no camera frames in 2 s: nothing seen on follow/wrongbot/camera/frame "
                                         f"at {hub_endpoint}; robots seen there: realbot (--robot NAME)")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    enrol = await run_tool("enrol", "--from-bus", "--robot", "r", "--connect", endpoint, "--width-m", "0.3", "--timeout", "2",
-                           "--out", str(tmp_path / "t.png"))
     assert enrol.returncode == 2
     assert enrol.stderr.strip().startswith(f"follow enrol: error: no camera frames in 2 s: nothing seen on follow/r/camera/frame at {endpoint}: "
                                            "no Zenoh peer answers there")

@@ -112,8 +112,7 @@ async def test_monitor_shows_capture_refusing_frames_and_why(hub_endpoint, tmp_p
     try:
         monitor = [sys.executable, "-m", "follow", "monitor", "--duration", "4", "--interval", "1", "--no-frames",
                    "--connect", hub_endpoint, "--robot", robot]
-        as_json = await run_tool(monitor + ["--json"], env)
-        table = await run_tool(monitor, env)
+        as_json, table = await asyncio.gather(run_tool(monitor + ["--json"], env), run_tool(monitor, env))  # side by side
     finally:
         capture.terminate()
         capture.wait(10)
