@@ -14,7 +14,9 @@ one). Per call:
    (``blind``), like a stale state: nothing is watching the person any more;
 4. status ``lost`` -> ramp to zero within the deceleration limits (``ramp``, then ``lost``),
    and forget the PI integral; while searching (search.py) the platform may turn in place
-   toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``);
+   toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``); in the
+   search's first seconds (``pursue``) the law drives on toward the tracker's coasted
+   prediction instead, with every limit of step 5 (``pursue``);
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup), the safety limits (safety.py: never closer than 0.8 m to the
    person; slow for and stop 0.4 m before a sonar echo in the direction of travel) and
@@ -129,7 +131,7 @@ class ControlLoop:
         self.omega = 0.0
         self.integral = 0.0
         self._last_now: Optional[float] = None
-        self.counters = {"track": 0, "predict": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0,
+        self.counters = {"track": 0, "predict": 0, "pursue": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0,
                          "person_limited": 0, "obstacle_limited": 0, "sonar_stale": 0}
 
     def _zero(self, reason: str, capture_stamp: float) -> Command:
@@ -139,9 +141,10 @@ class ControlLoop:
         return Command(0.0, 0.0, reason, self.config.law, capture_stamp)
 
     def step(self, state: Optional[StateInput], now: float, search_omega: float = 0.0,
-             sonar: Optional[SonarInput] = None) -> Command:
+             sonar: Optional[SonarInput] = None, pursue: bool = False) -> Command:
         """One tick of the loop at wall-clock ``now`` with the latest state (or None);
         ``search_omega``: the search's turn in place, used only while the target is lost;
+        ``pursue``: the search asks to drive on toward a lost state's coasted prediction;
         ``sonar``: the latest sonar reading (None: no sonar; older than ``sonar_stale_s``:
         not used, counted ``sonar_stale``)."""
         c = self.config
@@ -160,6 +163,8 @@ class ControlLoop:
             return self._zero("stale", capture)
         if state.status == "blind":
             return self._zero("blind", capture)
+        if state.status == "lost" and pursue and state.tz > 0.0:
+            return self._follow(state, dt, now, sonar, "pursue")
         if state.status == "lost":
             self.integral = 0.0
             v, omega = laws.limit(0.0, search_omega, self.v, self.omega, dt, c.limits)
@@ -172,6 +177,12 @@ class ControlLoop:
             return Command(self.v, self.omega, reason, c.law, capture)
         if state.status not in ("tracking", "predicting") or state.tz <= 0.0:
             return self._zero("invalid", capture)
+        return self._follow(state, dt, now, sonar, "track" if state.status == "tracking" else "predict")
+
+    def _follow(self, state: StateInput, dt: float, now: float, sonar: Optional[SonarInput], reason: str) -> Command:
+        """The law on ``state``, the PI integral, the safety and platform limits (step 5)."""
+        c = self.config
+        capture = state.capture_stamp
         v_raw, omega_raw = self.law(state.tx, state.tz, state.phi, self.integral, state.vx, state.vz, state.omega)
         geo = self.law.geometry(state.tx, state.tz, state.phi)
         self.integral = float(laws.integrate(self.integral, geo.range_error_m, dt, v_raw, c.limits))
@@ -179,7 +190,6 @@ class ControlLoop:
         v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now)
         v, omega = laws.limit(v_raw, omega_raw, self.v, self.omega, dt, c.limits)
         self.v, self.omega = float(v), float(omega)
-        reason = "track" if state.status == "tracking" else "predict"
         self.counters[reason] += 1
         return Command(self.v, self.omega, reason, c.law, capture)
 

@@ -5,16 +5,25 @@ prediction (robot base frame, positive left; the tracker coasts a lost target, o
 compensated, for its ``reacquire_within_s``) and the time, and says what to do:
 
 - ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
-  status ``lost`` after a target was followed starts a search.
+  status ``lost`` after a target was followed starts a search, and so does a track that has
+  only coasted (``predicting``) for ``search_after_s``: the tracker keeps predicting through a
+  brief loss (its ``lost_after_s``, 2 s: a passer-by's occlusion) and the robot drives on the
+  prediction meanwhile, but a person who stepped out of view must be looked for sooner.
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
   looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
   ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
-  until it is within reach (it does not drive: the person's whereabouts are a guess). A
+  until it is within reach. For the first ``pursue_s`` of the search the platform also drives
+  on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
+  every safety limit): a person hidden by a passer-by walks on, and a robot that stands
+  while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
+  1.5 m); after that the whereabouts are too much of a guess to drive to. A
   fresh measurement (status ``tracking``) ends the search: the tracker fuses a detection
   after a loss only when it is consistent with the prediction (its re-acquisition gate,
-  services/tracker/ekf.py), so a look-alike elsewhere never ends it. ``predicting`` counts
-  as a live track too (the loop may tick only on the coasting states between two fusions).
+  services/tracker/ekf.py), so a look-alike elsewhere never ends it; so does ``predicting``
+  right after ``lost`` (the tracker re-initialised on such a detection and the loop ticked
+  only on the coasting states after it). ``predicting`` during a search started by
+  ``search_after_s`` is the same coasting track: the search goes on.
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
@@ -34,15 +43,19 @@ class SearchConfig:
     """The ``[controller.search]`` config section."""
 
     give_up_after_s: float = 10.0
+    #: a track that only coasted this long starts the search (the tracker's lost_after_s is longer)
+    search_after_s: float = 1.0
     look_s: float = 0.3
     sweep_half_width_rad: float = math.radians(45.0)
     sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
+    #: drive on toward the coasted prediction this long after the search starts (0: stand)
+    pursue_s: float = 2.0
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
-                  self.pan_reach_rad, self.turn_rate_rad_s)
+                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
 
@@ -57,6 +70,7 @@ class SearchStep:
     pan_rad: Optional[float]  # where the PTU should look; None: leave it to the tracking aim
     omega_rad_s: float  # platform turn in place (0 unless the bearing is out of the PTU's reach)
     changed: bool  # the state changed on this step
+    pursue: bool = False  # drive on toward the coasted prediction (the first pursue_s of a search)
 
 
 def triangle(phase: float) -> float:
@@ -72,6 +86,8 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
+        self._last_tracking: Optional[float] = None  # when a fresh measurement was last fused
+        self._last_status: Optional[str] = None
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
@@ -84,11 +100,18 @@ class Search:
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
             self.bearing = predicted_bearing  # the last prediction is kept when it runs out
-        if status in ("tracking", "predicting"):  # a live track (after a loss: one the gate let in)
+        previous, self._last_status = self._last_status, status if status is not None else self._last_status
+        if status == "tracking":
+            self._last_tracking = now
+        fresh = status == "tracking" or (status == "predicting" and previous in ("lost", None))
+        coasted_long = (status == "predicting" and self._last_tracking is not None
+                        and now - self._last_tracking > c.search_after_s)
+        if fresh or (status == "predicting" and self.state == "following" and not coasted_long):
+            # a live track (after a loss: one the tracker's gate let in)
             self._seen_target = True
             if self.state != "following":
                 self._enter("following", now)
-        elif status == "lost" and self._seen_target and self.state == "following":
+        elif (status == "lost" or coasted_long) and self._seen_target and self.state == "following":
             self._enter("searching", now)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
@@ -105,4 +128,4 @@ class Search:
             offset = c.sweep_half_width_rad * triangle((searched - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
-        return SearchStep("searching", self.since, self.bearing, pan, omega, changed)
+        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=searched <= c.pursue_s)

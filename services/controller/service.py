@@ -74,7 +74,8 @@ async def main(ctx) -> None:
             state = StateInput.from_message(msg) if msg is not None else None
             wall = time.time()
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
-            predicted = msg.bearing_rad if fresh and msg.status == "lost" and (msg.tx, msg.tz) != (0.0, 0.0) else None
+            coasting = msg is not None and msg.status in ("lost", "predicting")
+            predicted = msg.bearing_rad if fresh and coasting and (msg.tx, msg.tz) != (0.0, 0.0) else None
             looking = search.step(msg.status if fresh else None, predicted, wall)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
@@ -85,7 +86,7 @@ async def main(ctx) -> None:
                                                looking.pan_rad if looking.pan_rad is not None else aim.pan))
                 last_follower = time.monotonic()
             sonar = SonarInput.from_message(sonar_slot.value) if sonar_slot.value is not None else None
-            cmd = loop.step(state, wall, looking.omega_rad_s, sonar)
+            cmd = loop.step(state, wall, looking.omega_rad_s, sonar, pursue=looking.pursue)
             seq += 1
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")

@@ -79,7 +79,8 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             if tracker.update(PoseSample(t_capture, *z, 0.3)) in ("init", "fused", "reset"):
                 centroid, capture = (frame_pan, pan_error), t_capture
         est = tracker.estimate(t)
-        predicted = math.atan2(-est.tx, est.tz) if est.status == "lost" and est.coasted else None
+        coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)
+        predicted = math.atan2(-est.tx, est.tz) if coasting else None
         looking = search.step(est.status, predicted, t)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
@@ -89,7 +90,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         if looking.changed and looking.state == "searching":
             searches[-1]["left_view_at_s"] = last_seen
         state = StateInput(t, est.status, est.tx, est.tz, est.phi, est.vx, est.vz, est.omega, capture)
-        cmd = loop.step(state, t, looking.omega_rad_s)
+        cmd = loop.step(state, t, looking.omega_rad_s, pursue=looking.pursue)
         if looking.pan_rad is not None:
             aim.toward(looking.pan_rad)
         elif centroid is not None:

@@ -129,3 +129,23 @@ def test_ptu_setpoint_is_frame_angle_plus_centroid_error_clipped_with_deadband()
     sp = aim.from_bearing(-1.0, 1.0)  # predicted target 45 deg left
     assert sp.pan_rad == pytest.approx(math.pi / 4) and sp.source == "tracker"
     assert aim.from_bearing(math.inf, 1.0) is None
+
+
+def test_a_pursued_loss_drives_on_the_coasted_prediction_within_every_limit():
+    """While the search pursues, a lost state with a coasted estimate is followed like a
+    prediction (reason pursue), the safety limits included; without pursue, or without an
+    estimate (tz 0), it ramps down as before."""
+    loop = ControlLoop(ControllerConfig(law="hold"))
+    t, cmd = up_to_speed(loop)
+    coasted = lambda t, tz=3.0: StateInput(t, "lost", 0.0, tz, 0.0, vx=0.0, vz=1.0, capture_stamp=t - 0.1)  # noqa: E731
+    pursued = [loop.step(coasted(t + k * 0.05), t + k * 0.05, pursue=True) for k in range(10)]
+    assert {c.reason for c in pursued} == {"pursue"} and all(c.v_m_s > 0.5 for c in pursued)
+    # a coasted person inside the safe distance (0.85 m, standing) is backed away from
+    near = ControlLoop(ControllerConfig(law="hold"))
+    stop = [near.step(StateInput(k * 0.05, "lost", 0.0, 0.85, 0.0, capture_stamp=0.0), k * 0.05, pursue=True) for k in range(40)]
+    assert stop[-1].reason == "pursue" and stop[-1].v_m_s < 0.0
+    t += 0.5
+    no_estimate = loop.step(coasted(t, tz=0.0), t, pursue=True)
+    assert no_estimate.reason == "ramp" and no_estimate.v_m_s < pursued[-1].v_m_s
+    t += 0.05
+    assert loop.step(coasted(t), t, pursue=False).reason == "ramp"

@@ -62,7 +62,19 @@ def test_a_coasting_track_counts_as_followed_and_ends_a_search():
     search = Search(CONFIG)
     search.step("predicting", None, 0.0)  # the loop ticked only between fusions
     assert search.step("lost", 0.3, 1.0).state == "searching"
-    assert search.step("predicting", None, 2.0).state == "following"
+    assert search.step("predicting", None, 2.0).state == "following"  # re-initialised after the loss
+
+
+def test_a_track_that_only_coasts_for_search_after_s_is_searched_while_the_tracker_predicts():
+    search = Search(SearchConfig(search_after_s=1.0, look_s=0.3))
+    search.step("tracking", None, 0.0)
+    assert search.step("predicting", 0.4, 0.9).state == "following"  # a short gap: follow the prediction
+    step = search.step("predicting", 0.4, 1.1)
+    assert step.state == "searching" and step.changed and step.pan_rad == pytest.approx(0.4)
+    assert search.step("predicting", 0.5, 1.5).state == "searching"  # the same coasting track
+    assert search.step("lost", 0.6, 2.0).state == "searching"  # the tracker's own timeout changes nothing
+    assert search.step("tracking", None, 2.5).state == "following"  # a fused detection ends it
+    assert search.step("predicting", None, 3.0).state == "following"  # 0.5 s since it: no new search
 
 
 def test_config_validation():
@@ -70,3 +82,14 @@ def test_config_validation():
         SearchConfig(give_up_after_s=0.0).validate()
     with pytest.raises(ValueError):
         SearchConfig(sweep_rate_rad_s=math.nan).validate()
+
+
+def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s():
+    search = Search(SearchConfig(pursue_s=2.0, give_up_after_s=10.0))
+    search.step("tracking", None, 0.0)
+    assert not search.step("tracking", None, 0.5).pursue  # following: the loop follows anyway
+    steps = {t: search.step("lost", 0.2, t) for t in (1.0, 2.0, 3.0, 3.1, 8.0)}
+    assert [steps[t].pursue for t in (1.0, 2.0, 3.0, 3.1, 8.0)] == [True, True, True, False, False]
+    assert not Search(SearchConfig(pursue_s=0.0)).step("lost", 0.2, 1.0).pursue
+    with pytest.raises(ValueError):
+        SearchConfig(pursue_s=-1.0).validate()
