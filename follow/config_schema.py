@@ -11,8 +11,8 @@ module only assembles them, and defines here only what a service does not define
 - ``[bus]``: :class:`shared.bus.BusConfig` (robot name, Zenoh endpoints, a Zenoh JSON5 file);
 - ``[run]``: :class:`RunConfig` (this module: which services, the hub's Zenoh file, logs);
 - ``[capture]``, ``[perception]``, ``[tracker]``, ``[controller]``, ``[hardware]``: the
-  class each service reads its section with (:data:`SECTION_CLASSES`; dataclasses still,
-  where ``[bus]`` and ``[run]`` are msgspec Structs: shared.config builds both).
+  class each service reads its section with (:data:`SECTION_CLASSES`; msgspec Structs like
+  ``[bus]`` and ``[run]``, but ``[perception]``, a dataclass still: shared.config builds both).
 """
 from __future__ import annotations
 
@@ -96,8 +96,8 @@ def section_sources() -> dict[str, str]:
 
 @dataclass
 class RobotConfig:
-    """A validated robot config: the sections as dataclasses, and the raw mapping the
-    services read."""
+    """A validated robot config: the sections as their section classes, and the raw mapping
+    the services read."""
 
     raw: dict[str, Any]
     sections: dict[str, Any]
@@ -113,7 +113,7 @@ class RobotConfig:
 
 
 def validate(raw: dict[str, Any], source: str = "config") -> RobotConfig:
-    """Check ``raw`` against the section dataclasses; ConfigError names the first bad key
+    """Check ``raw`` against the section classes; ConfigError names the first bad key
     (``source: section.key: ...``). Checked: ``[bus]``, ``[run]``, the section of every
     service ``[run] services`` starts (defaults fill what the file leaves out), and every
     other section the file has (a typo in a service not started is still an error)."""

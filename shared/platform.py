@@ -12,15 +12,15 @@ so that a wrong or forged command cannot exceed them whatever the controller did
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+import msgspec
 
 #: Section 3.6.3: the platform's design maxima (what the thesis's laws were designed within).
 DESIGN_V_MAX_M_S = 2.0
 DESIGN_OMEGA_MAX_RAD_S = math.pi / 2
 
 
-@dataclass(frozen=True)
-class SpeedLimits:
+class SpeedLimits(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """Largest forward speed, reverse speed (magnitude) and turn rate (magnitude), SI units."""
 
     v_max_m_s: float = 0.7

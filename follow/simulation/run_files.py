@@ -2,11 +2,10 @@
 the TOML config (plus a portable config beside a recording, for ``follow replay --only``)."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 from follow.sim_world import world_files
-from shared.config import dump_toml
+from shared.config import dump_toml, to_dict
 from shared.platform import DESIGN_LIMITS
 
 
@@ -19,7 +18,7 @@ def write_run_files(opts, run_dir: Path) -> Path:
     files = world_files(opts.world, run_dir, opts.desired_range_m, opts.seed, opts.matcher)  # EnrolError: the caller's
     # The code's default speed limits are the robot's safe ones (0.7 m/s); the scenarios walk
     # at 1-1.5 m/s, so the sim declares the thesis's design maxima (2 m/s, pi/2 rad/s).
-    limits = dataclasses.asdict(DESIGN_LIMITS)
+    limits = to_dict(DESIGN_LIMITS)
     links = {"pioneer": str(run_dir / "pioneer.pty"), "ptu": str(run_dir / "ptu.pty")}
     config = {
         "sim": {"scenario": opts.scenario, "speed_m_s": opts.speed_m_s, "seed": opts.seed,

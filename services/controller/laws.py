@@ -60,9 +60,7 @@ acceleration limits.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
 from typing import Annotated, Callable, NamedTuple
 
 import msgspec
@@ -108,8 +106,7 @@ THESIS_DESIGN_FIGURES = {
 }
 
 
-@dataclass(frozen=True)
-class Gains:
+class Gains(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """Controller gains, thesis sign convention (tables 3.2, 3.3), plus this project's ``fov`` gains."""
 
     k1: float = THESIS_K1
@@ -152,8 +149,7 @@ TABLE_3_3 = {"k3": THESIS_K3, "k4": THESIS_K4}
 DEFAULT_GAINS = Gains()
 
 
-@dataclass(frozen=True)
-class Limits(SpeedLimits):
+class Limits(SpeedLimits, frozen=True):
     """The platform's speed limits (shared/platform.py) and this project's acceleration limits."""
 
     accel_m_s2: float = 2.0
@@ -169,7 +165,7 @@ class Limits(SpeedLimits):
 DEFAULT_LIMITS = Limits()
 #: The thesis's design maxima (shared/platform.py) with the same accelerations: what the
 #: laws were designed within (the Monte Carlo, the simulator).
-DESIGN_LIMITS = Limits(**dataclasses.asdict(platform.DESIGN_LIMITS))
+DESIGN_LIMITS = Limits(**msgspec.structs.asdict(platform.DESIGN_LIMITS))
 
 
 class Geometry(NamedTuple):

@@ -27,9 +27,10 @@ clamped to [0, 2 / rate_hz] so a late tick cannot authorise a large jump.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
+import msgspec
 import numpy as np
 
 from services.controller import laws
@@ -40,8 +41,7 @@ from services.controller.safety import SafetyConfig, obstacle_speed_limit, perso
 from services.controller.search import SearchConfig
 
 
-@dataclass(frozen=True)
-class ControllerConfig:
+class ControllerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """The [controller] config section; ``[controller.gains]``, ``[controller.limits]``,
     ``[controller.ptu]`` sub-tables (shared.config builds it strictly)."""
 
@@ -53,11 +53,11 @@ class ControllerConfig:
     step_on_measurement: bool = True
     stale_after_s: float = 0.3
     max_future_s: float = 0.2
-    gains: Gains = field(default_factory=Gains)
-    limits: Limits = field(default_factory=Limits)
-    ptu: PtuConfig = field(default_factory=PtuConfig)
-    search: SearchConfig = field(default_factory=SearchConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    gains: Gains = msgspec.field(default_factory=Gains)
+    limits: Limits = msgspec.field(default_factory=Limits)
+    ptu: PtuConfig = msgspec.field(default_factory=PtuConfig)
+    search: SearchConfig = msgspec.field(default_factory=SearchConfig)
+    safety: SafetyConfig = msgspec.field(default_factory=SafetyConfig)
 
     def validate(self) -> None:
         if self.law not in LAW_NAMES:

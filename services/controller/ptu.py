@@ -22,9 +22,10 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+import msgspec
 
-@dataclass(frozen=True)
-class PtuConfig:
+
+class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """PTU-D46 ranges (about +-159 deg pan, +31/-47 deg tilt) and the aiming deadband."""
 
     pan_min_rad: float = -math.radians(159.0)

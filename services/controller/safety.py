@@ -25,13 +25,12 @@ every law and before the platform's limits, so that no law, thesis or ours, can 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 
-@dataclass(frozen=True)
-class SafetyConfig:
+class SafetyConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """The ``[controller.safety]`` config section."""
 
     safe_distance_m: float = 0.8  # to the person (camera to the person's back)

@@ -26,11 +26,12 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+import msgspec
+
 STATES = ("following", "searching", "given_up")
 
 
-@dataclass(frozen=True)
-class SearchConfig:
+class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """The ``[controller.search]`` config section."""
 
     give_up_after_s: float = 10.0

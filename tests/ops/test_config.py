@@ -217,4 +217,4 @@ def test_the_converted_sections_are_msgspec_structs():
     import msgspec
 
     structs = {name for name, cls in _sections().items() if issubclass(cls, msgspec.Struct)}
-    assert {"bus", "run", "hardware", "capture", "tracker", "sim"} <= structs
+    assert {"bus", "run", "hardware", "capture", "tracker", "sim", "controller"} <= structs
