@@ -1,4 +1,5 @@
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -49,3 +50,22 @@ def _every_cpu_after_each_test():
     from shared.cpus import unpin_this_thread
 
     unpin_this_thread()
+
+
+@pytest.fixture
+def follow_cli(capsys):
+    """Run the `follow` dispatcher in this process (what the console script runs), for
+    commands that open no Zenoh session: returns a CompletedProcess (exit code, stdout, stderr)."""
+    import cv2
+
+    from follow.cli import main
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        capsys.readouterr()
+        code = main(list(args))
+        captured = capsys.readouterr()
+        return subprocess.CompletedProcess(args, code, captured.out, captured.err)
+
+    threads = cv2.getNumThreads()
+    yield run
+    cv2.setNumThreads(threads)  # commands set their own (as their processes would), not the next test's

@@ -134,13 +134,14 @@ def test_track_on_the_real_clip_meets_the_measured_precision_floor(tmp_path):
     (lambda d: d / "junk.mp4", "cannot decode"),
     (lambda d: d / "junk.mcap", "MCAP"),
 ])
-def test_bad_sources_are_refused_in_one_line(clip, tmp_path, make, message):
+def test_bad_sources_are_refused_in_one_line(clip, tmp_path, make, message, follow_cli):
     d, _, _ = clip
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "readme.txt").write_text("no images here")
     (tmp_path / "junk.mp4").write_bytes(b"\x00" * 100)
     (tmp_path / "junk.mcap").write_text("not a recording")
-    code, out, err = follow("track", str(make(tmp_path)), "--template", str(d / "template.png"), "--width-m", "0.4")
+    refused = follow_cli("track", str(make(tmp_path)), "--template", str(d / "template.png"), "--width-m", "0.4")
+    code, err = refused.returncode, refused.stderr
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
 
 
@@ -150,8 +151,9 @@ def test_bad_sources_are_refused_in_one_line(clip, tmp_path, make, message):
     (["--template", "{d}/template.png", "--camera", "{d}/missing.json"], "not found"),
     (["--template", "{d}/template.png", "--camera", "{d}/wide.json"], "aspect"),
 ])
-def test_bad_template_or_camera_is_refused_in_one_line(clip, extra, message):
+def test_bad_template_or_camera_is_refused_in_one_line(clip, extra, message, follow_cli):
     d, _, _ = clip
     sim_camera(1280, 720).save(d / "wide.json")  # 16:9 calibration for 4:3 frames
-    code, out, err = follow("track", str(d / "frames"), "--width-m", "0.4", *[a.format(d=d) for a in extra])
+    refused = follow_cli("track", str(d / "frames"), "--width-m", "0.4", *[a.format(d=d) for a in extra])
+    code, err = refused.returncode, refused.stderr
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
