@@ -82,9 +82,6 @@ def _sockets_once_the_guardian_runs(supervisor, services, tree):
     return (supervisor, services, sockets_of(tree), guardians) if guardians else None
 
 
-@pytest.mark.xfail(strict=False, reason="KNOWN REGRESSION, open (session 4): the restarted tracker's lost time "
-                   "exceeded its outage + 0.5 s (5.6 s vs 4.5 s) in the fresh-clone run; the bound is new this "
-                   "session (lost is stricter) and has not yet been checked against the re-acquisition time")
 def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_hardware():
     summary, seen = _run_sim(["--speed", "0.6", "--duration", "30", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",
@@ -134,9 +131,6 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_h
     print(json.dumps(summary["faults"]))
 
 
-@pytest.mark.xfail(strict=False, reason="KNOWN REGRESSION, open (session 4): after kill:perception the restarted "
-                   "perception made no detection within the 5 s window (unplug:pioneer also failed to resume "
-                   "in one run); not yet bisected across this session's perception and tracker changes")
 def test_dead_hardware_unplugged_link_dead_and_stalled_perception():
     summary, _ = _run_sim(["--speed", "0.6", "--duration", "27", "--inject", "kill:hardware@3",
                            "--inject", "unplug:pioneer@9", "--inject", "kill:perception@15",
