@@ -13,7 +13,8 @@ compensated, for its ``reacquire_within_s``) and the time, and says what to do:
   looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
   ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
-  until it is within reach. For the first ``pursue_s`` of the search the platform also drives
+  until it is within reach. Optionally (``pursue_s`` > 0; off by default) for the first
+  ``pursue_s`` of the search the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
   every safety limit): a person hidden by a passer-by walks on, and a robot that stands
   while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
@@ -51,8 +52,10 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
-    #: drive on toward the coasted prediction this long after the search starts (0: stand)
-    pursue_s: float = 2.0
+    #: drive on toward the coasted prediction this long after the search starts (0, the default:
+    #: stand). Off until it can tell an occlusion from a dead perception: the tracker's lost state
+    #: carries a coasted estimate in both, and a robot must not drive on when nothing watches.
+    pursue_s: float = 0.0
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
