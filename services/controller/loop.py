@@ -14,9 +14,9 @@ one). Per call:
    (``blind``), like a stale state: nothing is watching the person any more;
 4. status ``lost`` -> ramp to zero within the deceleration limits (``ramp``, then ``lost``),
    and forget the PI integral; while searching (search.py) the platform may turn in place
-   toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``); in the
-   search's first seconds (``pursue``) the law drives on toward the tracker's coasted
-   prediction instead, with every limit of step 5 (``pursue``);
+   toward a predicted bearing beyond the PTU's reach (``search_omega``: ``search``); when the
+   search asks for it (``pursue``: its ``pursue_s``, off by default) the law drives on toward
+   the tracker's coasted prediction instead, with every limit of step 5 (``pursue``);
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup), the safety limits (safety.py: never closer than 0.8 m to the
    person; slow for and stop 0.4 m before a sonar echo in the direction of travel) and
