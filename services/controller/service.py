@@ -74,8 +74,8 @@ async def main(ctx) -> None:
             state = StateInput.from_message(msg) if msg is not None else None
             wall = time.time()
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
-            coasting = msg is not None and msg.status in ("lost", "predicting")
-            predicted = msg.bearing_rad if fresh and coasting and (msg.tx, msg.tz) != (0.0, 0.0) else None
+            coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
+            predicted = msg.bearing_rad if coasting else None
             looking = search.step(msg.status if fresh else None, predicted, wall)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])

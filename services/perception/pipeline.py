@@ -169,10 +169,13 @@ class Perception:
 
     def _miss(self) -> None:
         """A frame without the target: remember where it was last seen for the search plan."""
-        lost_quad = self.previous_quad if self.previous_quad is not None else self.lost_quad
-        attempt = 0 if self.previous_quad is not None else self.attempt + 1
-        self.reset()
-        self.lost_quad, self.attempt, self.searched = lost_quad, attempt, True
+        if self.previous_quad is not None:  # the first miss after a detection
+            self.lost_quad, self.attempt = self.previous_quad, 0
+        else:
+            self.attempt += 1
+        self.roi, self.prior_R, self.previous_quad, self.searched = None, None, None, True
+        if self.klt:
+            self.klt.reset()
 
     # -- one frame ---------------------------------------------------------------------
     def process(self, image: np.ndarray, timestamp: float | None = None) -> Detection:
