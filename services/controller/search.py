@@ -10,11 +10,15 @@ compensated, for its ``reacquire_within_s``) and the time, and says what to do:
   brief loss (its ``lost_after_s``, 2 s: a passer-by's occlusion) and the robot drives on the
   prediction meanwhile, but a person who stepped out of view must be looked for sooner.
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
-  looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
-  ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
+  looks there for ``look_s``, then sweeps either side of it at ``sweep_rate_rad_s`` (a
+  triangle wave) as far as the prediction is uncertain: ``sweep_sigmas`` standard deviations of
+  the predicted bearing (from the tracker's covariance) less what the camera already sees either
+  side of its axis (``view_half_width_rad``), at most ``sweep_half_width_rad`` (also the width
+  when the uncertainty is unknown). A fresh prediction lies inside the view, so the PTU holds
+  it: a sweep would turn the camera away from where the person most likely is, and blur the
+  view; the sweep opens as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
-  until it is within reach. Optionally (``pursue_s`` > 0; off by default) for the first
-  ``pursue_s`` of the search the platform also drives
+  until it is within reach. For the first ``pursue_s`` of the search the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
   every safety limit): a person hidden by a passer-by walks on, and a robot that stands
   while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
@@ -52,14 +56,20 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
-    #: drive on toward the coasted prediction this long after the search starts (0, the default:
-    #: stand). Off until it can tell an occlusion from a dead perception: the tracker's lost state
-    #: carries a coasted estimate in both, and a robot must not drive on when nothing watches.
-    pursue_s: float = 0.0
+    #: drive on toward the coasted prediction this long after the search starts (0: stand). Only
+    #: while perception answers: a silent perception makes the tracker's status ``blind`` and a
+    #: dead one resets the track (no coasted estimate), and the loop stops on either.
+    pursue_s: float = 2.0
+    #: the sweep covers this many standard deviations of the predicted bearing ...
+    sweep_sigmas: float = 2.0
+    #: ... beyond what the camera sees either side of its axis (the sim camera: 31 deg; a margin
+    #: for the target's own width and for cameras with a narrower view)
+    view_half_width_rad: float = math.radians(20.0)
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
-                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s)
+                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
+                  self.view_half_width_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
 
@@ -77,6 +87,18 @@ class SearchStep:
     pursue: bool = False  # drive on toward the coasted prediction (the first pursue_s of a search)
 
 
+def bearing_sigma(tx: float, tz: float, covariance) -> Optional[float]:
+    """Standard deviation of the bearing atan2(-tx, tz) from the row-major 3x3 covariance of
+    (tx, tz, phi), to first order: J P J^T with J = (-tz, tx) / (tx^2 + tz^2). None when the
+    position is at the origin or the result is not finite."""
+    r2 = tx * tx + tz * tz
+    if r2 < 1e-6 or len(covariance) < 5:
+        return None
+    jx, jz = -tz / r2, tx / r2
+    var = jx * jx * covariance[0] + 2.0 * jx * jz * covariance[1] + jz * jz * covariance[4]
+    return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else None
+
+
 def triangle(phase: float) -> float:
     """A triangle wave of period 4 and amplitude 1: 0 at phase 0, 1 at 1, 0 at 2, -1 at 3."""
     p = phase % 4.0
@@ -92,14 +114,27 @@ class Search:
         self._seen_target = False
         self._last_tracking: Optional[float] = None  # when a fresh measurement was last fused
         self._last_status: Optional[str] = None
+        self._phase = 0.0  # of the sweep's triangle wave (its amplitude changes with the uncertainty)
+        self._swept_to: Optional[float] = None  # the time up to which the phase has advanced
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
         self.since = now
+        self._phase, self._swept_to = 0.0, None
 
-    def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float) -> SearchStep:
+    def sweep_half_width(self, sigma: Optional[float]) -> float:
+        """How far either side of the predicted bearing to sweep for a bearing uncertainty of
+        ``sigma`` (None: unknown, the widest sweep)."""
+        c = self.config
+        if sigma is None:
+            return c.sweep_half_width_rad
+        return min(c.sweep_half_width_rad, max(0.0, c.sweep_sigmas * sigma - c.view_half_width_rad))
+
+    def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float,
+             bearing_sigma: Optional[float] = None) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none) at ``now``."""
+        prediction (None when it has none) and that bearing's standard deviation (None:
+        unknown) at ``now``."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
@@ -128,8 +163,13 @@ class Search:
         centre = min(max(self.bearing, -reach), reach)
         searched = now - self.since
         offset = 0.0
-        if searched > c.look_s and c.sweep_half_width_rad > 0:
-            offset = c.sweep_half_width_rad * triangle((searched - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
+        half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
+        if searched > c.look_s:
+            start = self.since + c.look_s if self._swept_to is None else self._swept_to
+            if half > 0:
+                self._phase += max(0.0, now - start) * c.sweep_rate_rad_s / half  # the pan moves at sweep_rate
+                offset = half * triangle(self._phase)
+            self._swept_to = now
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
         return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=searched <= c.pursue_s)

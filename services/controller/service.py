@@ -32,7 +32,7 @@ import time
 
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim
-from services.controller.search import Search
+from services.controller.search import Search, bearing_sigma
 from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, Sonar, TrackerState, VelocityCommand, header
 
 PTU_KEEPALIVE_S = 0.5
@@ -76,7 +76,8 @@ async def main(ctx) -> None:
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
             coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
             predicted = msg.bearing_rad if coasting else None
-            looking = search.step(msg.status if fresh else None, predicted, wall)
+            sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if coasting else None
+            looking = search.step(msg.status if fresh else None, predicted, wall, sigma)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))

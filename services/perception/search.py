@@ -11,7 +11,8 @@ cycles through the places the target can be:
   it had (a person hidden by a passer-by reappears there: the PTU keeps aiming at the
   tracker's prediction);
 - ``coarse``: the whole frame downsampled to ``search_max_pixels`` (a target near the camera,
-  anywhere);
+  anywhere), unless the target last seen would be too small there to be found
+  (``coarse_shows``): then a tile;
 - ``tile``: one of four overlapping quarters of the frame at full resolution (a small, far
   target anywhere); the quarters overlap by the template's size, so a target of that size
   lies whole in one of them.
@@ -66,6 +67,20 @@ def detail_scale(box_px: float, target_area: float, template_area: float, max_pi
     return min(1.0, math.sqrt(max_pixels / max(box_px, 1.0)), math.sqrt(template_area / max(target_area, 1.0)))
 
 
+#: smallest linear size of the target, relative to the template, at which the coarse search
+#: still finds it: SIFT on the realistic sim's target (template 113x167 px) found it at 0.25 of the
+#: template's size and not at 0.21 (a standing target 3.0 and 3.5 m away, 640x480 at half size)
+MIN_COARSE_RELATIVE_SIZE = 0.3
+
+
+def coarse_shows(lost_quad: np.ndarray, width: int, height: int, template_area: float, search_max_pixels: int) -> bool:
+    """Whether the target last seen as ``lost_quad`` is still large enough to be found in the
+    whole frame downsampled to ``search_max_pixels``; a person who walked away while hidden is
+    smaller still, and is looked for at full resolution (the tiles) instead."""
+    scale = min(1.0, math.sqrt(search_max_pixels / (width * height)))
+    return scale * math.sqrt(quad_area(lost_quad) / max(template_area, 1.0)) >= MIN_COARSE_RELATIVE_SIZE
+
+
 def tile(index: int, width: int, height: int, overlap: tuple[int, int]) -> tuple[int, int, int, int]:
     """Quarter ``index`` (0..3: top-left, top-right, bottom-left, bottom-right) of the frame,
     each grown so neighbours overlap by ``overlap`` (w, h) pixels, clipped to the frame."""
@@ -101,7 +116,10 @@ def search_region(attempt: int, width: int, height: int, template_size: tuple[in
             if box[2] >= 16 and box[3] >= 16:
                 area = quad_area(lost_quad)
                 return SearchRegion(box, detail_scale(box[2] * box[3], area, template_area, roi_max_pixels), area, "window")
-        plan = "coarse" if step <= 1 else "tile"
+        if coarse_shows(lost_quad, width, height, template_area, search_max_pixels):
+            plan = "coarse" if step <= 1 else "tile"
+        else:  # every search between two windows is a tile
+            plan, slot = "tile", attempt // 2
     else:
         slot = attempt // 2
         plan = "coarse" if attempt % 2 == 0 else "tile"

@@ -170,8 +170,15 @@ class Tracker:
             self.counters.refused += 1
         return ok
 
-    def update(self, sample: PoseSample) -> str:
-        """Fuse one detection. Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+    def update(self, sample: PoseSample, arrived: Optional[float] = None) -> str:
+        """Fuse one detection that reached the tracker at ``arrived`` (same clock as its capture
+        stamp; None: at once). Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+        verdict = self._update(sample)
+        if verdict in ("init", "fused", "reset"):
+            self._arrived = sample.t if arrived is None else max(sample.t, arrived)
+        return verdict
+
+    def _update(self, sample: PoseSample) -> str:
         c = self.config
         if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
@@ -221,7 +228,10 @@ class Tracker:
             out = self.model.output(x, P, self.odometry.pose(t))
             return Estimate(t, "lost", float(out.pose[0]), float(out.pose[1]), float(out.pose[2]), out.covariance,
                             vx=out.vx, vz=out.vz, since_measurement_s=gap, coasted=True)
-        status = "tracking" if gap <= 1.5 / c.nominal_rate_hz else "predicting"
+        # tracking: a measurement was fused within about one frame interval; counted from its
+        # arrival, not its capture: the pipeline's latency (100 ms and more on two cores) is no
+        # gap in the measurements, and a track fused at every frame must not read as coasting
+        status = "tracking" if t - self._arrived <= 1.5 / c.nominal_rate_hz else "predicting"
         # never predict backwards: a stale query gets the posterior
         model = self.model
         x, P = model.predict(gap) if gap > 0 else (model.x, model.P)
@@ -236,6 +246,7 @@ class Tracker:
     # -- internals --------------------------------------------------------------------------
     def _reset_state(self) -> None:
         self._t_last: Optional[float] = None
+        self._arrived = -math.inf  # when the last fused measurement reached the tracker
         self._gated_in_a_row = 0
         self.model = None  # a models.MODELS class, made on the first measurement
 

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from services.controller.search import Search, SearchConfig, triangle
+from services.controller.search import Search, SearchConfig, bearing_sigma, triangle
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8)
@@ -93,3 +93,31 @@ def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s()
     assert not Search(SearchConfig(pursue_s=0.0)).step("lost", 0.2, 1.0).pursue
     with pytest.raises(ValueError):
         SearchConfig(pursue_s=-1.0).validate()
+
+
+def test_bearing_sigma_to_first_order():
+    # 0.2 m lateral standard deviation at 2 m ahead: 0.1 rad; 0.3 m along tz for a target at 90 deg: 0.15 rad
+    assert bearing_sigma(0.0, 2.0, [0.04, 0, 0, 0, 0.09, 0, 0, 0, 0]) == pytest.approx(0.1)
+    assert bearing_sigma(-2.0, 0.0, [0.04, 0, 0, 0, 0.09, 0, 0, 0, 0]) == pytest.approx(0.15)
+    # a range-only uncertainty does not move the bearing
+    assert bearing_sigma(0.0, 2.0, [0, 0, 0, 0, 1.0, 0, 0, 0, 0]) == pytest.approx(0.0)
+    assert bearing_sigma(0.0, 0.0, [1.0] * 9) is None
+
+
+def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_view():
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(45), sweep_rate_rad_s=math.radians(90),
+                          view_half_width_rad=math.radians(20), sweep_sigmas=2.0)
+    search = Search(config)
+    search.step("tracking", None, 0.0)
+    # a fresh prediction (2 sigma = 10 deg, inside the view): the PTU holds the predicted bearing
+    pans = [search.step("lost", 0.3, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
+    assert pans == pytest.approx([0.3] * 40)
+    # the uncertainty grows to 2 sigma = 50 deg: the sweep covers the 30 deg beyond the view, either side
+    pans = [search.step("lost", 0.3, 3.0 + k * 0.05, math.radians(25)).pan_rad for k in range(80)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(30), abs=math.radians(3))
+    assert min(pans) == pytest.approx(0.3 - math.radians(30), abs=math.radians(3))
+    steps = [abs(b - a) for a, b in zip(pans, pans[1:])]
+    assert max(steps) <= math.radians(90) * 0.05 + 1e-9  # at the sweep rate, no jump when it opened
+    # very uncertain: never wider than sweep_half_width_rad
+    pans = [search.step("lost", 0.3, 7.0 + k * 0.05, math.radians(80)).pan_rad for k in range(80)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(45), abs=math.radians(3))

@@ -83,3 +83,13 @@ def test_every_search_after_a_loss_costs_about_a_window():
     pixels = [(r.box[2] * r.scale) * (r.box[3] * r.scale) for r in regions]
     assert max(pixels) <= 0.45 * W * H
     assert np.mean(pixels) <= 0.25 * W * H
+
+
+def test_a_target_too_small_for_the_coarse_frame_is_searched_in_the_quarters_instead():
+    # last seen at 0.35 of the template's size: at the coarse frame's half size it would be 0.17
+    small = quad(300, 200, 0.35 * TEMPLATE[0], 0.35 * TEMPLATE[1])
+    regions = plan(range(8), small)
+    assert [r.kind for r in regions] == ["window", "tile"] * 4
+    assert len({r.box for r in regions if r.kind == "tile"}) == 4  # all four quarters, each once
+    # at 0.7 of the template's size (0.35 in the coarse frame) the coarse frame still finds it
+    assert "coarse" in [r.kind for r in plan(range(8), quad(300, 200, 0.7 * TEMPLATE[0], 0.7 * TEMPLATE[1]))]

@@ -23,6 +23,25 @@ def feed_straight(tracker, n=24, rate=12.0, tz=1.5, speed=0.0, t0=100.0):
     return t0 + (n - 1) / rate
 
 
+def test_tracking_is_counted_from_a_measurements_arrival_not_its_capture():
+    """A pipeline latency of 0.2 s (more than 1.5 frame intervals at 12 Hz) is no gap: a track
+    fused at every frame reads ``tracking``; it reads ``predicting`` once no measurement has
+    arrived for 1.5 frame intervals."""
+    tracker = Tracker(TrackerConfig())
+    for k in range(24):
+        t = 100.0 + k / 12.0
+        tracker.add_odometry(t, 0.0, 0.0, 0.0)
+        assert tracker.update(PoseSample(t, 0.0, 1.5, 0.0, 0.3), arrived=t + 0.2) in ("init", "fused")
+        assert tracker.estimate(t + 0.2).status == "tracking"
+    arrived = 100.0 + 23 / 12.0 + 0.2
+    assert tracker.estimate(arrived + 1.0 / 12.0).status == "tracking"
+    assert tracker.estimate(arrived + 2.0 / 12.0).status == "predicting"
+    # a measurement fused without an arrival time arrived at its capture: the old reading
+    late = Tracker(TrackerConfig())
+    late.update(PoseSample(100.0, 0.0, 1.5, 0.0, 0.3))
+    assert late.estimate(100.2).status == "predicting"
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_converges_and_predicts_through_a_short_gap_then_is_lost(model):
     tracker = Tracker(TrackerConfig(model=model, lost_after_s=1.0))
