@@ -11,14 +11,14 @@ compensated, for its ``reacquire_within_s``) and the time, and says what to do:
   prediction meanwhile, but a person who stepped out of view must be looked for sooner.
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
   looks there for ``look_s``, then sweeps either side of it at ``sweep_rate_rad_s`` (a
-  triangle wave) as far as the prediction is uncertain: ``sweep_sigmas`` standard deviations of
+  triangle wave, first toward the side the person was moving across the view) as far as the prediction is uncertain: ``sweep_sigmas`` standard deviations of
   the predicted bearing (from the tracker's covariance) less what the camera already sees either
   side of its axis (``view_half_width_rad``), at most ``sweep_half_width_rad`` (also the width
   when the uncertainty is unknown). A fresh prediction lies inside the view, so the PTU holds
   it: a sweep would turn the camera away from where the person most likely is, and blur the
   view; the sweep opens as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
-  until it is within reach. For the first ``pursue_s`` of the search the platform also drives
+  until it is within reach. For the first ``pursue_s`` of the search (0, off, by default) the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
   every safety limit): a person hidden by a passer-by walks on, and a robot that stands
   while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
@@ -56,15 +56,18 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
-    #: drive on toward the coasted prediction this long after the search starts (0: stand). Only
-    #: while perception answers: a silent perception makes the tracker's status ``blind`` and a
-    #: dead one resets the track (no coasted estimate), and the loop stops on either.
-    pursue_s: float = 2.0
+    #: drive on toward the coasted prediction this long after the search starts (0, the default:
+    #: stand). The search starts ``search_after_s`` into a gap and the tracker predicts (the loop
+    #: drives on it) until its ``lost_after_s``, longer than a passer-by hides the person: only
+    #: ``pursue_s`` beyond their difference drives on a lost track, on a guess (measured in the
+    #: kinematic loop: it delays finding a person who sidestepped). Only while perception answers:
+    #: a silent perception makes the status ``blind``, a dead one resets the track.
+    pursue_s: float = 0.0
     #: the sweep covers this many standard deviations of the predicted bearing ...
     sweep_sigmas: float = 2.0
-    #: ... beyond what the camera sees either side of its axis (the sim camera: 31 deg; a margin
-    #: for the target's own width and for cameras with a narrower view)
-    view_half_width_rad: float = math.radians(20.0)
+    #: ... beyond this much either side of the camera's axis, where perception's search window
+    #: lies (the last-seen box, grown); the sim camera sees +-31 deg
+    view_half_width_rad: float = math.radians(10.0)
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
@@ -99,6 +102,13 @@ def bearing_sigma(tx: float, tz: float, covariance) -> Optional[float]:
     return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else None
 
 
+def bearing_rate(tx: float, tz: float, vx: float, vz: float) -> float:
+    """Rate (rad/s) of the bearing atan2(-tx, tz) of a target at (tx, tz) moving at (vx, vz)
+    (base-aligned frame): (tx vz - tz vx) / (tx^2 + tz^2); 0 at the origin."""
+    r2 = tx * tx + tz * tz
+    return (tx * vz - tz * vx) / r2 if r2 >= 1e-6 else 0.0
+
+
 def triangle(phase: float) -> float:
     """A triangle wave of period 4 and amplitude 1: 0 at phase 0, 1 at 1, 0 at 2, -1 at 3."""
     p = phase % 4.0
@@ -116,11 +126,12 @@ class Search:
         self._last_status: Optional[str] = None
         self._phase = 0.0  # of the sweep's triangle wave (its amplitude changes with the uncertainty)
         self._swept_to: Optional[float] = None  # the time up to which the phase has advanced
+        self._side = 1.0  # the sweep's first side: +1 left, -1 right
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
         self.since = now
-        self._phase, self._swept_to = 0.0, None
+        self._phase, self._swept_to, self._side = 0.0, None, 1.0
 
     def sweep_half_width(self, sigma: Optional[float]) -> float:
         """How far either side of the predicted bearing to sweep for a bearing uncertainty of
@@ -131,10 +142,11 @@ class Search:
         return min(c.sweep_half_width_rad, max(0.0, c.sweep_sigmas * sigma - c.view_half_width_rad))
 
     def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float,
-             bearing_sigma: Optional[float] = None) -> SearchStep:
+             bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none) and that bearing's standard deviation (None:
-        unknown) at ``now``."""
+        prediction (None when it has none), that bearing's standard deviation (None: unknown)
+        and its rate (rad/s, positive left: the sweep first goes the way the person was
+        moving across the view) at ``now``."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
@@ -166,9 +178,11 @@ class Search:
         half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
         if searched > c.look_s:
             start = self.since + c.look_s if self._swept_to is None else self._swept_to
+            if self._swept_to is None and bearing_rate != 0.0 and math.isfinite(bearing_rate):
+                self._side = math.copysign(1.0, bearing_rate)
             if half > 0:
                 self._phase += max(0.0, now - start) * c.sweep_rate_rad_s / half  # the pan moves at sweep_rate
-                offset = half * triangle(self._phase)
+                offset = self._side * half * triangle(self._phase)
             self._swept_to = now
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0

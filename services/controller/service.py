@@ -32,7 +32,7 @@ import time
 
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim
-from services.controller.search import Search, bearing_sigma
+from services.controller.search import Search, bearing_rate, bearing_sigma
 from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, Sonar, TrackerState, VelocityCommand, header
 
 PTU_KEEPALIVE_S = 0.5
@@ -77,7 +77,8 @@ async def main(ctx) -> None:
             coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
             predicted = msg.bearing_rad if coasting else None
             sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if coasting else None
-            looking = search.step(msg.status if fresh else None, predicted, wall, sigma)
+            drift = bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if coasting else 0.0
+            looking = search.step(msg.status if fresh else None, predicted, wall, sigma, drift)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))

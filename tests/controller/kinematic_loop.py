@@ -20,7 +20,7 @@ import numpy as np
 from services.controller import laws
 from services.controller.loop import ControllerConfig, ControlLoop, StateInput
 from services.controller.ptu import PtuAim
-from services.controller.search import Search
+from services.controller.search import Search, SearchConfig, bearing_rate, bearing_sigma
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
@@ -45,10 +45,10 @@ class Result:
 
 
 def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: float = 30.0,
-        desired_range_m: float = 1.5) -> Result:
+        desired_range_m: float = 1.5, search_config: SearchConfig = SearchConfig()) -> Result:
     sc = Scenario(scenario, speed, seed)
     rng = np.random.default_rng(seed)
-    config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS)
+    config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config)
     loop, search, aim = ControlLoop(config), Search(config.search), PtuAim(config.ptu)
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
@@ -81,7 +81,9 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         est = tracker.estimate(t)
         coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)
         predicted = math.atan2(-est.tx, est.tz) if coasting else None
-        looking = search.step(est.status, predicted, t)
+        sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if coasting else None
+        drift = bearing_rate(est.tx, est.tz, est.vx, est.vz) if coasting else 0.0
+        looking = search.step(est.status, predicted, t, sigma, drift)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
         elif looking.changed and looking.state == "following" and searches:

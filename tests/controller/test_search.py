@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from services.controller.search import Search, SearchConfig, bearing_sigma, triangle
+from services.controller.search import Search, SearchConfig, bearing_rate, bearing_sigma, triangle
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8)
@@ -121,3 +121,16 @@ def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_v
     # very uncertain: never wider than sweep_half_width_rad
     pans = [search.step("lost", 0.3, 7.0 + k * 0.05, math.radians(80)).pan_rad for k in range(80)]
     assert max(pans) == pytest.approx(0.3 + math.radians(45), abs=math.radians(3))
+
+
+def test_bearing_rate_and_the_sweep_goes_first_the_way_the_person_was_moving():
+    # 2 m ahead, walking right at 1 m/s: the bearing (positive left) falls at 0.5 rad/s
+    assert bearing_rate(0.0, 2.0, 1.0, 0.0) == pytest.approx(-0.5)
+    assert bearing_rate(0.0, 2.0, 0.0, 1.0) == pytest.approx(0.0)  # straight away: no bearing change
+    assert bearing_rate(0.0, 0.0, 1.0, 1.0) == 0.0
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(60), view_half_width_rad=0.0)
+    for rate, side in ((-0.5, -1), (0.5, 1), (0.0, 1)):
+        search = Search(config)
+        search.step("tracking", None, 0.0)
+        pans = [search.step("lost", 0.0, 1.0 + k * 0.05, None, rate).pan_rad for k in range(12)]
+        assert side * pans[-1] > math.radians(20)  # half a second into the sweep, on that side

@@ -73,9 +73,8 @@ async def test_track_predict_lose_and_stale(hub_endpoint, tmp_path):
         assert {c.header.capture_stamp for c in track_cmds} <= set(captures)
         assert ptus and abs(ptus[-1].pan_rad - 0.02) < 1e-6 and abs(ptus[-1].tilt_rad + 0.01) < 1e-6
         # an occlusion (perception still reports every frame, without a detection): predicting,
-        # then lost; the controller drives on toward the prediction for the search's pursue_s,
-        # then ramps down and reports it
-        for seq in range(25, 25 + 12 * 8):
+        # then lost; the controller ramps down and reports it
+        for seq in range(25, 25 + 24):
             now = time.time()
             odom_pub.put(Odometry(Header(seq, now, now)))
             pose_pub.put(PoseMeasurement(Header(seq, now, now - 0.05), detected=False, frame_seq=seq))
@@ -85,9 +84,7 @@ async def test_track_predict_lose_and_stale(hub_endpoint, tmp_path):
         assert any(s.status == "predicting" for s in states[len(tracking):])
         assert await wait_for(lambda: states[-1].status == "lost")
         assert await wait_for(lambda: cmds[-1].reason == "lost" and cmds[-1].v_m_s == 0.0)
-        reasons = [c.reason for c in cmds]
-        assert "pursue" in reasons and "ramp" in reasons[reasons.index("pursue"):], " ".join(
-            f"{c.reason}:{c.v_m_s:.2f}" for c in cmds[-70:])
+        assert any(c.reason == "ramp" for c in cmds), " ".join(f"{c.reason}:{c.v_m_s:.2f}" for c in cmds[-70:])
         assert not any(s.status == "blind" for s in states)  # an occlusion is not a broken chain
         # perception falls silent (no pose message at all): blind, and the controller's zero says why
         assert await wait_for(lambda: states[-1].status == "blind")
