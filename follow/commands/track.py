@@ -67,14 +67,14 @@ def open_source(path: str):
 
 def build(args: argparse.Namespace):
     """(Perception, camera or None) from the service's defaults and the arguments, or CliError."""
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.pipeline import Perception, algorithm_config, build_template
     from services.perception.service import PerceptionServiceConfig
     from services.perception.template import TemplateError, read_image
 
     if not (math.isfinite(args.width_m) and args.width_m > 0):
         raise CliError("--width-m must be a positive number of metres")
     service = PerceptionServiceConfig(template=args.template)
-    algorithm = PerceptionConfig(**{k: getattr(service, k) for k in PerceptionConfig.__dataclass_fields__})
+    algorithm = algorithm_config(service)
     algorithm.matcher = args.matcher or algorithm.matcher
     algorithm.pose_method = args.pose_method or algorithm.pose_method
     camera = camera_from_arg(args.camera)

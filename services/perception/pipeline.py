@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 import cv2
+import msgspec
 import numpy as np
 
 from services.perception.alignment import align_to_template, template_levels
@@ -37,8 +38,7 @@ from shared.camera import CameraFileError, CameraModel
 REFINEMENTS = ("none", "lk", "ecc")
 
 
-@dataclass
-class PerceptionConfig:
+class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     """The ``[perception]`` config section's algorithm part (service.py adds the files)."""
 
     #: klt: pyramidal LK tracks between SIFT detections (re-initialised from SIFT when they thin
@@ -102,6 +102,11 @@ class PerceptionConfig:
                 and self.search_max_pixels >= 64 * 48 and self.threshold_px > 0):
             raise ValueError("roi_grow in [0, 4], lost_grow in [0, 8], roi_max_pixels and search_max_pixels >= 3072 "
                              "and threshold_px > 0 required")
+
+
+def algorithm_config(config: PerceptionConfig) -> PerceptionConfig:
+    """The algorithm part of ``config`` (the service's section extends this one with its files)."""
+    return PerceptionConfig(**{name: getattr(config, name) for name in PerceptionConfig.__struct_fields__})
 
 
 @dataclass

@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import asyncio
 import math
-from dataclasses import dataclass, field
 from typing import Optional
 
 import cv2
+import msgspec
 import numpy as np
 
-from services.perception.pipeline import Detection, Perception, PerceptionConfig, build_template
+from services.perception.pipeline import Detection, Perception, PerceptionConfig, algorithm_config, build_template
 from services.perception.template import TemplateError, as_gray, read_image
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.config import ConfigError
@@ -44,11 +44,12 @@ from shared.messages import Frame, MessageError, PoseMeasurement, header, now
 from shared.runner import compute_executor
 
 
-@dataclass
-class PerceptionServiceConfig(PerceptionConfig):
+class PerceptionServiceConfig(PerceptionConfig, forbid_unknown_fields=True):
+    """``[perception]``: the algorithm's keys plus the files and the service's own (the module docstring says more)."""
+
     template: str = ""
     template_width_m: float = 0.4
-    template_box: list[int] = field(default_factory=list)
+    template_box: list[int] = msgspec.field(default_factory=list)
     camera: str = ""
     threads: int = 1
     max_frame_age_s: float = 0.5
@@ -103,8 +104,7 @@ def build_perception(cfg: PerceptionServiceConfig) -> Perception:
         else:
             image, width_m = read_image(cfg.template), cfg.template_width_m
         template = build_template(cfg.matcher, image, width_m, tuple(cfg.template_box) or None, cfg.warps)
-        algorithm = PerceptionConfig(**{k: getattr(cfg, k) for k in PerceptionConfig.__dataclass_fields__})
-        return Perception(template, camera, algorithm)
+        return Perception(template, camera, algorithm_config(cfg))
     except TemplateError as error:
         raise ConfigError(f"perception.template: {error}") from None
 

@@ -20,7 +20,7 @@ def test_example_robot_config_is_valid_against_the_services_schemas():
     assert cfg.bus.multicast_scouting is False
     assert all(e.startswith("tcp/127.0.0.1:") for e in cfg.bus.connect + cfg.bus.listen)
     assert cfg.run.services == list(config_schema.ROBOT_SERVICES)
-    for name in config_schema.ROBOT_SERVICES:  # each section is the dataclass its service reads
+    for name in config_schema.ROBOT_SERVICES:  # each section is the class its service reads
         module, cls = config_schema.SECTION_CLASSES[name]
         assert type(cfg.sections[name]).__name__ == cls and type(cfg.sections[name]).__module__ == module
     assert cfg.sections["capture"].source == "camera"
@@ -217,4 +217,4 @@ def test_the_converted_sections_are_msgspec_structs():
     import msgspec
 
     structs = {name for name, cls in _sections().items() if issubclass(cls, msgspec.Struct)}
-    assert {"bus", "run", "hardware", "capture", "tracker", "sim", "controller"} <= structs
+    assert {"bus", "run", "hardware", "capture", "tracker", "sim", "controller", "perception"} <= structs
