@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 from services.hardware import arcos
 from services.hardware.sonar_world import SonarWorld, sonar_ranges
+from services.hardware.emulators.output import drain, is_time_step
 from services.hardware.odometry import compose_pose, invert_pose
 from services.hardware.sonar import FRONT, P3AT_RING, P3AT_SONAR_MAX_RANGE_M
 from shared.geometry import wrap_angle
@@ -153,13 +154,11 @@ class PioneerEmulator:
 
     def poll_output(self) -> bytes:
         """Everything the robot has sent since the last call."""
-        out = bytes(self._out)
-        self._out.clear()
-        return out
+        return drain(self._out)
 
     def advance(self, dt_s: float) -> None:
         """Move emulated time by ``dt_s``: watchdog, kinematics, SIPs that come due."""
-        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        if not is_time_step(dt_s):
             return
         end = self.t_s + dt_s
         while self.t_s < end - 1e-12:

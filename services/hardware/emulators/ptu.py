@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 import re
 
+from services.hardware.emulators.output import drain, is_time_step
+
 _TOKEN = re.compile(r"^([A-Za-z]{1,3})([+-]?\d{1,9})?$")
 _MAX_TOKEN = 32
 ARCSEC = math.pi / (180.0 * 3600.0)
@@ -118,12 +120,11 @@ class PtuEmulator:
                     self._reply(token_text="", ok=False, text="Illegal command")
 
     def poll_output(self) -> bytes:
-        out = bytes(self._out)
-        self._out.clear()
-        return out
+        """Everything the unit has sent since the last call."""
+        return drain(self._out)
 
     def advance(self, dt_s: float) -> None:
-        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        if not is_time_step(dt_s):
             return
         self.t_s += dt_s
         self.pan.step(dt_s, self.velocity_mode)
