@@ -4,9 +4,14 @@
 carries for the view (640x480 camera frames at ``--fps``, with each a pose with a quad, a
 tracker state, odometry and a command); `follow view` runs as its own process with its
 page open in headless chromium (so images are really encoded and served). Reported: the
-view process's CPU (from /proc: user + system time over the window, in % of one core)
-and the image rate the page got. This isolates the view's cost from the sim's, which on
-a loaded machine swings by more than the view costs.
+view process's CPU (from /proc: user + system time over the window, in % of one core:
+CPU time per wall time, which the machine's load does not inflate) and the image rate the
+page got. This isolates the view's cost from the sim's, which on a loaded machine swings
+by more than the view costs. ``--client http`` replaces the browser by :class:`PageClient`,
+which makes the page's requests (the image long-poll, each new frame's JPEG, the state
+twice a second) on persistent connections, as a browser does: on a loaded machine a
+headless browser fetches fewer images than the view offers, and the cost at the full image
+rate is what the target is about.
 
 ``--source sim``: `follow sim` twice, without and with ``--view`` (page open likewise):
 the view's CPU during a real run, and the sim's perception fps and latency both ways.
@@ -21,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.parse
 import urllib.request
 
 from follow.commands.common import CliError, emit_json, stop_process
@@ -55,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image", choices=("detected", "latest"), default="latest",
                         help="the view's --image (default latest: images at the camera's rate, up to 10 Hz, "
                              "whatever perception keeps up with)")
+    parser.add_argument("--client", choices=("browser", "http"), default="browser",
+                        help="what fetches the page (bus source): headless chromium (default) or the page's requests "
+                             "made from this process (PageClient: the full image rate whatever the load)")
     parser.add_argument("--screenshot", metavar="FILE.png", help="save the page as the measurement ends")
     parser.add_argument("--json", action="store_true")
 
@@ -109,24 +118,96 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
     view_pid = next((p for p in children(sim.pid) if "view" in open(f"/proc/{p}/cmdline").read()), None)
     if view_pid is None:
         raise CliError("cannot find the view's process")
-    browser = Browser()
-    browser.open(url)
+    if args.client == "http":
+        browser = client = PageClient(url)
+    else:
+        browser, client = Browser(), None
+        browser.open(url)
     # the walk starts after the first detection; measure from the first tracker state on
     while not _state(url).get("tracker"):
         if sim.poll() is not None:
             raise CliError("the sim ended before the tracker started")
         time.sleep(0.5)
-    t0, c0 = time.monotonic(), cpu_seconds(view_pid)
+    t0, c0, images0 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
     window = max(5.0, args.duration * 0.6)
     image_hz = []
     while time.monotonic() - t0 < window and sim.poll() is None:
         time.sleep(5.0)
         image_hz.append(_state(url).get("image_hz", 0.0))
     t1, c1 = time.monotonic(), cpu_seconds(view_pid)
-    if args.screenshot:
+    if args.screenshot and client is None:
         _screenshot(browser, args.screenshot, alive=lambda: sim.poll() is None)
-    return {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
-            "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
+    out = {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
+           "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
+    if client is not None:
+        out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+    return out
+
+
+def _client_figures(client: "PageClient", images0: int, wall_s: float, cpu_s: float) -> dict:
+    """What the page client got over the window, and the view's CPU per image it got."""
+    images = client.images - images0
+    return {"client_images_hz": round(images / wall_s, 2), "client_errors": client.errors,
+            "view_cpu_ms_per_image": round(1000 * cpu_s / images, 2) if images else None}
+
+
+class PageClient:
+    """The page's requests without a browser (follow/view_page.html's two loops): long-poll
+    ``image.json?after=SEQ`` and fetch ``frame.jpg?seq=SEQ`` of each new frame; ``state.json``
+    every 0.5 s; each loop on its own persistent HTTP/1.1 connection. Counts what it got."""
+
+    def __init__(self, url: str) -> None:
+        parsed = urllib.parse.urlsplit(url)
+        self.host, self.port = parsed.hostname, parsed.port
+        self.images = 0
+        self.image_bytes = 0
+        self.states = 0
+        self.errors = 0
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=loop, daemon=True) for loop in (self._image_loop, self._state_loop)]
+        for thread in self._threads:
+            thread.start()
+
+    def _get(self, connection, path: str) -> bytes:
+        connection.request("GET", path)
+        response = connection.getresponse()
+        body = response.read()
+        if response.status != 200:
+            raise OSError(f"{path}: HTTP {response.status}")
+        return body
+
+    def _image_loop(self) -> None:
+        import http.client
+
+        connection, shown = http.client.HTTPConnection(self.host, self.port, timeout=30), -1
+        while not self._stop.is_set():
+            try:
+                want = json.loads(self._get(connection, f"/image.json?after={shown}"))
+                if want and want["seq"] != shown:
+                    self.image_bytes += len(self._get(connection, f"/frame.jpg?seq={want['seq']}"))
+                    shown = want["seq"]
+                    self.images += 1
+            except (OSError, ValueError):
+                self.errors += 1
+                connection.close()
+                self._stop.wait(0.5)
+
+    def _state_loop(self) -> None:
+        import http.client
+
+        connection = http.client.HTTPConnection(self.host, self.port, timeout=30)
+        while not self._stop.wait(0.5):
+            try:
+                json.loads(self._get(connection, "/state.json"))
+                self.states += 1
+            except (OSError, ValueError):
+                self.errors += 1
+                connection.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=35)
 
 
 async def _bus_source(args) -> dict:
@@ -153,7 +234,7 @@ async def _bus_source(args) -> dict:
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(r.decode(errors="replace")) for r in iter(view.stderr.readline, b"")],
                      daemon=True).start()
-    browser = None
+    browser = client = None
     out: dict = {"load_start": load_average()}
     try:
         deadline = time.monotonic() + 120
@@ -162,8 +243,11 @@ async def _bus_source(args) -> dict:
                 raise CliError("follow view did not start: " + "".join(lines)[-500:])
             await asyncio.sleep(0.1)
         url = re.search(r"view: (http://\S+)", "".join(lines)).group(1)
-        browser = Browser()
-        browser.open(url)
+        if args.client == "http":
+            client = PageClient(url)
+        else:
+            browser = Browser()
+            browser.open(url)
         period = 1.0 / args.fps
         t_start = time.monotonic()
         c0 = t0 = None
@@ -173,6 +257,7 @@ async def _bus_source(args) -> dict:
             now = time.monotonic()
             if t0 is None and now - t_start > 5.0:  # the page and the view are warm
                 t0, c0 = now, cpu_seconds(view.pid)
+                images0 = client.images if client is not None else 0
             if t0 is not None and now - t0 >= args.duration:
                 break
             shift = (i * 7) % 640
@@ -187,11 +272,15 @@ async def _bus_source(args) -> dict:
             i += 1
             await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
         t1, c1 = time.monotonic(), cpu_seconds(view.pid)
-        if args.screenshot:
+        if args.screenshot and browser is not None:
             _screenshot(browser, args.screenshot, alive=lambda: view.poll() is None)
         out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
-                    "image_hz_served": image_hz, "frames_published": i})
+                    "image_hz_served": image_hz, "frames_published": i, "client": args.client})
+        if client is not None:
+            out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
     finally:
+        if client is not None:
+            client.close()
         if browser is not None:
             browser.close()
         stop_process(view)
@@ -234,6 +323,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"view: {result['view_cpu_percent_of_one_core']:.1f} % of one core over {result['view_window_s']} s, "
                   f"images served {result['image_hz_served']} Hz, load {result['load_start']} -> {result['load_end']}")
+            if args.client == "http":
+                print(f"page client: {result['client_images_hz']} images/s, {result['view_cpu_ms_per_image']} ms of view CPU "
+                      f"per image, {result['client_errors']} errors")
         return 0
     result["without_view"] = _sim(args, view=False)
     result["with_view"] = _sim(args, view=True)
@@ -243,6 +335,8 @@ def run(args: argparse.Namespace) -> int:
         w, v = result["without_view"], result["with_view"]
         print(f"view: {v['view_cpu_percent_of_one_core']:.1f} % of one core over {v['view_window_s']} s, "
               f"images served {v['image_hz_served']} Hz")
+        if args.client == "http":
+            print(f"page client: {v['client_images_hz']} images/s, {v['view_cpu_ms_per_image']} ms of view CPU per image")
         for name, r in (("without --view", w), ("with --view", v)):
             lat = r["latency_ms"] or {}
             print(f"{name}: perception {r['perception_fps']} fps, latency p50 {lat.get('p50')} p95 {lat.get('p95')} ms, "

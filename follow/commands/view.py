@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import ssl
 import sys
@@ -32,8 +31,12 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Optional
 
-from follow.commands.common import CliError, is_loopback, json_safe
+import cv2
+import msgspec
+
+from follow.commands.common import CliError, is_loopback
 from follow.config_schema import add_bus_arguments, stop_event, tool_bus_config
+from follow.foxglove_schemas import jpeg
 from follow.view_scene import ViewScene
 from shared.config import ConfigError
 
@@ -46,6 +49,9 @@ VIEW_TOPICS = ("frame", "pose", "state", "cmd_vel", "odom", "truth", "follower",
 FRAMES_KEPT = 12
 #: No message for this long: the page says so.
 STALE_S = 2.0
+#: The page's JSON: msgspec's encoder (the state with a minute of paths and series: 0.7 ms
+#: where json.dumps took 5 ms); non-finite numbers become null, as JSON has none.
+JSON = msgspec.json.Encoder()
 
 
 class LiveView:
@@ -109,12 +115,21 @@ class LiveView:
         with self.lock:
             shown = self._image_locked(time.monotonic())
             while after is not None and (shown is None or shown["seq"] == after):
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                left = deadline - now
                 if left <= 0:
                     break
-                self.new_frame.wait(left)
+                self.new_frame.wait(self._poll_wait(now, left))
                 shown = self._image_locked(time.monotonic())
             return shown
+
+    def _poll_wait(self, now: float, left: float) -> float:
+        """How long the long poll waits before it looks again: for a new frame until its
+        deadline (``left`` seconds), but while the rate cap holds the shown image, only until
+        the cap's period ends: a frame that came inside the period is shown then, not dropped
+        for the frame after it (at a camera rate near the cap, that halved the image rate)."""
+        cap_ends_in = self._image_at + self.image_period_s - now
+        return min(left, cap_ends_in) if cap_ends_in > 0 else left
 
     def _image_locked(self, now: float) -> Optional[dict]:
         seq = self._pick_image(now)
@@ -142,8 +157,6 @@ class LiveView:
         return snap
 
     def jpeg(self, seq: int) -> Optional[bytes]:
-        from follow.foxglove_schemas import jpeg
-
         with self.lock:
             data = self.jpegs.get(seq)
             frame = None
@@ -164,6 +177,10 @@ class LiveView:
 def make_handler(view: LiveView, page: bytes):
     class Handler(BaseHTTPRequestHandler):
         server_version = "follow-view"
+        #: persistent connections: the page's two loops each reuse theirs (one handler thread
+        #: each) instead of a connection and a thread per request, 20-30 a second at 10 images/s
+        protocol_version = "HTTP/1.1"
+        timeout = 60  # s: a connection the page left is closed (it asks at least twice a second)
 
         def log_message(self, fmt: str, *args) -> None:  # requests are not worth a log line each
             log.debug("%s " + fmt, self.address_string(), *args)
@@ -182,11 +199,9 @@ def make_handler(view: LiveView, page: bytes):
                 self._send(200, page, "text/html; charset=utf-8")
             elif path == "/image.json":
                 after = _int_param(query, "after")
-                self._send(200, json.dumps(view.image(after)).encode(), "application/json")
+                self._send(200, JSON.encode(view.image(after)), "application/json")
             elif path == "/state.json":
-                state = view.state()
-                bulk = {k: state.pop(k) for k in ("paths", "series")}  # finite by construction: not walked again
-                self._send(200, json.dumps({**json_safe(state), **bulk}, allow_nan=False).encode(), "application/json")
+                self._send(200, JSON.encode(view.state()), "application/json")
             elif path == "/frame.jpg":
                 seq = _int_param(query, "seq")
                 if seq is None:
@@ -339,6 +354,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise CliError("--duration must be positive")
     tls = _tls(args)
+    cv2.setNumThreads(1)  # one JPEG at a time, on a core the robot's services share
     try:
         return asyncio.run(_main(args, tls))
     except ConfigError as error:
