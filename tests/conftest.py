@@ -9,8 +9,9 @@ from hypothesis import settings
 # Hypothesis is deterministic unless asked otherwise: the same examples every run and no
 # example database, so a red run means a regression, not an unlucky draw. To explore new
 # examples locally: HYPOTHESIS_PROFILE=explore (falsifying ones found then get an @example).
-settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True)
-settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
+# No deadline: an example's run time on a shared two-core machine is no test result.
+settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True, deadline=None)
+settings.register_profile("explore", derandomize=False, database=None, print_blob=True, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 REPO = Path(__file__).resolve().parents[1]

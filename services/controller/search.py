@@ -2,13 +2,19 @@
 
 Pure (no bus, no clock): :meth:`Search.step` takes the tracker's status, the bearing of its
 prediction (robot base frame, positive left; the tracker coasts a lost target, odometry
-compensated, for its ``reacquire_within_s``) and the time, and says what to do:
+compensated, for its ``reacquire_within_s``), the tracker's own time since it last fused a
+measurement and the time, and says what to do:
 
 - ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
   status ``lost`` after a target was followed starts a search, and so does a track that has
   only coasted (``predicting``) for ``search_after_s``: the tracker keeps predicting through a
   brief loss (its ``lost_after_s``, 2 s: a passer-by's occlusion) and the robot drives on the
   prediction meanwhile, but a person who stepped out of view must be looked for sooner.
+  How long the track has coasted is the tracker's ``since_measurement_s``, never a clock
+  of the controller's own: the status ``tracking`` only means "fused within 1.5 frame
+  intervals of the capture" (a loaded machine's latency makes every state ``predicting``),
+  and a restarted tracker's fresh track has no past here (the controller's memory of the
+  one before the restart would start a sweep that turns the camera away from the person).
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
   looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
   ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
@@ -19,12 +25,12 @@ compensated, for its ``reacquire_within_s``) and the time, and says what to do:
   every safety limit): a person hidden by a passer-by walks on, and a robot that stands
   while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
   1.5 m); after that the whereabouts are too much of a guess to drive to. A
-  fresh measurement (status ``tracking``) ends the search: the tracker fuses a detection
-  after a loss only when it is consistent with the prediction (its re-acquisition gate,
-  services/tracker/ekf.py), so a look-alike elsewhere never ends it; so does ``predicting``
-  right after ``lost`` (the tracker re-initialised on such a detection and the loop ticked
-  only on the coasting states after it). ``predicting`` during a search started by
-  ``search_after_s`` is the same coasting track: the search goes on.
+  fused measurement (status ``tracking`` or ``predicting`` with ``since_measurement_s``
+  within ``search_after_s``) ends the search: the tracker fuses a detection after a loss
+  only when it is consistent with the prediction (its re-acquisition gate,
+  services/tracker/ekf.py), so a look-alike elsewhere never ends it. ``predicting`` that
+  coasted longer (a search started by ``search_after_s``) is the same coasting track: the
+  search goes on.
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
@@ -90,33 +96,28 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
-        self._last_tracking: Optional[float] = None  # when a fresh measurement was last fused
-        self._last_status: Optional[str] = None
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
         self.since = now
 
-    def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float) -> SearchStep:
+    def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
+             now: float) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none) at ``now``."""
+        prediction (None when it has none), the tracker's time since it last fused a measurement
+        (None or negative: it never did) at ``now``."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
             self.bearing = predicted_bearing  # the last prediction is kept when it runs out
-        previous, self._last_status = self._last_status, status if status is not None else self._last_status
-        if status == "tracking":
-            self._last_tracking = now
-        fresh = status == "tracking" or (status == "predicting" and previous in ("lost", None))
-        coasted_long = (status == "predicting" and self._last_tracking is not None
-                        and now - self._last_tracking > c.search_after_s)
-        if fresh or (status == "predicting" and self.state == "following" and not coasted_long):
-            # a live track (after a loss: one the tracker's gate let in)
+        coasted = since_measurement_s if since_measurement_s is not None and since_measurement_s >= 0 else math.inf
+        live = status == "tracking" or (status == "predicting" and coasted <= c.search_after_s)
+        if live:  # a live track (after a loss: one the tracker's gate let in)
             self._seen_target = True
             if self.state != "following":
                 self._enter("following", now)
-        elif (status == "lost" or coasted_long) and self._seen_target and self.state == "following":
-            self._enter("searching", now)
+        elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
+            self._enter("searching", now)  # lost, or coasted longer than search_after_s
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         changed = self.state != before

@@ -76,7 +76,7 @@ async def main(ctx) -> None:
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
             coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
             predicted = msg.bearing_rad if coasting else None
-            looking = search.step(msg.status if fresh else None, predicted, wall)
+            looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))

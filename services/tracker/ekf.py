@@ -36,7 +36,6 @@ from typing import Optional
 
 import msgspec
 import numpy as np
-from scipy.special import chdtri  # scipy.stats would cost ~2.7 s CPU at import for one quantile
 
 from services.tracker import models
 from services.tracker.models import PoseSample
@@ -143,9 +142,35 @@ def mahalanobis_gate(y: np.ndarray, S: np.ndarray, threshold: float) -> bool:
     return float(y @ np.linalg.solve(S, y)) <= threshold
 
 
+def chi2_survival(x: float, dof: int) -> float:
+    """P(X > x) for X chi-square with an integer ``dof`` >= 1: the closed forms of the
+    regularized upper incomplete gamma Q(dof/2, x/2) (even dof: e^-h sum h^i / i!, i < dof/2;
+    odd: erfc(sqrt h) + e^-h sum h^(i - 1/2) / Gamma(i + 1/2), i = 1 .. (dof - 1)/2; h = x/2)."""
+    if x <= 0.0:
+        return 1.0
+    h = x / 2.0
+    if dof % 2 == 0:
+        return math.exp(-h) * sum(h**i / math.factorial(i) for i in range(dof // 2))
+    return math.erfc(math.sqrt(h)) + math.exp(-h) * sum(h ** (i - 0.5) / math.gamma(i + 0.5) for i in range(1, (dof + 1) // 2))
+
+
 def gate_threshold(probability: float, dof: int = 3) -> float:
-    """The chi-square quantile a gate with acceptance ``probability`` uses."""
-    return float(chdtri(dof, 1.0 - probability))
+    """The chi-square quantile a gate with acceptance ``probability`` uses (``dof`` degrees of
+    freedom), by bisection on :func:`chi2_survival` to 1e-12 relative.
+
+    Hand-written (scipy.special.chdtri gives the same; tests/tracker/test_ekf.py compares
+    them): importing scipy.special costs a restarted tracker about 0.5 s of CPU before its
+    first state, for two numbers."""
+    if not 0.0 < probability < 1.0 or dof < 1:
+        raise ValueError("need 0 < probability < 1 and dof >= 1")
+    tail = 1.0 - probability
+    lo, hi = 0.0, float(dof)
+    while chi2_survival(hi, dof) > tail:
+        lo, hi = hi, 2.0 * hi
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if chi2_survival(mid, dof) > tail else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 class Tracker:

@@ -50,7 +50,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from filterpy.kalman import update as kalman_update
 
 from shared.geometry import wrap_angle as wrap  # the one angle wrap; ekf and tests use it as models.wrap
 
@@ -171,11 +170,21 @@ def residual(z: np.ndarray, x: np.ndarray, H: np.ndarray) -> np.ndarray:
 
 def correct(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. 3.5.3-3.5.6 (filterpy's ``update``, Joseph form): S = H P H^T + R, K = P H^T S^-1,
-    x + K y, (I - K H) P (I - K H)^T + K R K^T; the residual ``y`` given (already wrapped),
-    so filterpy sees z = H x + y. The heading of the posterior is wrapped."""
-    x_post, P_post = kalman_update(x, P, H @ x + y, R, H)
-    x_post = np.asarray(x_post, dtype=float).reshape(-1)
+    x + K y, (I - K H) P (I - K H)^T + K R K^T; the residual ``y`` given (already wrapped).
+    The heading of the posterior is wrapped.
+
+    Written out rather than called from filterpy: importing ``filterpy.kalman`` imports
+    scipy.stats (about 1.8 s of CPU), which a restarted tracker pays before its first state,
+    on a machine the other services keep busy (5-8 s wall on two cores, longer than the
+    controller's stop and the robot's fault windows). tests/tracker/test_models.py checks it
+    against filterpy's ``update``."""
+    PHt = P @ H.T
+    S = H @ PHt + R
+    K = np.linalg.solve(S.T, PHt.T).T  # P H^T S^-1 (S is symmetric)
+    x_post = np.asarray(x + K @ y, dtype=float).reshape(-1)
     x_post[2] = wrap(x_post[2])
+    I_KH = np.eye(P.shape[0]) - K @ H
+    P_post = I_KH @ P @ I_KH.T + K @ R @ K.T
     return x_post, P_post
 
 

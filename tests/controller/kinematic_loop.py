@@ -81,7 +81,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         est = tracker.estimate(t)
         coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)
         predicted = math.atan2(-est.tx, est.tz) if coasting else None
-        looking = search.step(est.status, predicted, t)
+        looking = search.step(est.status, predicted, est.since_measurement_s, t)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
         elif looking.changed and looking.state == "following" and searches:

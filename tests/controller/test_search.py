@@ -15,66 +15,82 @@ def test_triangle_wave():
 
 def test_no_search_before_a_target_was_ever_followed():
     search = Search(CONFIG)
-    step = search.step("lost", None, 0.0)
+    step = search.step("lost", None, 3.0, 0.0)
     assert (step.state, step.pan_rad, step.omega_rad_s) == ("following", None, 0.0)
 
 
 def test_loss_looks_at_the_predicted_bearing_then_sweeps_then_gives_up():
     search = Search(CONFIG)
-    assert search.step("tracking", None, 0.0).state == "following"
-    first = search.step("lost", math.radians(30), 1.0)
+    assert search.step("tracking", None, 0.05, 0.0).state == "following"
+    first = search.step("lost", math.radians(30), 3.0, 1.0)
     assert first.state == "searching" and first.changed and first.since == 1.0
     assert first.pan_rad == pytest.approx(math.radians(30)) and first.omega_rad_s == 0.0
-    assert search.step("lost", math.radians(32), 1.9).pan_rad == pytest.approx(math.radians(32))  # still looking
+    assert search.step("lost", math.radians(32), 3.0, 1.9).pan_rad == pytest.approx(math.radians(32))  # still looking
     # sweeping: half a sweep-width to one side after 0.25 s of sweep at 80 deg/s ... 40 deg wide
-    pans = [search.step("lost", math.radians(32), 2.0 + k * 0.05).pan_rad for k in range(80)]
+    pans = [search.step("lost", math.radians(32), 3.0, 2.0 + k * 0.05).pan_rad for k in range(80)]
     assert max(pans) == pytest.approx(math.radians(72), abs=math.radians(3))
     assert min(pans) == pytest.approx(math.radians(-8), abs=math.radians(3))
-    assert search.step("lost", math.radians(32), 5.9).state == "searching"
-    gone = search.step("lost", math.radians(32), 6.1)
+    assert search.step("lost", math.radians(32), 3.0, 5.9).state == "searching"
+    gone = search.step("lost", math.radians(32), 3.0, 6.1)
     assert gone.state == "given_up" and gone.changed and gone.pan_rad is None and gone.omega_rad_s == 0.0
-    assert search.step("lost", None, 20.0).state == "given_up"  # stays given up ...
-    back = search.step("tracking", None, 21.0)  # ... until a (consistent) detection
+    assert search.step("lost", None, 3.0, 20.0).state == "given_up"  # stays given up ...
+    back = search.step("tracking", None, 0.05, 21.0)  # ... until a (consistent) detection
     assert back.state == "following" and back.changed
 
 
 def test_a_bearing_beyond_the_ptus_reach_turns_the_platform_in_place_toward_it():
     search = Search(CONFIG)
-    search.step("tracking", None, 0.0)
-    step = search.step("lost", math.radians(-170), 0.5)
+    search.step("tracking", None, 0.05, 0.0)
+    step = search.step("lost", math.radians(-170), 3.0, 0.5)
     assert step.pan_rad == pytest.approx(math.radians(-150)) and step.omega_rad_s == pytest.approx(-0.8)
     # the platform turned: the (odometry-compensated) bearing is within reach now
-    step = search.step("lost", math.radians(-120), 1.2)
+    step = search.step("lost", math.radians(-120), 3.0, 1.2)
     assert step.omega_rad_s == 0.0 and step.pan_rad == pytest.approx(math.radians(-120))
 
 
 def test_re_detection_ends_the_search_and_blind_or_stale_change_nothing():
     search = Search(CONFIG)
-    search.step("tracking", None, 0.0)
-    search.step("lost", 0.5, 1.0)
-    assert search.step("blind", None, 2.0).state == "searching"
-    assert search.step(None, None, 3.0).state == "searching"  # stale
-    assert search.step("lost", None, 3.5).bearing_rad == 0.5  # the last prediction is kept
-    assert search.step("tracking", None, 4.0).state == "following"
+    search.step("tracking", None, 0.05, 0.0)
+    search.step("lost", 0.5, 3.0, 1.0)
+    assert search.step("blind", None, 0.5, 2.0).state == "searching"
+    assert search.step(None, None, None, 3.0).state == "searching"  # stale
+    assert search.step("lost", None, 3.0, 3.5).bearing_rad == 0.5  # the last prediction is kept
+    assert search.step("tracking", None, 0.05, 4.0).state == "following"
 
 
 def test_a_coasting_track_counts_as_followed_and_ends_a_search():
     search = Search(CONFIG)
-    search.step("predicting", None, 0.0)  # the loop ticked only between fusions
-    assert search.step("lost", 0.3, 1.0).state == "searching"
-    assert search.step("predicting", None, 2.0).state == "following"  # re-initialised after the loss
+    search.step("predicting", None, 0.1, 0.0)  # the loop ticked only between fusions
+    assert search.step("lost", 0.3, 3.0, 1.0).state == "searching"
+    assert search.step("predicting", None, 0.1, 2.0).state == "following"  # re-initialised after the loss
 
 
 def test_a_track_that_only_coasts_for_search_after_s_is_searched_while_the_tracker_predicts():
     search = Search(SearchConfig(search_after_s=1.0, look_s=0.3))
-    search.step("tracking", None, 0.0)
-    assert search.step("predicting", 0.4, 0.9).state == "following"  # a short gap: follow the prediction
-    step = search.step("predicting", 0.4, 1.1)
+    search.step("tracking", None, 0.05, 0.0)
+    assert search.step("predicting", 0.4, 0.9, 0.9).state == "following"  # a short gap: follow the prediction
+    step = search.step("predicting", 0.4, 1.1, 1.1)
     assert step.state == "searching" and step.changed and step.pan_rad == pytest.approx(0.4)
-    assert search.step("predicting", 0.5, 1.5).state == "searching"  # the same coasting track
-    assert search.step("lost", 0.6, 2.0).state == "searching"  # the tracker's own timeout changes nothing
-    assert search.step("tracking", None, 2.5).state == "following"  # a fused detection ends it
-    assert search.step("predicting", None, 3.0).state == "following"  # 0.5 s since it: no new search
+    assert search.step("predicting", 0.5, 1.5, 1.5).state == "searching"  # the same coasting track
+    assert search.step("lost", 0.6, 3.0, 2.0).state == "searching"  # the tracker's own timeout changes nothing
+    assert search.step("tracking", None, 0.05, 2.5).state == "following"  # a fused detection ends it
+    assert search.step("predicting", None, 0.5, 3.0).state == "following"  # 0.5 s since it: no new search
+
+
+def test_how_long_the_track_coasted_is_the_trackers_own_clock():
+    search = Search(SearchConfig(search_after_s=1.0))
+    # A loaded machine: every state says predicting (fused more than 1.5 frame intervals after
+    # the capture), but the tracker fuses all the time: no search, however long.
+    for k in range(100):
+        assert search.step("predicting", 0.1, 0.2, k * 0.05).state == "following"
+    # The tracker was killed (stale states) and restarted: its fresh track says predicting at
+    # once; the controller's memory of the track before the restart starts nothing.
+    assert search.step(None, None, None, 5.5).state == "following"
+    assert search.step("predicting", 0.1, 0.15, 7.0).state == "following"
+    assert search.step("predicting", 0.1, 1.05, 7.9).state == "searching"  # now it coasts for real
+    # a fused measurement ends a search however its state is labelled
+    assert search.step("predicting", 0.1, 0.2, 8.2).state == "following"
+    assert search.step("predicting", 0.1, -1.0, 8.3).state == "searching"  # never fused: no live track
 
 
 def test_config_validation():
@@ -86,10 +102,10 @@ def test_config_validation():
 
 def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s():
     search = Search(SearchConfig(pursue_s=2.0, give_up_after_s=10.0))
-    search.step("tracking", None, 0.0)
-    assert not search.step("tracking", None, 0.5).pursue  # following: the loop follows anyway
-    steps = {t: search.step("lost", 0.2, t) for t in (1.0, 2.0, 3.0, 3.1, 8.0)}
+    search.step("tracking", None, 0.05, 0.0)
+    assert not search.step("tracking", None, 0.05, 0.5).pursue  # following: the loop follows anyway
+    steps = {t: search.step("lost", 0.2, 3.0, t) for t in (1.0, 2.0, 3.0, 3.1, 8.0)}
     assert [steps[t].pursue for t in (1.0, 2.0, 3.0, 3.1, 8.0)] == [True, True, True, False, False]
-    assert not Search(SearchConfig(pursue_s=0.0)).step("lost", 0.2, 1.0).pursue
+    assert not Search(SearchConfig(pursue_s=0.0)).step("lost", 0.2, 3.0, 1.0).pursue
     with pytest.raises(ValueError):
         SearchConfig(pursue_s=-1.0).validate()

@@ -82,9 +82,6 @@ def _sockets_once_the_guardian_runs(supervisor, services, tree):
     return (supervisor, services, sockets_of(tree), guardians) if guardians else None
 
 
-@pytest.mark.xfail(strict=False, reason="KNOWN, open: passed 3 times in session 5, then a fresh-clone run after the "
-                   "early search (search_after_s) lost the person for 4.1 s (bound 1 s); not yet analysed (suspect: "
-                   "the search's PTU sweep after the tracker's restart)")
 def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_hardware():
     summary, seen = _run_sim(["--speed", "0.6", "--duration", "30", "--inject", "garbage@2", "--inject", "serial-noise@5",
                               "--inject", "stall:controller@8", "--inject", "kill:controller@13",

@@ -137,6 +137,20 @@ def test_mahalanobis_gate_on_hand_made_residuals():
     assert mahalanobis_gate(np.array([0.8, 0.0, 0.0]), S, threshold)  # d^2 = 16: on the inside
 
 
+def test_the_gate_quantile_is_scipys_chi_square_quantile():
+    from scipy.special import chdtri
+
+    from services.tracker.ekf import chi2_survival, gate_threshold
+
+    for dof in (1, 2, 3, 4, 5, 6):
+        for p in (0.5, 0.9, 0.99, 0.999, 0.999999):
+            assert gate_threshold(p, dof) == pytest.approx(chdtri(dof, 1.0 - p), rel=1e-9)
+    assert gate_threshold(0.99, 2) == pytest.approx(-2.0 * math.log(0.01))  # 2 dof: closed form
+    assert chi2_survival(0.0, 3) == 1.0 and chi2_survival(-1.0, 2) == 1.0
+    with pytest.raises(ValueError):
+        gate_threshold(1.0)
+
+
 def lose_a_walking_target(model="ctrv"):
     """A target 1.5 m ahead walking away at 0.5 m/s, tracked 2 s, then unseen."""
     tracker = Tracker(TrackerConfig(model=model, lost_after_s=1.0, reacquire_within_s=10.0))

@@ -118,6 +118,25 @@ def test_correct_wraps_the_heading_and_shrinks_the_covariance():
     assert P == pytest.approx(np.eye(3) * 0.05)
 
 
+def test_correct_is_filterpys_update():
+    from filterpy.kalman import update
+
+    rng = np.random.default_rng(7)
+    for n, m in ((3, 3), (5, 3), (6, 3)):
+        A = rng.normal(size=(n, n))
+        P = A @ A.T + n * np.eye(n)
+        B = rng.normal(size=(m, m))
+        R = B @ B.T + np.eye(m)
+        H = np.eye(m, n) + 0.1 * rng.normal(size=(m, n))
+        x = rng.normal(size=n)
+        y = rng.normal(size=m) * 0.1
+        x_post, P_post = models.correct(x, P, y, R, H)
+        x_ref, P_ref = update(x, P, H @ x + y, R, H)
+        x_ref = np.asarray(x_ref, dtype=float).reshape(-1)
+        x_ref[2] = models.wrap(x_ref[2])
+        assert x_post == pytest.approx(x_ref, abs=1e-12) and P_post == pytest.approx(P_ref, abs=1e-12)
+
+
 def test_every_model_is_registered_under_its_config_name():
     assert set(models.MODELS) == {"thesis", "ctrv"}
     assert all(cls.name == name for name, cls in models.MODELS.items())
