@@ -11,7 +11,7 @@ by more than the view costs. ``--client http`` replaces the browser by :class:`P
 which makes the page's requests (the image long-poll, each new frame's JPEG, the state
 twice a second) on persistent connections, as a browser does: on a loaded machine a
 headless browser fetches fewer images than the view offers, and the cost at the full image
-rate is what the target is about.
+rate is what the target is about; ``--client none`` fetches nothing (the bus alone).
 
 ``--source sim``: `follow sim` twice, without and with ``--view`` (page open likewise):
 the view's CPU during a real run, and the sim's perception fps and latency both ways.
@@ -61,9 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image", choices=("detected", "latest"), default="latest",
                         help="the view's --image (default latest: images at the camera's rate, up to 10 Hz, "
                              "whatever perception keeps up with)")
-    parser.add_argument("--client", choices=("browser", "http"), default="browser",
-                        help="what fetches the page (bus source): headless chromium (default) or the page's requests "
-                             "made from this process (PageClient: the full image rate whatever the load)")
+    parser.add_argument("--client", choices=("browser", "http", "none"), default="browser",
+                        help="what fetches the page: headless chromium (default), the page's requests made from this "
+                             "process (PageClient: the full image rate whatever the load), or nothing (bus source: "
+                             "what receiving the bus alone costs the view)")
     parser.add_argument("--screenshot", metavar="FILE.png", help="save the page as the measurement ends")
     parser.add_argument("--json", action="store_true")
 
@@ -245,7 +246,7 @@ async def _bus_source(args) -> dict:
         url = re.search(r"view: (http://\S+)", "".join(lines)).group(1)
         if args.client == "http":
             client = PageClient(url)
-        else:
+        elif args.client == "browser":
             browser = Browser()
             browser.open(url)
         period = 1.0 / args.fps
@@ -313,6 +314,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--duration must be between 5 and 600 s")
     if not 1 <= args.fps <= 30:
         raise CliError("--fps must be between 1 and 30")
+    if args.source == "sim" and args.client == "none":
+        raise CliError("--client none is for --source bus (the sim's view is measured with its page open)")
     result = {"source": args.source, "duration_s": args.duration, "fps": args.fps, "cpus": os.cpu_count()}
     if args.source == "bus":
         import asyncio

@@ -47,6 +47,8 @@ PAGE = Path(__file__).resolve().parent.parent / "view_page.html"
 VIEW_TOPICS = ("frame", "pose", "state", "cmd_vel", "odom", "truth", "follower", "sonar")
 #: Frames kept so the image shown is the one the latest detection was computed on.
 FRAMES_KEPT = 12
+#: The width of the page's camera canvas (view_page.html): frames wider are encoded at it.
+DISPLAY_WIDTH = 640
 #: No message for this long: the page says so.
 STALE_S = 2.0
 #: The page's JSON: msgspec's encoder (the state with a minute of paths and series: 0.7 ms
@@ -140,7 +142,8 @@ class LiveView:
         if pose is not None and pose.frame_seq == seq:
             detection = {"detected": pose.detected, "corners": list(pose.corners),
                          "centroid": list(pose.centroid) if pose.detected else None}
-        return {"seq": seq, "detection": detection}
+        frame = self._image_frame  # the frame picked: its size is the detection's pixels' (the JPEG may be smaller)
+        return {"seq": seq, "detection": detection, "width": frame.width, "height": frame.height}
 
     def state(self) -> dict:
         """Everything the page draws besides the image (the page's slower state loop)."""
@@ -163,7 +166,7 @@ class LiveView:
             if data is None:
                 frame = self._image_frame if seq == self._image_seq else self.frames.get(seq)
         if data is None and frame is not None:
-            data = jpeg(frame.image(), self.jpeg_quality)  # outside the lock: the bus keeps flowing
+            data = jpeg(display_size(frame.image()), self.jpeg_quality)  # outside the lock: the bus keeps flowing
             with self.lock:
                 self.jpegs[seq] = data
                 while len(self.jpegs) > 4:
@@ -172,6 +175,15 @@ class LiveView:
             with self.lock:
                 self.served_images.append(time.monotonic())
         return data
+
+
+def display_size(image):
+    """``image`` no wider than the page's camera canvas (``DISPLAY_WIDTH``): a larger frame is
+    encoded at the size it is shown (a 1280x720 JPEG cost 6.4 ms here, resized to 640x360 2.3 ms)."""
+    height, width = image.shape[:2]
+    if width <= DISPLAY_WIDTH:
+        return image
+    return cv2.resize(image, (DISPLAY_WIDTH, max(1, round(height * DISPLAY_WIDTH / width))), interpolation=cv2.INTER_AREA)
 
 
 def make_handler(view: LiveView, page: bytes):

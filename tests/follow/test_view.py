@@ -98,3 +98,18 @@ def test_the_page_client_gets_each_new_image_and_the_state():
         stop.set()
         server.shutdown()
         server.server_close()
+
+
+def test_a_frame_wider_than_the_canvas_is_encoded_at_the_canvas_width():
+    import cv2
+
+    from follow.commands.view import DISPLAY_WIDTH
+
+    view = LiveView("t", image="latest")
+    view.on_message(Frame.from_image(np.full((720, 1280, 3), 120, np.uint8), header(5)))
+    shown = view.image()
+    assert (shown["width"], shown["height"]) == (1280, 720)  # the detection's pixels are the frame's
+    decoded = cv2.imdecode(np.frombuffer(view.jpeg(5), np.uint8), cv2.IMREAD_COLOR)
+    assert decoded.shape == (DISPLAY_WIDTH * 720 // 1280, DISPLAY_WIDTH, 3)
+    view.on_message(_frame(6))  # 64x48: kept as it is
+    assert cv2.imdecode(np.frombuffer(view.jpeg(6), np.uint8), cv2.IMREAD_COLOR).shape == IMAGE.shape
