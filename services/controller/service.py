@@ -78,7 +78,8 @@ async def main(ctx) -> None:
             predicted = msg.bearing_rad if coasting else None
             sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if coasting else None
             drift = bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if coasting else 0.0
-            looking = search.step(msg.status if fresh else None, predicted, wall, sigma, drift)
+            looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall,
+                                  sigma, drift)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))

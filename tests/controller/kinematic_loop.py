@@ -83,7 +83,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         predicted = math.atan2(-est.tx, est.tz) if coasting else None
         sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if coasting else None
         drift = bearing_rate(est.tx, est.tz, est.vx, est.vz) if coasting else 0.0
-        looking = search.step(est.status, predicted, t, sigma, drift)
+        looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
         elif looking.changed and looking.state == "following" and searches:
