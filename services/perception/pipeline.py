@@ -126,7 +126,7 @@ class Detection:
     tilt_error_rad: float = 0.0
     processing_ms: float = 0.0
     matcher: str = ""
-    source: str = ""  # which path produced it: "klt" or a search.py region kind ("roi", "window", "coarse", "tile", "full")
+    source: str = ""  # which path produced it: "klt" or a search.py region kind ("roi", "window", "centre", "coarse", "tile", "full")
     timestamp: float = 0.0
     extra: dict = field(default_factory=dict)
 

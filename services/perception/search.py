@@ -17,9 +17,16 @@ cycles through the places the target can be:
   target anywhere); the quarters overlap by the template's size, so a target of that size
   lies whole in one of them.
 
-With a last-seen box the plan is window, coarse, window, tile k (k = 0..3 in turn): the
-window every other frame, the coarse frame every fourth, a full-resolution sweep every
-sixteen. Without one (never seen) it is coarse, tile k.
+- ``centre``: the middle of the frame (half its width and height) at full resolution: while
+  the tracker predicts and while the controller searches, the PTU aims at the tracker's
+  prediction, so the person is most likely there, and smaller than last seen when they
+  walked on while hidden (a standing robot, a passer-by in between).
+
+With a last-seen box the plan is window, centre, window, then coarse and tile k (k = 0..3)
+in turn: the window every other frame, the centre every fourth, the coarse frame every
+eighth and a full-resolution sweep of the quarters every 32; for a target last seen too
+small for the coarse frame, the quarters take its turns (a sweep every 16). Without a
+last-seen box (never seen) it is coarse, tile k.
 The very first search of a run, with nothing known, is the whole frame at full resolution
 (acquisition, once); so is every search with windowing off (the thesis's baseline).
 """
@@ -41,7 +48,7 @@ class SearchRegion:
     box: tuple[int, int, int, int]
     scale: float
     target_area: float
-    kind: str  # "roi", "window", "coarse", "tile", "full"
+    kind: str  # "roi", "window", "centre", "coarse", "tile", "full"
 
 
 def grow_box(box: tuple[float, float, float, float], grow: float, width: int, height: int) -> tuple[int, int, int, int]:
@@ -81,6 +88,12 @@ def coarse_shows(lost_quad: np.ndarray, width: int, height: int, template_area: 
     return scale * math.sqrt(quad_area(lost_quad) / max(template_area, 1.0)) >= MIN_COARSE_RELATIVE_SIZE
 
 
+def centre_box(width: int, height: int, template_size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The middle of the frame, half its width and height (at least the template's size)."""
+    w, h = min(width, max(width // 2, template_size[0])), min(height, max(height // 2, template_size[1]))
+    return (width - w) // 2, (height - h) // 2, w, h
+
+
 def tile(index: int, width: int, height: int, overlap: tuple[int, int]) -> tuple[int, int, int, int]:
     """Quarter ``index`` (0..3: top-left, top-right, bottom-left, bottom-right) of the frame,
     each grown so neighbours overlap by ``overlap`` (w, h) pixels, clipped to the frame."""
@@ -110,16 +123,19 @@ def search_region(attempt: int, width: int, height: int, template_size: tuple[in
     if acquire:
         return SearchRegion(whole, 1.0, template_area, "full")
     if lost_quad is not None:
-        step, slot = attempt % 4, attempt // 4
+        step, cycle = attempt % 4, attempt // 4
         if step % 2 == 0:
             box = grow_box(bounding_box(lost_quad), lost_grow, width, height)
             if box[2] >= 16 and box[3] >= 16:
                 area = quad_area(lost_quad)
                 return SearchRegion(box, detail_scale(box[2] * box[3], area, template_area, roi_max_pixels), area, "window")
-        if coarse_shows(lost_quad, width, height, template_area, search_max_pixels):
-            plan = "coarse" if step <= 1 else "tile"
-        else:  # every search between two windows is a tile
-            plan, slot = "tile", attempt // 2
+        if step == 1:
+            return SearchRegion(centre_box(width, height, template_size), 1.0, template_area, "centre")
+        coarse = coarse_shows(lost_quad, width, height, template_area, search_max_pixels)
+        if coarse and cycle % 2 == 0:
+            plan, slot = "coarse", 0
+        else:
+            plan, slot = "tile", cycle // 2 if coarse else cycle
     else:
         slot = attempt // 2
         plan = "coarse" if attempt % 2 == 0 else "tile"

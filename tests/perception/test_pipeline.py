@@ -71,7 +71,7 @@ def test_roi_windowing_follows_the_target_and_resets_after_a_loss(enrolment, cam
 
 def test_a_target_that_reappears_elsewhere_is_found_within_one_search_cycle(enrolment, camera, render):
     """Lost on the left, it comes back on the right: not in the last-seen window, found by
-    the coarse frame or a quarter within the plan's cycle, each search cheaper than the frame."""
+    the centre, the coarse frame or a quarter within the plan's cycle, each search cheaper than the frame."""
     perception = make(enrolment, camera, matcher="sift")
     assert perception.process(render(yaw_deg=0, tz=1.8, tx=-0.45)[0]).detected
     assert not perception.process(np.full((480, 640, 3), 90, np.uint8)).detected
@@ -85,7 +85,7 @@ def test_a_target_that_reappears_elsewhere_is_found_within_one_search_cycle(enro
             break
     assert found is not None, "not found again in 16 searches"
     attempt, d = found
-    assert d.source in ("coarse", "tile") and abs(d.pose.tz - 2.2) < 0.1
+    assert d.source in ("centre", "coarse", "tile") and abs(d.pose.tz - 2.2) < 0.1
 
 
 def test_large_target_roi_is_downsampled(enrolment, camera, render):

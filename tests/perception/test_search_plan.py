@@ -38,17 +38,19 @@ def test_acquisition_is_the_whole_frame_at_full_resolution():
     assert region.kind == "full" and region.box == (0, 0, W, H) and region.scale == 1.0
 
 
-def test_after_a_loss_window_coarse_window_tile_in_turn():
+def test_after_a_loss_window_centre_window_then_coarse_or_tile_in_turn():
     last = quad(300, 150, 100, 150)
-    regions = plan(range(16), last)
-    assert [r.kind for r in regions[:8]] == ["window", "coarse", "window", "tile"] * 2
+    regions = plan(range(32), last)
+    assert [r.kind for r in regions[:8]] == ["window", "centre", "window", "coarse", "window", "centre", "window", "tile"]
+    # the centre: the middle half of the frame at full resolution (the PTU aims at the prediction)
+    assert regions[1].box == (160, 120, 320, 240) and regions[1].scale == 1.0
     # the window is the last box grown by lost_grow (half on each side), at its detail
     assert regions[0].box == grow_box((300, 150, 100, 150), 2.0, W, H) == (200, 0, 300, 450)
     assert regions[0].target_area == pytest.approx(100 * 150)
     # the coarse frame holds at most search_max_pixels
-    coarse = regions[1]
+    coarse = regions[3]
     assert coarse.box == (0, 0, W, H) and (W * coarse.scale) * (H * coarse.scale) <= 320 * 240 + 1
-    # four full-resolution quarters in sixteen searches: every part of the frame
+    # four full-resolution quarters in 32 searches: every part of the frame
     tiles = [r.box for r in regions if r.kind == "tile"]
     assert len(tiles) == 4 and len(set(tiles)) == 4 and all(r.scale == 1.0 for r in regions if r.kind == "tile")
     covered = np.zeros((H, W), bool)
@@ -88,8 +90,8 @@ def test_every_search_after_a_loss_costs_about_a_window():
 def test_a_target_too_small_for_the_coarse_frame_is_searched_in_the_quarters_instead():
     # last seen at 0.35 of the template's size: at the coarse frame's half size it would be 0.17
     small = quad(300, 200, 0.35 * TEMPLATE[0], 0.35 * TEMPLATE[1])
-    regions = plan(range(8), small)
-    assert [r.kind for r in regions] == ["window", "tile"] * 4
+    regions = plan(range(16), small)
+    assert [r.kind for r in regions] == ["window", "centre", "window", "tile"] * 4
     assert len({r.box for r in regions if r.kind == "tile"}) == 4  # all four quarters, each once
     # at 0.7 of the template's size (0.35 in the coarse frame) the coarse frame still finds it
     assert "coarse" in [r.kind for r in plan(range(8), quad(300, 200, 0.7 * TEMPLATE[0], 0.7 * TEMPLATE[1]))]
