@@ -17,7 +17,7 @@ cycles through the places the target can be:
   target anywhere); the quarters overlap by the template's size, so a target of that size
   lies whole in one of them.
 
-- ``centre``: the middle of the frame (half its width and height) at full resolution: while
+- ``centre``: the middle of the frame (a third of its width and height) at full resolution: while
   the tracker predicts and while the controller searches, the PTU aims at the tracker's
   prediction, so the person is most likely there, and smaller than last seen when they
   walked on while hidden (a standing robot, a passer-by in between).
@@ -89,8 +89,10 @@ def coarse_shows(lost_quad: np.ndarray, width: int, height: int, template_area: 
 
 
 def centre_box(width: int, height: int, template_size: tuple[int, int]) -> tuple[int, int, int, int]:
-    """The middle of the frame, half its width and height (at least the template's size)."""
-    w, h = min(width, max(width // 2, template_size[0])), min(height, max(height // 2, template_size[1]))
+    """The middle of the frame, a third of its width and height (at least the template's size):
+    +-11 deg about the axis of a 62 deg camera, where the PTU aims; 20-25 ms of SIFT on
+    640x480, where a quarter costs 50 ms and half the width and height 60-85 ms."""
+    w, h = min(width, max(width // 3, template_size[0])), min(height, max(height // 3, template_size[1]))
     return (width - w) // 2, (height - h) // 2, w, h
 
 

@@ -42,8 +42,9 @@ def test_after_a_loss_window_centre_window_then_coarse_or_tile_in_turn():
     last = quad(300, 150, 100, 150)
     regions = plan(range(32), last)
     assert [r.kind for r in regions[:8]] == ["window", "centre", "window", "coarse", "window", "centre", "window", "tile"]
-    # the centre: the middle half of the frame at full resolution (the PTU aims at the prediction)
-    assert regions[1].box == (160, 120, 320, 240) and regions[1].scale == 1.0
+    # the centre: the middle third of the frame at full resolution (the PTU aims at the
+    # prediction), at least the template's size
+    assert regions[1].box == (213, 156, 213, 167) and regions[1].scale == 1.0
     # the window is the last box grown by lost_grow (half on each side), at its detail
     assert regions[0].box == grow_box((300, 150, 100, 150), 2.0, W, H) == (200, 0, 300, 450)
     assert regions[0].target_area == pytest.approx(100 * 150)
