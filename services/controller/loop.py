@@ -19,7 +19,8 @@ one). Per call:
    the tracker's coasted prediction instead, with every limit of step 5 (``pursue``);
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup), the safety limits (safety.py: never closer than 0.8 m to the
-   person; slow for and stop 0.4 m before a sonar echo in the direction of travel) and
+   person, backing away only from a measured person, never on a prediction; slow for and stop
+   0.4 m before a sonar echo in the direction of travel) and
    :func:`laws.limit` -> ``track`` (fresh measurement) or ``predict`` (the tracker is
    coasting through a gap).
 
@@ -187,19 +188,27 @@ class ControlLoop:
         geo = self.law.geometry(state.tx, state.tz, state.phi)
         self.integral = float(laws.integrate(self.integral, geo.range_error_m, dt, v_raw, c.limits))
         away = (state.vx * state.tx + state.vz * state.tz) / max(float(geo.range_m), 1e-6)
-        v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now)
+        v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now,
+                           measured=reason == "track")
         v, omega = laws.limit(v_raw, omega_raw, self.v, self.omega, dt, c.limits)
         self.v, self.omega = float(v), float(omega)
         self.counters[reason] += 1
         return Command(self.v, self.omega, reason, c.law, capture)
 
     def _safe(self, v: float, range_m: float, bearing_rad: float, away_m_s: float, sonar: Optional[SonarInput],
-              now: float) -> float:
-        """``v`` within the safe distance to the person and clear of sonar echoes ahead."""
+              now: float, measured: bool = True) -> float:
+        """``v`` within the safe distance to the person and clear of sonar echoes ahead; backing
+        away (the law's or the limit's) only from a ``measured`` person: on a prediction the robot at most stands (an
+        extrapolated sidestep can run the estimate into the robot while the person is 2 m away,
+        and reversing blind is no safer than standing; the sonar still guards the front)."""
         c = self.config.safety
         if not math.isfinite(v):
             return v  # laws.limit makes it zero
+        if not measured:
+            v = max(v, 0.0)
         cap = person_speed_limit(range_m, bearing_rad, away_m_s, c)
+        if not measured:
+            cap = max(cap, 0.0)
         if v > cap:
             v = cap
             self.counters["person_limited"] += 1

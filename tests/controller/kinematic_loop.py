@@ -76,7 +76,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         centroid = None
         while pending and pending[0][0] <= t + 1e-9:
             _, t_capture, z, frame_pan, pan_error = pending.popleft()
-            if tracker.update(PoseSample(t_capture, *z, 0.3)) in ("init", "fused", "reset"):
+            if tracker.update(PoseSample(t_capture, *z, 0.3), arrived=t) in ("init", "fused", "reset"):
                 centroid, capture = (frame_pan, pan_error), t_capture
         est = tracker.estimate(t)
         coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)

@@ -140,12 +140,25 @@ def test_a_pursued_loss_drives_on_the_coasted_prediction_within_every_limit():
     coasted = lambda t, tz=3.0: StateInput(t, "lost", 0.0, tz, 0.0, vx=0.0, vz=1.0, capture_stamp=t - 0.1)  # noqa: E731
     pursued = [loop.step(coasted(t + k * 0.05), t + k * 0.05, pursue=True) for k in range(10)]
     assert {c.reason for c in pursued} == {"pursue"} and all(c.v_m_s > 0.5 for c in pursued)
-    # a coasted person inside the safe distance (0.85 m, standing) is backed away from
+    # a coasted person inside the safe distance (0.85 m, standing): the robot stands (it backs
+    # away only from a measured person)
     near = ControlLoop(ControllerConfig(law="hold"))
     stop = [near.step(StateInput(k * 0.05, "lost", 0.0, 0.85, 0.0, capture_stamp=0.0), k * 0.05, pursue=True) for k in range(40)]
-    assert stop[-1].reason == "pursue" and stop[-1].v_m_s < 0.0
+    assert stop[-1].reason == "pursue" and stop[-1].v_m_s == 0.0 and all(c.v_m_s >= 0.0 for c in stop)
     t += 0.5
     no_estimate = loop.step(coasted(t, tz=0.0), t, pursue=True)
     assert no_estimate.reason == "ramp" and no_estimate.v_m_s < pursued[-1].v_m_s
     t += 0.05
     assert loop.step(coasted(t), t, pursue=False).reason == "ramp"
+
+
+def test_the_robot_backs_away_from_a_measured_person_but_only_stands_on_a_prediction():
+    """Inside the safe distance: a measurement (``track``) backs the robot away; a coasted
+    prediction (``predict``) at the same place at most stops it."""
+    for status, backs in (("tracking", True), ("predicting", False)):
+        loop = ControlLoop(ControllerConfig(law="hold"))
+        cmds = [loop.step(state(k * 0.05, status=status, tz=0.5), k * 0.05) for k in range(40)]
+        if backs:
+            assert min(c.v_m_s for c in cmds) < -0.1
+        else:
+            assert all(c.v_m_s >= 0.0 for c in cmds) and cmds[-1].v_m_s == 0.0
