@@ -153,9 +153,10 @@ def _client_figures(client: "PageClient", images0: int, wall_s: float, cpu_s: fl
 
 
 class PageClient:
-    """The page's requests without a browser (follow/view_page.html's two loops): long-poll
-    ``image.json?after=SEQ`` and fetch ``frame.jpg?seq=SEQ`` of each new frame; ``state.json``
-    every 0.5 s; each loop on its own persistent HTTP/1.1 connection. Counts what it got."""
+    """The page's requests without a browser (follow/view_page.html's two loops): the image
+    long poll ``image.jpg?after=SEQ`` (the next frame's JPEG, or 204 when none came),
+    ``state.json`` every 0.5 s; each loop on its own persistent HTTP/1.1 connection. Counts
+    what it got."""
 
     def __init__(self, url: str) -> None:
         parsed = urllib.parse.urlsplit(url)
@@ -169,13 +170,13 @@ class PageClient:
         for thread in self._threads:
             thread.start()
 
-    def _get(self, connection, path: str) -> bytes:
+    def _get(self, connection, path: str):
         connection.request("GET", path)
         response = connection.getresponse()
         body = response.read()
-        if response.status != 200:
+        if response.status not in (200, 204):
             raise OSError(f"{path}: HTTP {response.status}")
-        return body
+        return response, body
 
     def _image_loop(self) -> None:
         import http.client
@@ -183,12 +184,12 @@ class PageClient:
         connection, shown = http.client.HTTPConnection(self.host, self.port, timeout=30), -1
         while not self._stop.is_set():
             try:
-                want = json.loads(self._get(connection, f"/image.json?after={shown}"))
-                if want and want["seq"] != shown:
-                    self.image_bytes += len(self._get(connection, f"/frame.jpg?seq={want['seq']}"))
-                    shown = want["seq"]
+                response, body = self._get(connection, f"/image.jpg?after={shown}")
+                if response.status == 200:
+                    shown = json.loads(response.getheader("X-Frame"))["seq"]
+                    self.image_bytes += len(body)
                     self.images += 1
-            except (OSError, ValueError):
+            except (OSError, ValueError, TypeError):
                 self.errors += 1
                 connection.close()
                 self._stop.wait(0.5)
@@ -199,7 +200,7 @@ class PageClient:
         connection = http.client.HTTPConnection(self.host, self.port, timeout=30)
         while not self._stop.wait(0.5):
             try:
-                json.loads(self._get(connection, "/state.json"))
+                json.loads(self._get(connection, "/state.json")[1])
                 self.states += 1
             except (OSError, ValueError):
                 self.errors += 1

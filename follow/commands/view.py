@@ -4,9 +4,12 @@ the detected quad, centroid and tracker state; a top-down plot of robot and pers
 and omega over time; the follower's search state (``controller/state``) when sent.
 
 Shell around :mod:`follow.view_scene` (what is shown) and follow/view_page.html (how):
-the bus in the asyncio loop, a small HTTP server (stdlib ``http.server``) in its own
-threads serving the page, ``state.json`` and ``frame.jpg`` (JPEG encoded here, on demand,
-at most ``--image-hz``; the camera runs at 20-30 Hz). The page is self-contained (no CDN,
+the bus in the asyncio loop, a small HTTP server (stdlib ``http.server``, persistent
+connections) in its own threads serving the page, ``state.json`` and ``image.jpg?after=SEQ``
+(a long poll answered with the next frame's JPEG, its seq, size and detection in the
+``X-Frame`` header: one request per image; encoded here, on demand, at most
+``--image-hz``, at most the canvas' width; the camera runs at 20-30 Hz). ``image.json`` and
+``frame.jpg?seq=N`` give the same in two requests. The page is self-contained (no CDN,
 2D canvas): it works offline and in a GPU-less headless browser. docs/operations.md says
 why not a WebGL viewer (Rerun) or the Foxglove app, which need a GPU path or the internet
 here; ``--foxglove-port`` also serves the same data on Foxglove's WebSocket protocol for
@@ -145,6 +148,15 @@ class LiveView:
         frame = self._image_frame  # the frame picked: its size is the detection's pixels' (the JPEG may be smaller)
         return {"seq": seq, "detection": detection, "width": frame.width, "height": frame.height}
 
+    def next_image(self, after: Optional[int], wait_s: float = 1.0) -> Optional[tuple[dict, bytes]]:
+        """(what :meth:`image` says, its JPEG) of the next frame to show after ``after``, or
+        None when none came within ``wait_s``: the page's one request per image."""
+        shown = self.image(after, wait_s)
+        if shown is None or shown["seq"] == after:
+            return None
+        data = self.jpeg(shown["seq"])
+        return None if data is None else (shown, data)
+
     def state(self) -> dict:
         """Everything the page draws besides the image (the page's slower state loop)."""
         now = time.monotonic()
@@ -197,18 +209,31 @@ def make_handler(view: LiveView, page: bytes):
         def log_message(self, fmt: str, *args) -> None:  # requests are not worth a log line each
             log.debug("%s " + fmt, self.address_string(), *args)
 
-        def _send(self, status: int, body: bytes, ctype: str) -> None:
+        def _send(self, status: int, body: bytes, ctype: str, headers: Optional[dict] = None) -> None:
             self.send_response(status)
             self.send_header("Content-Type", ctype)
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
+            for name, value in (headers or {}).items():
+                self.send_header(name, value)
             self.end_headers()
             self.wfile.write(body)
+
+        def _no_content(self) -> None:
+            self.send_response(204)
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
 
         def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
             path, _, query = self.path.partition("?")
             if path in ("/", "/index.html"):
                 self._send(200, page, "text/html; charset=utf-8")
+            elif path == "/image.jpg":  # the page's image loop: a long poll answered with the JPEG itself
+                got = view.next_image(_int_param(query, "after"))
+                if got is None:
+                    self._no_content()
+                else:
+                    self._send(200, got[1], "image/jpeg", {"X-Frame": JSON.encode(got[0]).decode()})
             elif path == "/image.json":
                 after = _int_param(query, "after")
                 self._send(200, JSON.encode(view.image(after)), "application/json")

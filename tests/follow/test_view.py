@@ -59,12 +59,17 @@ def test_one_connection_serves_many_requests():
     server, port = _serving(view)
     try:
         connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        for path in ("/image.json", "/frame.jpg?seq=3", "/state.json"):
+        for path in ("/image.jpg?after=-1", "/image.json", "/frame.jpg?seq=3", "/state.json"):
             connection.request("GET", path)
             response = connection.getresponse()
             body = response.read()
             assert response.status == 200 and response.version == 11 and not response.will_close, path
+            if path.startswith("/image.jpg"):  # one request: the JPEG, and what it is in a header
+                assert body[:2] == b"\xff\xd8" and json.loads(response.getheader("X-Frame"))["seq"] == 3
         assert body.startswith(b"{") and connection.sock is not None  # the same socket throughout
+        connection.request("GET", "/image.jpg?after=3")  # nothing newer within the long poll: no content
+        response = connection.getresponse()
+        assert response.status == 204 and response.read() == b""
         connection.request("GET", "/frame.jpg?seq=99")
         response = connection.getresponse()
         assert response.status == 404 and response.read() == b"frame no longer kept\n"
