@@ -1,9 +1,10 @@
 """Search and re-acquire after a loss: the follower's state machine (following, searching, given_up).
 
 Pure (no bus, no clock): :meth:`Search.step` takes the tracker's status, the bearing of its
-prediction (robot base frame, positive left; the tracker coasts a lost target, odometry
-compensated, for its ``reacquire_within_s``), the tracker's own time since it last fused a
-measurement and the time, and says what to do:
+estimate (robot base frame, positive left: tracked, predicted, or the coasted prediction of a
+lost target, odometry compensated, for the tracker's ``reacquire_within_s``; the last one is
+kept when none comes), the tracker's own time since it last fused a measurement and the
+time, and says what to do:
 
 - ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
   status ``lost`` after a target was followed starts a search, and so does a track that has
@@ -15,7 +16,7 @@ measurement and the time, and says what to do:
   intervals of the capture" (a loaded machine's latency makes every state ``predicting``),
   and a restarted tracker's fresh track has no past here (the controller's memory of the
   one before the restart would start a sweep that turns the camera away from the person).
-- ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
+- ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
   looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
   ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
@@ -34,7 +35,13 @@ measurement and the time, and says what to do:
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
-``blind`` and stale states change nothing here (the loop stops the robot on them).
+``blind`` and stale states change no state here (the loop stops the robot on them), but a
+search waits through them: the PTU holds the searched bearing (the last known one) and the
+look starts again when states with poses return. Nothing judges what the camera sees then
+(perception or capture silent, or the tracker dead and restarting), and a sweep meanwhile
+only turns the camera away from where the person was: the restarted service's first frames
+would miss them (the fault run with ``kill:perception`` found them 2.2-3.5 s after the kill,
+session 5).
 """
 from __future__ import annotations
 
@@ -76,7 +83,7 @@ class SearchStep:
 
     state: str
     since: float  # when this state began
-    bearing_rad: float  # the predicted bearing searched (0 when following)
+    bearing_rad: float  # the last known bearing, searched (0 when following)
     pan_rad: Optional[float]  # where the PTU should look; None: leave it to the tracking aim
     omega_rad_s: float  # platform turn in place (0 unless the bearing is out of the PTU's reach)
     changed: bool  # the state changed on this step
@@ -96,15 +103,16 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
+        self._look_from = 0.0  # when the search's current look at its bearing began
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
-        self.since = now
+        self.since = self._look_from = now
 
     def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
              now: float) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none), the tracker's time since it last fused a measurement
+        estimate (None when it has none), the tracker's time since it last fused a measurement
         (None or negative: it never did) at ``now``."""
         c = self.config
         before = self.state
@@ -120,6 +128,8 @@ class Search:
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
+        if self.state == "searching" and status in (None, "blind"):
+            self._look_from = now  # nothing looks at the frames: hold the bearing, look again later
         changed = self.state != before
         if self.state == "following":
             return SearchStep("following", self.since, 0.0, None, 0.0, changed)
@@ -127,10 +137,10 @@ class Search:
             return SearchStep("given_up", self.since, self.bearing, None, 0.0, changed)
         reach = c.pan_reach_rad
         centre = min(max(self.bearing, -reach), reach)
-        searched = now - self.since
+        looked = now - self._look_from
         offset = 0.0
-        if searched > c.look_s and c.sweep_half_width_rad > 0:
-            offset = c.sweep_half_width_rad * triangle((searched - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
+        if looked > c.look_s and c.sweep_half_width_rad > 0:
+            offset = c.sweep_half_width_rad * triangle((looked - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
-        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=searched <= c.pursue_s)
+        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=now - self.since <= c.pursue_s)

@@ -74,8 +74,9 @@ async def main(ctx) -> None:
             state = StateInput.from_message(msg) if msg is not None else None
             wall = time.time()
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
-            coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
-            predicted = msg.bearing_rad if coasting else None
+            # the last known bearing: tracked, predicted or coasted (a lost state without a pose has none)
+            known = fresh and msg.status in ("tracking", "predicting", "lost") and (msg.tx, msg.tz) != (0.0, 0.0)
+            predicted = msg.bearing_rad if known else None
             looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])

@@ -16,8 +16,13 @@ Robustness (hand-written, filterpy has none of it):
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
   filter re-initialises on the measurement (the target really moved, or the filter drifted);
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
-  than the last fused one (time going backwards) and, for a model that uses odometry,
-  samples with a capture time in the future beyond ``max_future_s`` are refused and counted;
+  than the last fused one (time going backwards) and samples with a capture time more than
+  ``max_future_s`` ahead of the caller's clock (``now``) are refused and counted. Odometry
+  that stops coming (the hardware service dead, the Pioneer's link unplugged) refuses
+  nothing: the robot's pose is extrapolated 0.5 s and then held (the platform is stopped by
+  then: by its stop guardian, or by the firmware watchdog). Refusing every measurement
+  instead made the track coast and the controller search, turning the camera away from a
+  person in plain view (the fault run with ``unplug:pioneer``, session 5);
 - a gap longer than ``lost_after_s`` makes the state ``lost``. For ``reacquire_within_s``
   after the last fused measurement the lost estimate still carries the *coasted* pose
   (the model's straight-line extrapolation, models' ``coast``: position uncertainty growing
@@ -195,8 +200,9 @@ class Tracker:
             self.counters.refused += 1
         return ok
 
-    def update(self, sample: PoseSample) -> str:
-        """Fuse one detection. Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+    def update(self, sample: PoseSample, now: Optional[float] = None) -> str:
+        """Fuse one detection (``now``: the caller's clock, for the future check; None: no
+        check). Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
         c = self.config
         if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
@@ -204,8 +210,7 @@ class Tracker:
         if self._t_last is not None and sample.t <= self._t_last:
             self.counters.refused += 1  # time going backwards, or a duplicate
             return "refused"
-        newest_odom = self.odometry.samples[-1][0] if self.odometry.samples else None
-        if self._model_class.uses_odometry and newest_odom is not None and sample.t > newest_odom + c.max_future_s:
+        if now is not None and sample.t > now + c.max_future_s:
             self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)

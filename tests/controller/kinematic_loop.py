@@ -79,8 +79,8 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             if tracker.update(PoseSample(t_capture, *z, 0.3)) in ("init", "fused", "reset"):
                 centroid, capture = (frame_pan, pan_error), t_capture
         est = tracker.estimate(t)
-        coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)
-        predicted = math.atan2(-est.tx, est.tz) if coasting else None
+        known = est.status in ("tracking", "predicting") or (est.status == "lost" and est.coasted)
+        predicted = math.atan2(-est.tx, est.tz) if known else None  # the last known bearing
         looking = search.step(est.status, predicted, est.since_measurement_s, t)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})

@@ -93,6 +93,24 @@ def test_how_long_the_track_coasted_is_the_trackers_own_clock():
     assert search.step("predicting", 0.1, -1.0, 8.3).state == "searching"  # never fused: no live track
 
 
+def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
+    search = Search(SearchConfig(give_up_after_s=10.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
+                                 sweep_rate_rad_s=math.radians(80)))
+    search.step("tracking", 0.2, 0.05, 0.0)  # the last known bearing: a tracked one
+    assert search.step("lost", None, 3.0, 0.1).pan_rad == pytest.approx(0.2)  # perception died: searching there
+    # blind (no pose message) and stale (no tracker): the PTU holds the bearing, it does not sweep
+    for k in range(40):
+        status = "blind" if k < 20 else None
+        step = search.step(status, None, None, 0.2 + 0.1 * k)
+        assert step.state == "searching" and step.pan_rad == pytest.approx(0.2) and step.since == 0.1
+    # poses again after 4.1 s (the restarted service): the look at the bearing starts over, then the sweep
+    assert search.step("lost", None, 6.0, 4.2).pan_rad == pytest.approx(0.2)
+    assert search.step("lost", None, 6.0, 5.1).pan_rad == pytest.approx(0.2)  # within look_s of 4.1
+    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 + math.radians(20), abs=1e-6)
+    assert search.step("lost", None, 6.0, 10.0).state == "searching"
+    assert search.step("lost", None, 6.0, 10.2).state == "given_up"  # give_up_after_s counts from the loss
+
+
 def test_config_validation():
     with pytest.raises(ValueError):
         SearchConfig(give_up_after_s=0.0).validate()

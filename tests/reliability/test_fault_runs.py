@@ -131,9 +131,6 @@ def test_garbage_serial_noise_stalled_and_dead_controller_dead_tracker_stalled_h
     print(json.dumps(summary["faults"]))
 
 
-@pytest.mark.xfail(strict=False, reason="KNOWN, open: recovery from kill:perception within the fault's 5 s window is "
-                   "marginal; the restarted perception's first detection comes 2.2-3.5 s after the kill (passed 3 of 4 "
-                   "runs in session 5, failed once in a fresh-clone run)")
 def test_dead_hardware_unplugged_link_dead_and_stalled_perception():
     summary, _ = _run_sim(["--speed", "0.6", "--duration", "27", "--inject", "kill:hardware@3",
                            "--inject", "unplug:pioneer@9", "--inject", "kill:perception@15",

@@ -81,11 +81,25 @@ def test_bad_input_is_refused_never_fused(model):
     assert tracker.update(PoseSample(t + 0.1, 0.0, 1e30, 0.0)) == "refused"  # absurdly far
     assert tracker.update(PoseSample(t - 1.0, 0.0, 1.5, 0.0)) == "refused"  # time going backwards
     assert tracker.update(PoseSample(t, 0.0, 1.5, 0.0)) == "refused"  # a duplicate
+    assert tracker.update(PoseSample(t + 1.0, 0.0, 1.5, 0.0), now=t + 0.4) == "refused"  # from the future
     assert not tracker.add_odometry(math.nan, 0, 0, 0)
     assert not tracker.add_odometry(t - 5.0, 0, 0, 0)  # odometry going backwards
-    assert tracker.counters.refused == 8
+    assert tracker.counters.refused == 9
     assert tracker.estimate(t).tz == pytest.approx(before.tz)
     assert tracker.estimate(math.nan).status == "lost"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_measurements_are_fused_when_odometry_stops_coming(model):
+    """The hardware service dead or the link unplugged: no odometry for seconds, the robot
+    stopped (its guardian, the firmware watchdog); the person is still seen and tracked."""
+    tracker = Tracker(TrackerConfig(model=model))
+    t = feed_straight(tracker, speed=0.0)  # odometry with every sample, the robot standing
+    verdicts = [tracker.update(PoseSample(t + 0.1 * k, 0.0, 1.5 + 0.05 * k, 0.0, 0.3), now=t + 0.1 * k + 0.05)
+                for k in range(1, 31)]  # 3 s without odometry
+    assert set(verdicts) == {"fused"}
+    est = tracker.estimate(t + 3.0)
+    assert est.status == "tracking" and est.tz == pytest.approx(3.0, abs=0.1)
 
 
 @pytest.mark.parametrize("model", MODELS)
