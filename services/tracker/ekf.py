@@ -17,7 +17,7 @@ Robustness (hand-written, filterpy has none of it):
   filter re-initialises on the measurement (the target really moved, or the filter drifted);
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
   than the last fused one (time going backwards) and samples with a capture time more than
-  ``max_future_s`` ahead of the caller's clock (``now``) are refused and counted. Odometry
+  ``max_future_s`` ahead of their arrival (the tracker's clock) are refused and counted. Odometry
   that stops coming (the hardware service dead, the Pioneer's link unplugged) refuses
   nothing: the robot's pose is extrapolated 0.5 s and then held (the platform is stopped by
   then: by its stop guardian, or by the firmware watchdog). Refusing every measurement
@@ -200,18 +200,25 @@ class Tracker:
             self.counters.refused += 1
         return ok
 
-    def update(self, sample: PoseSample, now: Optional[float] = None) -> str:
-        """Fuse one detection (``now``: the caller's clock, for the future check; None: no
-        check). Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+    def update(self, sample: PoseSample, arrived: Optional[float] = None) -> str:
+        """Fuse one detection that reached the tracker at ``arrived`` (same clock as its capture
+        stamp; None: at once, and no check of a capture stamp from the future). Returns 'init',
+        'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+        if arrived is not None and sample.t > arrived + self.config.max_future_s:
+            self.counters.refused += 1  # capture stamp from the future of our clock
+            return "refused"
+        verdict = self._update(sample)
+        if verdict in ("init", "fused", "reset"):
+            self._arrived = sample.t if arrived is None else max(sample.t, arrived)
+        return verdict
+
+    def _update(self, sample: PoseSample) -> str:
         c = self.config
         if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
             return "refused"
         if self._t_last is not None and sample.t <= self._t_last:
             self.counters.refused += 1  # time going backwards, or a duplicate
-            return "refused"
-        if now is not None and sample.t > now + c.max_future_s:
-            self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight
@@ -251,7 +258,10 @@ class Tracker:
             out = self.model.output(x, P, self.odometry.pose(t))
             return Estimate(t, "lost", float(out.pose[0]), float(out.pose[1]), float(out.pose[2]), out.covariance,
                             vx=out.vx, vz=out.vz, since_measurement_s=gap, coasted=True)
-        status = "tracking" if gap <= 1.5 / c.nominal_rate_hz else "predicting"
+        # tracking: a measurement was fused within about one frame interval; counted from its
+        # arrival, not its capture: the pipeline's latency (100 ms and more on two cores) is no
+        # gap in the measurements, and a track fused at every frame must not read as coasting
+        status = "tracking" if t - self._arrived <= 1.5 / c.nominal_rate_hz else "predicting"
         # never predict backwards: a stale query gets the posterior
         model = self.model
         x, P = model.predict(gap) if gap > 0 else (model.x, model.P)
@@ -266,6 +276,7 @@ class Tracker:
     # -- internals --------------------------------------------------------------------------
     def _reset_state(self) -> None:
         self._t_last: Optional[float] = None
+        self._arrived = -math.inf  # when the last fused measurement reached the tracker
         self._gated_in_a_row = 0
         self.model = None  # a models.MODELS class, made on the first measurement
 
