@@ -137,13 +137,26 @@ def run(folder: str | Path, matchers=("sift", "klt"), baseline: bool = True, ste
         on_frame: Callable[[], None] | None = None) -> dict:
     """Pipeline (per matcher) and baseline over the sequence. ``step`` > 1 takes every step-th
     frame (the pipeline then sees larger motions between frames; tests use it to stay fast)."""
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
-
     sequence = load_sequence(folder)
     template = template_of(sequence)
     indices = list(range(0, len(sequence.frames), step))
     images = [cv2.imread(str(sequence.frames[i])) for i in indices]
-    scored = [k for k, i in enumerate(indices) if sequence.clean[i] and i > 0]
+    scored = np.array([bool(sequence.clean[i]) and i > 0 for i in indices])
+    results = evaluate(images, sequence.corners[indices], scored, template, matchers, baseline, on_frame)
+    return {"dataset": Path(folder).name, "template_px": [int(template.shape[1]), int(template.shape[0])],
+            "step": step, "results": results}
+
+
+def evaluate(images: list[np.ndarray], truth: np.ndarray, scored: np.ndarray, template: np.ndarray,
+             matchers=("sift", "klt"), baseline: bool = True, on_frame: Callable[[], None] | None = None,
+             baseline_scored_only: bool = False) -> list[dict]:
+    """Every frame in order through a fresh ``Perception`` per matcher (the service's defaults)
+    and the baseline, scored on the frames ``scored`` marks against ``truth`` (N, 4, 2): one
+    ``score`` dict per method, the baseline last. ``baseline_scored_only``: run the stateless
+    baseline on the scored frames alone (its scores are the same; its time per frame is then
+    over those frames)."""
+    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+
     methods = {m: Perception(build_template(m, template, 1.0), None, PerceptionConfig(matcher=m)) for m in matchers}
     plain = PlainSift(template) if baseline else None
     names = list(methods) + ([plain.name] if plain else [])
@@ -154,21 +167,20 @@ def run(folder: str | Path, matchers=("sift", "klt"), baseline: bool = True, ste
         for name, perception in methods.items():
             d = perception.process(image, timestamp=float(k))
             outcomes[name] = (d.corners if d.detected else None, d.processing_ms)
-        if plain:
+        if plain and (scored[k] or not baseline_scored_only):
             outcomes[plain.name] = plain.corners_in(image)
         for name, (corners, ms) in outcomes.items():
             times[name].append(ms)
             detected[name].append(corners is not None)
-            if k in scored:
-                errors[name].append(alignment_error(corners, sequence.corners[indices[k]]))
+            if scored[k]:
+                errors[name].append(alignment_error(corners, truth[k]))
         if on_frame:
             on_frame()
-    results = [score(n, errors[n], times[n], sum(detected[n]), len(images)) for n in names]
+    results = [score(n, errors[n], times[n], sum(detected[n]), len(times[n])) for n in names]
     if plain:
         for r in results:
             r["speed_vs_plain"] = results[-1]["ms"] / r["ms"] if r["ms"] > 0 else 0.0
-    return {"dataset": Path(folder).name, "template_px": [int(template.shape[1]), int(template.shape[0])],
-            "step": step, "results": results}
+    return results
 
 
 def markdown(report: dict) -> str:

@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
         "view": ("follow.commands.bench_view", "CPU cost of the live view; sim fps and latency with and without it"),
         "codec": ("follow.commands.bench_codec", "hot and cold cost of encoding and decoding each bus message"),
         "track": ("follow.commands.bench_track", "the pipeline vs plain OpenCV SIFT on a real clip with ground truth"),
+        "stress": ("follow.commands.bench_stress", "the pipeline vs plain OpenCV SIFT on degraded versions of that clip"),
     },
     "drive": ("follow.commands.drive", "drive a Pioneer and print odometry"),
     "ptu": ("follow.commands.ptu", "query and move a PTU-D46"),

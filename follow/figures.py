@@ -224,6 +224,14 @@ def pot_tracking_table(bar) -> tuple[str, dict, str]:
     return planar_tracking.markdown(report), report, "follow bench track --dataset ../shared/data/pot-V25_2 --markdown"
 
 
+def pot_stress_table(bar) -> tuple[str, dict, str]:
+    from experiments import stress
+
+    report = stress.run(REPO.parent / "shared" / "data" / "pot-V25_2")
+    bar.update(1)
+    return stress.markdown(report), report, "follow bench stress --dataset ../shared/data/pot-V25_2 --markdown"
+
+
 def pose_clip_table(bar) -> tuple[str, dict, str]:
     from experiments import pose_clip
 
@@ -250,6 +258,7 @@ FIGURES = {f.name: f for f in [
     Figure("world-ideal-1.0", len(SCENARIOS), lambda bar: sim_worlds("ideal", 1.0, SCENARIOS, (0,), bar)),
     Figure("pose-sim", 1, pose_sim_table),
     Figure("pot-tracking", 1, pot_tracking_table),
+    Figure("pot-stress", 1, pot_stress_table),
     Figure("pose-clip", 1, pose_clip_table),
     Figure("controller-design", 1, controller_design_table),
 ]}

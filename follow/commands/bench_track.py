@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import Callable
 
 import cv2
 
@@ -22,8 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from experiments.planar_tracking import DatasetError, load_sequence, markdown, run as run_benchmark
-    from services.perception.template import TemplateError
+    from experiments.planar_tracking import load_sequence, markdown, run as run_benchmark
 
     matchers = [m for m in args.matchers.split(",") if m]
     unknown = [m for m in matchers if m not in MATCHERS]
@@ -31,11 +31,26 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--matchers {args.matchers!r}: use names from {', '.join(MATCHERS)}")
     if args.step < 1:
         raise CliError("--step must be at least 1")
+    def lines(report: dict) -> list[str]:
+        return [f"{r['method']}: precision {100 * r['precision']:.0f} %, median {r['median_error_px']:.2f} px, {r['ms']:.0f} ms/frame"
+                for r in report["results"]]
+
+    return benchmark_command(args, "bench track", lambda: -(-len(load_sequence(args.dataset).frames) // args.step),
+                             lambda on_frame: run_benchmark(args.dataset, matchers, not args.no_baseline, args.step, on_frame),
+                             markdown, lines)
+
+
+def benchmark_command(args: argparse.Namespace, desc: str, frames: Callable[[], int], benchmark: Callable[[Callable[[], None]], dict],
+                      markdown: Callable[[dict], str], lines: Callable[[dict], list[str]]) -> int:
+    """Run a clip benchmark with a progress bar over ``frames()`` frames; print its markdown
+    table, JSON or summary ``lines``. A bad dataset or template: CliError."""
+    from experiments.planar_tracking import DatasetError
+    from services.perception.template import TemplateError
+
     cv2.setNumThreads(1)  # the perception service's setting; the baseline gets the same
     try:
-        frames = len(load_sequence(args.dataset).frames)
-        with progress(total=-(-frames // args.step), desc="bench track", unit="frame") as bar:
-            report = run_benchmark(args.dataset, matchers, not args.no_baseline, args.step, lambda: bar.update(1))
+        with progress(total=frames(), desc=desc, unit="frame") as bar:
+            report = benchmark(lambda: bar.update(1))
     except (DatasetError, TemplateError) as error:
         raise CliError(str(error)) from None
     report["load_avg"] = list(os.getloadavg())
@@ -44,6 +59,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(report)
     elif not args.markdown:
-        for r in report["results"]:
-            print(f"{r['method']}: precision {100 * r['precision']:.0f} %, median {r['median_error_px']:.2f} px, {r['ms']:.0f} ms/frame")
+        print("\n".join(lines(report)))
     return 0
