@@ -2,29 +2,39 @@
 
 Pure (no bus, no clock): :meth:`Search.step` takes the tracker's status, the bearing of its
 prediction (robot base frame, positive left; the tracker coasts a lost target, odometry
-compensated, for its ``reacquire_within_s``) and the time, and says what to do:
+compensated, for its ``reacquire_within_s``), the tracker's own time since it last fused a
+measurement and the time, and says what to do:
 
 - ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
   status ``lost`` after a target was followed starts a search, and so does a track that has
   only coasted (``predicting``) for ``search_after_s``: the tracker keeps predicting through a
   brief loss (its ``lost_after_s``, 2 s: a passer-by's occlusion) and the robot drives on the
   prediction meanwhile, but a person who stepped out of view must be looked for sooner.
+  How long the track has coasted is the tracker's ``since_measurement_s``, never a clock
+  of the controller's own: the status ``tracking`` only means "fused within 1.5 frame
+  intervals of the capture" (a loaded machine's latency makes every state ``predicting``),
+  and a restarted tracker's fresh track has no past here (the controller's memory of the
+  one before the restart would start a sweep that turns the camera away from the person).
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
-  looks there for ``look_s``, then sweeps ``sweep_half_width_rad`` either side of it at
-  ``sweep_rate_rad_s`` (a triangle wave). When the bearing is beyond ``pan_reach_rad`` (the
+  looks there for ``look_s``, then sweeps either side of it at ``sweep_rate_rad_s`` (a
+  triangle wave, first toward the side the person was moving across the view) as far as the
+  prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
+  the tracker's covariance) beyond ``view_half_width_rad`` either side of the camera's axis
+  (where perception's last-seen search window lies), at most ``sweep_half_width_rad`` (also
+  the width when the uncertainty is unknown). A fresh prediction is held, not swept away
+  from; the sweep opens as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
-  until it is within reach. Optionally (``pursue_s`` > 0; off by default) for the first
-  ``pursue_s`` of the search the platform also drives
+  until it is within reach. For the first ``pursue_s`` of the search (0, off, by default) the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
   every safety limit): a person hidden by a passer-by walks on, and a robot that stands
   while they do is soon too far to recognise them (about 3-4 m for a template enrolled at
   1.5 m); after that the whereabouts are too much of a guess to drive to. A
-  fresh measurement (status ``tracking``) ends the search: the tracker fuses a detection
-  after a loss only when it is consistent with the prediction (its re-acquisition gate,
-  services/tracker/ekf.py), so a look-alike elsewhere never ends it; so does ``predicting``
-  right after ``lost`` (the tracker re-initialised on such a detection and the loop ticked
-  only on the coasting states after it). ``predicting`` during a search started by
-  ``search_after_s`` is the same coasting track: the search goes on.
+  fused measurement (status ``tracking`` or ``predicting`` with ``since_measurement_s``
+  within ``search_after_s``) ends the search: the tracker fuses a detection after a loss
+  only when it is consistent with the prediction (its re-acquisition gate,
+  services/tracker/ekf.py), so a look-alike elsewhere never ends it. ``predicting`` that
+  coasted longer (a search started by ``search_after_s``) is the same coasting track: the
+  search goes on.
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
@@ -53,13 +63,22 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
     #: drive on toward the coasted prediction this long after the search starts (0, the default:
-    #: stand). Off until it can tell an occlusion from a dead perception: the tracker's lost state
-    #: carries a coasted estimate in both, and a robot must not drive on when nothing watches.
+    #: stand). The search starts ``search_after_s`` into a gap and the tracker predicts (the loop
+    #: drives on it) until its ``lost_after_s``, longer than a passer-by hides the person: only
+    #: ``pursue_s`` beyond their difference drives on a lost track, on a guess (measured in the
+    #: kinematic loop: it delays finding a person who sidestepped). Only while perception answers:
+    #: a silent perception makes the status ``blind``, a dead one resets the track.
     pursue_s: float = 0.0
+    #: the sweep covers this many standard deviations of the predicted bearing ...
+    sweep_sigmas: float = 2.0
+    #: ... beyond this much either side of the camera's axis, where perception's search window
+    #: lies (the last-seen box, grown); the sim camera sees +-31 deg
+    view_half_width_rad: float = math.radians(10.0)
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
-                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s)
+                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
+                  self.view_half_width_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
 
@@ -77,6 +96,25 @@ class SearchStep:
     pursue: bool = False  # drive on toward the coasted prediction (the first pursue_s of a search)
 
 
+def bearing_sigma(tx: float, tz: float, covariance) -> Optional[float]:
+    """Standard deviation of the bearing atan2(-tx, tz) from the row-major 3x3 covariance of
+    (tx, tz, phi), to first order: J P J^T with J = (-tz, tx) / (tx^2 + tz^2). None when the
+    position is at the origin or the result is not finite."""
+    r2 = tx * tx + tz * tz
+    if r2 < 1e-6 or len(covariance) < 5:
+        return None
+    jx, jz = -tz / r2, tx / r2
+    var = jx * jx * covariance[0] + 2.0 * jx * jz * covariance[1] + jz * jz * covariance[4]
+    return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else None
+
+
+def bearing_rate(tx: float, tz: float, vx: float, vz: float) -> float:
+    """Rate (rad/s) of the bearing atan2(-tx, tz) of a target at (tx, tz) moving at (vx, vz)
+    (base-aligned frame): (tx vz - tz vx) / (tx^2 + tz^2); 0 at the origin."""
+    r2 = tx * tx + tz * tz
+    return (tx * vz - tz * vx) / r2 if r2 >= 1e-6 else 0.0
+
+
 def triangle(phase: float) -> float:
     """A triangle wave of period 4 and amplitude 1: 0 at phase 0, 1 at 1, 0 at 2, -1 at 3."""
     p = phase % 4.0
@@ -90,33 +128,42 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
-        self._last_tracking: Optional[float] = None  # when a fresh measurement was last fused
-        self._last_status: Optional[str] = None
+        self._phase = 0.0  # of the sweep's triangle wave (its amplitude changes with the uncertainty)
+        self._swept_to: Optional[float] = None  # the time up to which the phase has advanced
+        self._side = 1.0  # the sweep's first side: +1 left, -1 right
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
         self.since = now
+        self._phase, self._swept_to, self._side = 0.0, None, 1.0
 
-    def step(self, status: Optional[str], predicted_bearing: Optional[float], now: float) -> SearchStep:
+    def sweep_half_width(self, sigma: Optional[float]) -> float:
+        """How far either side of the predicted bearing to sweep for a bearing uncertainty of
+        ``sigma`` (None: unknown, the widest sweep)."""
+        c = self.config
+        if sigma is None:
+            return c.sweep_half_width_rad
+        return min(c.sweep_half_width_rad, max(0.0, c.sweep_sigmas * sigma - c.view_half_width_rad))
+
+    def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
+             now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none) at ``now``."""
+        prediction (None when it has none), the tracker's time since it last fused a measurement
+        (None or negative: it never did) at ``now``; the predicted bearing's standard deviation
+        (None: unknown) and rate (rad/s, positive left: the sweep first goes the way the person
+        was moving across the view)."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
             self.bearing = predicted_bearing  # the last prediction is kept when it runs out
-        previous, self._last_status = self._last_status, status if status is not None else self._last_status
-        if status == "tracking":
-            self._last_tracking = now
-        fresh = status == "tracking" or (status == "predicting" and previous in ("lost", None))
-        coasted_long = (status == "predicting" and self._last_tracking is not None
-                        and now - self._last_tracking > c.search_after_s)
-        if fresh or (status == "predicting" and self.state == "following" and not coasted_long):
-            # a live track (after a loss: one the tracker's gate let in)
+        coasted = since_measurement_s if since_measurement_s is not None and since_measurement_s >= 0 else math.inf
+        live = status == "tracking" or (status == "predicting" and coasted <= c.search_after_s)
+        if live:  # a live track (after a loss: one the tracker's gate let in)
             self._seen_target = True
             if self.state != "following":
                 self._enter("following", now)
-        elif (status == "lost" or coasted_long) and self._seen_target and self.state == "following":
-            self._enter("searching", now)
+        elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
+            self._enter("searching", now)  # lost, or coasted longer than search_after_s
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         changed = self.state != before
@@ -128,8 +175,15 @@ class Search:
         centre = min(max(self.bearing, -reach), reach)
         searched = now - self.since
         offset = 0.0
-        if searched > c.look_s and c.sweep_half_width_rad > 0:
-            offset = c.sweep_half_width_rad * triangle((searched - c.look_s) * c.sweep_rate_rad_s / c.sweep_half_width_rad)
+        half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
+        if searched > c.look_s:
+            start = self.since + c.look_s if self._swept_to is None else self._swept_to
+            if self._swept_to is None and bearing_rate != 0.0 and math.isfinite(bearing_rate):
+                self._side = math.copysign(1.0, bearing_rate)
+            if half > 0:
+                self._phase += max(0.0, now - start) * c.sweep_rate_rad_s / half  # the pan moves at sweep_rate
+                offset = self._side * half * triangle(self._phase)
+            self._swept_to = now
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
         return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=searched <= c.pursue_s)
