@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from services.controller.search import Search, SearchConfig, triangle
+from services.controller.search import Search, SearchConfig, bearing_rate, bearing_sigma, triangle
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8)
@@ -93,6 +93,24 @@ def test_how_long_the_track_coasted_is_the_trackers_own_clock():
     assert search.step("predicting", 0.1, -1.0, 8.3).state == "searching"  # never fused: no live track
 
 
+def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
+    search = Search(SearchConfig(give_up_after_s=10.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
+                                 sweep_rate_rad_s=math.radians(80)))
+    search.step("tracking", 0.2, 0.05, 0.0)  # the last known bearing: a tracked one
+    assert search.step("lost", None, 3.0, 0.1).pan_rad == pytest.approx(0.2)  # perception died: searching there
+    # blind (no pose message) and stale (no tracker): the PTU holds the bearing, it does not sweep
+    for k in range(40):
+        status = "blind" if k < 20 else None
+        step = search.step(status, None, None, 0.2 + 0.1 * k)
+        assert step.state == "searching" and step.pan_rad == pytest.approx(0.2) and step.since == 0.1
+    # poses again after 4.1 s (the restarted service): the look at the bearing starts over, then the sweep
+    assert search.step("lost", None, 6.0, 4.2).pan_rad == pytest.approx(0.2)
+    assert search.step("lost", None, 6.0, 5.1).pan_rad == pytest.approx(0.2)  # within look_s of 4.1
+    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 + math.radians(20), abs=1e-6)
+    assert search.step("lost", None, 6.0, 10.0).state == "searching"
+    assert search.step("lost", None, 6.0, 10.2).state == "given_up"  # give_up_after_s counts from the loss
+
+
 def test_config_validation():
     with pytest.raises(ValueError):
         SearchConfig(give_up_after_s=0.0).validate()
@@ -109,3 +127,44 @@ def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s()
     assert not Search(SearchConfig(pursue_s=0.0)).step("lost", 0.2, 3.0, 1.0).pursue
     with pytest.raises(ValueError):
         SearchConfig(pursue_s=-1.0).validate()
+
+
+def test_bearing_sigma_to_first_order():
+    # 0.2 m lateral standard deviation at 2 m ahead: 0.1 rad; 0.3 m along tz for a target at 90 deg: 0.15 rad
+    assert bearing_sigma(0.0, 2.0, [0.04, 0, 0, 0, 0.09, 0, 0, 0, 0]) == pytest.approx(0.1)
+    assert bearing_sigma(-2.0, 0.0, [0.04, 0, 0, 0, 0.09, 0, 0, 0, 0]) == pytest.approx(0.15)
+    # a range-only uncertainty does not move the bearing
+    assert bearing_sigma(0.0, 2.0, [0, 0, 0, 0, 1.0, 0, 0, 0, 0]) == pytest.approx(0.0)
+    assert bearing_sigma(0.0, 0.0, [1.0] * 9) is None
+
+
+def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_view():
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(45), sweep_rate_rad_s=math.radians(90),
+                          view_half_width_rad=math.radians(20), sweep_sigmas=2.0)
+    search = Search(config)
+    search.step("tracking", None, 0.05, 0.0)
+    # a fresh prediction (2 sigma = 10 deg, inside the view): the PTU holds the predicted bearing
+    pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
+    assert pans == pytest.approx([0.3] * 40)
+    # the uncertainty grows to 2 sigma = 50 deg: the sweep covers the 30 deg beyond the view, either side
+    pans = [search.step("lost", 0.3, 3.0, 3.0 + k * 0.05, math.radians(25)).pan_rad for k in range(80)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(30), abs=math.radians(3))
+    assert min(pans) == pytest.approx(0.3 - math.radians(30), abs=math.radians(3))
+    steps = [abs(b - a) for a, b in zip(pans, pans[1:])]
+    assert max(steps) <= math.radians(90) * 0.05 + 1e-9  # at the sweep rate, no jump when it opened
+    # very uncertain: never wider than sweep_half_width_rad
+    pans = [search.step("lost", 0.3, 3.0, 7.0 + k * 0.05, math.radians(80)).pan_rad for k in range(80)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(45), abs=math.radians(3))
+
+
+def test_bearing_rate_and_the_sweep_goes_first_the_way_the_person_was_moving():
+    # 2 m ahead, walking right at 1 m/s: the bearing (positive left) falls at 0.5 rad/s
+    assert bearing_rate(0.0, 2.0, 1.0, 0.0) == pytest.approx(-0.5)
+    assert bearing_rate(0.0, 2.0, 0.0, 1.0) == pytest.approx(0.0)  # straight away: no bearing change
+    assert bearing_rate(0.0, 0.0, 1.0, 1.0) == 0.0
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(60), view_half_width_rad=0.0)
+    for rate, side in ((-0.5, -1), (0.5, 1), (0.0, 1)):
+        search = Search(config)
+        search.step("tracking", None, 0.05, 0.0)
+        pans = [search.step("lost", 0.0, 3.0, 1.0 + k * 0.05, None, rate).pan_rad for k in range(12)]
+        assert side * pans[-1] > math.radians(20)  # half a second into the sweep, on that side
