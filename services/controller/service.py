@@ -74,10 +74,11 @@ async def main(ctx) -> None:
             state = StateInput.from_message(msg) if msg is not None else None
             wall = time.time()
             fresh = state is not None and wall - state.stamp <= config.stale_after_s
-            coasting = fresh and msg.status in ("lost", "predicting") and (msg.tx, msg.tz) != (0.0, 0.0)
-            predicted = msg.bearing_rad if coasting else None
-            sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if coasting else None
-            drift = bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if coasting else 0.0
+            # the last known bearing: tracked, predicted or coasted (a lost state without a pose has none)
+            known = fresh and msg.status in ("tracking", "predicting", "lost") and (msg.tx, msg.tz) != (0.0, 0.0)
+            predicted = msg.bearing_rad if known else None
+            sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if known else None
+            drift = bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if known else 0.0
             looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall,
                                   sigma, drift)
             if looking.changed:

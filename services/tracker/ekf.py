@@ -16,8 +16,13 @@ Robustness (hand-written, filterpy has none of it):
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
   filter re-initialises on the measurement (the target really moved, or the filter drifted);
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
-  than the last fused one (time going backwards) and, for a model that uses odometry,
-  samples with a capture time in the future beyond ``max_future_s`` are refused and counted;
+  than the last fused one (time going backwards) and samples with a capture time more than
+  ``max_future_s`` ahead of their arrival (the tracker's clock) are refused and counted. Odometry
+  that stops coming (the hardware service dead, the Pioneer's link unplugged) refuses
+  nothing: the robot's pose is extrapolated 0.5 s and then held (the platform is stopped by
+  then: by its stop guardian, or by the firmware watchdog). Refusing every measurement
+  instead made the track coast and the controller search, turning the camera away from a
+  person in plain view (the fault run with ``unplug:pioneer``, session 5);
 - a gap longer than ``lost_after_s`` makes the state ``lost``. For ``reacquire_within_s``
   after the last fused measurement the lost estimate still carries the *coasted* pose
   (the model's straight-line extrapolation, models' ``coast``: position uncertainty growing
@@ -197,7 +202,11 @@ class Tracker:
 
     def update(self, sample: PoseSample, arrived: Optional[float] = None) -> str:
         """Fuse one detection that reached the tracker at ``arrived`` (same clock as its capture
-        stamp; None: at once). Returns 'init', 'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+        stamp; None: at once, and no check of a capture stamp from the future). Returns 'init',
+        'fused', 'gated', 'reset', 'elsewhere' or 'refused'."""
+        if arrived is not None and sample.t > arrived + self.config.max_future_s:
+            self.counters.refused += 1  # capture stamp from the future of our clock
+            return "refused"
         verdict = self._update(sample)
         if verdict in ("init", "fused", "reset"):
             self._arrived = sample.t if arrived is None else max(sample.t, arrived)
@@ -210,10 +219,6 @@ class Tracker:
             return "refused"
         if self._t_last is not None and sample.t <= self._t_last:
             self.counters.refused += 1  # time going backwards, or a duplicate
-            return "refused"
-        newest_odom = self.odometry.samples[-1][0] if self.odometry.samples else None
-        if self._model_class.uses_odometry and newest_odom is not None and sample.t > newest_odom + c.max_future_s:
-            self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight

@@ -79,10 +79,10 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             if tracker.update(PoseSample(t_capture, *z, 0.3), arrived=t) in ("init", "fused", "reset"):
                 centroid, capture = (frame_pan, pan_error), t_capture
         est = tracker.estimate(t)
-        coasting = est.status == "predicting" or (est.status == "lost" and est.coasted)
-        predicted = math.atan2(-est.tx, est.tz) if coasting else None
-        sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if coasting else None
-        drift = bearing_rate(est.tx, est.tz, est.vx, est.vz) if coasting else 0.0
+        known = est.status in ("tracking", "predicting") or (est.status == "lost" and est.coasted)
+        predicted = math.atan2(-est.tx, est.tz) if known else None  # the last known bearing
+        sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if known else None
+        drift = bearing_rate(est.tx, est.tz, est.vx, est.vz) if known else 0.0
         looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
