@@ -15,7 +15,9 @@ interval counts from the start of the walk to its end. Definitions (also in the 
   loss timeout (``lost_after_s``, 2 s: the tracker declares it lost then), or the tracker said
   lost at any time (``tracker_lost_s`` > 0).
 - ``wrong_target_s``: the time the tracker's estimate (placed in the world from the camera's
-  true pose) was nearer another person than the target.
+  true pose) was nearer another person than the target; ``wrong_target_by_status_s`` splits
+  it by the tracker's status (``tracking``: fused from detections, another person's or a
+  corrupted pose; ``predicting``/``lost``: coasted there).
 - ``occlusions``: the intervals in which the target was inside the camera's view but less
   than ``OCCLUDED_BELOW`` of its print was visible (other people in front), each with its
   ``start_s``, ``duration_s`` and ``reacquired_after_s`` (from its end to the next detection;
@@ -334,6 +336,7 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     errors = {"range_error_rms_m": None, "bearing_error_rms_deg": None, "orientation_error_rms_deg": None}
     following = None
     wrong_target = 0.0
+    wrong_by_status = {"tracking": 0.0, "predicting": 0.0, "lost": 0.0}
     nearest = None
     if len(truth_rows) >= 2:
         truth = truth_series(truth_rows)
@@ -352,6 +355,11 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
             wrong = np.zeros(len(states), dtype=bool)
             wrong[use] = nearer_another(est_x, est_y, at["person_x"], at["person_y"], [people[i] for i in k])
             wrong_target = time_where(all_states[:, 0], wrong, start, end, STATE_HOLD_S)
+            statuses = np.array([x.status for x in states])
+            # a wrong estimate fused from another person's detections (tracking) is not one
+            # coasted past the target (predicting, lost): where to look differs
+            wrong_by_status = {status: round(time_where(all_states[:, 0], wrong & (statuses == status), start, end,
+                                                        STATE_HOLD_S), 3) for status in ("tracking", "predicting", "lost")}
         following = following_error_rms(truth, desired_range_m, start, end)
         nearest = min_distance(truth.camera_x, truth.camera_y, truth.person_x, truth.person_y, people)
         result["robot_distance_m"] = path_length([r.robot_x for r in truth_rows], [r.robot_y for r in truth_rows])
@@ -362,6 +370,7 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     result.update(errors)
     result["following_error_rms_m"] = following
     result["wrong_target_s"] = round(wrong_target, 3)
+    result["wrong_target_by_status_s"] = wrong_by_status
     result["min_distance_m"] = nearest
     # a world that does not report visibility (None) has no occlusions to count
     result["occlusions"] = occlusions([r.stamp for r in truth_rows], [bool(r.target_in_view) for r in truth_rows],

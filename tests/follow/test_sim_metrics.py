@@ -223,6 +223,12 @@ def test_frames_with_detection_never_exceed_frames():
 def test_wrong_target_interval():
     out = _summary(_walk(blind=(0.0, 0.0), wrong=(5.0, 7.0)))
     assert out["wrong_target_s"] == pytest.approx(2.0, abs=0.06)
+    # all of it while tracking (detections fused): none coasted
+    split = out["wrong_target_by_status_s"]
+    assert split["tracking"] == pytest.approx(2.0, abs=0.06) and split["predicting"] == split["lost"] == 0.0
+    # the same estimate while the tracker coasts through a gap in the detections
+    coasted = _summary(_walk(blind=(5.0, 7.0), wrong=(5.0, 7.0)))["wrong_target_by_status_s"]
+    assert coasted["predicting"] == pytest.approx(2.0, abs=0.06) and coasted["tracking"] == 0.0
     # the estimate moved 1 m to the left: that is the bearing error of those 2 s of 10
     assert out["bearing_error_rms_deg"] == pytest.approx(math.degrees(math.atan2(1.0, 1.5)) * math.sqrt(0.2), rel=0.05)
 
