@@ -130,25 +130,31 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
             raise CliError("the sim ended before the tracker started")
         time.sleep(0.5)
     t0, c0, images0 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+    t1, c1, images1 = t0, c0, images0
     window = max(5.0, args.duration * 0.6)
     image_hz = []
     while time.monotonic() - t0 < window and sim.poll() is None:
         time.sleep(5.0)
-        image_hz.append(_state(url).get("image_hz", 0.0))
-    t1, c1 = time.monotonic(), cpu_seconds(view_pid)
+        try:  # the window ends at the last sample the view answered (the sim stops its view as it ends)
+            hz = _state(url).get("image_hz", 0.0)
+            t1, c1, images1 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+        except OSError:
+            break
+        image_hz.append(hz)
+    if t1 == t0:
+        raise CliError("the sim's walk ended before the view was measured: a longer --duration")
     if args.screenshot and client is None:
         _screenshot(browser, args.screenshot, alive=lambda: sim.poll() is None)
     out = {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
            "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
     if client is not None:
-        out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+        out.update(_client_figures(images1 - images0, client.errors, t1 - t0, c1 - c0))
     return out
 
 
-def _client_figures(client: "PageClient", images0: int, wall_s: float, cpu_s: float) -> dict:
+def _client_figures(images: int, errors: int, wall_s: float, cpu_s: float) -> dict:
     """What the page client got over the window, and the view's CPU per image it got."""
-    images = client.images - images0
-    return {"client_images_hz": round(images / wall_s, 2), "client_errors": client.errors,
+    return {"client_images_hz": round(images / wall_s, 2), "client_errors": errors,
             "view_cpu_ms_per_image": round(1000 * cpu_s / images, 2) if images else None}
 
 
@@ -279,7 +285,7 @@ async def _bus_source(args) -> dict:
         out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
                     "image_hz_served": image_hz, "frames_published": i, "client": args.client})
         if client is not None:
-            out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+            out.update(_client_figures(client.images - images0, client.errors, t1 - t0, c1 - c0))
     finally:
         if client is not None:
             client.close()

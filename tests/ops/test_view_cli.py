@@ -48,3 +48,11 @@ def test_bench_view_cpu_seconds_reads_proc():
     while time.process_time() < end:  # burn 0.2 s of CPU in this process
         pass
     assert cpu_seconds(os.getpid()) - before >= 0.15
+
+
+def test_bench_view_client_figures_per_image():
+    from follow.commands.bench_view import _client_figures
+
+    figures = _client_figures(images=50, errors=1, wall_s=10.0, cpu_s=0.5)
+    assert figures == {"client_images_hz": 5.0, "client_errors": 1, "view_cpu_ms_per_image": 10.0}
+    assert _client_figures(images=0, errors=0, wall_s=10.0, cpu_s=0.5)["view_cpu_ms_per_image"] is None
