@@ -20,8 +20,9 @@ truth (``SimTruth.target_visible``) and the camera's drawing of people agree on.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
 from typing import Optional
+
+import msgspec
 
 WORLDS = ("ideal", "realistic")
 
@@ -36,8 +37,7 @@ BOUNCE_M = 0.02
 STEP_M = 0.65
 
 
-@dataclass
-class WorldConfig:
+class WorldConfig(msgspec.Struct, forbid_unknown_fields=True):
     """Config section ``[world]``: ``name`` picks the preset (default the realistic world); a part
     left out takes the preset's value, a part given overrides it (``name = "ideal"`` alone is
     the ideal world; ``people = 0`` alone is the realistic world without other people)."""
@@ -63,7 +63,7 @@ class WorldConfig:
 
     def summary(self) -> dict:
         """The summary's ``world`` field."""
-        return asdict(self)
+        return msgspec.structs.asdict(self)
 
 
 def world_preset(name: str) -> WorldConfig:

@@ -177,8 +177,9 @@ def test_an_infinite_approach_angle_is_accepted_and_other_infinities_are_not(tmp
 
 def _sections() -> dict:
     from services.sim.world import SimConfig
+    from shared.world import WorldConfig
 
-    return {**config_schema.section_classes(), "sim": SimConfig}
+    return {**config_schema.section_classes(), "sim": SimConfig, "world": WorldConfig}
 
 
 def _leaks(value, where: str) -> list[str]:
@@ -217,4 +218,4 @@ def test_the_converted_sections_are_msgspec_structs():
     import msgspec
 
     structs = {name for name, cls in _sections().items() if issubclass(cls, msgspec.Struct)}
-    assert {"bus", "run", "hardware", "capture", "tracker", "sim", "controller", "perception"} <= structs
+    assert {"bus", "run", "hardware", "capture", "tracker", "sim", "controller", "perception", "world"} <= structs
