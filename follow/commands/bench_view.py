@@ -125,7 +125,7 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
         browser, client = Browser(), None
         browser.open(url)
     # the walk starts after the first detection; measure from the first tracker state on
-    while not _state(url).get("tracker"):
+    while not (_state_or_none(url) or {}).get("tracker"):
         if sim.poll() is not None:
             raise CliError("the sim ended before the tracker started")
         time.sleep(0.5)
@@ -138,7 +138,7 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
         try:  # the window ends at the last sample the view answered (the sim stops its view as it ends)
             hz = _state(url).get("image_hz", 0.0)
             t1, c1, images1 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
-        except OSError:
+        except (OSError, ValueError):
             break
         image_hz.append(hz)
     if t1 == t0:
@@ -276,7 +276,7 @@ async def _bus_source(args) -> dict:
             pubs["odom"].put(Odometry(header(i), x_m=0.05 * i))
             pubs["cmd_vel"].put(VelocityCommand(header(i), v_m_s=0.5, omega_rad_s=0.1))
             if t0 is not None and i % max(1, int(5 * args.fps)) == 0:
-                image_hz.append(_state(url).get("image_hz", 0.0))
+                image_hz.append((_state_or_none(url) or {}).get("image_hz", 0.0))
             i += 1
             await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
         t1, c1 = time.monotonic(), cpu_seconds(view.pid)
@@ -314,6 +314,14 @@ def _screenshot(browser, path: str, alive) -> None:
 def _state(url: str) -> dict:
     with urllib.request.urlopen(url + "state.json", timeout=30) as r:
         return json.load(r)
+
+
+def _state_or_none(url: str):
+    """The view's state, or None when it cannot be had now (the view starting, busy or gone)."""
+    try:
+        return _state(url)
+    except (OSError, ValueError):
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
