@@ -6,13 +6,16 @@ the hardware service (the real drivers, talking to the emulators over those ptys
 (rendering), perception, tracker and controller. It waits until the pipeline has locked on
 to the standing person, tells the world to start the scenario, records what crosses the bus
 (recorder.py), injects the requested faults (faults.py), and at the end stops everything and
-computes the summary (follow/sim_metrics.py).
+computes the summary (follow/sim_metrics.py). SIGINT or SIGTERM during the walk ends it early
+(``ended_early`` in the summary, ``duration_s`` how long it ran): the run is summarised, not
+lost, and a caller that has seen what it needed need not wait for the whole walk.
 """
 from __future__ import annotations
 
 import asyncio
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -93,6 +96,8 @@ async def simulate(opts: SimOptions) -> dict:
     own_rss: list[tuple[float, int, float]] = []  # the supervisor's own (this process)
     started_wall = 0.0
     recording_stop = asyncio.Event()
+    end_early = asyncio.Event()
+    loop = asyncio.get_running_loop()
     recording = None
     if opts.record is not None:
         from follow.commands.record import record as record_bus
@@ -113,9 +118,11 @@ async def simulate(opts: SimOptions) -> dict:
             await asyncio.sleep(0.05)
         faults = sorted(opts.faults, key=lambda f: f.at_s)
         injector = asyncio.create_task(inject(faults, started_wall, supervisor, bus, control, fault_reports))
+        for sig in (signal.SIGINT, signal.SIGTERM):  # from now on: end the walk, summarise what ran
+            loop.add_signal_handler(sig, end_early.set)
         last_print = 0.0
         sim_pid = supervisor.pids().get("sim")
-        while (now := time.time()) - started_wall < opts.duration_s:
+        while (now := time.time()) - started_wall < opts.duration_s and not end_early.is_set():
             await asyncio.sleep(0.2)
             if now - (own_rss[-1][0] if own_rss else 0.0) >= supervisor.rss_period_s:
                 own_rss.append((now, os.getpid(), rss_mb() or 0.0))
@@ -141,6 +148,8 @@ async def simulate(opts: SimOptions) -> dict:
     except SimError as error:
         aborted = str(error)
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
         ended_wall = time.time()
         pids = supervisor.pids()
         restarts = supervisor.restarts()
@@ -155,6 +164,7 @@ async def simulate(opts: SimOptions) -> dict:
     summary = sim_metrics.summarise(rec, setup, opts.desired_range_m, t_ref, ended_wall, aborted)
     summary["processes"] = pids
     summary["restarts"] = restarts
+    summary["ended_early"] = end_early.is_set()
     series = {**supervisor.rss, "supervisor": own_rss}
     summary["memory"] = reliability_metrics.memory_summary(series, t_ref)
     summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}

@@ -5,6 +5,7 @@ image moves (two screenshots differ where it is). The sim's printed bus endpoint
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -67,7 +68,8 @@ def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
 def test_sim_view_in_headless_chromium(tmp_path):
     chromium_path()  # fails loudly (BrowserError) when the browser is missing
     # 25 s of walk (counted from the pipeline's lock-on): the checks below need the first
-    # seconds of it, the rest is slack for a loaded machine
+    # seconds of it, the rest is slack for a loaded machine; once they are done, SIGINT ends
+    # the walk early (the sim still summarises it)
     sim = subprocess.Popen([sys.executable, "-m", "follow", "sim", "--duration", "25", "--fps", "10", "--view",
                             "--view-port", "0", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -125,6 +127,8 @@ def test_sim_view_in_headless_chromium(tmp_path):
             monitor.wait()
         if browser is not None:
             browser.close()
+        if sim.poll() is None:
+            sim.send_signal(signal.SIGINT)
         try:
             sim.wait(timeout=300)
         finally:
@@ -132,4 +136,5 @@ def test_sim_view_in_headless_chromium(tmp_path):
                 sim.kill()
     out = sim.stdout.read().decode()
     assert sim.returncode == 0, "".join(stderr.lines)[-3000:]
-    assert json.loads(out.strip().splitlines()[-1])["frames"] > 0
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["frames"] > 0 and 0 < summary["duration_s"] <= 25.5
