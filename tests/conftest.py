@@ -63,7 +63,10 @@ def follow_cli(capsys):
 
     def run(*args: str) -> subprocess.CompletedProcess:
         capsys.readouterr()
-        code = main(list(args))
+        try:
+            code = main(list(args))
+        except SystemExit as exit:  # argparse's refusals: what the process would exit with
+            code = exit.code if isinstance(exit.code, int) else 1
         captured = capsys.readouterr()
         return subprocess.CompletedProcess(args, code, captured.out, captured.err)
 

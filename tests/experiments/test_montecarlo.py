@@ -85,7 +85,7 @@ def test_cli_json_and_plot(tmp_path):
 
 @pytest.mark.parametrize("args", [["--runs", "0"], ["--controllers", "zigzag"], ["--plot", "map.txt"],
                                   ["--seed", "-2"], ["--runs", "many"]])
-def test_cli_bad_arguments_exit_2_with_one_line(args):
-    result = run_cli(*args)
+def test_cli_bad_arguments_exit_2_with_one_line(follow_cli, args):
+    result = follow_cli("experiment", "montecarlo", *args)  # in this process: a refusal runs nothing
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
