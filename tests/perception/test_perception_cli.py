@@ -1,8 +1,5 @@
 """The perception commands as a user runs them: JSON fields of the contract, exit 2 on bad input."""
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -10,12 +7,14 @@ import pytest
 
 from shared.camera import sim_camera
 
-REPO = Path(__file__).resolve().parents[2]
 
-
-def follow(*args, timeout=120):
-    proc = subprocess.run([sys.executable, "-m", "follow", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout)
-    return proc.returncode, proc.stdout, proc.stderr
+@pytest.fixture
+def follow(follow_cli):
+    """The command in this process (none of these opens a Zenoh session): (exit status, stdout, stderr)."""
+    def run(*args):
+        proc = follow_cli(*args)
+        return proc.returncode, proc.stdout, proc.stderr
+    return run
 
 
 def last_json(stdout):
@@ -35,7 +34,7 @@ def files(tmp_path_factory, enrolment, render):
     return d
 
 
-def test_match_json(files):
+def test_match_json(follow, files):
     code, out, err = follow("match", str(files / "template.png"), str(files / "frame.png"), "--camera", str(files / "camera.json"), "--width-m", "0.4", "--json")
     assert code == 0, err
     result = last_json(out)
@@ -56,20 +55,20 @@ def test_match_json(files):
     (["experiment", "pose-sim", "--trials", "0"], "--trials"),
     (["bench", "perception", "--frames", "2"], "--frames"),
 ])
-def test_bad_input_exits_2_with_one_line(files, args, message):
+def test_bad_input_exits_2_with_one_line(follow, files, args, message):
     code, out, err = follow(*[a.format(d=files) for a in args])
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-def test_match_not_detected_is_a_result_not_an_error(files):
+def test_match_not_detected_is_a_result_not_an_error(follow, files):
     code, out, _ = follow("match", str(files / "template.png"), str(files / "flat.png"), "--json")
     assert code == 0
     result = last_json(out)
     assert result["detected"] is False and result["homography"] is None and result["reason"]
 
 
-def test_pose_sim_json():
+def test_pose_sim_json(follow):
     code, out, err = follow("experiment", "pose-sim", "--trials", "150", "--method", "best", "--json")
     assert code == 0, err
     r = last_json(out)
@@ -79,7 +78,7 @@ def test_pose_sim_json():
     assert {"yaw_vs_features", "yaw_vs_certainty"} <= set(r["pearson"])
 
 
-def test_recognition_json(tmp_path, enrolment):
+def test_recognition_json(follow, tmp_path, enrolment):
     """An Oxford-format set made here: the template, a warped view with its H1to2p, a blank img3."""
     template = enrolment[0]
     H = np.array([[0.9, 0.1, 15.0], [-0.05, 0.95, 10.0], [3e-4, 2e-4, 1.0]])
@@ -101,8 +100,8 @@ def test_recognition_json(tmp_path, enrolment):
         assert matchers[name]["pairs"][0]["corner_error_px"] < 2.0, (name, matchers[name]["pairs"][0])
 
 
-def test_bench_perception_json():
-    code, out, err = follow("bench", "perception", "--frames", "12", "--only", "sift_roi", "klt", "--json", timeout=180)
+def test_bench_perception_json(follow):
+    code, out, err = follow("bench", "perception", "--frames", "12", "--only", "sift_roi", "klt", "--json")
     assert code == 0, err
     r = last_json(out)
     assert r["frame_size"] == [640, 480]
