@@ -2,8 +2,6 @@
 poses as an image folder, a video file and an MCAP recording; bad sources refused."""
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -18,9 +16,13 @@ POT = REPO.parent / "shared" / "data" / "pot-V25_2"
 CLIP_FRAMES = 10
 
 
-def follow(*args, timeout=300):
-    proc = subprocess.run([sys.executable, "-m", "follow", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout)
-    return proc.returncode, proc.stdout, proc.stderr
+@pytest.fixture
+def follow(follow_cli):
+    """``follow track`` in this process (it opens no Zenoh session): (exit status, stdout, stderr)."""
+    def run(*args):
+        proc = follow_cli(*args)
+        return proc.returncode, proc.stdout, proc.stderr
+    return run
 
 
 def json_lines(stdout):
@@ -75,7 +77,7 @@ def pose_errors(records, truth):
 
 
 @pytest.mark.parametrize("source,max_pos_m,max_rot_deg", [("frames", 0.03, 1.5), ("clip.avi", 0.04, 2.5), ("clip.mcap", 0.03, 1.5)])
-def test_track_reports_the_known_poses_of_a_rendered_clip(clip, source, max_pos_m, max_rot_deg):
+def test_track_reports_the_known_poses_of_a_rendered_clip(follow, clip, source, max_pos_m, max_rot_deg):
     d, truth, width_m = clip
     code, out, err = follow("track", str(d / source), "--template", str(d / "template.png"), "--width-m", str(width_m),
                             "--camera", str(d / "camera.json"), "--json")
@@ -98,7 +100,7 @@ def test_track_reports_the_known_poses_of_a_rendered_clip(clip, source, max_pos_
     assert np.abs(yaw - [clip_pose(k)["yaw_deg"] for k in range(CLIP_FRAMES)]).max() < max_rot_deg
 
 
-def test_track_writes_an_annotated_video_and_says_there_is_no_pose_without_a_camera(clip, tmp_path):
+def test_track_writes_an_annotated_video_and_says_there_is_no_pose_without_a_camera(follow, clip, tmp_path):
     d, _, width_m = clip
     code, out, err = follow("track", str(d / "frames"), "--template", str(d / "template.png"), "--width-m", str(width_m),
                             "--out", str(tmp_path / "annotated.avi"))
@@ -111,7 +113,7 @@ def test_track_writes_an_annotated_video_and_says_there_is_no_pose_without_a_cam
     assert ok and first.shape[:2] == (480, 640)
 
 
-def test_track_on_the_real_clip_meets_the_measured_precision_floor(tmp_path):
+def test_track_on_the_real_clip_meets_the_measured_precision_floor(follow, tmp_path):
     """pot-V25_2, template rectified from frame 1's annotated corners, every frame in order
     through the default pipeline. Measured: 100 % within 5 px, median 1.73 px, worst 2.6 px
     (follow bench track); the floor leaves room for other CPUs' floating point, not for misses."""
