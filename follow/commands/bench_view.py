@@ -125,37 +125,44 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
         browser, client = Browser(), None
         browser.open(url)
     # the walk starts after the first detection; measure from the first tracker state on
-    while not _state(url).get("tracker"):
+    while not (_state_or_none(url) or {}).get("tracker"):
         if sim.poll() is not None:
             raise CliError("the sim ended before the tracker started")
         time.sleep(0.5)
     t0, c0, images0 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+    t1, c1, images1 = t0, c0, images0
     window = max(5.0, args.duration * 0.6)
     image_hz = []
     while time.monotonic() - t0 < window and sim.poll() is None:
         time.sleep(5.0)
-        image_hz.append(_state(url).get("image_hz", 0.0))
-    t1, c1 = time.monotonic(), cpu_seconds(view_pid)
+        try:  # the window ends at the last sample the view answered (the sim stops its view as it ends)
+            hz = _state(url).get("image_hz", 0.0)
+            t1, c1, images1 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+        except (OSError, ValueError):
+            break
+        image_hz.append(hz)
+    if t1 == t0:
+        raise CliError("the sim's walk ended before the view was measured: a longer --duration")
     if args.screenshot and client is None:
         _screenshot(browser, args.screenshot, alive=lambda: sim.poll() is None)
     out = {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
            "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
     if client is not None:
-        out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+        out.update(_client_figures(images1 - images0, client.errors, t1 - t0, c1 - c0))
     return out
 
 
-def _client_figures(client: "PageClient", images0: int, wall_s: float, cpu_s: float) -> dict:
+def _client_figures(images: int, errors: int, wall_s: float, cpu_s: float) -> dict:
     """What the page client got over the window, and the view's CPU per image it got."""
-    images = client.images - images0
-    return {"client_images_hz": round(images / wall_s, 2), "client_errors": client.errors,
+    return {"client_images_hz": round(images / wall_s, 2), "client_errors": errors,
             "view_cpu_ms_per_image": round(1000 * cpu_s / images, 2) if images else None}
 
 
 class PageClient:
-    """The page's requests without a browser (follow/view_page.html's two loops): long-poll
-    ``image.json?after=SEQ`` and fetch ``frame.jpg?seq=SEQ`` of each new frame; ``state.json``
-    every 0.5 s; each loop on its own persistent HTTP/1.1 connection. Counts what it got."""
+    """The page's requests without a browser (follow/view_page.html's two loops): the image
+    long poll ``image.jpg?after=SEQ`` (the next frame's JPEG, or 204 when none came),
+    ``state.json`` every 0.5 s; each loop on its own persistent HTTP/1.1 connection. Counts
+    what it got."""
 
     def __init__(self, url: str) -> None:
         parsed = urllib.parse.urlsplit(url)
@@ -169,13 +176,13 @@ class PageClient:
         for thread in self._threads:
             thread.start()
 
-    def _get(self, connection, path: str) -> bytes:
+    def _get(self, connection, path: str):
         connection.request("GET", path)
         response = connection.getresponse()
         body = response.read()
-        if response.status != 200:
+        if response.status not in (200, 204):
             raise OSError(f"{path}: HTTP {response.status}")
-        return body
+        return response, body
 
     def _image_loop(self) -> None:
         import http.client
@@ -183,12 +190,12 @@ class PageClient:
         connection, shown = http.client.HTTPConnection(self.host, self.port, timeout=30), -1
         while not self._stop.is_set():
             try:
-                want = json.loads(self._get(connection, f"/image.json?after={shown}"))
-                if want and want["seq"] != shown:
-                    self.image_bytes += len(self._get(connection, f"/frame.jpg?seq={want['seq']}"))
-                    shown = want["seq"]
+                response, body = self._get(connection, f"/image.jpg?after={shown}")
+                if response.status == 200:
+                    shown = json.loads(response.getheader("X-Frame"))["seq"]
+                    self.image_bytes += len(body)
                     self.images += 1
-            except (OSError, ValueError):
+            except (OSError, ValueError, TypeError):
                 self.errors += 1
                 connection.close()
                 self._stop.wait(0.5)
@@ -199,7 +206,7 @@ class PageClient:
         connection = http.client.HTTPConnection(self.host, self.port, timeout=30)
         while not self._stop.wait(0.5):
             try:
-                json.loads(self._get(connection, "/state.json"))
+                json.loads(self._get(connection, "/state.json")[1])
                 self.states += 1
             except (OSError, ValueError):
                 self.errors += 1
@@ -269,7 +276,7 @@ async def _bus_source(args) -> dict:
             pubs["odom"].put(Odometry(header(i), x_m=0.05 * i))
             pubs["cmd_vel"].put(VelocityCommand(header(i), v_m_s=0.5, omega_rad_s=0.1))
             if t0 is not None and i % max(1, int(5 * args.fps)) == 0:
-                image_hz.append(_state(url).get("image_hz", 0.0))
+                image_hz.append((_state_or_none(url) or {}).get("image_hz", 0.0))
             i += 1
             await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
         t1, c1 = time.monotonic(), cpu_seconds(view.pid)
@@ -278,7 +285,7 @@ async def _bus_source(args) -> dict:
         out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
                     "image_hz_served": image_hz, "frames_published": i, "client": args.client})
         if client is not None:
-            out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+            out.update(_client_figures(client.images - images0, client.errors, t1 - t0, c1 - c0))
     finally:
         if client is not None:
             client.close()
@@ -307,6 +314,14 @@ def _screenshot(browser, path: str, alive) -> None:
 def _state(url: str) -> dict:
     with urllib.request.urlopen(url + "state.json", timeout=30) as r:
         return json.load(r)
+
+
+def _state_or_none(url: str):
+    """The view's state, or None when it cannot be had now (the view starting, busy or gone)."""
+    try:
+        return _state(url)
+    except (OSError, ValueError):
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
