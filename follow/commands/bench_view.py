@@ -125,30 +125,36 @@ def _measure_view(sim: subprocess.Popen, lines: list[str], args) -> dict:
         browser, client = Browser(), None
         browser.open(url)
     # the walk starts after the first detection; measure from the first tracker state on
-    while not _state(url).get("tracker"):
+    while not (_state_or_none(url) or {}).get("tracker"):
         if sim.poll() is not None:
             raise CliError("the sim ended before the tracker started")
         time.sleep(0.5)
     t0, c0, images0 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+    t1, c1, images1 = t0, c0, images0
     window = max(5.0, args.duration * 0.6)
     image_hz = []
     while time.monotonic() - t0 < window and sim.poll() is None:
         time.sleep(5.0)
-        image_hz.append(_state(url).get("image_hz", 0.0))
-    t1, c1 = time.monotonic(), cpu_seconds(view_pid)
+        try:  # the window ends at the last sample the view answered (the sim stops its view as it ends)
+            hz = _state(url).get("image_hz", 0.0)
+            t1, c1, images1 = time.monotonic(), cpu_seconds(view_pid), client.images if client is not None else 0
+        except (OSError, ValueError):
+            break
+        image_hz.append(hz)
+    if t1 == t0:
+        raise CliError("the sim's walk ended before the view was measured: a longer --duration")
     if args.screenshot and client is None:
         _screenshot(browser, args.screenshot, alive=lambda: sim.poll() is None)
     out = {"_browser": browser, "view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2),
            "view_window_s": round(t1 - t0, 1), "image_hz_served": image_hz}
     if client is not None:
-        out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+        out.update(_client_figures(images1 - images0, client.errors, t1 - t0, c1 - c0))
     return out
 
 
-def _client_figures(client: "PageClient", images0: int, wall_s: float, cpu_s: float) -> dict:
+def _client_figures(images: int, errors: int, wall_s: float, cpu_s: float) -> dict:
     """What the page client got over the window, and the view's CPU per image it got."""
-    images = client.images - images0
-    return {"client_images_hz": round(images / wall_s, 2), "client_errors": client.errors,
+    return {"client_images_hz": round(images / wall_s, 2), "client_errors": errors,
             "view_cpu_ms_per_image": round(1000 * cpu_s / images, 2) if images else None}
 
 
@@ -270,7 +276,7 @@ async def _bus_source(args) -> dict:
             pubs["odom"].put(Odometry(header(i), x_m=0.05 * i))
             pubs["cmd_vel"].put(VelocityCommand(header(i), v_m_s=0.5, omega_rad_s=0.1))
             if t0 is not None and i % max(1, int(5 * args.fps)) == 0:
-                image_hz.append(_state(url).get("image_hz", 0.0))
+                image_hz.append((_state_or_none(url) or {}).get("image_hz", 0.0))
             i += 1
             await asyncio.sleep(max(0.0, t_start + i * period - time.monotonic()))
         t1, c1 = time.monotonic(), cpu_seconds(view.pid)
@@ -279,7 +285,7 @@ async def _bus_source(args) -> dict:
         out.update({"view_cpu_percent_of_one_core": round(100 * (c1 - c0) / (t1 - t0), 2), "view_window_s": round(t1 - t0, 1),
                     "image_hz_served": image_hz, "frames_published": i, "client": args.client})
         if client is not None:
-            out.update(_client_figures(client, images0, t1 - t0, c1 - c0))
+            out.update(_client_figures(client.images - images0, client.errors, t1 - t0, c1 - c0))
     finally:
         if client is not None:
             client.close()
@@ -308,6 +314,14 @@ def _screenshot(browser, path: str, alive) -> None:
 def _state(url: str) -> dict:
     with urllib.request.urlopen(url + "state.json", timeout=30) as r:
         return json.load(r)
+
+
+def _state_or_none(url: str):
+    """The view's state, or None when it cannot be had now (the view starting, busy or gone)."""
+    try:
+        return _state(url)
+    except (OSError, ValueError):
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
