@@ -7,12 +7,14 @@ Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
   person, the robot, the PTU angles, the other people; ``[world]`` says which realism
   parts to draw); ``header.capture_stamp`` is the stamp of that truth (the instant the
   depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU angles (with
-  ``[world] sensor_errors``: the newest ``hardware/ptu_state``'s, as on the robot). No fresh truth (older than ``truth_timeout_s``): no frame.
+  ``[world] sensor_errors``: the reported ``hardware/ptu_state``'s at the capture stamp, as
+  on the robot). No fresh truth (older than ``truth_timeout_s``): no frame.
 - ``camera`` (``device``: index or URL), ``video`` / ``images`` (``path``, paced at
   ``fps``, ``loop`` to start over), ``replay`` (the camera frames of an MCAP recording
   at their recorded pace, with their recorded PTU angles): ``capture_stamp`` is the read
-  time; pan/tilt (except replay's) come from the newest ``hardware/ptu_state`` when it
-  is fresh, else 0.
+  time; pan/tilt (except replay's) are the reported ``hardware/ptu_state``'s at the
+  capture stamp (interpolated between reports, or extrapolated at most 0.15 s beyond the
+  newest: services/capture/ptu_angles.py) when a report is fresh, else 0.
 
 Frame size: ``width``/``height`` 0 (the default) take the source's own size (a camera's
 default mode, a video's, the first image's or recorded frame's; sim: 640x480). A size
@@ -32,6 +34,7 @@ import cv2
 import msgspec
 
 from services.capture import render
+from services.capture.ptu_angles import PtuHistory
 from services.capture.sources import (SOURCES, CameraSource, ImagesSource, ReplaySource, SimSource, SourceError,
                                       VideoSource, check_image)
 from shared import config as configlib
@@ -122,13 +125,14 @@ def sim_camera_mount(sim_section) -> CameraMount:
     return CameraMount(height_m=float(height))
 
 
-def reported_ptu_angles(ptu) -> tuple[float, float]:
-    """(pan, tilt) from the newest ``hardware/ptu_state`` (a ``bus.latest`` slot) when it is
-    fresh and the PTU connected, else (0, 0): what a frame of a real camera carries."""
-    state = ptu.value if ptu.age() < PTU_STATE_FRESH_S else None
-    if state is not None and state.connected:
-        return state.pan_rad, state.tilt_rad
-    return 0.0, 0.0
+def ptu_history(ctx) -> PtuHistory:
+    """The reported ``hardware/ptu_state`` history, fed from the bus: a frame's angles are the
+    PTU's at its capture stamp (ptu_angles.py), else (0, 0), what a frame of a real camera
+    without a PTU carries."""
+    history = PtuHistory(fresh_s=PTU_STATE_FRESH_S)
+    ctx.bus.subscribe(ctx.keys.ptu_state, PtuState,
+                      lambda m: history.add(m.header.stamp, m.connected, m.pan_rad, m.tilt_rad))
+    return history
 
 
 def camera_model(cfg: CaptureConfig) -> CameraModel:
@@ -198,7 +202,7 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
                                                                  exposure_s=cfg.exposure_s, distort=cfg.distort, seed=cfg.seed,
                                                                  world=world))
     # With sensor errors the frames carry the PTU angles the driver reported, as on the robot.
-    ptu = ctx.bus.latest(ctx.keys.ptu_state, PtuState) if world.sensor_errors else None
+    ptu = ptu_history(ctx) if world.sensor_errors else None
     truths: collections.deque = collections.deque(maxlen=2)  # (monotonic arrival, SimTruth)
     ctx.bus.subscribe(ctx.keys.truth, SimTruth, lambda msg: truths.append((time.monotonic(), msg)))
     refusals = Refusals(ctx)
@@ -234,7 +238,7 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if reason:
             refusals.refuse(reason)
         else:
-            pan, tilt = reported_ptu_angles(ptu) if ptu is not None else (truth.pan_rad, truth.tilt_rad)
+            pan, tilt = ptu.at(truth.header.stamp, now()) if ptu is not None else (truth.pan_rad, truth.tilt_rad)
             publisher.put(_frame(loan, image, Header(0, now(), truth.header.stamp), pan, tilt, "sim"))
             ctx.count("frames_out")
             ctx.counters["target_blur_px"] = round(float((blur[0] ** 2 + blur[1] ** 2) ** 0.5), 2)
@@ -262,7 +266,7 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     except configlib.ConfigError:
         source.close()
         raise
-    ptu = ctx.bus.latest(ctx.keys.ptu_state, PtuState)
+    ptu = ptu_history(ctx)
     refusals = Refusals(ctx)
     paced = cfg.source in ("video", "images")  # a camera delivers at its own rate
     period = 1.0 / cfg.fps
@@ -285,7 +289,7 @@ async def run_reader(ctx, cfg: CaptureConfig, publisher, executor) -> None:
                 if captured.pan_rad is not None:  # the source knows them (a recording)
                     pan, tilt = captured.pan_rad, captured.tilt_rad
                 else:
-                    pan, tilt = reported_ptu_angles(ptu)
+                    pan, tilt = ptu.at(captured.stamp, now())
                 image = captured.image[..., 0] if captured.image.ndim == 3 and captured.image.shape[2] == 1 else captured.image
                 publisher.put(_frame(loan, image, Header(0, now(), captured.stamp), pan, tilt, cfg.source))
                 ctx.count("frames_out")
