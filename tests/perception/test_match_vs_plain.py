@@ -2,8 +2,6 @@
 solves: the graf pairs (real photographs, ground-truth homographies) and a whole real picture as
 the template with almost no scale change (the case of issue 17), with `--box` in both forms."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -19,11 +17,14 @@ POT_FRAME = REPO.parent / "shared" / "data" / "pot-V25_2" / "frames" / "00000001
 SOLVED_PX = 4.0  # the recognition experiment's tolerance
 
 
-def follow_match(template, image, *extra):
-    proc = subprocess.run([sys.executable, "-m", "follow", "match", str(template), str(image), "--json", *extra],
-                          cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+@pytest.fixture
+def follow_match(follow_cli):
+    """``follow match ... --json`` in this process (it opens no Zenoh session): its JSON."""
+    def run(template, image, *extra):
+        proc = follow_cli("match", str(template), str(image), "--json", *extra)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run
 
 
 def corner_error(H, truth, size):
@@ -32,7 +33,7 @@ def corner_error(H, truth, size):
     return float(np.mean(np.linalg.norm(project(H, c) - project(truth, c), axis=1)))
 
 
-def compare(template_path, image_path, truth, *extra):
+def compare(follow_match, template_path, image_path, truth, *extra):
     template = cv2.imread(str(template_path))
     size = template.shape[1], template.shape[0]
     plain = PlainSift(template).homography(cv2.imread(str(image_path)))
@@ -43,9 +44,9 @@ def compare(template_path, image_path, truth, *extra):
 
 
 @pytest.mark.parametrize("n", [2, 3, 4])
-def test_graf_pairs(n):
+def test_graf_pairs(follow_match, n):
     assert GRAF.is_dir(), f"the graf pairs are missing: {GRAF}"
-    ours, plain = compare(GRAF / "img1.png", GRAF / f"img{n}.png", np.loadtxt(GRAF / f"H1to{n}p"))
+    ours, plain = compare(follow_match, GRAF / "img1.png", GRAF / f"img{n}.png", np.loadtxt(GRAF / f"H1to{n}p"))
     if plain < SOLVED_PX:
         assert ours <= plain + 0.05, (ours, plain)
     assert ours < SOLVED_PX, (ours, plain)
@@ -63,14 +64,14 @@ def whole_picture_pair(tmp_path_factory):
     return d, truth
 
 
-def test_a_whole_picture_as_the_template_with_almost_no_scale_change(whole_picture_pair):
+def test_a_whole_picture_as_the_template_with_almost_no_scale_change(follow_match, whole_picture_pair):
     d, truth = whole_picture_pair
-    ours, plain = compare(d / "template.png", d / "view.jpg", truth)
+    ours, plain = compare(follow_match, d / "template.png", d / "view.jpg", truth)
     assert plain < 1.0 and ours <= plain + 0.05, (ours, plain)
 
 
 @pytest.mark.parametrize("box", [["300,100,500,400"], ["300", "100", "500", "400"]])
-def test_match_box_takes_both_forms(whole_picture_pair, box):
+def test_match_box_takes_both_forms(follow_match, whole_picture_pair, box):
     d, truth = whole_picture_pair
     result = follow_match(d / "template.png", d / "view.jpg", "--box", *box)
     assert result["detected"], result["reason"]
