@@ -88,19 +88,16 @@ def test_constant_depth_makes_the_delay_case_worse(runs):
     assert constant["camera_path_length_m"] > 1.2 * delay["camera_path_length_m"]
 
 
-def test_cli_json_shape(capsys):
-    assert main(["experiment", "ibvs", "--duration", "2", "--json"]) == 0
+def test_cli_json_and_plot(tmp_path, capsys):
+    # one run for both outputs; half a second is the ideal case settled and the others under way
+    target = tmp_path / "ibvs.png"
+    assert main(["experiment", "ibvs", "--duration", "0.5", "--json", "--plot", str(target)]) == 0
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"ideal", "delay", "delay_constant_depth"} <= set(data["cases"])
     for name, case in data["cases"].items():
         assert {"final_feature_error_px", "settling_time_s", "camera_path_length_m"} <= set(case), name
         assert isinstance(case["camera_path_length_m"], float)
     assert isinstance(data["cases"]["ideal"]["final_feature_error_px"], float)
-
-
-def test_cli_plot(tmp_path, capsys):
-    target = tmp_path / "ibvs.png"
-    assert main(["experiment", "ibvs", "--duration", "0.5", "--plot", str(target)]) == 0
     assert target.stat().st_size > 10_000 and target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
