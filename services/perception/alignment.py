@@ -19,6 +19,19 @@ coarser level of its own pyramid (every level halves it), where the two match; t
 follows the smallest local scale over the template (a foreshortened side counts). And it is
 kept only where it pays: when the template correlates better (normalised cross-correlation)
 with the image warped by the refined H than by the one it started from.
+
+Light: LK assumes the template's intensities; a dimmer, brighter or lower-contrast view
+biases every measured residual (it drifted a tracked target 16 px on a clip dimmed to a
+quarter). The warped image is brought to the template's light first (gain and bias from
+robust, per-cell statistics: exact for a global affine change of light, first order for a
+gamma, unmoved by an occluder over part of the target). Blur: a blurred view matches a coarser level of the template better than the one its
+size calls for, so when the level its size asks for does not align, the next coarser one is
+tried (at most ``fallback_levels``).
+
+The outcome says whether H is anchored to the template: ``refined`` (a better H), or
+``confirmed`` (H already sits where the template's points are: the median LK residual is
+under ``confirm_px`` level pixels, so nothing better was found because nothing was off). A
+None is neither: the caller's H rests on its correspondences alone (tracked ones drift).
 """
 from __future__ import annotations
 
@@ -92,16 +105,34 @@ class Alignment:
     template_pts: np.ndarray  # template pixels of the aligned points (inliers)
     image_pts: np.ndarray     # their image pixels
     tracked: int              # points LK followed (before the robust fit)
+    refined: bool = True      # False: the given H was confirmed, not changed (module docstring)
 
 
-def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndarray, min_points: int = 12,
-                      fb_max_px: float = 0.5, threshold_px: float = 1.0) -> Alignment | None:
-    """H refined against the template (module docstring), or None when too few points align
-    (the caller keeps the unrefined H). ``image`` gray, full frame."""
-    if not levels:
-        return None
-    template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
-    level = pick_level(levels, apparent_scale(H, template_size))
+def match_light(image: np.ndarray, reference: np.ndarray, cells: int = 6) -> np.ndarray:
+    """``image`` (uint8) under ``reference``'s light: I' = g I + b, with the gain g the median
+    over a ``cells`` x ``cells`` grid of the cells' standard-deviation ratios and the bias b
+    the median of their mean differences. Medians over cells, not one global mean and
+    deviation: a hidden part of the target (up to half of it) changes its cells, not the fit."""
+    h, w = reference.shape[:2]
+    ys, xs = np.linspace(0, h, cells + 1).astype(int), np.linspace(0, w, cells + 1).astype(int)
+    stats = []
+    for y0, y1 in zip(ys[:-1], ys[1:]):
+        for x0, x1 in zip(xs[:-1], xs[1:]):
+            m, sd = cv2.meanStdDev(image[y0:y1, x0:x1])
+            rm, rsd = cv2.meanStdDev(reference[y0:y1, x0:x1])
+            stats.append((float(m[0, 0]), float(sd[0, 0]), float(rm[0, 0]), float(rsd[0, 0])))
+    m, sd, rm, rsd = np.array(stats).T
+    textured = (sd > 1.0) & (rsd > 1.0)  # a flat cell (a plain occluder, a clipped highlight) says nothing of the gain
+    if not textured.any():
+        return image
+    gain = float(np.median(rsd[textured] / sd[textured]))
+    bias = float(np.median(rm[textured] - gain * m[textured]))
+    return cv2.convertScaleAbs(image, alpha=gain, beta=bias)
+
+
+def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
+              threshold_px: float, confirm_px: float, relight: bool) -> Alignment | None:
+    """One attempt at one level (align_to_template); ``relight``: under the template's light."""
     if len(level.points) < min_points:
         return None
     s = level.scale
@@ -110,6 +141,8 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     H_level = H @ from_level
     h, w = level.image.shape
     warped = cv2.warpPerspective(image, H_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    if relight:
+        warped = match_light(warped, level.image)
     params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=LEVELS, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
     p0 = level.points.reshape(-1, 1, 2)
     p1, status, _ = cv2.calcOpticalFlowPyrLK(level.image, warped, p0, None, **params)
@@ -125,7 +158,34 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     if fit is None:
         return None
     # Only where it pays: the template must match the image better under the refined H.
-    refined = cv2.warpPerspective(image, fit.H @ from_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-    if correlation(level.image, refined) <= correlation(level.image, warped):
+    # (NCC is blind to gain and bias: no relighting needed here)
+    refined = cv2.warpPerspective(image, fit.H @ from_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE)
+    if correlation(level.image, refined) > correlation(level.image, warped):
+        return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))
+    residual = np.linalg.norm(p1[good][fit.inliers] - level.points[good][fit.inliers], axis=1)
+    if float(np.median(residual)) < confirm_px:
+        return Alignment(H, template_pts[fit.inliers], project(H, template_pts[fit.inliers]), int(good.sum()), refined=False)
+    return None
+
+
+def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndarray, min_points: int = 12,
+                      fb_max_px: float = 0.5, threshold_px: float = 1.0, confirm_px: float = 0.25,
+                      fallback_levels: int = 1) -> Alignment | None:
+    """H refined against the template or confirmed by it (module docstring), or None when too
+    few points align (the caller keeps the unrefined H). ``image`` gray, full frame.
+
+    Attempts in order of what they assume, each only when the one before did not align: the
+    level the target's size asks for, as it is; the same under the template's light; then up
+    to ``fallback_levels`` coarser levels under the template's light (a blurred view)."""
+    if not levels:
         return None
-    return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))
+    template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
+    chosen = pick_level(levels, apparent_scale(H, template_size))
+    first = next(i for i, level in enumerate(levels) if level is chosen)
+    attempts = [(chosen, False)] + [(level, True) for level in levels[first:first + 1 + fallback_levels]]
+    for level, relight in attempts:
+        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, relight)
+        if aligned is not None:
+            return aligned
+    return None

@@ -78,6 +78,9 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     klt_min_inlier_ratio: float = 0.6
     klt_min_tracks: int = 20
     klt_reseed_fraction: float = 0.5
+    #: most consecutive tracked frames the template alignment does not confirm (refine "lk")
+    #: before the descriptors re-detect: tracks alone drift (docs/perception.md)
+    klt_max_unanchored: int = 2
     max_range_m: float = 30.0
     #: homography refinement before the pose: "none"; "lk" (sparse Lucas-Kanade alignment of the
     #: template's corners on the target, alignment.py: sub-pixel, drift-free, a few ms); or "ecc"
@@ -92,6 +95,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError(f"pose_method {self.pose_method!r}: use one of {', '.join(POSE_METHODS)}")
         if self.ideal_features < 0 or self.max_features < 10 or self.min_inliers < 4:
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
+        if self.klt_max_unanchored < 0:
+            raise ValueError("klt_max_unanchored >= 0 required")
         if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
             raise ValueError(f"refine {self.refine!r}: use one of {', '.join(REFINEMENTS)} (ecc_iterations 1..500)")
         if not (0 <= self.min_inlier_fraction < 1 and self.outside_margin >= 0 and self.max_area_change > 1
@@ -165,6 +170,7 @@ class Perception:
         self.lost_quad: np.ndarray | None = None
         self.attempt = 0
         self.searched = False
+        self.unanchored = 0  # consecutive KLT detections the template alignment did not confirm
 
     def reset(self) -> None:
         """Forget the target: the next search is an acquisition of the whole frame."""
@@ -208,6 +214,7 @@ class Perception:
                 self.roi = None
             if self.klt is not None and detection.source != "klt":
                 self.klt.seed(self.template, gray, detection.H)
+                self.unanchored = 0
             if detection.pose is not None:
                 self.prior_R = detection.pose.R
             self.previous_quad = detection.corners
@@ -246,12 +253,23 @@ class Perception:
             return None
         height, width = gray.shape
         detection = self._estimate(corr, camera, (0, 0, width, height), "klt", gray)
-        if not detection.detected or detection.inliers < self.config.klt_min_tracks or detection.inliers / max(1, detection.matches) < self.config.klt_min_inlier_ratio:
+        if not detection.detected or detection.inliers < self.config.klt_min_tracks:
+            return None
+        # A low inlier ratio says the tracks are failing, unless the template itself confirms
+        # the fit from the surviving ones: part of the target hidden (the hidden part's tracks
+        # slide onto the occluder and are outliers), the rest still tracked.
+        if detection.inliers / max(1, detection.matches) < self.config.klt_min_inlier_ratio and not detection.extra["aligned"]:
+            return None
+        # Tracks follow the last frame, not the template: a few frames the template does not
+        # confirm are bridged, more would drift (light, blur); the descriptors re-anchor then.
+        self.unanchored = 0 if detection.extra["anchored"] else self.unanchored + 1
+        if self.unanchored > self.config.klt_max_unanchored:
             return None
         self.klt.keep(detection.extra.pop("inlier_mask"))
         if self.config.refine == "lk":  # tracks re-anchored on the template-aligned H: no drift
             self.klt.points = project(detection.H, self.klt.template_pts).astype(np.float32)
-        if len(self.klt.points) < self.config.klt_reseed_fraction * self.klt.seeded:
+        fraction = self.config.klt_reseed_fraction
+        if len(self.klt.points) < fraction * self.klt.seeded or self.klt.coverage(self.template.size) < fraction * self.klt.seeded_coverage:
             self.klt.seed(self.template, gray, detection.H)
         return detection
 
@@ -282,9 +300,11 @@ class Perception:
         if cfg.refine == "ecc":
             H = self._refine(H, gray)
             image_pts = project(H, template_pts)  # the refined homography's own correspondences
-        elif cfg.refine == "lk":
-            aligned = align_to_template(self.levels, gray, H)
-            if aligned is not None:
+        anchored = source != "klt" or cfg.refine != "lk"  # matched to the template, or refined against it
+        aligned = align_to_template(self.levels, gray, H) if cfg.refine == "lk" else None
+        if aligned is not None:
+            anchored = True
+            if aligned.refined:
                 H, template_pts, image_pts = aligned.H, aligned.template_pts, aligned.image_pts
         corners = project(H, self.template.corners)
         reason = implausible(corners, gray.shape[::-1], self.previous_quad, cfg.outside_margin, cfg.max_area_change, cfg.max_aspect_change)
@@ -311,7 +331,9 @@ class Perception:
             True, "", H, pose, n_i, len(corr),
             certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
-            pan_error_rad=pan, tilt_error_rad=tilt, source=source, extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts},
+            pan_error_rad=pan, tilt_error_rad=tilt, source=source,
+            extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored,
+                   "aligned": aligned is not None},
         )
 
 

@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from services.perception.alignment import align_to_template, apparent_scale, template_levels
+from services.perception.alignment import align_to_template, apparent_scale, match_light, template_levels
 from services.perception.homography import project
 from services.perception.template import TemplateError, rectify_quad
 
@@ -64,3 +64,36 @@ def test_rectify_quad_undoes_a_perspective_view(scene):
 def test_rectify_quad_refuses_bad_quads(scene, quad, message):
     with pytest.raises(TemplateError, match=message):
         rectify_quad(scene[1], quad)
+
+
+def test_alignment_holds_under_a_change_of_light_and_a_half_hidden_target(scene):
+    """The frame dimmed to 30 % with an offset (and, second, the left half of the target hidden
+    by a flat box): aligned to a third of a pixel (the hidden corners to under a pixel) all the same."""
+    template, frame, truth = scene
+    size = template.shape[::-1]
+    off = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, 1.5], [0.0, 0.0, 1.0]]) @ truth
+    dim = cv2.convertScaleAbs(frame, alpha=0.3, beta=10)
+    aligned = align_to_template(template_levels(template), dim, off)
+    assert aligned is not None and corner_error(aligned.H, truth, size) < 0.35
+    hidden = dim.copy()
+    quad = project(truth, np.array([[0.0, 0.0], [size[0] / 2, 0.0], [size[0] / 2, size[1]], [0.0, size[1]]]))
+    cv2.fillConvexPoly(hidden, np.rint(quad).astype(np.int32), 40)  # a flat box about as bright as the dimmed target
+    aligned = align_to_template(template_levels(template), hidden, off)
+    assert aligned is not None and corner_error(aligned.H, truth, size) < 0.75  # hidden corners: extrapolated
+
+
+def test_match_light_undoes_gain_and_bias_whatever_hides_a_third_of_the_cells(scene):
+    template = scene[0]
+    dim = cv2.convertScaleAbs(template, alpha=0.4, beta=20)
+    np.testing.assert_allclose(match_light(dim, template).astype(float), template.astype(float), atol=4)
+    covered = dim.copy()
+    covered[:, : template.shape[1] // 3] = 255
+    relit = match_light(covered, template).astype(float)
+    visible = np.s_[:, template.shape[1] // 2:]
+    assert np.abs(relit[visible] - template[visible].astype(float)).mean() < 3.0
+
+
+def test_a_homography_already_in_place_is_confirmed_without_moving(scene):
+    template, frame, truth = scene
+    aligned = align_to_template(template_levels(template), frame, truth)
+    assert aligned is not None and corner_error(aligned.H, truth, template.shape[::-1]) < 0.3

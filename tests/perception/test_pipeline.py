@@ -175,3 +175,32 @@ def test_a_frame_read_in_place_is_copied_out_then_checked(encoding, enrolment, c
     assert seen[-1].any()
     intact[0] = False
     assert process_in_place(perception, frame, frame.image()) is None and len(seen) == 1
+
+
+def test_klt_re_detects_when_the_template_stops_confirming_the_tracks(enrolment, camera, render, monkeypatch):
+    """Tracks follow the last frame; when the template alignment confirms none of
+    klt_max_unanchored + 1 tracked frames in a row, the descriptors re-anchor (no silent drift)."""
+    import services.perception.pipeline as pipeline
+
+    perception = make(enrolment, camera, matcher="klt", klt_max_unanchored=2)
+    frames = [render(yaw_deg=5 + k, tz=1.7, tx=0.005 * k)[0] for k in range(7)]
+    assert perception.process(frames[0]).source == "full"
+    monkeypatch.setattr(pipeline, "align_to_template", lambda *args, **kwargs: None)  # the template never agrees
+    sources = [perception.process(f).source for f in frames[1:]]
+    assert sources == ["klt", "klt", "roi", "klt", "klt", "roi"], sources
+
+
+def test_klt_reseeds_when_its_tracks_cover_too_little_of_the_template(enrolment, camera, render):
+    perception = make(enrolment, camera, matcher="klt", klt_min_tracks=8)
+    frame = render(yaw_deg=5, tz=1.7)[0]
+    perception.process(frame)
+    klt = perception.klt
+    coverage = klt.seeded_coverage
+    assert coverage >= 0.75 and klt.seeded >= 50
+    w, h = perception.template.size
+    left = klt.template_pts[:, 0] < 0.25 * w  # many tracks survive, all on one side of the target
+    klt.keep(left)
+    klt.seeded = len(klt.points)  # as if these were many: the count alone asks for no new tracks
+    assert klt.coverage((w, h)) < 0.5 * coverage
+    d = perception.process(frame)
+    assert d.detected and d.source == "klt" and klt.coverage((w, h)) >= 0.75  # re-seeded over the whole target

@@ -6,7 +6,8 @@ correspondences for the homography exactly like descriptor matches. Tracks are
 seeded from a homography (Shi-Tomasi corners inside the projected template, mapped
 back to template pixels by H^-1) and pruned by a forward-backward check (Kalal et al.
 2010) and by the homography's inlier mask. The pipeline re-initialises them from a
-descriptor matcher when too few survive or the inlier ratio drops (pipeline.py).
+descriptor matcher when too few survive or the inlier ratio drops, and re-seeded from
+the current homography when they thin out or cover too little of the template (pipeline.py).
 
 Both frames are cropped to the tracks' bounding box grown by LK's capture range (half the
 window at the coarsest level, plus a window): a point that moves farther between two frames
@@ -33,6 +34,7 @@ class KltTracker:
         self.points = np.zeros((0, 2), np.float32)
         self.template_pts = np.zeros((0, 2))
         self.seeded = 0
+        self.seeded_coverage = 0.0
 
     @property
     def active(self) -> bool:
@@ -40,6 +42,7 @@ class KltTracker:
 
     def reset(self) -> None:
         self.prev, self.points, self.template_pts, self.seeded = None, np.zeros((0, 2), np.float32), np.zeros((0, 2)), 0
+        self.seeded_coverage = 0.0
 
     def seed(self, template: Template, image: np.ndarray, H: np.ndarray) -> int:
         """Start tracks on ``image`` (gray, full frame) where H (template -> image) puts the template."""
@@ -60,7 +63,20 @@ class KltTracker:
         inside = np.all(np.isfinite(tpl), axis=1) & (tpl[:, 0] >= 0) & (tpl[:, 0] < w) & (tpl[:, 1] >= 0) & (tpl[:, 1] < h)
         self.prev, self.points, self.template_pts = image, pts[inside], tpl[inside]
         self.seeded = int(inside.sum())
+        self.seeded_coverage = self.coverage(template.size)
         return self.seeded
+
+    def coverage(self, template_size: tuple[int, int], cells: int = 4) -> float:
+        """Share of a ``cells`` x ``cells`` grid over the template holding at least one track.
+        Tracks die where the target is hidden or blurred and survive elsewhere: a count can
+        stay high while the tracks shrink to one corner of the target (an occluder that swept
+        across it leaves them on the side it passed last), and a fit from one corner
+        extrapolates badly to the rest."""
+        if len(self.template_pts) == 0:
+            return 0.0
+        w, h = template_size
+        ij = np.floor(self.template_pts / [w / cells, h / cells]).astype(int).clip(0, cells - 1)
+        return len(set(map(tuple, ij))) / float(cells * cells)
 
     def start_from_template(self, template: Template) -> int:
         """Tracks on the template itself (a cold start for an image pair: the template is the previous frame)."""
