@@ -113,7 +113,7 @@ def test_track_writes_an_annotated_video_and_says_there_is_no_pose_without_a_cam
 
 def test_track_on_the_real_clip_meets_the_measured_precision_floor(tmp_path):
     """pot-V25_2, template rectified from frame 1's annotated corners, every frame in order
-    through the default pipeline. Measured: 100 % within 5 px, median 1.73 px, worst 2.6 px
+    through the default pipeline. Measured: 100 % within 5 px, median 1.59 px, worst 2.5 px (commit 29ed368)
     (follow bench track); the floor leaves room for other CPUs' floating point, not for misses."""
     assert POT.is_dir(), f"the real clip is missing: {POT} (../shared/data/pot-V25_2 next to the repo)"
     sequence = load_sequence(POT)
