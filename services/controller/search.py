@@ -1,9 +1,10 @@
 """Search and re-acquire after a loss: the follower's state machine (following, searching, given_up).
 
 Pure (no bus, no clock): :meth:`Search.step` takes the tracker's status, the bearing of its
-prediction (robot base frame, positive left; the tracker coasts a lost target, odometry
-compensated, for its ``reacquire_within_s``), the tracker's own time since it last fused a
-measurement and the time, and says what to do:
+estimate (robot base frame, positive left: tracked, predicted, or the coasted prediction of a
+lost target, odometry compensated, for the tracker's ``reacquire_within_s``; the last one is
+kept when none comes), the tracker's own time since it last fused a measurement and the
+time, and says what to do:
 
 - ``following``: nothing to search; the PTU follows the detections (ptu.py). A tracker
   status ``lost`` after a target was followed starts a search, and so does a track that has
@@ -15,7 +16,7 @@ measurement and the time, and says what to do:
   intervals of the capture" (a loaded machine's latency makes every state ``predicting``),
   and a restarted tracker's fresh track has no past here (the controller's memory of the
   one before the restart would start a sweep that turns the camera away from the person).
-- ``searching`` (for at most ``give_up_after_s``): the PTU turns to the predicted bearing and
+- ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
   looks there for ``look_s``, then sweeps either side of it at ``sweep_rate_rad_s`` (a
   triangle wave, first toward the side the person was moving across the view) as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
@@ -38,7 +39,13 @@ measurement and the time, and says what to do:
 - ``given_up``: the robot stands and the PTU holds; a later consistent detection resumes
   following.
 
-``blind`` and stale states change nothing here (the loop stops the robot on them).
+``blind`` and stale states change no state here (the loop stops the robot on them), but a
+search waits through them: the PTU holds the searched bearing (the last known one) and the
+look starts again when states with poses return. Nothing judges what the camera sees then
+(perception or capture silent, or the tracker dead and restarting), and a sweep meanwhile
+only turns the camera away from where the person was: the restarted service's first frames
+would miss them (the fault run with ``kill:perception`` found them 2.2-3.5 s after the kill,
+session 5).
 """
 from __future__ import annotations
 
@@ -89,7 +96,7 @@ class SearchStep:
 
     state: str
     since: float  # when this state began
-    bearing_rad: float  # the predicted bearing searched (0 when following)
+    bearing_rad: float  # the last known bearing, searched (0 when following)
     pan_rad: Optional[float]  # where the PTU should look; None: leave it to the tracking aim
     omega_rad_s: float  # platform turn in place (0 unless the bearing is out of the PTU's reach)
     changed: bool  # the state changed on this step
@@ -128,13 +135,14 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
+        self._look_from = 0.0  # when the search's current look at its bearing began
         self._phase = 0.0  # of the sweep's triangle wave (its amplitude changes with the uncertainty)
         self._swept_to: Optional[float] = None  # the time up to which the phase has advanced
         self._side = 1.0  # the sweep's first side: +1 left, -1 right
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
-        self.since = now
+        self.since = self._look_from = now
         self._phase, self._swept_to, self._side = 0.0, None, 1.0
 
     def sweep_half_width(self, sigma: Optional[float]) -> float:
@@ -148,8 +156,8 @@ class Search:
     def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
              now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
-        prediction (None when it has none), the tracker's time since it last fused a measurement
-        (None or negative: it never did) at ``now``; the predicted bearing's standard deviation
+        estimate (None when it has none), the tracker's time since it last fused a measurement
+        (None or negative: it never did) at ``now``; the bearing's standard deviation
         (None: unknown) and rate (rad/s, positive left: the sweep first goes the way the person
         was moving across the view)."""
         c = self.config
@@ -166,6 +174,9 @@ class Search:
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
+        if self.state == "searching" and status in (None, "blind"):
+            # nothing looks at the frames: hold the bearing, look (and sweep) again later
+            self._look_from, self._phase, self._swept_to = now, 0.0, None
         changed = self.state != before
         if self.state == "following":
             return SearchStep("following", self.since, 0.0, None, 0.0, changed)
@@ -173,11 +184,11 @@ class Search:
             return SearchStep("given_up", self.since, self.bearing, None, 0.0, changed)
         reach = c.pan_reach_rad
         centre = min(max(self.bearing, -reach), reach)
-        searched = now - self.since
+        looked = now - self._look_from
         offset = 0.0
         half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
-        if searched > c.look_s:
-            start = self.since + c.look_s if self._swept_to is None else self._swept_to
+        if looked > c.look_s:
+            start = self._look_from + c.look_s if self._swept_to is None else self._swept_to
             if self._swept_to is None and bearing_rate != 0.0 and math.isfinite(bearing_rate):
                 self._side = math.copysign(1.0, bearing_rate)
             if half > 0:
@@ -186,4 +197,4 @@ class Search:
             self._swept_to = now
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
-        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=searched <= c.pursue_s)
+        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=now - self.since <= c.pursue_s)
