@@ -204,11 +204,9 @@ class ControlLoop:
         c = self.config.safety
         if not math.isfinite(v):
             return v  # laws.limit makes it zero
-        if not measured:
-            v = max(v, 0.0)
         cap = person_speed_limit(range_m, bearing_rad, away_m_s, c)
         if not measured:
-            cap = max(cap, 0.0)
+            v, cap = max(v, 0.0), max(cap, 0.0)
         if v > cap:
             v = cap
             self.counters["person_limited"] += 1

@@ -80,12 +80,16 @@ def detail_scale(box_px: float, target_area: float, template_area: float, max_pi
 MIN_COARSE_RELATIVE_SIZE = 0.3
 
 
+def coarse_scale(width: int, height: int, search_max_pixels: int) -> float:
+    """Resize factor of the coarse search: the whole frame in at most ``search_max_pixels``."""
+    return min(1.0, math.sqrt(search_max_pixels / (width * height)))
+
+
 def coarse_shows(lost_quad: np.ndarray, width: int, height: int, template_area: float, search_max_pixels: int) -> bool:
     """Whether the target last seen as ``lost_quad`` is still large enough to be found in the
     whole frame downsampled to ``search_max_pixels``; a person who walked away while hidden is
     smaller still, and is looked for at full resolution (the tiles) instead."""
-    scale = min(1.0, math.sqrt(search_max_pixels / (width * height)))
-    return scale * math.sqrt(quad_area(lost_quad) / max(template_area, 1.0)) >= MIN_COARSE_RELATIVE_SIZE
+    return coarse_scale(width, height, search_max_pixels) * math.sqrt(quad_area(lost_quad) / max(template_area, 1.0)) >= MIN_COARSE_RELATIVE_SIZE
 
 
 def centre_box(width: int, height: int, template_size: tuple[int, int]) -> tuple[int, int, int, int]:
@@ -143,4 +147,4 @@ def search_region(attempt: int, width: int, height: int, template_size: tuple[in
         plan = "coarse" if attempt % 2 == 0 else "tile"
     if plan == "tile":
         return SearchRegion(tile(slot % 4, width, height, (tw, th)), 1.0, template_area, "tile")
-    return SearchRegion(whole, min(1.0, math.sqrt(search_max_pixels / (width * height))), template_area, "coarse")
+    return SearchRegion(whole, coarse_scale(width, height, search_max_pixels), template_area, "coarse")

@@ -37,3 +37,12 @@ def render(renderer):
         return renderer.render(R, t, noise_std=noise)[0], R, t
 
     return _render
+
+
+@pytest.fixture
+def follow(follow_cli):
+    """A perception command (none opens a Zenoh session) in this process: (exit status, stdout, stderr)."""
+    def run(*args):
+        proc = follow_cli(*args)
+        return proc.returncode, proc.stdout, proc.stderr
+    return run

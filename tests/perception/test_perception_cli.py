@@ -8,15 +8,6 @@ import pytest
 from shared.camera import sim_camera
 
 
-@pytest.fixture
-def follow(follow_cli):
-    """The command in this process (none of these opens a Zenoh session): (exit status, stdout, stderr)."""
-    def run(*args):
-        proc = follow_cli(*args)
-        return proc.returncode, proc.stdout, proc.stderr
-    return run
-
-
 def last_json(stdout):
     return json.loads(stdout.strip().splitlines()[-1])
 

@@ -16,15 +16,6 @@ POT = REPO.parent / "shared" / "data" / "pot-V25_2"
 CLIP_FRAMES = 10
 
 
-@pytest.fixture
-def follow(follow_cli):
-    """``follow track`` in this process (it opens no Zenoh session): (exit status, stdout, stderr)."""
-    def run(*args):
-        proc = follow_cli(*args)
-        return proc.returncode, proc.stdout, proc.stderr
-    return run
-
-
 def json_lines(stdout):
     return [json.loads(line) for line in stdout.strip().splitlines() if line.startswith("{")]
 
