@@ -20,7 +20,8 @@ one). Per call:
 5. otherwise the configured law (laws.py) on the state, the PI integral of eq. 3.6.7
    (conditional anti-windup), the safety limits (safety.py: never closer than 0.8 m to the
    person, backing away only from a measured person, never on a prediction; slow for and stop
-   0.4 m before a sonar echo in the direction of travel) and
+   0.4 m before a sonar echo in the direction of travel, behind one that moves on at its own
+   speed: safety.LeadSpeed) and
    :func:`laws.limit` -> ``track`` (fresh measurement) or ``predict`` (the tracker is
    coasting through a gap).
 
@@ -40,7 +41,8 @@ from services.controller import laws
 from services.controller.law_registry import LAW_NAMES, make_law
 from services.controller.laws import Gains, Limits
 from services.controller.ptu import PtuConfig
-from services.controller.safety import SafetyConfig, obstacle_speed_limit, person_speed_limit
+from services.controller.safety import (LeadSpeed, SafetyConfig, obstacle_clearance, obstacle_speed_limit,
+                                        person_speed_limit)
 from services.controller.search import SearchConfig
 
 
@@ -132,6 +134,8 @@ class ControlLoop:
         self.omega = 0.0
         self.integral = 0.0
         self._last_now: Optional[float] = None
+        self.lead = LeadSpeed(config.safety)  # the echo ahead's own speed (safety.py)
+        self._sonar_stamp: Optional[float] = None
         self.counters = {"track": 0, "predict": 0, "pursue": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0,
                          "person_limited": 0, "obstacle_limited": 0, "sonar_stale": 0}
 
@@ -215,8 +219,14 @@ class ControlLoop:
                 self.counters["sonar_stale"] += 1
             else:
                 person_xy = (range_m * math.cos(bearing_rad), range_m * math.sin(bearing_rad))  # base frame
+                if sonar.stamp != self._sonar_stamp:  # a new reading: how fast does the echo ahead move?
+                    self._sonar_stamp = sonar.stamp
+                    ahead = obstacle_clearance(1.0, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
+                                               sonar.max_range_m, c.corridor_half_width_m, person_xy,
+                                               c.person_echo_radius_m)
+                    self.lead.add(sonar.stamp, ahead, self.v)  # the last command stands for the robot's speed
                 slowed = obstacle_speed_limit(v, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
-                                              sonar.max_range_m, c, person_xy)
+                                              sonar.max_range_m, c, person_xy, self.lead.speed())
                 if slowed != v:
                     v = slowed
                     self.counters["obstacle_limited"] += 1

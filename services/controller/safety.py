@@ -21,6 +21,17 @@ every law and before the platform's limits, so that no law, thesis or ours, can 
   tracker's estimate of the person are the person, whom :func:`person_speed_limit` keeps at
   the safe distance, not an obstacle (otherwise following would be capped near
   ``k (1.0 - 0.4)`` m/s).
+- :class:`LeadSpeed`: how fast the nearest echo ahead moves along the direction of travel
+  (the robot's own speed plus the rate at which its clearance opens, a least-squares slope
+  over the last ``lead_window_s`` of readings of one continuous echo). A person walking
+  ahead in the same direction (a passer-by who fell in between robot and target, a crowd in
+  a corridor) is not a wall: the cap becomes ``u + k (c - stop_m - T u)`` with ``u`` the
+  echo's speed (floored at 0; 0 while unknown: the static rule above), so the robot follows
+  it at its speed ``lead_gap_s`` (T) further back per m/s instead of standing behind it
+  (adaptive cruise control's constant time gap). The gap is what keeps a lead that stops
+  suddenly safe while the estimate catches up (T u covers the estimate's lag at the lead's
+  speed); nearer than ``stop_m`` the robot still slows below the lead's speed. Measured
+  against the static rule in the realistic sim (docs/tracking-control.md, "Sonar").
 """
 from __future__ import annotations
 
@@ -40,10 +51,18 @@ class SafetyConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     corridor_half_width_m: float = 0.35  # the P3-AT is 0.50 m wide; plus a margin
     sonar_stale_s: float = 1.0  # older sonar readings are not used (and counted)
     person_echo_radius_m: float = 0.5  # a torso's radius (~0.25 m) plus the estimate's error
+    #: the echo ahead's speed is the slope of its clearance over this long (the ring refreshes
+    #: each transducer every 0.32 s: about three independent readings)
+    lead_window_s: float = 1.0
+    #: a clearance that jumps by more than this between readings is another echo: start over
+    lead_jump_m: float = 0.3
+    #: the constant time gap kept behind a moving echo, per its speed (s)
+    lead_gap_s: float = 0.5
 
     def validate(self) -> None:
         values = (self.safe_distance_m, self.person_gain, self.obstacle_stop_m, self.obstacle_gain,
-                  self.corridor_half_width_m, self.sonar_stale_s, self.person_echo_radius_m)
+                  self.corridor_half_width_m, self.sonar_stale_s, self.person_echo_radius_m, self.lead_window_s,
+                  self.lead_jump_m, self.lead_gap_s)
         if not all(math.isfinite(v) and v > 0 for v in values):
             raise ValueError("safety: distances, gains and times must be finite and positive")
 
@@ -80,12 +99,61 @@ def obstacle_clearance(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_
 
 
 def obstacle_speed_limit(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
-                         config: SafetyConfig = SafetyConfig(), person_xy=None) -> float:
+                         config: SafetyConfig = SafetyConfig(), person_xy=None, lead_m_s: float = 0.0) -> float:
     """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) an obstacle in its direction
-    (the followed person at ``person_xy``, base frame, excepted)."""
+    (the followed person at ``person_xy``, base frame, excepted); ``lead_m_s``: the obstacle's
+    own speed along the direction of forward travel (:class:`LeadSpeed`; 0: standing)."""
     clearance = obstacle_clearance(v_m_s, ranges_m, x_m, y_m, heading_rad, max_range_m, config.corridor_half_width_m,
                                    person_xy, config.person_echo_radius_m)
     if math.isinf(clearance):
         return v_m_s
-    cap = max(config.obstacle_gain * (clearance - config.obstacle_stop_m), 0.0)
+    return speed_behind(v_m_s, clearance, lead_m_s if v_m_s > 0 else 0.0, config)
+
+
+def speed_behind(v_m_s: float, clearance_m: float, lead_m_s: float = 0.0, config: SafetyConfig = SafetyConfig()) -> float:
+    """``v_m_s`` capped for an echo ``clearance_m`` ahead in its direction moving on at
+    ``lead_m_s`` (>= 0 counts): ``max(u + k (c - stop - T u), 0)`` (the module docstring)."""
+    u = max(lead_m_s, 0.0) if math.isfinite(lead_m_s) else 0.0
+    k = config.obstacle_gain
+    cap = max(u + k * (clearance_m - config.obstacle_stop_m - config.lead_gap_s * u), 0.0)
     return min(v_m_s, cap) if v_m_s > 0 else max(v_m_s, -cap)
+
+
+class LeadSpeed:
+    """The speed of the nearest echo ahead along the robot's direction of travel, from the
+    clearances of successive sonar readings and the robot's own speed (module docstring).
+
+    ``add(t, clearance, robot_v)`` once per new reading (clearance inf: no echo, start over);
+    ``speed()``: the least-squares slope of clearance over time plus the mean robot speed over
+    the window, or 0.0 while fewer than three readings span half the window (unknown: the
+    static rule)."""
+
+    def __init__(self, config: SafetyConfig = SafetyConfig()):
+        self.config = config
+        self._t: list[float] = []
+        self._c: list[float] = []
+        self._v: list[float] = []
+
+    def add(self, t: float, clearance_m: float, robot_v_m_s: float) -> None:
+        if not (math.isfinite(t) and math.isfinite(clearance_m) and math.isfinite(robot_v_m_s)):
+            self.clear()
+            return
+        if self._t and (t <= self._t[-1] or abs(clearance_m - self._c[-1]) > self.config.lead_jump_m):
+            self.clear()  # time went backwards, or another echo
+        self._t.append(t)
+        self._c.append(clearance_m)
+        self._v.append(robot_v_m_s)
+        while self._t[0] < t - self.config.lead_window_s:
+            del self._t[0], self._c[0], self._v[0]
+
+    def clear(self) -> None:
+        self._t.clear()
+        self._c.clear()
+        self._v.clear()
+
+    def speed(self) -> float:
+        if len(self._t) < 3 or self._t[-1] - self._t[0] < 0.5 * self.config.lead_window_s:
+            return 0.0
+        t = np.asarray(self._t) - self._t[-1]
+        slope = float(np.polyfit(t, np.asarray(self._c), 1)[0])
+        return max(slope + float(np.mean(self._v)), 0.0)

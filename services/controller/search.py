@@ -17,8 +17,13 @@ time, and says what to do:
   and a restarted tracker's fresh track has no past here (the controller's memory of the
   one before the restart would start a sweep that turns the camera away from the person).
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
-  looks there for ``look_s``, then sweeps either side of it at ``sweep_rate_rad_s`` (a
-  triangle wave, first toward the side the person was moving across the view) as far as the
+  looks there for ``look_s``, then steps and stares either side of it: it turns by
+  ``look_step_rad`` at a time (less than the view's width, so that looks overlap), first
+  toward the side the person was moving across the view, out and back, holding each look for
+  the move (at ``sweep_rate_rad_s``, the PTU's speed) and ``look_s``. A camera that sweeps
+  continuously sees nothing: at the PTU's 51 deg/s the 21 ms exposure smears the frame by
+  about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
+  view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
   the tracker's covariance) beyond ``view_half_width_rad`` either side of the camera's axis
   (where perception's last-seen search window lies), at most ``sweep_half_width_rad`` (also
@@ -64,9 +69,16 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     give_up_after_s: float = 10.0
     #: a track that only coasted this long starts the search (the tracker's lost_after_s is longer)
     search_after_s: float = 1.0
-    look_s: float = 0.3
-    sweep_half_width_rad: float = math.radians(45.0)
-    sweep_rate_rad_s: float = math.radians(90.0)  # faster finds sooner but blurs the view (3.6.1)
+    #: how long each look holds still once the PTU got there: 3-5 frames, perception's search
+    #: plan of a lost target (the last-seen window, the frame's middle, the whole frame)
+    look_s: float = 0.4
+    sweep_half_width_rad: float = math.radians(40.0)
+    #: the PTU's speed between looks, for how long a move takes (the PTU-D46's 1000 counts/s of
+    #: this project's driver and emulator): the looks are timed by it
+    sweep_rate_rad_s: float = math.radians(51.4)
+    #: at most this far between looks: a look finds a print 0.4 m wide 1.5 m away within
+    #: +-23 deg of its axis (the sim camera sees +-31 deg), so looks 40 deg apart overlap
+    look_step_rad: float = math.radians(40.0)
     pan_reach_rad: float = math.radians(150.0)  # PTU-D46: +-159 deg
     turn_rate_rad_s: float = 0.8
     #: drive on toward the coasted prediction this long after the search starts (0, the default:
@@ -85,9 +97,11 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
                   self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
-                  self.view_half_width_rad)
+                  self.view_half_width_rad, self.look_step_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
+        if self.look_step_rad <= 0 or self.sweep_rate_rad_s <= 0:
+            raise ValueError("search: look_step_rad and sweep_rate_rad_s must be positive")
 
 
 @dataclass(frozen=True)
@@ -122,10 +136,54 @@ def bearing_rate(tx: float, tz: float, vx: float, vz: float) -> float:
     return (tx * vz - tz * vx) / r2 if r2 >= 1e-6 else 0.0
 
 
-def triangle(phase: float) -> float:
-    """A triangle wave of period 4 and amplitude 1: 0 at phase 0, 1 at 1, 0 at 2, -1 at 3."""
-    p = phase % 4.0
-    return p if p <= 1.0 else (2.0 - p if p <= 3.0 else p - 4.0)
+class BearingTrend:
+    """The rate (rad/s, positive left) at which the person's measured bearing moved over their
+    last detections: the least-squares slope of (capture time, base-frame bearing: the frame's
+    pan plus the centroid's offset) over the newest ``window_s``; None with fewer than two.
+
+    The search's first side comes from it: the side the person was leaving the view to. The
+    tracker's velocity cannot say: its motion model walks along the person's heading, so a
+    sidestep (heading unchanged) never reaches it (in the kinematic ``escape`` the tracker's
+    bearing drifted right while the person left the view to the left)."""
+
+    def __init__(self, window_s: float = 0.5):
+        self.window_s = window_s
+        self._t: list[float] = []
+        self._b: list[float] = []
+
+    def add(self, t: float, bearing_rad: float) -> None:
+        if not (math.isfinite(t) and math.isfinite(bearing_rad)) or (self._t and t <= self._t[-1]):
+            return
+        self._t.append(t)
+        self._b.append(bearing_rad)
+        while self._t[0] < t - self.window_s:
+            del self._t[0], self._b[0]
+
+    def rate(self, now: float) -> Optional[float]:
+        """The slope, or None when fewer than two detections lie within ``window_s`` of the
+        newest, or the newest is older than 3 ``window_s`` at ``now`` (an old track's trend)."""
+        if len(self._t) < 2 or now - self._t[-1] > 3.0 * self.window_s:
+            return None
+        t0 = self._t[-1]
+        ts = [t - t0 for t in self._t]
+        mt, mb = sum(ts) / len(ts), sum(self._b) / len(self._b)
+        var = sum((t - mt) ** 2 for t in ts)
+        if var <= 0.0:
+            return None
+        return sum((t - mt) * (b - mb) for t, b in zip(ts, self._b)) / var
+
+
+def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
+    """The looks of one cycle of the search, as offsets from the searched bearing: out to one
+    side and back, then the other, evenly spaced at most ``step_rad`` apart, the outermost at
+    ``half_width_rad`` (n = ceil(h / step) each side, a = h / n): [0, a, .., h, .., a, 0, -a,
+    .., -h, .., -a]; [0] when there is nothing to sweep."""
+    if half_width_rad <= 0.0:
+        return [0.0]
+    n = max(1, math.ceil(half_width_rad / step_rad - 1e-9))
+    out_side = [half_width_rad * k / n for k in range(1, n + 1)]
+    one_way = [0.0] + out_side + out_side[-2::-1]
+    return one_way + [-a for a in one_way]
 
 
 class Search:
@@ -135,15 +193,15 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
-        self._look_from = 0.0  # when the search's current look at its bearing began
-        self._phase = 0.0  # of the sweep's triangle wave (its amplitude changes with the uncertainty)
-        self._swept_to: Optional[float] = None  # the time up to which the phase has advanced
+        self._look_from = 0.0  # when the search's current look began
+        self._look = 0  # which look of the cycle (look_offsets; its width changes with the uncertainty)
+        self._look_for = self.config.look_s  # how long the current look lasts: its move and look_s
         self._side = 1.0  # the sweep's first side: +1 left, -1 right
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
         self.since = self._look_from = now
-        self._phase, self._swept_to, self._side = 0.0, None, 1.0
+        self._look, self._look_for, self._side = 0, self.config.look_s, 1.0
 
     def sweep_half_width(self, sigma: Optional[float]) -> float:
         """How far either side of the predicted bearing to sweep for a bearing uncertainty of
@@ -159,7 +217,8 @@ class Search:
         estimate (None when it has none), the tracker's time since it last fused a measurement
         (None or negative: it never did) at ``now``; the bearing's standard deviation
         (None: unknown) and rate (rad/s, positive left: the sweep first goes the way the person
-        was moving across the view)."""
+        was moving across the view; :class:`BearingTrend` of the last detections, else the
+        tracker's)."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
@@ -176,7 +235,7 @@ class Search:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):
             # nothing looks at the frames: hold the bearing, look (and sweep) again later
-            self._look_from, self._phase, self._swept_to = now, 0.0, None
+            self._look_from, self._look, self._look_for = now, 0, c.look_s
         changed = self.state != before
         if self.state == "following":
             return SearchStep("following", self.since, 0.0, None, 0.0, changed)
@@ -184,17 +243,16 @@ class Search:
             return SearchStep("given_up", self.since, self.bearing, None, 0.0, changed)
         reach = c.pan_reach_rad
         centre = min(max(self.bearing, -reach), reach)
-        looked = now - self._look_from
-        offset = 0.0
         half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
-        if looked > c.look_s:
-            start = self._look_from + c.look_s if self._swept_to is None else self._swept_to
-            if self._swept_to is None and bearing_rate != 0.0 and math.isfinite(bearing_rate):
+        looks = look_offsets(half, c.look_step_rad)
+        if now - self._look_from > self._look_for and len(looks) > 1:  # on to the next look
+            if self._look == 0 and bearing_rate != 0.0 and math.isfinite(bearing_rate):
                 self._side = math.copysign(1.0, bearing_rate)
-            if half > 0:
-                self._phase += max(0.0, now - start) * c.sweep_rate_rad_s / half  # the pan moves at sweep_rate
-                offset = self._side * half * triangle(self._phase)
-            self._swept_to = now
+            before_offset = looks[self._look % len(looks)]
+            self._look += 1
+            move = abs(looks[self._look % len(looks)] - before_offset)
+            self._look_from, self._look_for = now, move / c.sweep_rate_rad_s + c.look_s
+        offset = self._side * looks[self._look % len(looks)]
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
         return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=now - self.since <= c.pursue_s)

@@ -32,7 +32,7 @@ import time
 
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim
-from services.controller.search import Search, bearing_rate, bearing_sigma
+from services.controller.search import BearingTrend, Search, bearing_rate, bearing_sigma
 from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, Sonar, TrackerState, VelocityCommand, header
 
 PTU_KEEPALIVE_S = 0.5
@@ -51,6 +51,7 @@ async def main(ctx) -> None:
     loop = ControlLoop(config)
     aim = PtuAim(config.ptu)
     search = Search(config.search)
+    trend = BearingTrend()  # where the last detections were heading across the view
     follower_pub = ctx.bus.publisher(ctx.keys.follower)
     follower_seq = 0
     last_follower = 0.0  # monotonic time of the last FollowerState
@@ -78,7 +79,11 @@ async def main(ctx) -> None:
             known = fresh and msg.status in ("tracking", "predicting", "lost") and (msg.tx, msg.tz) != (0.0, 0.0)
             predicted = msg.bearing_rad if known else None
             sigma = bearing_sigma(msg.tx, msg.tz, msg.covariance) if known else None
-            drift = bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if known else 0.0
+            pose = pose_slot.take()
+            if pose is not None and pose.detected:
+                trend.add(pose.header.capture_stamp, pose.frame_pan_rad + pose.pan_error_rad)
+            measured = trend.rate(wall)
+            drift = measured if measured is not None else (bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if known else 0.0)
             looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall,
                                   sigma, drift)
             if looking.changed:
@@ -98,7 +103,6 @@ async def main(ctx) -> None:
             for name in ("person_limited", "obstacle_limited", "sonar_stale"):  # the safety limits' own counts
                 ctx.counters[name] = loop.counters[name]
             # -- PTU
-            pose = pose_slot.take()
             setpoint = None
             if looking.pan_rad is not None:  # searching: a detection the tracker refused must not steer it
                 setpoint = aim.toward(looking.pan_rad)

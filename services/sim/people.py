@@ -15,6 +15,13 @@ its left) that repeats every ``CYCLE_S`` = 20 s of scenario time, so that every 
   the side of where the target was, from 16 m ahead (seen from the front: no print; it
   starts over out of sight: the sim camera draws nobody beyond 12 m).
 
+Nobody walks through the robot: a pedestrian whose path comes nearer than ``KEEP_CLEAR_M``
+to the robot's centre steps round it at that distance (radially out, the least detour),
+as people do round a robot in their way. Their paths are laid out relative to the target's
+path, which the robot does not walk (it cuts the inside of every curve), so without this
+the companion walked through the robot on ``circle`` and ``figure8`` (the nearest person
+0.01 m from the camera), which no sensor, law or metric of this project can answer.
+
 Extra people (``[world] people`` > 3) are more passers-by, on other offsets and phases.
 Positions are the ground points of the body axes (``shared.world.BODY_RADIUS_M``
 cylinders); yaw is the direction each walks in (finite difference of the path).
@@ -44,6 +51,9 @@ BESIDE_FROM_S = 12.0
 PASS_SIDE_M = 1.6
 PASS_AHEAD_M = 16.0
 PASS_SPEED_M_S = 1.0
+#: how near a pedestrian comes to the robot's centre: the P3-AT's half-diagonal (0.40 m), a
+#: body's radius (0.22 m) and a step of room (0.2 m)
+KEEP_CLEAR_M = 0.8
 VISIBILITY_SCALE = 0.25
 
 Pose2 = tuple[float, float]  # (along, left) in the target's path frame
@@ -97,19 +107,36 @@ def default_pedestrians(count: int) -> list[Pedestrian]:
     return people[:count]
 
 
+def keep_clear(x_m: float, y_m: float, robot_xy: tuple[float, float] | None, heading_rad: float = 0.0,
+               clear_m: float = KEEP_CLEAR_M) -> tuple[float, float]:
+    """(x, y) moved radially out to ``clear_m`` from ``robot_xy`` when nearer (None: as is); a
+    point on the robot's centre steps to the left of ``heading_rad``."""
+    if robot_xy is None:
+        return x_m, y_m
+    dx, dy = x_m - robot_xy[0], y_m - robot_xy[1]
+    d = math.hypot(dx, dy)
+    if d >= clear_m:
+        return x_m, y_m
+    if d < 1e-9:
+        dx, dy, d = -math.sin(heading_rad), math.cos(heading_rad), 1.0
+    return robot_xy[0] + dx * clear_m / d, robot_xy[1] + dy * clear_m / d
+
+
 def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[float], tuple[float, float, float]],
-                     gap_m: float = 1.5, dt_s: float = 0.1) -> list[list[float]]:
+                     gap_m: float = 1.5, dt_s: float = 0.1, robot_xy: tuple[float, float] | None = None) -> list[list[float]]:
     """[x_m, y_m, yaw_rad] in the world frame of each pedestrian at scenario time ``t_s``;
     ``path(t)`` is the target's smooth path (x, y, heading), ``gap_m`` the camera's distance
-    to the target. Yaw: the walking direction over the last ``dt_s`` (the path's heading
-    while standing)."""
+    to the target, ``robot_xy`` the robot's centre (kept clear of, :func:`keep_clear`; None:
+    no robot). Yaw: the walking direction over the last ``dt_s`` (the path's heading while
+    standing)."""
     def world(person: Pedestrian, t: float) -> tuple[float, float]:
         if person.role == "passer-by":
-            return person.own_path(t, path)
+            x, y = person.own_path(t, path)
+            return keep_clear(x, y, robot_xy, path(t)[2])
         px, py, heading = path(t)
         along, left = person.offset(t, gap_m)
         c, s = math.cos(heading), math.sin(heading)
-        return px + along * c - left * s, py + along * s + left * c
+        return keep_clear(px + along * c - left * s, py + along * s + left * c, robot_xy, heading)
 
     out = []
     for person in people:

@@ -281,7 +281,8 @@ class World:
             return []
         camera = self.camera_pose()[:3, 3]
         gap = math.hypot(self.person.x_m - camera[0], self.person.y_m - camera[1])
-        return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path, gap)
+        return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path, gap,
+                                robot_xy=(self.pioneer.x_m, self.pioneer.y_m))
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)

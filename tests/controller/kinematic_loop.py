@@ -2,10 +2,14 @@
 
 Not `follow sim`: no rendering, no perception, no processes. The person walks a scenario
 (services/sim/scenarios.py); the robot is a unicycle with the controller's limits; the PTU
-pans toward its set-point at ``PTU_RATE_RAD_S``; an idealised detector sees the person every
-``FRAME_S`` while they are inside the camera's field of view (+-``HALF_FOV_RAD`` about the
-pan), 0.5-4 m away and at most 60 deg of yaw to the line of sight (Table 4.1), with Gaussian
-noise, and delivers the measurement ``DELAY_S`` after capture. It checks the controller's
+pans toward its set-point at ``PTU_RATE_RAD_S`` (the PTU-D46's speed in the emulator and the
+driver); an idealised detector sees the person every ``FRAME_S`` while they are inside the
+camera's field of view (+-``HALF_FOV_RAD`` about the pan), 0.5-4 m away, at most 60 deg of yaw
+to the line of sight (Table 4.1) and the person's image moves slower than ``BLUR_RATE_RAD_S``
+(the rate of their direction in the camera frame: the camera sweeping past them, or them
+running away from a camera that tracks them; faster, the exposure smears them past what
+perception matches),
+with Gaussian noise, and delivers the measurement ``DELAY_S`` after capture. It checks the controller's
 own logic (search, gate, feed-forward, safe distance) on the scenarios when the machine is
 too loaded for the real pipeline to run.
 """
@@ -20,7 +24,7 @@ import numpy as np
 from services.controller import laws
 from services.controller.loop import ControllerConfig, ControlLoop, StateInput
 from services.controller.ptu import PtuAim
-from services.controller.search import Search, SearchConfig, bearing_rate, bearing_sigma
+from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
@@ -30,7 +34,10 @@ DT_S = 0.05  # control ticks (20 Hz)
 FRAME_S = 0.1  # detections at 10 Hz
 DELAY_S = 0.1  # capture to measurement
 HALF_FOV_RAD = math.radians(30.0)  # the sim camera: atan(320 / 525) = 31 deg
-PTU_RATE_RAD_S = 2.0
+PTU_RATE_RAD_S = math.radians(51.4)  # 1000 counts/s of 185 arc-seconds
+#: 0.6 rad/s for the sim's 20 ms exposure at 525 px focal length: a 6 px smear, where
+#: perception lost the person 2.7 m away in re-rendered frames of a sim run's sweep
+BLUR_RATE_RAD_S = 0.6
 NOISE = (0.03, 0.05, math.radians(4.0))  # tx, tz (m), phi
 
 
@@ -50,12 +57,14 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
     rng = np.random.default_rng(seed)
     config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config)
     loop, search, aim = ControlLoop(config), Search(config.search), PtuAim(config.ptu)
+    trend = BearingTrend()
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
     pending: deque = deque()
     errors, distances, searches = [], [], []
     capture = 0.0
     last_seen = 0.0
+    image_rate, in_camera = 0.0, None  # the person's direction in the camera frame, and its rate
     for k in range(int(duration_s / DT_S)):
         t = k * DT_S
         p = sc.state(t)
@@ -66,7 +75,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         errors.append(rho - desired_range_m)
         distances.append(rho)
         seen = (abs(wrap(bearing - pan)) < HALF_FOV_RAD and abs(wrap(phi + bearing)) < math.radians(60.0)
-                and 0.5 < rho < 4.0)
+                and 0.5 < rho < 4.0 and abs(image_rate) <= BLUR_RATE_RAD_S)
         if seen:
             last_seen = t
         if seen and k % round(FRAME_S / DT_S) == 0:
@@ -78,11 +87,13 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             _, t_capture, z, frame_pan, pan_error = pending.popleft()
             if tracker.update(PoseSample(t_capture, *z, 0.3), arrived=t) in ("init", "fused", "reset"):
                 centroid, capture = (frame_pan, pan_error), t_capture
+            trend.add(t_capture, frame_pan + pan_error)
         est = tracker.estimate(t)
         known = est.status in ("tracking", "predicting") or (est.status == "lost" and est.coasted)
         predicted = math.atan2(-est.tx, est.tz) if known else None  # the last known bearing
         sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if known else None
-        drift = bearing_rate(est.tx, est.tz, est.vx, est.vz) if known else 0.0
+        measured = trend.rate(t)
+        drift = measured if measured is not None else (bearing_rate(est.tx, est.tz, est.vx, est.vz) if known else 0.0)
         looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
@@ -101,6 +112,9 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             aim.from_bearing(est.tx, est.tz)
         step = PTU_RATE_RAD_S * DT_S
         pan += min(max(aim.pan - pan, -step), step)
+        now_in_camera = wrap(bearing - pan)
+        image_rate = 0.0 if in_camera is None else wrap(now_in_camera - in_camera) / DT_S
+        in_camera = now_in_camera
         xr += cmd.v_m_s * math.cos(th) * DT_S
         yr += cmd.v_m_s * math.sin(th) * DT_S
         th = wrap(th + cmd.omega_rad_s * DT_S)

@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from services.controller.loop import ControllerConfig, ControlLoop, SonarInput, StateInput
-from services.controller.safety import SafetyConfig, obstacle_clearance, obstacle_speed_limit, person_speed_limit
+from services.controller.safety import (LeadSpeed, SafetyConfig, obstacle_clearance, obstacle_speed_limit,
+                                        person_speed_limit, speed_behind)
+from services.controller.laws import DESIGN_LIMITS
 from services.hardware.sonar import P3AT_RING, P3AT_SONAR_MAX_RANGE_M
 
 X = [t.x_m for t in P3AT_RING]
@@ -137,3 +139,73 @@ def test_closed_loop_following_is_not_braked_by_the_persons_own_echo():
         sonar = SonarInput(t, P3AT_SONAR_MAX_RANGE_M, tuple(person_ranges(2.0, 0.0)), tuple(X), tuple(Y), tuple(H))
         loop.step(StateInput(t, "tracking", 0.0, 2.0, 0.0, vz=1.0, capture_stamp=t), t, sonar=sonar)
     assert loop.counters["obstacle_limited"] == 0
+
+
+def test_speed_behind_a_standing_echo_is_the_static_rule_and_a_moving_one_is_followed():
+    c = SafetyConfig()  # k = 1/s, stop 0.4 m, time gap 0.5 s
+    assert speed_behind(2.0, 0.9, 0.0, c) == pytest.approx(0.5)  # k (c - stop)
+    assert speed_behind(2.0, 0.3, 0.0, c) == 0.0
+    # an echo walking on at 1 m/s, 0.9 m ahead: u + k (c - stop - T u) = 1 + 0.9 - 0.4 - 0.5
+    assert speed_behind(2.0, 0.9, 1.0, c) == pytest.approx(1.0)
+    assert speed_behind(2.0, 0.5, 1.0, c) == pytest.approx(0.6)  # inside the time gap: slower than it, the gap opens
+    assert speed_behind(2.0, 0.1, 1.0, c) == pytest.approx(0.2)
+    assert speed_behind(0.3, 0.9, 1.0, c) == 0.3  # never faster than asked
+    assert speed_behind(2.0, 0.9, -1.0, c) == speed_behind(2.0, 0.9, 0.0, c)  # an oncoming echo: no credit
+    assert speed_behind(2.0, 0.9, math.nan, c) == speed_behind(2.0, 0.9, 0.0, c)
+
+
+def test_lead_speed_is_the_robots_speed_plus_the_clearances_slope_and_unknown_until_it_is_measured():
+    lead = LeadSpeed(SafetyConfig())
+    assert lead.speed() == 0.0
+    # the robot drives at 0.5 m/s; the echo ahead opens at 0.3 m/s: it walks at 0.8 m/s
+    for k in range(4):
+        lead.add(0.1 * k, 1.0 + 0.03 * k, 0.5)
+    assert lead.speed() == 0.0  # three readings over 0.3 s: not yet half the window
+    for k in range(4, 11):
+        lead.add(0.1 * k, 1.0 + 0.03 * k, 0.5)
+    assert lead.speed() == pytest.approx(0.8, abs=1e-9)
+    # a wall: the clearance closes at the robot's own speed
+    wall = LeadSpeed(SafetyConfig())
+    for k in range(11):
+        wall.add(0.1 * k, 2.0 - 0.05 * k, 0.5)
+    assert wall.speed() == pytest.approx(0.0, abs=1e-9)
+    # another echo (a jump), no echo, or time going back: start over
+    lead.add(1.1, 2.0, 0.5)
+    assert lead.speed() == 0.0
+    for k in range(12, 23):
+        lead.add(0.1 * k, 2.0, 0.5)
+    assert lead.speed() == pytest.approx(0.5)
+    lead.add(2.3, math.inf, 0.5)
+    assert lead.speed() == 0.0
+    lead.add(2.4, 1.0, 0.5)
+    lead.add(2.0, 1.0, 0.5)
+    assert len(lead._t) == 1
+
+
+def test_closed_loop_follows_a_person_walking_ahead_in_its_path_at_their_speed():
+    """A passer-by walks at 0.8 m/s 1.2 m ahead of the robot's front, straight in its corridor,
+    between it and the followed person (who walks at 1 m/s): the robot follows the passer-by at
+    their speed, a time gap behind, rather than standing 0.4 m behind a wall that is not there;
+    when the passer-by stops, the robot stops short of them."""
+    loop = ControlLoop(ControllerConfig(law="hold", desired_range_m=1.5, limits=DESIGN_LIMITS))  # 2 m/s, as the sim
+    front_x = max(X)
+    xr, xo, t = 0.0, front_x + 1.2, 0.0
+    gaps, speeds = [], []
+    for k in range(400):  # 20 s at 20 Hz; the passer-by stops at 12 s
+        walker_v = 0.8 if t < 12.0 else 0.0
+        xo += walker_v * 0.05
+        person_ahead = 4.0 + 1.0 * t - xr
+        state = StateInput(t, "tracking", 0.0, person_ahead, 0.0, vz=1.0, capture_stamp=t)
+        ranges = person_ranges(xo - xr + 0.2, 0.0)  # the sonar hears the passer-by's front
+        sonar = SonarInput(t, P3AT_SONAR_MAX_RANGE_M, tuple(ranges), tuple(X), tuple(Y), tuple(H)) if k % 2 == 0 else sonar
+        cmd = loop.step(state, t, sonar=sonar)
+        xr += cmd.v_m_s * 0.05
+        t += 0.05
+        gaps.append(obstacle_clearance(1.0, ranges, X, Y, H, P3AT_SONAR_MAX_RANGE_M))  # as the sonar sees it
+        speeds.append(cmd.v_m_s)
+    walking = np.array(speeds[160:240])  # 8-12 s: settled behind the walker
+    assert walking.mean() == pytest.approx(0.8, abs=0.05)
+    # a time gap behind: stop + T u = 0.8 m (the static rule, k (c - stop) = u, hangs back at 1.2 m)
+    assert np.mean(gaps[160:240]) == pytest.approx(0.4 + 0.5 * 0.8, abs=0.03)
+    assert min(gaps) >= 0.4  # never nearer than the stop distance
+    assert abs(speeds[-1]) < 0.01 and gaps[-1] >= 0.4

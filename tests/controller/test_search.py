@@ -3,14 +3,32 @@ import math
 
 import pytest
 
-from services.controller.search import Search, SearchConfig, bearing_rate, bearing_sigma, triangle
+from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma, look_offsets
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
-                      sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8)
+                      sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
+                      look_step_rad=math.radians(20))
 
 
-def test_triangle_wave():
-    assert [triangle(p) for p in (0, 0.5, 1, 2, 3, 3.5, 4, 5)] == pytest.approx([0, 0.5, 1, 0, -1, -0.5, 0, 1])
+def test_look_offsets_go_out_and_back_either_side_a_step_apart():
+    deg = math.radians
+    assert look_offsets(deg(40), deg(20)) == pytest.approx([0, deg(20), deg(40), deg(20), 0, -deg(20), -deg(40), -deg(20)])
+    # evenly spaced, at most a step apart: 30 deg in two looks of 15
+    assert look_offsets(deg(30), deg(20)) == pytest.approx([0, deg(15), deg(30), deg(15), 0, -deg(15), -deg(30), -deg(15)])
+    assert look_offsets(deg(40), deg(40)) == pytest.approx([0, deg(40), 0, -deg(40)])
+    assert look_offsets(deg(5), deg(20)) == pytest.approx([0, deg(5), 0, -deg(5)])
+    assert look_offsets(0.0, deg(20)) == [0.0]
+
+
+def holds(pans, dt):
+    """(pan, how long it was held) of each run of equal pans, in order."""
+    out = []
+    for pan in pans:
+        if out and abs(out[-1][0] - pan) < 1e-12:
+            out[-1][1] += dt
+        else:
+            out.append([pan, dt])
+    return out
 
 
 def test_no_search_before_a_target_was_ever_followed():
@@ -26,10 +44,12 @@ def test_loss_looks_at_the_predicted_bearing_then_sweeps_then_gives_up():
     assert first.state == "searching" and first.changed and first.since == 1.0
     assert first.pan_rad == pytest.approx(math.radians(30)) and first.omega_rad_s == 0.0
     assert search.step("lost", math.radians(32), 3.0, 1.9).pan_rad == pytest.approx(math.radians(32))  # still looking
-    # sweeping: half a sweep-width to one side after 0.25 s of sweep at 80 deg/s ... 40 deg wide
-    pans = [search.step("lost", math.radians(32), 3.0, 2.0 + k * 0.05).pan_rad for k in range(80)]
-    assert max(pans) == pytest.approx(math.radians(72), abs=math.radians(3))
-    assert min(pans) == pytest.approx(math.radians(-8), abs=math.radians(3))
+    # then it steps and stares 20 deg at a time, 40 deg either side: each look held for its move
+    # at 80 deg/s and look_s (1 s); it stands still in between, never sweeping through
+    pans = [search.step("lost", math.radians(32), 3.0, 2.0 + k * 0.05).pan_rad for k in range(78)]
+    looks = holds(pans, 0.05)
+    assert [round(math.degrees(p)) for p, _ in looks] == [32, 52, 72, 52]  # (the first look ends at 2 s)
+    assert all(held == pytest.approx(1.25, abs=0.06) for _, held in looks[1:3])  # 20 deg / 80 deg/s + 1 s
     assert search.step("lost", math.radians(32), 3.0, 5.9).state == "searching"
     gone = search.step("lost", math.radians(32), 3.0, 6.1)
     assert gone.state == "given_up" and gone.changed and gone.pan_rad is None and gone.omega_rad_s == 0.0
@@ -95,7 +115,7 @@ def test_how_long_the_track_coasted_is_the_trackers_own_clock():
 
 def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
     search = Search(SearchConfig(give_up_after_s=10.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
-                                 sweep_rate_rad_s=math.radians(80)))
+                                 sweep_rate_rad_s=math.radians(80), look_step_rad=math.radians(20)))
     search.step("tracking", 0.2, 0.05, 0.0)  # the last known bearing: a tracked one
     assert search.step("lost", None, 3.0, 0.1).pan_rad == pytest.approx(0.2)  # perception died: searching there
     # blind (no pose message) and stale (no tracker): the PTU holds the bearing, it does not sweep
@@ -106,7 +126,7 @@ def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
     # poses again after 4.1 s (the restarted service): the look at the bearing starts over, then the sweep
     assert search.step("lost", None, 6.0, 4.2).pan_rad == pytest.approx(0.2)
     assert search.step("lost", None, 6.0, 5.1).pan_rad == pytest.approx(0.2)  # within look_s of 4.1
-    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 + math.radians(20), abs=1e-6)
+    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 + math.radians(20), abs=1e-6)  # the next look
     assert search.step("lost", None, 6.0, 10.0).state == "searching"
     assert search.step("lost", None, 6.0, 10.2).state == "given_up"  # give_up_after_s counts from the loss
 
@@ -146,15 +166,16 @@ def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_v
     # a fresh prediction (2 sigma = 10 deg, inside the view): the PTU holds the predicted bearing
     pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
     assert pans == pytest.approx([0.3] * 40)
-    # the uncertainty grows to 2 sigma = 50 deg: the sweep covers the 30 deg beyond the view, either side
-    pans = [search.step("lost", 0.3, 3.0, 3.0 + k * 0.05, math.radians(25)).pan_rad for k in range(80)]
-    assert max(pans) == pytest.approx(0.3 + math.radians(30), abs=math.radians(3))
-    assert min(pans) == pytest.approx(0.3 - math.radians(30), abs=math.radians(3))
-    steps = [abs(b - a) for a, b in zip(pans, pans[1:])]
-    assert max(steps) <= math.radians(90) * 0.05 + 1e-9  # at the sweep rate, no jump when it opened
+    # the uncertainty grows to 2 sigma = 50 deg: the looks cover the 30 deg beyond the view, either side
+    pans = [search.step("lost", 0.3, 3.0, 3.0 + k * 0.05, math.radians(25)).pan_rad for k in range(100)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(30), abs=1e-9)
+    assert min(pans) == pytest.approx(0.3 - math.radians(30), abs=1e-9)
+    assert all(held >= 0.2 for _, held in holds(pans, 0.05)[:-1])  # each look holds still
     # very uncertain: never wider than sweep_half_width_rad
-    pans = [search.step("lost", 0.3, 3.0, 7.0 + k * 0.05, math.radians(80)).pan_rad for k in range(80)]
-    assert max(pans) == pytest.approx(0.3 + math.radians(45), abs=math.radians(3))
+    search = Search(config)
+    search.step("tracking", None, 0.05, 0.0)
+    pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(80)).pan_rad for k in range(100)]
+    assert max(pans) == pytest.approx(0.3 + math.radians(45), abs=1e-9)
 
 
 def test_bearing_rate_and_the_sweep_goes_first_the_way_the_person_was_moving():
@@ -162,9 +183,26 @@ def test_bearing_rate_and_the_sweep_goes_first_the_way_the_person_was_moving():
     assert bearing_rate(0.0, 2.0, 1.0, 0.0) == pytest.approx(-0.5)
     assert bearing_rate(0.0, 2.0, 0.0, 1.0) == pytest.approx(0.0)  # straight away: no bearing change
     assert bearing_rate(0.0, 0.0, 1.0, 1.0) == 0.0
-    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(60), view_half_width_rad=0.0)
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(60), view_half_width_rad=0.0,
+                          look_step_rad=math.radians(20))
     for rate, side in ((-0.5, -1), (0.5, 1), (0.0, 1)):
         search = Search(config)
         search.step("tracking", None, 0.05, 0.0)
         pans = [search.step("lost", 0.0, 3.0, 1.0 + k * 0.05, None, rate).pan_rad for k in range(12)]
-        assert side * pans[-1] > math.radians(20)  # half a second into the sweep, on that side
+        assert side * pans[-1] == pytest.approx(math.radians(20))  # the first look after the bearing: on that side
+
+
+def test_bearing_trend_is_the_slope_of_the_last_detections_bearings():
+    trend = BearingTrend(window_s=0.5)
+    assert trend.rate(0.0) is None
+    trend.add(0.0, 0.1)
+    assert trend.rate(0.0) is None  # one detection: no trend
+    for k in range(1, 8):  # leaving the view to the left at 0.4 rad/s
+        trend.add(0.1 * k, 0.1 + 0.04 * k)
+    assert trend.rate(0.75) == pytest.approx(0.4)
+    assert trend.rate(0.7 + 1.6) is None  # the newest is older than 3 windows: an old track's
+    trend.add(0.7, 5.0)  # not newer than the last: ignored
+    trend.add(0.8, math.nan)
+    assert trend.rate(0.8) == pytest.approx(0.4)
+    trend.add(2.0, -0.3)  # a second later: only this one within the window
+    assert trend.rate(2.0) is None

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from services.sim.people import CYCLE_S, default_pedestrians, pedestrian_poses, target_visibility
+from services.sim.people import CYCLE_S, KEEP_CLEAR_M, default_pedestrians, keep_clear, pedestrian_poses, target_visibility
 from services.sim.scenarios import Scenario
 from shared.camera import sim_camera
 from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose
@@ -12,9 +12,10 @@ from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose
 CAMERA = sim_camera()
 
 
-def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: float = 0.05):
+def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: float = 0.05, keep_clear_of_robot: bool = True):
     """A robot exactly ``distance_m`` behind the walking target, camera on it: per step
-    (t, target state, people, in view, visible)."""
+    (t, target state, people, in view, visible); the people step round the robot as in the
+    sim unless ``keep_clear_of_robot`` is False (their paths alone)."""
     scenario = Scenario(scenario_name, 1.0, 0, start=(distance_m, 0.0, 0.0))
 
     def path(t):
@@ -29,7 +30,7 @@ def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: 
         th = p.path_heading_rad
         rx, ry = p.path_x_m - distance_m * math.cos(th), p.path_y_m - distance_m * math.sin(th)
         T = camera_pose(rx, ry, th, math.atan2(p.y_m - ry, p.x_m - rx) - th, math.atan2(0.1, distance_m))
-        poses = pedestrian_poses(people, t, path, distance_m)
+        poses = pedestrian_poses(people, t, path, distance_m, robot_xy=(rx, ry) if keep_clear_of_robot else None)
         in_view, visible = target_visibility(T, CAMERA, (p.x_m, p.y_m, p.heading_rad), poses, TORSO_CENTRE_HEIGHT_M)
         out.append((t, p, poses, in_view, visible))
     return out
@@ -47,7 +48,7 @@ def hidden_spells(run, dt=0.05):
     return spells
 
 
-@pytest.mark.parametrize("scenario,distance", [("straight", 1.5), ("straight", 0.9), ("straight", 2.5), ("turn", 1.5)])
+@pytest.mark.parametrize("scenario,distance", [("straight", 1.5), ("straight", 2.0), ("straight", 2.5), ("turn", 1.5)])
 def test_someone_crosses_between_robot_and_target_every_20_s_hiding_it_half_a_second_to_two(scenario, distance):
     run = follow_behind(scenario, distance, 60.0)
     spells = hidden_spells(run)
@@ -66,7 +67,7 @@ def test_someone_walks_beside_the_target_for_a_few_seconds_every_cycle():
 
 
 def test_people_walk_on_continuous_paths_and_face_where_they_go():
-    run = follow_behind("figure8", 1.5, 45.0)
+    run = follow_behind("figure8", 1.5, 45.0, keep_clear_of_robot=False)  # the paths themselves
     steps = np.array([[q[:2] for q in poses] for _, _, poses, _, _ in run])  # (time, person, xy)
     speeds = np.linalg.norm(np.diff(steps, axis=0), axis=2) / 0.05
     # Walking speeds; a jump back to the start of a path happens only out of the camera's sight
@@ -99,3 +100,24 @@ def test_a_target_behind_the_camera_or_outside_the_view_is_not_in_view():
     T = camera_pose(0.0, 0.0, 0.0, 0.0, 0.0)
     assert target_visibility(T, CAMERA, (-1.5, 0.0, 0.0), [], TORSO_CENTRE_HEIGHT_M) == (False, 0.0)
     assert target_visibility(T, CAMERA, (0.5, 3.0, 0.0), [], TORSO_CENTRE_HEIGHT_M) == (False, 0.0)
+
+
+def test_nobody_walks_through_the_robot():
+    assert keep_clear(3.0, 0.0, (0.0, 0.0)) == (3.0, 0.0)  # far enough: as is
+    assert keep_clear(0.4, 0.0, None) == (0.4, 0.0)  # no robot
+    x, y = keep_clear(0.3, 0.4, (0.0, 0.0))  # 0.5 m away: out along the same direction
+    assert math.hypot(x, y) == pytest.approx(KEEP_CLEAR_M) and y / x == pytest.approx(0.4 / 0.3)
+    x, y = keep_clear(1.0, 2.0, (1.0, 2.0), heading_rad=0.0)  # on the centre: to the left of the heading
+    assert (x, y) == pytest.approx((1.0, 2.0 + KEEP_CLEAR_M))
+    # on a circle the robot cuts the inside, where the companion's path (laid out from the
+    # target's) runs: nobody comes nearer than KEEP_CLEAR_M to the robot's centre
+    for scenario in ("circle", "figure8", "turn"):
+        run = follow_behind(scenario, 1.5, 40.0)
+        nearest = min(math.hypot(q[0] - (p.path_x_m - 1.5 * math.cos(p.path_heading_rad)),
+                                 q[1] - (p.path_y_m - 1.5 * math.sin(p.path_heading_rad)))
+                      for _, p, poses, _, _ in run for q in poses)
+        assert nearest >= KEEP_CLEAR_M - 1e-9
+    # 0.9 m behind the target there is no room to cross between without coming within 0.8 m of
+    # the robot: the crosser steps round its front and hides the target only briefly
+    spells = hidden_spells(follow_behind("straight", 0.9, 30.0))
+    assert spells and all(length < 0.5 for _, length in spells)
