@@ -27,6 +27,8 @@ from shared.world import WorldConfig
 
 INTRINSICS_ERROR = 0.02
 PRINT_WIDTH_ERROR = 0.03
+#: the user's measured enrolment distance: 2 % long (3 cm at 1.5 m, a tape on the floor)
+ENROL_DISTANCE_ERROR = 0.02
 ENROL_BOX_INSET_PX = 3
 
 
@@ -110,9 +112,14 @@ def world_files(world: WorldConfig, run_dir: Path, start_distance_m: float, seed
         K[1, 1] *= 1.0 + INTRINSICS_ERROR
         perception_camera = run_dir / "camera_calibrated.json"
         CameraModel(camera.width, camera.height, K, camera.dist).save(perception_camera)
+    # as a user enrols: the width the picture shows at the distance they measured, through their
+    # calibration (follow enrol --width-from-distance; the tape's width is recorded beside it)
+    distance_m = start_distance_m * (1.0 + ENROL_DISTANCE_ERROR) if world.sensor_errors else start_distance_m
+    if not perception_camera.exists():
+        camera.save(perception_camera)
     command = [sys.executable, "-m", "follow", "enrol", "--image", str(frame_path), "--box", *map(str, box),
-               "--width-m", f"{width_m:.4f}", "--distance-m", f"{start_distance_m}", "--matcher", matcher,
-               "--out", str(template_path), "--json"]
+               "--width-m", f"{width_m:.4f}", "--distance-m", f"{distance_m:.4f}", "--width-from-distance",
+               "--camera", str(perception_camera), "--matcher", matcher, "--out", str(template_path), "--json"]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         reason = (done.stderr.strip().splitlines() or ["no output"])[-1]

@@ -8,7 +8,14 @@ distance the robot should keep, pick the region with ``--box X Y W H`` (pixels, 
 ``X,Y,W,H``; default the whole image), or, for a print seen at an angle, give its four
 corners with ``--quad x1,y1,...,x4,y4`` (top-left, top-right, bottom-right, bottom-left):
 it is rectified to a fronto-parallel view (services.perception.template.rectify_quad).
-Give its physical width (``--width-m``). The region goes through the perception
+Give its physical width (``--width-m``), or, with ``--width-from-distance``, take the
+width the picture shows at ``--distance-m`` through the calibration (``--camera``): W = d w /
+fx (services.perception.template.width_at_distance). Ranges then scale with the enrolment
+distance you measured: the focal length's calibration error cancels, and so does a curved
+back that looks narrower than the tape says; your distance's error remains (a tape on the
+floor: about 2 %). It needs a fronto-parallel picture (``--box``, not ``--quad``) with the
+calibration's aspect ratio; ``--width-m`` is still recorded (``width_tape_m``)
+and the two are compared. The region goes through the perception
 service's own enrolment (services.perception.template.enrol: crop, texture check) and its
 matcher (``--matcher``, default sift) counts the features of the fronto-parallel view;
 fewer than ``--min-features`` (default 30) is refused (a plain shirt cannot be tracked; the
@@ -53,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera", default="camera.json", help="the calibration for the printed config line (default camera.json)")
     parser.add_argument("--width-m", type=float, required=True, help="physical width of the region, metres")
     parser.add_argument("--distance-m", type=float, help="camera-to-shirt distance of the picture (the following distance)")
+    parser.add_argument("--width-from-distance", action="store_true",
+                        help="take the template's width from --distance-m and --camera's focal length (the width the "
+                             "picture shows) instead of --width-m")
     parser.add_argument("--matcher", default="sift", help="matcher whose features are counted (default sift)")
     parser.add_argument("--min-features", type=int, default=30, help="refuse a template with fewer (default 30)")
     parser.add_argument("--out", default="template.png", help="template image to write (default template.png)")
@@ -113,6 +123,32 @@ def enrol_template(image, box, width_m: float, matcher_name: str, quad=None):
     return template, int(features)
 
 
+def width_from_distance(args: argparse.Namespace, image, box, quad) -> float:
+    """``--width-from-distance``: the region's width at ``--distance-m`` through ``--camera``'s
+    focal length; a line on stderr when it differs from the tape's ``--width-m`` by over 5 %."""
+    from services.perception.template import TemplateError, width_at_distance
+    from shared.camera import CameraFileError, CameraModel
+
+    if quad is not None:
+        raise CliError("--width-from-distance needs a fronto-parallel picture (--box), not --quad")
+    if args.distance_m is None:
+        raise CliError("--width-from-distance needs --distance-m (the camera-to-shirt distance of the picture)")
+    height, width = image.shape[:2]
+    try:
+        camera = CameraModel.load(args.camera).for_size(width, height)
+    except CameraFileError as error:
+        raise CliError(f"--width-from-distance needs the calibration --camera {args.camera}: {error}") from None
+    width_px = box[2] if box else width
+    try:
+        width_m = width_at_distance(width_px, args.distance_m, camera.fx)
+    except TemplateError as error:
+        raise CliError(str(error)) from None
+    if abs(width_m / args.width_m - 1.0) > 0.05:
+        print(f"follow enrol: the picture shows {width_m:.3f} m at {args.distance_m:g} m where the tape says {args.width_m:.3f} m "
+              "(a curved back, or the distance or the calibration is off): ranges scale with the distance", file=sys.stderr)
+    return width_m
+
+
 def sidecar_path(image_path: Path) -> Path:
     return image_path.with_suffix(".json")
 
@@ -152,8 +188,11 @@ def run(args: argparse.Namespace) -> int:
         H, W = image.shape[:2]
         if x < 0 or y < 0 or x + w > W or y + h > H:
             raise CliError(f"--box {x} {y} {w} {h} is not inside the {W}x{H} image")
+    width_m = args.width_m
+    if args.width_from_distance:
+        width_m = width_from_distance(args, image, box, quad)
     try:
-        template, features = enrol_template(image, box, args.width_m, args.matcher, quad)
+        template, features = enrol_template(image, box, width_m, args.matcher, quad)
     except TemplateError as error:
         raise CliError(f"cannot enrol: {error}") from None
     if features < args.min_features:
@@ -172,21 +211,23 @@ def run(args: argparse.Namespace) -> int:
         "source": str(args.image or args.device or "bus"),
         **region,
         "size_px": [w, h],
-        "width_m": args.width_m,
-        "height_m": args.width_m * h / w,
+        "width_m": width_m,
+        "height_m": width_m * h / w,
+        "width_tape_m": args.width_m,
+        "width_from_distance": bool(args.width_from_distance),
         "features": features,
         "matcher": args.matcher,
         "distance_m": args.distance_m,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     sidecar_path(out).write_text(json.dumps(sidecar, indent=2) + "\n")
-    snippet = (f'[perception]\ntemplate = "{out}"\ntemplate_width_m = {args.width_m}\nmatcher = "{args.matcher}"\n'
+    snippet = (f'[perception]\ntemplate = "{out}"\ntemplate_width_m = {width_m:.4f}\nmatcher = "{args.matcher}"\n'
                f'camera = "{args.camera}"  # the calibration (follow calibrate --out {args.camera}): no pose without it outside the sim\n')
     if args.distance_m:
         snippet += f"[controller]\ndesired_range_m = {args.distance_m}\n"
     if args.json:
         emit_json({**sidecar, "file": str(out), "sidecar": str(sidecar_path(out)), "config": snippet})
     else:
-        print(f"template {w}x{h} px, {args.width_m:.3f} m wide, {features} {args.matcher} features -> {out} (+ {sidecar_path(out).name})")
+        print(f"template {w}x{h} px, {width_m:.3f} m wide, {features} {args.matcher} features -> {out} (+ {sidecar_path(out).name})")
         print("robot config:\n" + "".join(f"  {line}\n" for line in snippet.splitlines()), end="", file=sys.stderr)
     return 0

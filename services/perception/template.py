@@ -163,6 +163,19 @@ def make_view(gray: np.ndarray, tilt: float, phi_deg: float) -> View:
     return View(rotated, A, mask, float(tilt), float(phi_deg))
 
 
+def width_at_distance(width_px: float, distance_m: float, fx_px: float) -> float:
+    """The metric width of a fronto-parallel region ``width_px`` wide in a picture taken
+    ``distance_m`` away by a camera of focal length ``fx_px`` (pinhole: W = d w / fx).
+
+    A template scaled this way gives ranges in the ratio of the enrolment distance, whatever
+    the focal length's calibration error (it cancels: range = fx W / w' = d w / w') and
+    whatever the print looks like from behind (a curved back is narrower than the tape
+    says), at the cost of the distance's own error."""
+    if not all(math.isfinite(v) and v > 0 for v in (width_px, distance_m, fx_px)):
+        raise TemplateError("width_at_distance needs a positive width in pixels, distance and focal length")
+    return distance_m * width_px / fx_px
+
+
 def rectify_quad(image: np.ndarray, quad) -> np.ndarray:
     """The planar region whose corners ``quad`` (top-left, top-right, bottom-right, bottom-left;
     image pixels) are seen in ``image``, warped to a fronto-parallel view: width and height the

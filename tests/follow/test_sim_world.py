@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from follow.sim_world import ENROL_BOX_INSET_PX, INTRINSICS_ERROR, PRINT_WIDTH_ERROR, enrolment_frame, world_files
+from follow.sim_world import (ENROL_BOX_INSET_PX, ENROL_DISTANCE_ERROR, INTRINSICS_ERROR, PRINT_WIDTH_ERROR,
+                              enrolment_frame, world_files)
 from services.capture.render.cloth import Cloth
 from shared.camera import CameraModel, sim_camera
 from shared.world import world_preset
@@ -24,10 +25,15 @@ def test_the_realistic_world_enrols_with_follow_enrol_and_miscalibrates_percepti
     files = world_files(world_preset("realistic"), tmp_path, 1.5, 0, "sift")
     sidecar = json.loads((tmp_path / "template.json").read_text())  # written by `follow enrol` itself
     assert sidecar["source"].endswith("enrol_frame.png") and sidecar["features"] >= 30
-    _, _, true_width = enrolment_frame(world_preset("realistic"), 1.5, 0)
-    assert files.template_width_m == pytest.approx(true_width * (1 + PRINT_WIDTH_ERROR), rel=1e-3)
+    _, box, true_width = enrolment_frame(world_preset("realistic"), 1.5, 0)
     calibrated = CameraModel.load(files.perception_camera)
     assert calibrated.fx == pytest.approx(sim_camera().fx * (1 + INTRINSICS_ERROR))
+    # the width the picture shows at the distance the user measured (2 % long), through their
+    # calibration (fx 2 % long): follow enrol --width-from-distance; the tape's 3 % recorded beside
+    distance = 1.5 * (1 + ENROL_DISTANCE_ERROR)
+    assert files.template_width_m == pytest.approx(distance * box[2] / calibrated.fx, rel=1e-3)
+    assert sidecar["width_tape_m"] == pytest.approx(true_width * (1 + PRINT_WIDTH_ERROR), rel=1e-3)
+    assert sidecar["width_from_distance"] is True
     assert files.table == world_preset("realistic").summary()
 
 

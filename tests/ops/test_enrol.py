@@ -130,3 +130,32 @@ def test_a_lowered_min_features_is_the_only_floor_at_enrolment(tmp_path):
     features = json.loads(accepted.stdout.strip().splitlines()[-1])["features"]
     assert 1 <= features < 30
     assert ("warning" in accepted.stderr) == (features < 12)
+
+
+def test_enrol_width_from_distance_takes_the_width_the_picture_shows(tmp_path):
+    _scene(tmp_path / "shirt.png")
+    from shared.camera import sim_camera
+
+    camera = sim_camera()  # 640x480, fx 525
+    camera.save(tmp_path / "cam.json")
+    out = tmp_path / "template.png"
+    common = ["--image", str(tmp_path / "shirt.png"), "--box", *map(str, BOX), "--width-m", "0.3", "--out", str(out)]
+    proc = _enrol(*common, "--distance-m", "1.5", "--camera", str(tmp_path / "cam.json"), "--width-from-distance", "--json")
+    assert proc.returncode == 0, proc.stderr
+    sidecar = json.loads((tmp_path / "template.json").read_text())
+    assert abs(sidecar["width_m"] - 1.5 * BOX[2] / 525.0) < 1e-9  # d w / fx: 0.686 m
+    assert sidecar["width_tape_m"] == 0.3 and sidecar["width_from_distance"] is True
+    assert "the tape says 0.300 m" in proc.stderr  # over 5 % apart: said
+    assert f"template_width_m = {sidecar['width_m']:.4f}" in json.loads(proc.stdout.strip().splitlines()[-1])["config"]
+    # the calibration at another resolution of the same aspect is scaled; a missing one, a quad or
+    # no distance are refused in one line
+    camera.scaled(1280, 960).save(tmp_path / "cam2x.json")
+    proc = _enrol(*common, "--distance-m", "1.5", "--camera", str(tmp_path / "cam2x.json"), "--width-from-distance", "--json")
+    assert proc.returncode == 0 and abs(json.loads((tmp_path / "template.json").read_text())["width_m"] - 1.5 * BOX[2] / 525.0) < 1e-9
+    for extra in (["--distance-m", "1.5", "--camera", str(tmp_path / "none.json")], ["--camera", str(tmp_path / "cam.json")]):
+        proc = _enrol(*common, *extra, "--width-from-distance")
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "--width-from-distance" in proc.stderr
+    quad = ["--image", str(tmp_path / "shirt.png"), "--quad", "200,120,440,120,440,320,200,320", "--width-m", "0.3",
+            "--distance-m", "1.5", "--camera", str(tmp_path / "cam.json"), "--width-from-distance", "--out", str(out)]
+    proc = _enrol(*quad)
+    assert proc.returncode == 2 and "--quad" in proc.stderr

@@ -1,4 +1,6 @@
 """Enrolment and its refusals; synthetic views map back to template pixels."""
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -68,3 +70,16 @@ def test_views_map_points_back_to_the_template(enrolment):
         ys, xs = np.nonzero(warped > 100)
         assert np.hypot(xs.mean() - moved[2, 0], ys.mean() - moved[2, 1]) < 0.6
     assert len(enrol(gray, width_m=0.4, warps="asift").views) == 28
+
+
+def test_width_at_distance_is_the_pinhole_width_and_refuses_nonsense():
+    from services.perception.template import TemplateError, width_at_distance
+
+    assert width_at_distance(140.0, 1.5, 525.0) == pytest.approx(0.4)
+    # a focal length 2 % long gives a template 2 % narrow, and ranges (fx W / w) unchanged
+    fx, w_enrol, w_later = 525.0, 140.0, 70.0
+    W = width_at_distance(w_enrol, 1.5, fx * 1.02)
+    assert fx * 1.02 * W / w_later == pytest.approx(3.0)
+    for bad in ((0.0, 1.5, 525.0), (140.0, -1.0, 525.0), (140.0, 1.5, math.nan)):
+        with pytest.raises(TemplateError):
+            width_at_distance(*bad)
