@@ -13,25 +13,26 @@ template, never to the previous frame, so errors do not accumulate (no template 
 Matthews, Ishikawa & Baker 2004). Feature positions carry about a pixel of localisation
 noise each; LK on the template's intensity patterns measures to a tenth of one.
 
-Pays when the target is seen at roughly the template's resolution or finer; when it is
-seen much smaller, the warped image is an upsampled blur and the template is aligned at a
-coarser level of its own pyramid (every level halves it), where the two match; the level
-follows the smallest local scale over the template (a foreshortened side counts). And it is
-kept only where it pays: when the template correlates better (normalised cross-correlation)
-with the image warped by the refined H than by the one it started from.
+The template's finest level comes first, whatever the target's size: a view seen smaller
+than the template, warped back, is an upsampled blur of it, and a symmetric blur does not
+move the minimum of LK's sum of squared differences (the cross-correlation of a pattern with
+its blurred self peaks at zero shift), it only flattens it, while the finest level holds the
+most points. (Aligning a small view on the coarser level its size matched, as before, was
+no better and fewer points measured it: at a third of the clip's size the median corner
+error was 0.99 px there and 0.58 px at the finest level, docs/perception.md.) Coarser levels
+(every level halves the template) are the fallbacks when the finest does not align: a view
+blurred beyond what LK's window captures. And a refinement is kept only where it pays: when
+the template correlates better (normalised cross-correlation) with the image warped by the
+refined H than by the one it started from.
 
 Light: LK assumes the template's intensities; a dimmer, brighter or lower-contrast view
 biases every measured residual (it drifted a tracked target 16 px on a clip dimmed to a
 quarter). The warped image is brought to the template's light first (gain and bias from
 robust, per-cell statistics: exact for a global affine change of light, first order for a
-gamma, unmoved by an occluder over part of the target). Blur: a blurred view matches a coarser level of the template better than the one its
-size calls for, so when the level its size asks for does not align, the next coarser one is
-tried (at most ``fallback_levels``).
-
-The outcome says whether H is anchored to the template: ``refined`` (a better H), or
-``confirmed`` (H already sits where the template's points are: the median LK residual is
-under ``confirm_px`` level pixels, so nothing better was found because nothing was off). A
-None is neither: the caller's H rests on its correspondences alone (tracked ones drift).
+gamma, unmoved by an occluder over part of the target). Blur: a blurred view matches a
+coarser level of the template better, so when the finest level does not align, the coarser
+ones are tried down to ``fallback_levels`` beyond the level the target's size matches (the
+smallest local scale over the template: a foreshortened side counts).
 """
 from __future__ import annotations
 
@@ -130,14 +131,23 @@ def match_light(image: np.ndarray, reference: np.ndarray, cells: int = 6) -> np.
     return cv2.convertScaleAbs(image, alpha=gain, beta=bias)
 
 
+def level_to_template(scale: float) -> np.ndarray:
+    """The map from pixels of a pyramid level at ``scale`` (template_levels: cv2.pyrDown
+    halves the template per level, output pixel i centred on input pixel 2 i) to template pixels."""
+    return np.diag([1.0 / scale, 1.0 / scale, 1.0])
+
+
 def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
               threshold_px: float, confirm_px: float, relight: bool) -> Alignment | None:
     """One attempt at one level (align_to_template); ``relight``: under the template's light."""
     if len(level.points) < min_points:
         return None
     s = level.scale
-    # Level pixel x -> template pixel (x + 0.5) / s - 0.5 -> image; the pyramid keeps pixel centres.
-    from_level = np.array([[1.0 / s, 0.0, 0.5 / s - 0.5], [0.0, 1.0 / s, 0.5 / s - 0.5], [0.0, 0.0, 1.0]]) if s != 1.0 else np.eye(3)
+    # Level pixel x -> template pixel x / s -> image: cv2.pyrDown centres its output pixel i on
+    # input pixel 2 i (its 5x5 kernel), not on the middle of the pair (2 i + 0.5, as a box
+    # filter would); the centre convention shifted every coarse-level fit by 0.5 template px
+    # per level (tests/perception/test_alignment.py).
+    from_level = level_to_template(s)
     H_level = H @ from_level
     h, w = level.image.shape
     warped = cv2.warpPerspective(image, H_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
@@ -176,14 +186,15 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     few points align (the caller keeps the unrefined H). ``image`` gray, full frame.
 
     Attempts in order of what they assume, each only when the one before did not align: the
-    level the target's size asks for, as it is; the same under the template's light; then up
-    to ``fallback_levels`` coarser levels under the template's light (a blurred view)."""
+    finest level as the image is; the same under the template's light; then the coarser levels
+    under the template's light, down to ``fallback_levels`` beyond the one the target's size
+    matches (a blurred or small view)."""
     if not levels:
         return None
     template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
-    chosen = pick_level(levels, apparent_scale(H, template_size))
-    first = next(i for i, level in enumerate(levels) if level is chosen)
-    attempts = [(chosen, False)] + [(level, True) for level in levels[first:first + 1 + fallback_levels]]
+    matched = pick_level(levels, apparent_scale(H, template_size))
+    last = next(i for i, level in enumerate(levels) if level is matched) + fallback_levels
+    attempts = [(levels[0], False)] + [(level, True) for level in levels[:max(1, last + 1)]]
     for level, relight in attempts:
         aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, relight)
         if aligned is not None:

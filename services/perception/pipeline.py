@@ -31,6 +31,7 @@ from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Corresponde
 from services.perception.plausibility import implausible, inlier_floor
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
 from services.perception.search import bounding_box, grow_box, search_region
+from services.perception.support import supported_model
 from services.perception.template import Template, TemplateError, as_gray
 from shared.camera import CameraFileError, CameraModel
 
@@ -82,6 +83,11 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     #: before the descriptors re-detect: tracks alone drift (docs/perception.md)
     klt_max_unanchored: int = 2
     max_range_m: float = 30.0
+    #: the expected RMS corner error a detection's points must support (support.py), for
+    #: ``support_sigma_px`` of localisation noise per point: the richest model within it is
+    #: used (the homography, else an affine or similarity change of the last frame's)
+    support_bound_px: float = 3.0
+    support_sigma_px: float = 1.0
     #: homography refinement before the pose: "none"; "lk" (sparse Lucas-Kanade alignment of the
     #: template's corners on the target, alignment.py: sub-pixel, drift-free, a few ms); or "ecc"
     #: (dense photometric alignment, homography.refine_homography_ecc: sub-pixel, costs 5-20 ms)
@@ -103,6 +109,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
                 and self.max_aspect_change > 1 and self.min_template_features >= 4):
             raise ValueError("min_inlier_fraction in [0, 1), outside_margin >= 0, max_area_change > 1, "
                              "max_aspect_change > 1 and min_template_features >= 4 required")
+        if not (self.support_bound_px > 0 and self.support_sigma_px > 0):
+            raise ValueError("support_bound_px > 0 and support_sigma_px > 0 required")
         if not (0 <= self.roi_grow <= 4 and 0 <= self.lost_grow <= 8 and self.roi_max_pixels >= 64 * 48
                 and self.search_max_pixels >= 64 * 48 and self.threshold_px > 0):
             raise ValueError("roi_grow in [0, 4], lost_grow in [0, 8], roi_max_pixels and search_max_pixels >= 3072 "
@@ -131,7 +139,7 @@ class Detection:
     tilt_error_rad: float = 0.0
     processing_ms: float = 0.0
     matcher: str = ""
-    source: str = ""  # which path produced it: "klt" or a search.py region kind ("roi", "window", "centre", "coarse", "tile", "full")
+    source: str = ""  # which path produced it: "klt", "aligned" (the template from the last H) or a search.py region kind ("roi", "window", "centre", "coarse", "tile", "full")
     timestamp: float = 0.0
     extra: dict = field(default_factory=dict)
 
@@ -165,9 +173,12 @@ class Perception:
         self.roi: tuple[int, int, int, int] | None = None
         self.prior_R: np.ndarray | None = None
         self.previous_quad: np.ndarray | None = None  # the last frame's detection, for the jump checks
+        #: the last detection's homography (the prior of a change fitted to a few points, support.py)
+        self.previous_H: np.ndarray | None = None
         #: after a loss (search.py): the last detection before it, the searches since, and
         #: whether any frame was searched yet
         self.lost_quad: np.ndarray | None = None
+        self.lost_H: np.ndarray | None = None
         self.attempt = 0
         self.searched = False
         self.unanchored = 0  # consecutive KLT detections the template alignment did not confirm
@@ -175,16 +186,17 @@ class Perception:
     def reset(self) -> None:
         """Forget the target: the next search is an acquisition of the whole frame."""
         self.roi, self.prior_R, self.previous_quad, self.lost_quad, self.attempt, self.searched = None, None, None, None, 0, False
+        self.previous_H, self.lost_H = None, None
         if self.klt:
             self.klt.reset()
 
     def _miss(self) -> None:
         """A frame without the target: remember where it was last seen for the search plan."""
         if self.previous_quad is not None:  # the first miss after a detection
-            self.lost_quad, self.attempt = self.previous_quad, 0
+            self.lost_quad, self.lost_H, self.attempt = self.previous_quad, self.previous_H, 0
         else:
             self.attempt += 1
-        self.roi, self.prior_R, self.previous_quad, self.searched = None, None, None, True
+        self.roi, self.prior_R, self.previous_quad, self.previous_H, self.searched = None, None, None, None, True
         if self.klt:
             self.klt.reset()
 
@@ -206,6 +218,8 @@ class Perception:
         detection = None
         if self.klt is not None and self.klt.active:
             detection = self._try_klt(gray, camera)
+        if detection is None and self.klt is not None and self.previous_H is not None and self.levels:
+            detection = self._try_alignment(gray, camera)
         if detection is None:
             detection = self._search(gray, camera, width, height)
         if detection.detected:
@@ -217,8 +231,8 @@ class Perception:
                 self.unanchored = 0
             if detection.pose is not None:
                 self.prior_R = detection.pose.R
-            self.previous_quad = detection.corners
-            self.lost_quad, self.attempt, self.searched = None, 0, True
+            self.previous_quad, self.previous_H = detection.corners, detection.H
+            self.lost_quad, self.lost_H, self.attempt, self.searched = None, None, 0, True
         else:
             self._miss()
         return self._finish(detection, start, stamp)
@@ -273,6 +287,21 @@ class Perception:
             self.klt.seed(self.template, gray, detection.H)
         return detection
 
+    def _try_alignment(self, gray: np.ndarray, camera) -> Detection | None:
+        """The template aligned from the last frame's homography (alignment.py), or None (search);
+        the klt matcher's step between its tracks and the descriptors. Frame-to-frame tracks die where the view changes between frames faster than the target
+        moves (a motion blur whose direction changes with every shake); the template, matched
+        at a coarser level when the view is blurred, still aligns, and a few milliseconds'
+        alignment anchored to the template replaces a search that finds few features in a
+        blurred window."""
+        aligned = align_to_template(self.levels, gray, self.previous_H)
+        if aligned is None:
+            return None
+        corr = Correspondences(aligned.template_pts, aligned.image_pts, aligned.tracked)
+        height, width = gray.shape
+        detection = self._estimate(corr, camera, (0, 0, width, height), "aligned", gray)
+        return detection if detection.detected else None
+
     def _refine(self, H: np.ndarray, gray: np.ndarray) -> np.ndarray:
         """ECC refinement of H on the target's bounding box (grown by a few pixels)."""
         height, width = gray.shape
@@ -306,6 +335,13 @@ class Perception:
             anchored = True
             if aligned.refined:
                 H, template_pts, image_pts = aligned.H, aligned.template_pts, aligned.image_pts
+        prior = self.previous_H if self.previous_H is not None else self.lost_H
+        supported = supported_model(H, template_pts, image_pts, self.template.corners, prior,
+                                    cfg.support_sigma_px, cfg.support_bound_px, cfg.threshold_px)
+        if supported is None:
+            return Detection(False, f"{len(template_pts)} points too clustered to place the target's corners within "
+                                    f"{cfg.support_bound_px:g} px", inliers=fit.n_inliers, **base)
+        H, template_pts, image_pts = supported.H, template_pts[supported.inliers], image_pts[supported.inliers]
         corners = project(H, self.template.corners)
         reason = implausible(corners, gray.shape[::-1], self.previous_quad, cfg.outside_margin, cfg.max_area_change, cfg.max_aspect_change)
         if reason:
@@ -333,7 +369,7 @@ class Perception:
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source,
             extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored,
-                   "aligned": aligned is not None},
+                   "aligned": aligned is not None, "model": supported.model, "corner_error_px": supported.corner_error_px},
         )
 
 

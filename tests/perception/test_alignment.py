@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from services.perception.alignment import align_to_template, apparent_scale, match_light, template_levels
+from services.perception.alignment import align_to_template, apparent_scale, level_to_template, match_light, template_levels
 from services.perception.homography import project
 from services.perception.template import TemplateError, rectify_quad
 
@@ -32,6 +32,33 @@ def test_alignment_pulls_a_homography_a_few_pixels_off_back_to_sub_pixel(scene):
     aligned = align_to_template(template_levels(template), frame, off)
     assert aligned is not None and len(aligned.template_pts) >= 50
     assert corner_error(aligned.H, truth, size) < 0.3
+
+
+def test_level_pixels_map_to_the_template_pixels_pyrdown_centres_them_on():
+    """A blob at template pixel (20, 30) sits at level pixel (10, 15) after one cv2.pyrDown
+    and (5, 7.5) after two: the map of level pixels to template pixels is x / scale."""
+    x = np.arange(64.0)
+    X, Y = np.meshgrid(x, x)
+    image = np.exp(-((X - 20.0) ** 2 + (Y - 30.0) ** 2) / (2 * 4.0 ** 2)).astype(np.float32)
+    for scale in (0.5, 0.25):
+        image = cv2.pyrDown(image)
+        ys, xs = np.mgrid[: image.shape[0], : image.shape[1]]
+        centroid = np.array([[(image * xs).sum() / image.sum(), (image * ys).sum() / image.sum()]])
+        assert project(level_to_template(scale), centroid)[0] == pytest.approx([20.0, 30.0], abs=0.01)
+
+
+@pytest.mark.parametrize("scale", [0.4, 0.5])
+def test_alignment_of_a_small_view_works_at_a_coarse_level_without_a_bias(scene, scale):
+    """The target at under half the template's size (blurred as a camera integrates) is aligned
+    on a coarser level of the template's pyramid; its corners land where the true homography
+    puts them (a half-pixel convention error there had shifted them 0.23-0.28 px)."""
+    template, _, _ = scene
+    truth = np.array([[scale, 0.03, 200.0], [-0.02, scale, 150.0], [1e-4, -5e-5, 1.0]])
+    frame = cv2.warpPerspective(cv2.GaussianBlur(template, (0, 0), 0.5 / scale), truth, (640, 480), borderValue=90)
+    off = np.array([[1.0, 0.0, 1.0], [0.0, 1.0, -0.8], [0.0, 0.0, 1.0]]) @ truth
+    aligned = align_to_template(template_levels(template), frame, off)
+    assert aligned is not None and aligned.refined
+    assert corner_error(aligned.H, truth, template.shape[::-1]) < 0.15
 
 
 def test_alignment_gives_up_on_a_frame_without_the_target(scene):

@@ -204,3 +204,20 @@ def test_klt_reseeds_when_its_tracks_cover_too_little_of_the_template(enrolment,
     assert klt.coverage((w, h)) < 0.5 * coverage
     d = perception.process(frame)
     assert d.detected and d.source == "klt" and klt.coverage((w, h)) >= 0.75  # re-seeded over the whole target
+
+
+def test_when_the_tracks_die_the_template_is_aligned_from_the_last_homography(enrolment, camera, render):
+    """No tracks left (a blur that changes direction every frame kills them) and the target
+    moved a little: the template aligned from the last frame's H finds it (no search), with
+    the pose of the new view; a frame the template does not align on falls back to the search."""
+    perception = make(enrolment, camera, matcher="klt")
+    assert perception.process(render(yaw_deg=10, tz=1.7)[0]).source == "full"
+    perception.klt.reset()
+    frame, R, t = render(yaw_deg=12, tz=1.72, tx=0.01)
+    d = perception.process(frame)
+    assert d.detected and d.source == "aligned", (d.source, d.reason)
+    assert abs(math.degrees(d.pose.angles[2]) - 12) < 1.0 and abs(d.pose.tz - 1.72) < 0.03
+    assert perception.klt.active  # tracks seeded again from the aligned view
+    perception.klt.reset()
+    blank = np.full_like(frame, 90)
+    assert perception.process(blank).source != "aligned"
