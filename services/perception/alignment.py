@@ -13,26 +13,26 @@ template, never to the previous frame, so errors do not accumulate (no template 
 Matthews, Ishikawa & Baker 2004). Feature positions carry about a pixel of localisation
 noise each; LK on the template's intensity patterns measures to a tenth of one.
 
-The template's finest level comes first, whatever the target's size: a view seen smaller
-than the template, warped back, is an upsampled blur of it, and a symmetric blur does not
-move the minimum of LK's sum of squared differences (the cross-correlation of a pattern with
-its blurred self peaks at zero shift), it only flattens it, while the finest level holds the
-most points. (Aligning a small view on the coarser level its size matched, as before, was
-no better and fewer points measured it: at a third of the clip's size the median corner
-error was 0.99 px there and 0.58 px at the finest level, docs/perception.md.) Coarser levels
-(every level halves the template) are the fallbacks when the finest does not align: a view
-blurred beyond what LK's window captures. And a refinement is kept only where it pays: when
-the template correlates better (normalised cross-correlation) with the image warped by the
-refined H than by the one it started from.
+The level: the coarsest level of the template's pyramid (every level halves it) still at
+least as fine as the view (the smallest local scale over the template: a foreshortened side
+counts); the finest for a view larger than the template. A coarser level throws away detail
+the image holds (at a third of the clip's size the level its size nearly matched, a quarter,
+gave a 0.99 px median corner error, half gave 0.59: docs/perception.md); a finer one computes
+more level pixels than the image has (the finest level, 0.58 px, cost twice the time): a view
+seen smaller than the level, warped back, is an upsampled blur of it, and a symmetric blur
+does not move the minimum of LK's sum of squared differences, it only flattens it. The limits
+of the forward-backward check and of a confirmation are in pixels of the coarser of the level
+and the image. A refinement is kept only where it pays: when the template correlates better
+(normalised cross-correlation) with the image warped by the refined H than by the one it
+started from.
 
 Light: LK assumes the template's intensities; a dimmer, brighter or lower-contrast view
 biases every measured residual (it drifted a tracked target 16 px on a clip dimmed to a
 quarter). The warped image is brought to the template's light first (gain and bias from
 robust, per-cell statistics: exact for a global affine change of light, first order for a
 gamma, unmoved by an occluder over part of the target). Blur: a blurred view matches a
-coarser level of the template better, so when the finest level does not align, the coarser
-ones are tried down to ``fallback_levels`` beyond the level the target's size matches (the
-smallest local scale over the template: a foreshortened side counts).
+coarser level of the template better, so when the chosen level does not align, the next
+coarser ones are tried (at most ``fallback_levels``).
 """
 from __future__ import annotations
 
@@ -86,11 +86,14 @@ def apparent_scale(H: np.ndarray, template_size: tuple[int, int]) -> float:
 
 
 def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
-    """The finest level not finer than the target's apparent scale (at most one octave coarser)."""
+    """The coarsest level still at least as fine as the target's apparent ``scale`` (the
+    finest when the target is seen larger than the template): it discards none of the detail
+    the image holds, and computes no more level pixels than that needs."""
+    chosen = levels[0]
     for level in levels:
-        if level.scale <= max(scale, 1e-6) * 1.5:
-            return level
-    return levels[-1]
+        if level.scale >= scale:
+            chosen = level
+    return chosen
 
 
 def correlation(a: np.ndarray, b: np.ndarray) -> float:
@@ -138,8 +141,14 @@ def level_to_template(scale: float) -> np.ndarray:
 
 
 def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
-              threshold_px: float, confirm_px: float, relight: bool) -> Alignment | None:
-    """One attempt at one level (align_to_template); ``relight``: under the template's light."""
+              threshold_px: float, confirm_px: float, relight: bool, view_scale: float) -> Alignment | None:
+    """One attempt at one level (align_to_template); ``relight``: under the template's light;
+    ``view_scale``: the target's apparent scale (image px per template px)."""
+    # The forward-backward and confirmation limits are in pixels of the coarser of the level
+    # and the image: a view seen smaller than the level is measured to a fraction of its own
+    # pixels, not of the level's (a view at 0.3 on the level at 0.5: 0.25 level px would ask 0.15 image px).
+    per_px = max(1.0, level.scale / max(view_scale, 1e-6))
+    fb_max_px, confirm_px = fb_max_px * per_px, confirm_px * per_px
     if len(level.points) < min_points:
         return None
     s = level.scale
@@ -186,17 +195,17 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     few points align (the caller keeps the unrefined H). ``image`` gray, full frame.
 
     Attempts in order of what they assume, each only when the one before did not align: the
-    finest level as the image is; the same under the template's light; then the coarser levels
-    under the template's light, down to ``fallback_levels`` beyond the one the target's size
-    matches (a blurred or small view)."""
+    level the target's size asks for (pick_level), as it is; the same under the template's
+    light; then up to ``fallback_levels`` coarser levels under the template's light (a blurred view)."""
     if not levels:
         return None
     template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
-    matched = pick_level(levels, apparent_scale(H, template_size))
-    last = next(i for i, level in enumerate(levels) if level is matched) + fallback_levels
-    attempts = [(levels[0], False)] + [(level, True) for level in levels[:max(1, last + 1)]]
+    view_scale = apparent_scale(H, template_size)
+    matched = pick_level(levels, view_scale)
+    first = next(i for i, level in enumerate(levels) if level is matched)
+    attempts = [(matched, False)] + [(level, True) for level in levels[first:first + 1 + fallback_levels]]
     for level, relight in attempts:
-        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, relight)
+        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, relight, view_scale)
         if aligned is not None:
             return aligned
     return None

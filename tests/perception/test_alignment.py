@@ -3,7 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from services.perception.alignment import align_to_template, apparent_scale, level_to_template, match_light, template_levels
+from services.perception.alignment import (align_to_template, apparent_scale, level_to_template, match_light, pick_level,
+                                            template_levels)
 from services.perception.homography import project
 from services.perception.template import TemplateError, rectify_quad
 
@@ -65,6 +66,16 @@ def test_alignment_gives_up_on_a_frame_without_the_target(scene):
     template, _, truth = scene
     blank = np.full((480, 640), 90, np.uint8)
     assert align_to_template(template_levels(template), blank, truth) is None
+
+
+def test_the_level_is_the_coarsest_still_as_fine_as_the_view(scene):
+    levels = template_levels(scene[0])
+    assert [level.scale for level in levels][:3] == [1.0, 0.5, 0.25]
+    assert pick_level(levels, 1.3) is levels[0]  # seen larger than the template: the finest
+    assert pick_level(levels, 0.6) is levels[0]  # the half level would discard detail the view holds
+    assert pick_level(levels, 0.5) is levels[1]
+    assert pick_level(levels, 0.32) is levels[1]  # not the quarter level, coarser than the view
+    assert pick_level(levels, 0.01) is levels[-1]
 
 
 def test_apparent_scale_of_a_zoom():
