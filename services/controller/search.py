@@ -17,18 +17,18 @@ time, and says what to do:
   and a restarted tracker's fresh track has no past here (the controller's memory of the
   one before the restart would start a sweep that turns the camera away from the person).
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
-  looks there for ``look_s``, then steps and stares either side of it: it turns by
-  ``look_step_rad`` at a time (less than the view's width, so that looks overlap), first
-  toward the side the person was moving across the view, out and back, holding each look for
-  the move (at ``sweep_rate_rad_s``, the PTU's speed) and ``look_s``. A camera that sweeps
-  continuously sees nothing: at the PTU's 51 deg/s the 21 ms exposure smears the frame by
-  about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
+  looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
+  looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
+  overlap, out to one side and back, then the other), first toward the side the person was
+  leaving the view to, holding each look for the move (at ``sweep_rate_rad_s``, the PTU's
+  speed) and ``look_s``. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
+  the sim's 20 ms exposure smears the frame by about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
   view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
   the tracker's covariance) beyond ``view_half_width_rad`` either side of the camera's axis
   (where perception's last-seen search window lies), at most ``sweep_half_width_rad`` (also
   the width when the uncertainty is unknown). A fresh prediction is held, not swept away
-  from; the sweep opens as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
+  from; the looks open out as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
   until it is within reach. For the first ``pursue_s`` of the search (0, off, by default) the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
