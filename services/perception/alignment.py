@@ -154,8 +154,8 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
     s = level.scale
     # Level pixel x -> template pixel x / s -> image: cv2.pyrDown centres its output pixel i on
     # input pixel 2 i (its 5x5 kernel), not on the middle of the pair (2 i + 0.5, as a box
-    # filter would); the centre convention shifted every coarse-level fit by 0.5 template px
-    # per level (tests/perception/test_alignment.py).
+    # filter would); the centre convention shifted every coarse-level fit by 0.5 / s - 0.5
+    # template px (tests/perception/test_alignment.py).
     from_level = level_to_template(s)
     H_level = H @ from_level
     h, w = level.image.shape
