@@ -89,13 +89,15 @@ def enrolment_frame(world: WorldConfig, start_distance_m: float, seed: int):
 
 
 def world_files(world: WorldConfig, run_dir: Path, start_distance_m: float, seed: int, matcher: str) -> WorldFiles:
-    """Write perception's camera file and the template for ``world`` into ``run_dir``."""
+    """Write the camera files (``camera.json``, the sim's own; perception's) and the template for
+    ``world`` into ``run_dir``."""
     import cv2
 
     from services.capture import render
     from shared.camera import CameraModel, sim_camera
 
     camera = sim_camera()
+    camera.save(run_dir / "camera.json")  # the exact one: capture's, and perception's without sensor errors
     template_path = run_dir / "template.png"
     if world.name == "ideal":
         template = render.fronto_parallel_template(start_distance_m)
@@ -115,8 +117,6 @@ def world_files(world: WorldConfig, run_dir: Path, start_distance_m: float, seed
     # as a user enrols: the width the picture shows at the distance they measured, through their
     # calibration (follow enrol --width-from-distance; the tape's width is recorded beside it)
     distance_m = start_distance_m * (1.0 + ENROL_DISTANCE_ERROR) if world.sensor_errors else start_distance_m
-    if not perception_camera.exists():
-        camera.save(perception_camera)
     command = [sys.executable, "-m", "follow", "enrol", "--image", str(frame_path), "--box", *map(str, box),
                "--width-m", f"{width_m:.4f}", "--distance-m", f"{distance_m:.4f}", "--width-from-distance",
                "--camera", str(perception_camera), "--matcher", matcher, "--out", str(template_path), "--json"]

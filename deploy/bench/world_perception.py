@@ -43,7 +43,6 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
     cv2.setNumThreads(1)
     world = world_preset(world_name)
     folder = Path(tempfile.mkdtemp(prefix="world-perception-"))
-    sim_camera().save(folder / "camera.json")
     files = world_files(world, folder, distance_m, seed, "sift")
     perception = build_perception(PerceptionServiceConfig(template=str(files.template), template_width_m=files.template_width_m,
                                                           camera=str(files.perception_camera)))

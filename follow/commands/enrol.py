@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
         "width_m": width_m,
         "height_m": width_m * h / w,
         "width_tape_m": args.width_m,
-        "width_from_distance": bool(args.width_from_distance),
+        "width_from_distance": args.width_from_distance,
         "features": features,
         "matcher": args.matcher,
         "distance_m": args.distance_m,

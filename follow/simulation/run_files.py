@@ -11,10 +11,6 @@ from shared.platform import DESIGN_LIMITS
 
 def write_run_files(opts, run_dir: Path) -> Path:
     """Camera file, enrolled template and the TOML config every service reads (its path)."""
-    from shared.camera import sim_camera
-
-    camera = sim_camera()
-    camera.save(run_dir / "camera.json")
     files = world_files(opts.world, run_dir, opts.desired_range_m, opts.seed, opts.matcher)  # EnrolError: the caller's
     # The code's default speed limits are the robot's safe ones (0.7 m/s); the scenarios walk
     # at 1-1.5 m/s, so the sim declares the thesis's design maxima (2 m/s, pi/2 rad/s).

@@ -42,7 +42,7 @@ from services.controller.law_registry import LAW_NAMES, make_law
 from services.controller.laws import Gains, Limits
 from services.controller.ptu import PtuConfig
 from services.controller.safety import (LeadSpeed, SafetyConfig, obstacle_clearance, obstacle_speed_limit,
-                                        person_speed_limit)
+                                        person_speed_limit, speed_behind)
 from services.controller.search import SearchConfig
 
 
@@ -219,14 +219,17 @@ class ControlLoop:
                 self.counters["sonar_stale"] += 1
             else:
                 person_xy = (range_m * math.cos(bearing_rad), range_m * math.sin(bearing_rad))  # base frame
+                # the clearance ahead: the cap when driving forward, and the lead's track
+                ahead = obstacle_clearance(1.0, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
+                                           sonar.max_range_m, c.corridor_half_width_m, person_xy, c.person_echo_radius_m)
                 if sonar.stamp != self._sonar_stamp:  # a new reading: how fast does the echo ahead move?
                     self._sonar_stamp = sonar.stamp
-                    ahead = obstacle_clearance(1.0, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
-                                               sonar.max_range_m, c.corridor_half_width_m, person_xy,
-                                               c.person_echo_radius_m)
                     self.lead.add(sonar.stamp, ahead, self.v)  # the last command stands for the robot's speed
-                slowed = obstacle_speed_limit(v, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
-                                              sonar.max_range_m, c, person_xy, self.lead.speed())
+                if v > 0:
+                    slowed = speed_behind(v, ahead, self.lead.speed(), c) if math.isfinite(ahead) else v
+                else:  # standing or reversing: the rear array's clearance
+                    slowed = obstacle_speed_limit(v, sonar.ranges_m, sonar.x_m, sonar.y_m, sonar.heading_rad,
+                                                  sonar.max_range_m, c, person_xy)
                 if slowed != v:
                     v = slowed
                     self.counters["obstacle_limited"] += 1

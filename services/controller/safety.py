@@ -99,15 +99,15 @@ def obstacle_clearance(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_
 
 
 def obstacle_speed_limit(v_m_s: float, ranges_m, x_m, y_m, heading_rad, max_range_m: float,
-                         config: SafetyConfig = SafetyConfig(), person_xy=None, lead_m_s: float = 0.0) -> float:
-    """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) an obstacle in its direction
-    (the followed person at ``person_xy``, base frame, excepted); ``lead_m_s``: the obstacle's
-    own speed along the direction of forward travel (:class:`LeadSpeed`; 0: standing)."""
+                         config: SafetyConfig = SafetyConfig(), person_xy=None) -> float:
+    """``v_m_s`` slowed for (and stopped before ``obstacle_stop_m`` of) a standing obstacle in its
+    direction (the followed person at ``person_xy``, base frame, excepted); one that moves on:
+    :func:`speed_behind` with its :class:`LeadSpeed`."""
     clearance = obstacle_clearance(v_m_s, ranges_m, x_m, y_m, heading_rad, max_range_m, config.corridor_half_width_m,
                                    person_xy, config.person_echo_radius_m)
     if math.isinf(clearance):
         return v_m_s
-    return speed_behind(v_m_s, clearance, lead_m_s if v_m_s > 0 else 0.0, config)
+    return speed_behind(v_m_s, clearance, 0.0, config)
 
 
 def speed_behind(v_m_s: float, clearance_m: float, lead_m_s: float = 0.0, config: SafetyConfig = SafetyConfig()) -> float:

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import msgspec
+import numpy as np
 
 STATES = ("following", "searching", "given_up")
 
@@ -163,14 +164,8 @@ class BearingTrend:
         """The slope, or None when fewer than two detections lie within ``window_s`` of the
         newest, or the newest is older than 3 ``window_s`` at ``now`` (an old track's trend)."""
         if len(self._t) < 2 or now - self._t[-1] > 3.0 * self.window_s:
-            return None
-        t0 = self._t[-1]
-        ts = [t - t0 for t in self._t]
-        mt, mb = sum(ts) / len(ts), sum(self._b) / len(self._b)
-        var = sum((t - mt) ** 2 for t in ts)
-        if var <= 0.0:
-            return None
-        return sum((t - mt) * (b - mb) for t, b in zip(ts, self._b)) / var
+            return None  # (add keeps the times strictly increasing: two determine a slope)
+        return float(np.polyfit(np.asarray(self._t) - self._t[-1], np.asarray(self._b), 1)[0])
 
 
 def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
