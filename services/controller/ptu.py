@@ -10,7 +10,13 @@ centres the target is therefore::
     tilt = frame_tilt + tilt_error
 
 clipped to the unit's range. Referring the error to the pan of the *frame* (not to the
-PTU's present position) keeps a delayed measurement from being applied twice. While
+PTU's present position) keeps a delayed measurement from being applied twice. The same
+holds for the platform under the PTU: the pan is relative to the robot's base, so a robot
+that turned by ``base_turn`` (odometry, heading now minus heading at the frame's capture)
+since the frame was taken needs ``pan = frame_pan + pan_error - base_turn`` (at the 1.5 rad/s
+turns of a figure-eight and 0.15 s from capture to set-point, 13 deg that the thesis's
+set-point leaves to the next frame, while the turn carries the person towards the edge of
+the view). While
 perception is blind (a short gap) the pan follows the tracker's predicted bearing
 ``atan2(-tx, tz)`` (base-aligned state) and the tilt holds; when the target is lost the
 PTU holds its last set-point. A deadband keeps measurement noise from jittering the unit
@@ -33,10 +39,16 @@ class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     tilt_min_rad: float = -math.radians(47.0)
     tilt_max_rad: float = math.radians(31.0)
     deadband_rad: float = math.radians(0.3)
+    #: the slew speed asked of the unit (PS/TS; the driver clamps it to the unit's upper limit
+    #: PU/TU). The D46's power-on default is 1000 counts/s (51 deg/s); at that speed the PTU
+    #: trails a person whose bearing swings at 80-110 deg/s at a figure-eight's crossing.
+    speed_rad_s: float = math.radians(100.0)
 
     def validate(self) -> None:
         if not (self.pan_min_rad < self.pan_max_rad and self.tilt_min_rad < self.tilt_max_rad and self.deadband_rad >= 0):
             raise ValueError("ptu: need pan_min < pan_max, tilt_min < tilt_max, deadband >= 0")
+        if not (math.isfinite(self.speed_rad_s) and self.speed_rad_s > 0):
+            raise ValueError("ptu: speed_rad_s must be finite and positive")
 
 
 @dataclass(frozen=True)
@@ -62,12 +74,14 @@ class PtuAim:
             self.tilt = tilt
         return PtuSetpoint(self.pan, self.tilt, source)
 
-    def from_centroid(self, frame_pan: float, frame_tilt: float, pan_error: float, tilt_error: float) -> Optional[PtuSetpoint]:
-        """Set-point from one detection (eqs. 3.6.1, 3.6.2); None for non-finite input."""
-        values = (frame_pan, frame_tilt, pan_error, tilt_error)
+    def from_centroid(self, frame_pan: float, frame_tilt: float, pan_error: float, tilt_error: float,
+                      base_turn: float = 0.0) -> Optional[PtuSetpoint]:
+        """Set-point from one detection (eqs. 3.6.1, 3.6.2), less the robot's turn ``base_turn``
+        since the frame's capture (module docstring); None for non-finite input."""
+        values = (frame_pan, frame_tilt, pan_error, tilt_error, base_turn)
         if not all(math.isfinite(v) for v in values):
             return None
-        return self._set(frame_pan + pan_error, frame_tilt + tilt_error, "centroid")
+        return self._set(frame_pan + pan_error - base_turn, frame_tilt + tilt_error, "centroid")
 
     def from_bearing(self, tx: float, tz: float) -> Optional[PtuSetpoint]:
         """Pan towards a predicted target position (base-aligned frame), tilt held."""

@@ -20,8 +20,8 @@ time, and says what to do:
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
   overlap, out to one side and back, then the other), first toward the side the person was
-  leaving the view to, holding each look for the move (at ``sweep_rate_rad_s``, the PTU's
-  speed) and ``look_s``. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
+  leaving the view to, holding each look for the move (at the speed the PTU is asked to slew at,
+  ``[controller.ptu] speed_rad_s``) and ``look_s``. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
   the sim's 20 ms exposure smears the frame by about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
   view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
@@ -61,6 +61,8 @@ from typing import Optional
 import msgspec
 import numpy as np
 
+from services.controller.ptu import PtuConfig
+
 STATES = ("following", "searching", "given_up")
 
 
@@ -74,9 +76,6 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: plan of a lost target (the last-seen window, the frame's middle, the whole frame)
     look_s: float = 0.4
     sweep_half_width_rad: float = math.radians(40.0)
-    #: the PTU's speed between looks, for how long a move takes (the PTU-D46's 1000 counts/s of
-    #: this project's driver and emulator): the looks are timed by it
-    sweep_rate_rad_s: float = math.radians(51.4)
     #: at most this far between looks: a look finds a print 0.4 m wide 1.5 m away within
     #: +-23 deg of its axis (the sim camera sees +-31 deg), so looks 40 deg apart overlap
     look_step_rad: float = math.radians(40.0)
@@ -96,13 +95,12 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     view_half_width_rad: float = math.radians(10.0)
 
     def validate(self) -> None:
-        values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.sweep_rate_rad_s,
-                  self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
+        values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
                   self.view_half_width_rad, self.look_step_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
-        if self.look_step_rad <= 0 or self.sweep_rate_rad_s <= 0:
-            raise ValueError("search: look_step_rad and sweep_rate_rad_s must be positive")
+        if self.look_step_rad <= 0:
+            raise ValueError("search: look_step_rad must be positive")
 
 
 @dataclass(frozen=True)
@@ -182,8 +180,15 @@ def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
 
 
 class Search:
-    def __init__(self, config: SearchConfig = SearchConfig()):
+    """The follower's state machine (module docstring). ``pan_speed_rad_s``: the speed the PTU
+    is asked to slew at (``[controller.ptu] speed_rad_s``): each look is held for its move at
+    that speed and ``look_s``."""
+
+    def __init__(self, config: SearchConfig = SearchConfig(), pan_speed_rad_s: float = PtuConfig().speed_rad_s):
+        if not (math.isfinite(pan_speed_rad_s) and pan_speed_rad_s > 0):
+            raise ValueError("search: the PTU's speed must be finite and positive")
         self.config = config
+        self.pan_speed_rad_s = pan_speed_rad_s
         self.state = "following"
         self.since = 0.0
         self.bearing = 0.0
@@ -246,7 +251,7 @@ class Search:
             before_offset = looks[self._look % len(looks)]
             self._look += 1
             move = abs(looks[self._look % len(looks)] - before_offset)
-            self._look_from, self._look_for = now, move / c.sweep_rate_rad_s + c.look_s
+            self._look_from, self._look_for = now, move / self.pan_speed_rad_s + c.look_s
         offset = self._side * looks[self._look % len(looks)]
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0

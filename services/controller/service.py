@@ -33,7 +33,9 @@ import time
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim
 from services.controller.search import BearingTrend, Search, bearing_rate, bearing_sigma
-from shared.messages import FollowerState, Header, PoseMeasurement, PtuCommand, Sonar, TrackerState, VelocityCommand, header
+from shared.messages import (FollowerState, Header, Odometry, PoseMeasurement, PtuCommand, Sonar, TrackerState,
+                             VelocityCommand, header)
+from shared.odometry_history import OdometryHistory
 
 PTU_KEEPALIVE_S = 0.5
 FOLLOWER_KEEPALIVE_S = 1.0
@@ -50,7 +52,14 @@ async def main(ctx) -> None:
     config = ctx.section(ControllerConfig)
     loop = ControlLoop(config)
     aim = PtuAim(config.ptu)
-    search = Search(config.search)
+    search = Search(config.search, config.ptu.speed_rad_s)
+    odometry = OdometryHistory(horizon_s=2.0)  # the robot's turn since a frame's capture, for the PTU
+
+    def on_odom(msg: Odometry) -> None:
+        if not odometry.add(msg.header.stamp, msg.x_m, msg.y_m, msg.theta_rad, msg.v_m_s, msg.omega_rad_s):
+            ctx.count("odom_refused")
+
+    ctx.bus.subscribe(ctx.keys.odom, Odometry, on_odom)
     trend = BearingTrend()  # where the last detections were heading across the view
     follower_pub = ctx.bus.publisher(ctx.keys.follower)
     follower_seq = 0
@@ -107,7 +116,8 @@ async def main(ctx) -> None:
             if looking.pan_rad is not None:  # searching: a detection the tracker refused must not steer it
                 setpoint = aim.toward(looking.pan_rad)
             elif pose is not None and pose.detected:
-                setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad)
+                setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad,
+                                             odometry.turned(pose.header.capture_stamp, wall))
             elif cmd.reason == "predict" and state is not None:
                 setpoint = aim.from_bearing(state.tx, state.tz)
             target = (aim.pan, aim.tilt)
@@ -115,7 +125,7 @@ async def main(ctx) -> None:
             if setpoint is not None and (target != last_ptu[0] or now_m - last_ptu[1] > PTU_KEEPALIVE_S):
                 ptu_seq += 1
                 capture = pose.header.capture_stamp if pose is not None else None
-                ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt))
+                ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt, config.ptu.speed_rad_s))
                 last_ptu = (target, now_m)
                 ctx.count("ptu_out")
             if not woke_early:

@@ -44,7 +44,7 @@ import numpy as np
 
 from services.tracker import models
 from services.tracker.models import PoseSample
-from services.tracker.odometry import OdometryHistory
+from shared.odometry_history import OdometryHistory
 
 MODELS = tuple(models.MODELS)
 

@@ -2,7 +2,7 @@
 
 Not `follow sim`: no rendering, no perception, no processes. The person walks a scenario
 (services/sim/scenarios.py); the robot is a unicycle with the controller's limits; the PTU
-pans toward its set-point at ``PTU_RATE_RAD_S`` (the PTU-D46's speed in the emulator and the
+pans toward its set-point at ``[controller.ptu] speed_rad_s`` (the speed the controller asks of the unit; the
 driver); an idealised detector sees the person every ``FRAME_S`` while they are inside the
 camera's field of view (+-``HALF_FOV_RAD`` about the pan), 0.5-4 m away, at most 60 deg of yaw
 to the line of sight (Table 4.1) and the person's image moves slower than ``BLUR_RATE_RAD_S``
@@ -23,18 +23,18 @@ import numpy as np
 
 from services.controller import laws
 from services.controller.loop import ControllerConfig, ControlLoop, StateInput
-from services.controller.ptu import PtuAim
+from services.controller.ptu import PtuAim, PtuConfig
 from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
 from shared.geometry import wrap_angle as wrap
+from shared.odometry_history import OdometryHistory
 
 DT_S = 0.05  # control ticks (20 Hz)
 FRAME_S = 0.1  # detections at 10 Hz
 DELAY_S = 0.1  # capture to measurement
 HALF_FOV_RAD = math.radians(30.0)  # the sim camera: atan(320 / 525) = 31 deg
-PTU_RATE_RAD_S = math.radians(51.4)  # 1000 counts/s of 185 arc-seconds
 #: 0.6 rad/s for the sim's 20 ms exposure at 525 px focal length: a 6 px smear, where
 #: perception lost the person 2.7 m away in re-rendered frames of a sim run's sweep
 BLUR_RATE_RAD_S = 0.6
@@ -52,11 +52,14 @@ class Result:
 
 
 def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: float = 30.0,
-        desired_range_m: float = 1.5, search_config: SearchConfig = SearchConfig()) -> Result:
+        desired_range_m: float = 1.5, search_config: SearchConfig = SearchConfig(),
+        ptu_config: PtuConfig = PtuConfig()) -> Result:
     sc = Scenario(scenario, speed, seed)
     rng = np.random.default_rng(seed)
-    config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config)
-    loop, search, aim = ControlLoop(config), Search(config.search), PtuAim(config.ptu)
+    config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config,
+                              ptu=ptu_config)
+    loop, search, aim = ControlLoop(config), Search(config.search, config.ptu.speed_rad_s), PtuAim(config.ptu)
+    odometry = OdometryHistory()
     trend = BearingTrend()
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
@@ -82,11 +85,12 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             noisy = np.array([tx, tz, phi]) + rng.normal(0.0, NOISE)
             pending.append((t + DELAY_S, t, noisy, pan, wrap(bearing - pan)))
         tracker.add_odometry(t, xr, yr, th, loop.v, loop.omega)
+        odometry.add(t, xr, yr, th, loop.v, loop.omega)
         centroid = None
         while pending and pending[0][0] <= t + 1e-9:
             _, t_capture, z, frame_pan, pan_error = pending.popleft()
             if tracker.update(PoseSample(t_capture, *z, 0.3), arrived=t) in ("init", "fused", "reset"):
-                centroid, capture = (frame_pan, pan_error), t_capture
+                centroid, capture = (frame_pan, pan_error, odometry.turned(t_capture, t)), t_capture
             trend.add(t_capture, frame_pan + pan_error)
         est = tracker.estimate(t)
         known = est.status in ("tracking", "predicting") or (est.status == "lost" and est.coasted)
@@ -107,10 +111,10 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         if looking.pan_rad is not None:
             aim.toward(looking.pan_rad)
         elif centroid is not None:
-            aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0)
+            aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0, centroid[2])
         elif cmd.reason == "predict":
             aim.from_bearing(est.tx, est.tz)
-        step = PTU_RATE_RAD_S * DT_S
+        step = config.ptu.speed_rad_s * DT_S
         pan += min(max(aim.pan - pan, -step), step)
         now_in_camera = wrap(bearing - pan)
         image_rate = 0.0 if in_camera is None else wrap(now_in_camera - in_camera) / DT_S

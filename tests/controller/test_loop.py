@@ -131,6 +131,17 @@ def test_ptu_setpoint_is_frame_angle_plus_centroid_error_clipped_with_deadband()
     assert aim.from_bearing(math.inf, 1.0) is None
 
 
+def test_ptu_setpoint_takes_off_the_robots_turn_since_the_frame():
+    """The pan is relative to the base: a robot that turned 0.2 rad left since the frame's capture
+    needs the pan 0.2 rad further right to look where the frame saw the person."""
+    aim = PtuAim(PtuConfig())
+    sp = aim.from_centroid(0.3, 0.1, 0.05, -0.02, base_turn=0.2)
+    assert (sp.pan_rad, sp.tilt_rad) == (pytest.approx(0.15), pytest.approx(0.08))
+    assert aim.from_centroid(0.3, 0.1, 0.05, -0.02, base_turn=math.nan) is None
+    with pytest.raises(ValueError):
+        PtuConfig(speed_rad_s=0.0).validate()
+
+
 def test_a_pursued_loss_drives_on_the_coasted_prediction_within_every_limit():
     """While the search pursues, a lost state with a coasted estimate is followed like a
     prediction (reason pursue), the safety limits included; without pursue, or without an

@@ -6,8 +6,9 @@ import pytest
 from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma, look_offsets
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
-                      sweep_rate_rad_s=math.radians(80), pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
+                      pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
                       look_step_rad=math.radians(20))
+PAN_SPEED = math.radians(80)  # the PTU's slew speed the looks are timed by
 
 
 def test_look_offsets_go_out_and_back_either_side_a_step_apart():
@@ -32,13 +33,13 @@ def holds(pans, dt):
 
 
 def test_no_search_before_a_target_was_ever_followed():
-    search = Search(CONFIG)
+    search = Search(CONFIG, PAN_SPEED)
     step = search.step("lost", None, 3.0, 0.0)
     assert (step.state, step.pan_rad, step.omega_rad_s) == ("following", None, 0.0)
 
 
 def test_loss_looks_at_the_predicted_bearing_then_sweeps_then_gives_up():
-    search = Search(CONFIG)
+    search = Search(CONFIG, PAN_SPEED)
     assert search.step("tracking", None, 0.05, 0.0).state == "following"
     first = search.step("lost", math.radians(30), 3.0, 1.0)
     assert first.state == "searching" and first.changed and first.since == 1.0
@@ -59,7 +60,7 @@ def test_loss_looks_at_the_predicted_bearing_then_sweeps_then_gives_up():
 
 
 def test_a_bearing_beyond_the_ptus_reach_turns_the_platform_in_place_toward_it():
-    search = Search(CONFIG)
+    search = Search(CONFIG, PAN_SPEED)
     search.step("tracking", None, 0.05, 0.0)
     step = search.step("lost", math.radians(-170), 3.0, 0.5)
     assert step.pan_rad == pytest.approx(math.radians(-150)) and step.omega_rad_s == pytest.approx(-0.8)
@@ -69,7 +70,7 @@ def test_a_bearing_beyond_the_ptus_reach_turns_the_platform_in_place_toward_it()
 
 
 def test_re_detection_ends_the_search_and_blind_or_stale_change_nothing():
-    search = Search(CONFIG)
+    search = Search(CONFIG, PAN_SPEED)
     search.step("tracking", None, 0.05, 0.0)
     search.step("lost", 0.5, 3.0, 1.0)
     assert search.step("blind", None, 0.5, 2.0).state == "searching"
@@ -79,7 +80,7 @@ def test_re_detection_ends_the_search_and_blind_or_stale_change_nothing():
 
 
 def test_a_coasting_track_counts_as_followed_and_ends_a_search():
-    search = Search(CONFIG)
+    search = Search(CONFIG, PAN_SPEED)
     search.step("predicting", None, 0.1, 0.0)  # the loop ticked only between fusions
     assert search.step("lost", 0.3, 3.0, 1.0).state == "searching"
     assert search.step("predicting", None, 0.1, 2.0).state == "following"  # re-initialised after the loss
@@ -115,7 +116,7 @@ def test_how_long_the_track_coasted_is_the_trackers_own_clock():
 
 def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
     search = Search(SearchConfig(give_up_after_s=10.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
-                                 sweep_rate_rad_s=math.radians(80), look_step_rad=math.radians(20)))
+                                 look_step_rad=math.radians(20)), PAN_SPEED)
     search.step("tracking", 0.2, 0.05, 0.0)  # the last known bearing: a tracked one
     assert search.step("lost", None, 3.0, 0.1).pan_rad == pytest.approx(0.2)  # perception died: searching there
     # blind (no pose message) and stale (no tracker): the PTU holds the bearing, it does not sweep
@@ -135,7 +136,9 @@ def test_config_validation():
     with pytest.raises(ValueError):
         SearchConfig(give_up_after_s=0.0).validate()
     with pytest.raises(ValueError):
-        SearchConfig(sweep_rate_rad_s=math.nan).validate()
+        SearchConfig(look_step_rad=0.0).validate()
+    with pytest.raises(ValueError):
+        Search(SearchConfig(), math.nan)  # the PTU's speed times the looks
 
 
 def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s():
@@ -159,7 +162,7 @@ def test_bearing_sigma_to_first_order():
 
 
 def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_view():
-    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(45), sweep_rate_rad_s=math.radians(90),
+    config = SearchConfig(look_s=0.2, sweep_half_width_rad=math.radians(45),
                           view_half_width_rad=math.radians(20), sweep_sigmas=2.0)
     search = Search(config)
     search.step("tracking", None, 0.05, 0.0)

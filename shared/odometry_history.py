@@ -1,4 +1,4 @@
-"""The robot's recent odometry poses, interpolated at the capture times of measurements."""
+"""The robot's recent odometry poses, interpolated at the capture times of measurements (tracker) and of frames (controller)."""
 from __future__ import annotations
 
 import math
@@ -27,6 +27,12 @@ class OdometryHistory:
             self.samples.popleft()
             self.times.popleft()
         return True
+
+    def turned(self, since: float, until: float) -> float:
+        """The heading change (rad, counter-clockwise) from ``since`` to ``until``; 0 without history."""
+        if not self.samples:
+            return 0.0
+        return wrap(self.pose(until)[2] - self.pose(since)[2])
 
     def pose(self, t: float) -> tuple[float, float, float]:
         """Robot pose at ``t``: interpolated inside the history, extrapolated (<= 0.5 s) after it."""

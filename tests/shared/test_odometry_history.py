@@ -1,9 +1,9 @@
-"""The odometry history: interpolation at capture times, short extrapolation, refusals."""
+"""The odometry history: interpolation at capture times, short extrapolation, refusals, turns."""
 import math
 
 import pytest
 
-from services.tracker.odometry import OdometryHistory
+from shared.odometry_history import OdometryHistory
 
 
 def test_interpolates_inside_and_extrapolates_at_most_half_a_second_after():
@@ -27,3 +27,13 @@ def test_refuses_non_finite_and_backwards_samples_and_forgets_old_ones():
     for k in range(1, 6):
         assert history.add(10.0 + k, float(k), 0.0, 0.0)
     assert history.times[0] >= 15.0 - 2.0
+
+
+def test_turned_is_the_heading_change_the_short_way_round():
+    history = OdometryHistory()
+    assert history.turned(0.0, 1.0) == 0.0  # no history: no turn known
+    history.add(0.0, 0.0, 0.0, 3.0, 0.0, 0.4)
+    history.add(1.0, 0.0, 0.0, -2.9, 0.0, 0.4)  # through +-pi: 0.383 rad to the left
+    assert history.turned(0.0, 1.0) == pytest.approx(2 * math.pi - 5.9)
+    assert history.turned(1.0, 0.0) == pytest.approx(5.9 - 2 * math.pi)
+    assert history.turned(1.0, 1.25) == pytest.approx(0.1)  # extrapolated at the last turn rate
