@@ -12,17 +12,18 @@ VelocityCommand whose ``capture_stamp`` is that of the state used (latency accou
 A ``blind`` state (the chain upstream is broken) also wakes the loop at once, like a fresh
 measurement, so that its zero goes out without waiting for the tick.
 The PTU set-point follows each new detection's centroid (perception/pose, eqs. 3.6.1,
-3.6.2), or the tracker's predicted bearing while it is predicting, or the search's look and
+3.6.2) less the robot's turn since the frame's capture (``hardware/odom``, ptu.py), or the tracker's predicted bearing while it is predicting, or the search's look and
 sweep after a loss (search.py, ``[controller.search]``: it also turns the platform in place
 toward a bearing beyond the PTU's reach, and gives up after ``give_up_after_s``); it is
-published when it changes and at least every ``PTU_KEEPALIVE_S``. The follower's state
+published when it changes and at least every ``PTU_KEEPALIVE_S``, with the slew speed
+``[controller.ptu] speed_rad_s``. The follower's state
 (following, searching, given_up) goes out as a FollowerState on ``controller/state`` when it
 changes and every ``FOLLOWER_KEEPALIVE_S``. The latest ``hardware/sonar`` reading (when the
 hardware publishes one) limits the forward speed before obstacles (safety.py,
 ``[controller.safety]``). On the way out a zero command is sent.
 Counters: ``ticks``, ``cmd_<reason>``, ``person_limited``/``obstacle_limited``/``sonar_stale`` (safety.py's
 limits applied), ``ptu_out``, ``measurement_steps``, ``blind_steps``,
-``searches``, ``given_up``, ``found_again``.
+``searches``, ``given_up``, ``found_again``, ``odom_refused``.
 """
 from __future__ import annotations
 
