@@ -81,6 +81,10 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: 10 deg); the ctrv model's heading is the walking direction, so this sway (1 sigma) is
     #: added to the heading measurement noise, whatever the inlier weight
     torso_sway_rad: float = math.radians(5.0)
+    #: the torso's slow offset from the walking direction (a sidestep, a curved print read a
+    #: few degrees off): its stationary sigma and correlation time (models.CtrvModel)
+    torso_offset_sigma_rad: float = math.radians(20.0)
+    torso_offset_time_s: float = 2.0
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
@@ -103,6 +107,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError("need 0 < reacquire_gate_probability < 1")
         if not 0 < self.gate_probability < 1 or self.max_gated < 1 or not 0 < self.min_weight <= 1:
             raise ValueError("need 0 < gate_probability < 1, max_gated >= 1, 0 < min_weight <= 1")
+        if not (self.torso_offset_sigma_rad >= 0 and self.torso_offset_time_s > 0):
+            raise ValueError("need torso_offset_sigma_rad >= 0 and torso_offset_time_s > 0")
 
     def sigma(self) -> np.ndarray:
         return np.array([self.typical_variation_tx_m, self.typical_variation_tz_m, self.typical_variation_phi_rad]) / 3.0
@@ -111,7 +117,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         """The motion models' own parameters (each model takes those it knows)."""
         return {"max_ratio": self.max_ratio, "nominal_rate_hz": self.nominal_rate_hz,
                 "sigma_accel_m_s2": self.sigma_accel_m_s2, "sigma_yaw_accel_rad_s2": self.sigma_yaw_accel_rad_s2,
-                "torso_sway_rad": self.torso_sway_rad, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
+                "torso_sway_rad": self.torso_sway_rad, "torso_offset_sigma_rad": self.torso_offset_sigma_rad,
+                "torso_offset_time_s": self.torso_offset_time_s, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
                 "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s}
 
 

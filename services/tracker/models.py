@@ -27,15 +27,16 @@ measurement matrix; both measurements are linear in their own frame, z = H x)
   i.e. F = [(1 + r) I, -r I] on the stacked [x; x_prev] with blockdiag(P, P_prev) (the
   thesis neglects the cross-covariance); H = I (eq. 3.5.3).
 - :class:`CtrvModel` (``ctrv``, this project's): the person walks with constant speed and
-  turn rate, x = [px, py, psi, v, omega] in the odometry frame::
+  turn rate, x = [px, py, psi, v, omega, delta] in the odometry frame (delta: the torso's
+  offset from the walking direction psi, a Gauss-Markov process; the class docstring)::
 
       px += v / omega (sin(psi + omega dt) - sin psi),  py += v / omega (cos psi - cos(psi + omega dt))
       psi += omega dt,  v, omega constant (white acceleration noise sigma_a, sigma_alpha)
       P <- F P F^T + Q   (F = d f / d x, Q = G diag(sigma_a^2, sigma_alpha^2) G^T)
 
   A measurement is converted to the odometry frame with the robot pose at capture
-  (ego-motion compensation), where the model's measurement is linear: z = [px, py, psi],
-  H = [I 0].
+  (ego-motion compensation), where the model's measurement is linear: z = [px, py, psi +
+  delta].
 
 Both share the update of eqs. 3.5.3-3.5.6 (:func:`correct`, filterpy's ``update``) with the
 heading residual wrapped, and the interface the tracker (ekf.py) uses without knowing which
@@ -259,39 +260,69 @@ class ThesisModel:
 
 
 class CtrvModel:
-    """Constant turn rate and velocity of the person in the odometry frame (this project's).
+    """Constant turn rate and velocity of the person in the odometry frame (this project's),
+    with the torso's slowly varying offset from the walking direction.
 
-    ``F``, ``Q`` from :func:`ctrv_predict` and :func:`ctrv_process_noise`, integrated in
-    frame-sized steps (1 / ``nominal_rate_hz``) so that the linearisation holds over a gap;
-    ``H = [I 0]``; ``R`` rotated into the odometry frame with the robot pose at capture,
-    plus the torso sway (1 sigma, ``torso_sway_rad``) on the heading. The initial ``P``: the
-    measurement's (rotated) and ``initial_speed_sigma``, ``initial_turn_sigma``.
+    x = [px, py, psi, v, omega, delta]: psi is the walking direction (the velocity's), delta =
+    body heading - psi, the torso's offset from it. A walker faces where they go, within the
+    gait's sway (thesis 3.4: about 10 deg, fast: ``torso_sway_rad``, white, on the heading
+    measurement), but not always: a sidestep keeps the body's heading while the person moves
+    sideways, and a curved shirt's print reads a few degrees off (measured in the realistic
+    world: median -2 deg, 5 % below -11 deg). delta is a first-order Gauss-Markov process
+    (stationary sigma ``torso_offset_sigma_rad``, correlation time ``torso_offset_time_s``)::
+
+        delta <- a delta,  a = exp(-dt / tau),  Q_delta = sigma_delta^2 (1 - a^2)
+
+    The measured heading is psi + delta (``H`` = [I 0] on (px, py) and [0 0 1 0 0 1] on the
+    heading), so the walking direction comes from the position track where the two disagree
+    for long, and the body heading (the output's phi, which the thesis's laws regulate) from
+    the measurement. With the walking direction pinned to the body's (delta absent, session 7
+    and before), a torso that faced 10 deg off the path sent a 1.5 s prediction 0.4 m astray.
+
+    ``F``, ``Q`` from :func:`ctrv_predict` and :func:`ctrv_process_noise` (and delta's),
+    integrated in frame-sized steps (1 / ``nominal_rate_hz``) so that the linearisation holds
+    over a gap; ``R`` rotated into the odometry frame with the robot pose at capture, plus the
+    sway on the heading. The initial ``P``: the measurement's (rotated), ``initial_speed_sigma``,
+    ``initial_turn_sigma`` and delta's stationary sigma.
     """
 
     name = "ctrv"
     uses_odometry = True
-    H = np.hstack([np.eye(3), np.zeros((3, 2))])
+    H = np.array([[1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0], [0, 0, 1.0, 0, 0, 1.0]])
 
     def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], *,
                  nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 2.0,
-                 torso_sway_rad: float = math.radians(5.0), initial_speed_sigma_m_s: float = 1.0,
+                 torso_sway_rad: float = math.radians(5.0), torso_offset_sigma_rad: float = math.radians(20.0),
+                 torso_offset_time_s: float = 2.0, initial_speed_sigma_m_s: float = 1.0,
                  initial_turn_sigma_rad_s: float = 1.0, **_):
         self.nominal_rate_hz = nominal_rate_hz
         self.sigma_accel = sigma_accel_m_s2
         self.sigma_yaw_accel = sigma_yaw_accel_rad_s2
         self.torso_sway_rad = torso_sway_rad
+        self.torso_offset_sigma = torso_offset_sigma_rad
+        self.torso_offset_time = torso_offset_time_s
         zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
-        self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0])
-        self.P = np.zeros((5, 5))
+        self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0, 0.0])
+        self.P = np.zeros((6, 6))
         self.P[:3, :3] = jac @ np.diag(sigma2) @ jac.T
         self.P[3, 3] = initial_speed_sigma_m_s**2
         self.P[4, 4] = initial_turn_sigma_rad_s**2
+        self.P[5, 5] = torso_offset_sigma_rad**2
+
+    def _decay(self, dt: float) -> float:
+        return math.exp(-dt / self.torso_offset_time) if self.torso_offset_time > 0 else 0.0
 
     def F(self, x: np.ndarray, dt: float) -> np.ndarray:
-        return ctrv_predict(x, dt)[1]
+        f = np.eye(6)
+        f[:5, :5] = ctrv_predict(x[:5], dt)[1]
+        f[5, 5] = self._decay(dt)
+        return f
 
     def Q(self, x: np.ndarray, dt: float) -> np.ndarray:
-        return ctrv_process_noise(x, dt, self.sigma_accel, self.sigma_yaw_accel)
+        q = np.zeros((6, 6))
+        q[:5, :5] = ctrv_process_noise(x[:5], dt, self.sigma_accel, self.sigma_yaw_accel)
+        q[5, 5] = self.torso_offset_sigma**2 * (1.0 - self._decay(dt) ** 2)
+        return q
 
     def measurement(self, z: np.ndarray, R: np.ndarray, robot) -> tuple[np.ndarray, np.ndarray]:
         """Base-aligned z, R -> the odometry frame at the capture pose ``robot``."""
@@ -305,9 +336,14 @@ class CtrvModel:
         x, P = self.x, self.P
         steps = max(1, int(math.ceil(dt * self.nominal_rate_hz)))
         h = dt / steps
+        a = self._decay(h)
         for _ in range(steps):
             Q = self.Q(x, h)
-            x, F = ctrv_predict(x, h)
+            x5, F5 = ctrv_predict(x[:5], h)
+            F = np.eye(6)
+            F[:5, :5] = F5
+            F[5, 5] = a
+            x = np.append(x5, a * x[5])
             P = F @ P @ F.T + Q
         return x, P
 
@@ -316,21 +352,24 @@ class CtrvModel:
 
     def coast(self, dt: float, walk_sigma_m_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The pose a lost target is searched at ``dt`` after the posterior: straight on at
-        the estimated speed (a turn rate extrapolated for seconds would spiral), turn rate
-        zero; the position variance grown by the speed's (P_vv dt^2) and the walk's
-        (walk_sigma dt)^2."""
-        px, py, psi, v, _ = self.x
-        x = np.array([px + v * math.cos(psi) * dt, py + v * math.sin(psi) * dt, psi, v, 0.0])
+        the estimated speed along the walking direction (a turn rate extrapolated for seconds
+        would spiral), turn rate zero; the position variance grown by the speed's (P_vv dt^2)
+        and the walk's (walk_sigma dt)^2."""
+        px, py, psi, v, _, delta = self.x
+        x = np.array([px + v * math.cos(psi) * dt, py + v * math.sin(psi) * dt, psi, v, 0.0, delta])
         P = self.P.copy()
         P[:2, :2] += np.eye(2) * (self.P[3, 3] * dt**2 + (walk_sigma_m_s * dt) ** 2)
         return x, P
 
     def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
-        """The person's pose at the robot pose ``robot`` (base-aligned), and its ground velocity."""
-        pose, jac = odom_to_base(x[:3], robot)
-        heading_rel = x[2] - robot[2]  # target heading in the base frame
+        """The person's pose at the robot pose ``robot`` (base-aligned; phi from the body's
+        heading psi + delta), and its ground velocity (along the walking direction psi)."""
+        body = self.H @ x  # px, py, psi + delta
+        pose, jac = odom_to_base(body, robot)
+        heading_rel = x[2] - robot[2]  # walking direction in the base frame
         speed = float(x[3])
-        return Output(pose, jac @ P[:3, :3] @ jac.T, -speed * math.sin(heading_rel), speed * math.cos(heading_rel),
+        covariance = self.H @ P @ self.H.T
+        return Output(pose, jac @ covariance @ jac.T, -speed * math.sin(heading_rel), speed * math.cos(heading_rel),
                       float(x[4]))
 
 

@@ -97,14 +97,44 @@ def test_thesis_model_prior_is_F_on_the_stacked_posteriors():
 def test_ctrv_model_predict_is_F_P_F_T_plus_Q_per_step():
     m = models.CtrvModel(np.array([0.2, 2.0, 0.1]), np.array([0.01, 0.01, 0.004]), (1.0, 0.5, 0.3),
                          nominal_rate_hz=10.0)
-    m.x[3:] = (1.0, 0.5)
+    m.x[3:] = (1.0, 0.5, 0.2)
     x, P = m.predict(0.1)  # one step at 10 Hz
-    expected_x, F = models.ctrv_predict(m.x, 0.1)
-    assert x == pytest.approx(expected_x)
+    expected_x, F5 = models.ctrv_predict(m.x[:5], 0.1)
+    decay = math.exp(-0.1 / m.torso_offset_time)
+    assert x[:5] == pytest.approx(expected_x) and x[5] == pytest.approx(0.2 * decay)  # the torso's offset relaxes
+    F = m.F(m.x, 0.1)
+    assert F[:5, :5] == pytest.approx(F5) and F[5, 5] == pytest.approx(decay)
     assert P == pytest.approx(F @ m.P @ F.T + m.Q(m.x, 0.1))
+    # delta's process noise keeps its stationary variance: sigma^2 (1 - a^2) per step
+    assert m.Q(m.x, 0.1)[5, 5] == pytest.approx(m.torso_offset_sigma**2 * (1 - decay**2))
+    m.x[5] = 0.0
     # the output is back in the base frame at the same robot pose: the measurement comes back
     out = m.output(m.x, m.P, (1.0, 0.5, 0.3))
     assert out.pose == pytest.approx([0.2, 2.0, 0.1])
+
+
+def test_ctrv_walking_direction_follows_the_track_when_the_torso_faces_elsewhere():
+    """A sidestep: the person walks away at 1 m/s for 2 s, then also steps left at 1 m/s for
+    1 s, still facing straight away. With the torso's offset delta the body heading (phi) stays
+    the measured one and the velocity turns to the track's (-1, 1); with the walking direction
+    pinned to the body's (delta's sigma 0, the model before) both are wrong."""
+    robot = (0.0, 0.0, 0.0)
+    sigma2 = np.array([0.02, 0.02, math.radians(4.0)]) ** 2
+
+    def walk(**options):
+        m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), sigma2, robot, nominal_rate_hz=10.0, **options)
+        for k in range(1, 31):  # base-aligned: tx to the right, tz away
+            t = 0.1 * k
+            z, R = m.measurement(np.array([-max(0.0, t - 2.0), 2.0 + t, 0.0]), np.diag(sigma2), robot)
+            x, P = m.predict(0.1)
+            m.correct(x, P, models.residual(z, x, m.H), R, 0.1)
+        return m.output(m.x, m.P, robot)
+
+    out = walk()
+    assert out.pose[2] == pytest.approx(0.0, abs=math.radians(3))  # still facing away
+    assert (out.vx, out.vz) == (pytest.approx(-1.0, abs=0.15), pytest.approx(1.0, abs=0.15))
+    pinned = walk(torso_offset_sigma_rad=0.0)
+    assert abs(pinned.pose[2]) > math.radians(15) and abs(pinned.vx + 1.0) > 0.3
 
 
 def test_correct_wraps_the_heading_and_shrinks_the_covariance():
