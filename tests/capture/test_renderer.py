@@ -98,3 +98,25 @@ def test_the_print_is_on_the_back_only(renderer):
     x0, y0 = info.corners_px.min(axis=0).astype(int) + 3
     x1, y1 = info.corners_px.max(axis=0).astype(int) - 3
     assert back[y0:y1, x0:x1].std() > 30 and front[y0:y1, x0:x1].reshape(-1, 3).std(axis=0).max() < 1
+
+
+def test_the_noise_parts_are_the_rounded_noise_so_the_frame_is_the_rounded_noisy_sum():
+    renderer = render.Renderer(CAM, seed=3)
+    positive, negative = renderer._noise((48, 64, 3), 2.5)
+    levels = positive.astype(int) - negative.astype(int)
+    assert np.all((positive == 0) | (negative == 0))  # one part per pixel, so saturation acts as on the sum
+    _, bank_positive, bank_negative = renderer._noise_parts
+    assert np.array_equal(bank_positive.astype(int) - bank_negative, np.rint(renderer._noise_bank * np.float32(2.5)))
+    assert levels.std() == pytest.approx(2.5, rel=0.1)
+    frame = np.full((48, 64, 3), 254, np.uint8)
+    noisy = cv2.subtract(cv2.add(frame, positive), negative)
+    assert np.array_equal(noisy, np.clip(254 + levels, 0, 255))
+
+
+def test_a_half_transparent_layer_averages_with_the_canvas():
+    canvas = np.full((6, 8, 3), 200, np.uint8)
+    layer = np.zeros((4, 4, 4), np.uint8)
+    layer[..., :3], layer[..., 3] = 50, 128  # premultiplied: colour 100 at alpha 0.5
+    render.renderer._composite(canvas, layer, 2, 1, (0.0, 0.0))
+    assert canvas[1:5, 2:6].tolist() == [[[150] * 3] * 4] * 4  # 200 * 127/255 + 50, rounded
+    assert np.all(canvas[0] == 200) and np.all(canvas[:, :2] == 200) and np.all(canvas[:, 6:] == 200)

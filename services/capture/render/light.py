@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -64,7 +65,7 @@ class AutoExposure:
 
 def apply_light(canvas: np.ndarray, factor: float, band: tuple[int, np.ndarray] | None) -> np.ndarray:
     """``canvas`` (BGR uint8) times the global ``factor`` (saturating), then the shadow band's
-    per-column gain, in place where possible."""
+    per-column gain, in place (OpenCV's rounding arithmetic: a fifth of numpy's float pass)."""
     import cv2
 
     if abs(factor - 1.0) > 1e-3:
@@ -74,5 +75,17 @@ def apply_light(canvas: np.ndarray, factor: float, band: tuple[int, np.ndarray] 
         a, b = max(0, x0), min(canvas.shape[1], x0 + len(gain))
         if b > a:
             region = canvas[:, a:b]
-            region[:] = (region * gain[a - x0:b - x0][None, :, None]).astype(np.uint8)
+            cv2.multiply(region, _gain_image(gain, canvas.shape[0], canvas.shape[2])[:, a - x0:b - x0], dst=region, dtype=cv2.CV_8U)
     return canvas
+
+
+@functools.lru_cache(maxsize=4)
+def _gain_image_cached(gain: bytes, rows: int, channels: int) -> np.ndarray:
+    row = np.frombuffer(gain, np.float32)
+    return np.ascontiguousarray(np.broadcast_to(row[None, :, None], (rows, len(row), channels)))
+
+
+def _gain_image(gain: np.ndarray, rows: int, channels: int) -> np.ndarray:
+    """The band's per-column ``gain`` as an image of ``rows`` x len(gain) x ``channels`` (the
+    band's shape is the same every frame: built once)."""
+    return _gain_image_cached(np.asarray(gain, np.float32).tobytes(), rows, channels)

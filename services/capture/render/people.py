@@ -55,6 +55,7 @@ class Body:
     texture: np.ndarray
     alpha: np.ndarray
     columns: int
+    shade: np.ndarray | None = None
 
     @classmethod
     def make(cls, print_image: np.ndarray, seed: int) -> "Body":
@@ -79,11 +80,18 @@ class Body:
         # Image right is counter-clockwise seen from above: the normal there points at bearing + slant.
         azimuth = (bearing_to_camera + slant - yaw) % (2.0 * math.pi)
         cols = np.minimum((azimuth / (2.0 * math.pi) * UNWRAP_PX).astype(np.intp), UNWRAP_PX - 1)
-        shade = np.round(256.0 * (0.55 + 0.45 * np.cos(slant))).astype(np.uint16)
-        out = np.empty((self.texture.shape[0], self.columns, 4), np.uint8)
-        out[..., :3] = (self.texture[:, cols] * shade[None, :, None]) >> 8
+        colour = cv2.multiply(np.take(self.texture, cols, axis=1), self._shade(slant), dtype=cv2.CV_8U)
+        out = cv2.cvtColor(colour, cv2.COLOR_BGR2BGRA)
         out[..., 3] = self.alpha
         return out
+
+    def _shade(self, slant: np.ndarray) -> np.ndarray:
+        """The slant's shading 0.55 + 0.45 cos(slant) per column, as an image of the texture's
+        rows (the same every frame: made once; OpenCV multiplies it in a pass)."""
+        if self.shade is None:
+            row = (0.55 + 0.45 * np.cos(slant)).astype(np.float32)
+            self.shade = np.ascontiguousarray(np.broadcast_to(row[None, :, None], (self.texture.shape[0], self.columns, 3)))
+        return self.shade
 
     @property
     def size_m(self) -> tuple[float, float]:

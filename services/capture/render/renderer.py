@@ -61,6 +61,7 @@ class Renderer:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self._noise_bank: Optional[np.ndarray] = None
+        self._noise_parts: Optional[tuple[float, np.ndarray, np.ndarray]] = None
 
     _NOISE_MARGIN = 64
 
@@ -73,16 +74,23 @@ class Renderer:
             mips.append(level)
         return mips
 
-    def _noise(self, shape: tuple[int, ...], std: float) -> np.ndarray:
-        """Gaussian sensor noise (float32) of ``std`` grey levels: a window at a random offset into
-        a bank of unit noise drawn once (drawing 0.9 M normals per frame costs 3 ms; a window
-        costs nothing and still differs from frame to frame)."""
+    def _noise(self, shape: tuple[int, ...], std: float) -> tuple[np.ndarray, np.ndarray]:
+        """Gaussian sensor noise of ``std`` grey levels, as its positive and negative parts
+        (uint8, rounded to whole grey levels): windows at a random offset into a bank of unit
+        noise drawn once (drawing 0.9 M normals per frame costs 3 ms; a window costs nothing
+        and still differs from frame to frame). Rounding the noise, not the sum, gives the
+        same frame, the frame being whole grey levels already; two saturating uint8 passes
+        (add the positive part, subtract the negative) cost a fifth of one float add."""
         m = self._NOISE_MARGIN
         if self._noise_bank is None or self._noise_bank.shape[0] < shape[0] + m or self._noise_bank.shape[1] < shape[1] + m:
             self._noise_bank = self.rng.standard_normal((shape[0] + m, shape[1] + m) + tuple(shape[2:]), dtype=np.float32)
+            self._noise_parts = None
+        if self._noise_parts is None or self._noise_parts[0] != std:
+            levels = np.rint(self._noise_bank * np.float32(std))
+            self._noise_parts = (std, np.clip(levels, 0, 255).astype(np.uint8), np.clip(-levels, 0, 255).astype(np.uint8))
         y, x = (int(v) for v in self.rng.integers(0, m, size=2))
-        window = self._noise_bank[y:y + shape[0], x:x + shape[1]]
-        return window * np.float32(std)
+        _, positive, negative = self._noise_parts
+        return positive[y:y + shape[0], x:x + shape[1]], negative[y:y + shape[0], x:x + shape[1]]
 
     def _mip(self, K: np.ndarray, t: np.ndarray) -> int:
         """The level where one texel covers between half and one image pixel at the plane's depth."""
@@ -147,7 +155,9 @@ class Renderer:
             apply_light(canvas, *light)
         frame = self.lens.apply(canvas, None if noise_std > 0 else out) if distort else canvas
         if noise_std > 0:
-            frame = cv2.add(frame, self._noise(frame.shape, noise_std), dst=out, dtype=cv2.CV_8U)
+            positive, negative = self._noise(frame.shape, noise_std)
+            frame = cv2.add(frame, positive, dst=out)
+            cv2.subtract(frame, negative, dst=frame)
         if out is not None and frame is not out:  # the last step could not write there (no lens, no noise)
             np.copyto(out, frame)
             frame = out
@@ -176,11 +186,15 @@ def _box(corners_px: np.ndarray, pad: int, size: tuple[int, int]) -> tuple[int, 
 
 def _composite(canvas: np.ndarray, layer: np.ndarray, x0: int, y0: int, blur_px) -> None:
     """Premultiplied BGRA ``layer`` (a warp with a zero border yields premultiplied colour),
-    smeared by ``blur_px``, over ``canvas`` at (x0, y0): out = bg (1 - a) + layer."""
-    layer = smear(layer, *blur_px).astype(np.float32, copy=False)
-    alpha = layer[..., 3:4] * (1.0 / 255.0)
+    smeared by ``blur_px``, over ``canvas`` at (x0, y0): out = bg (1 - a) + layer, in uint8
+    by OpenCV's saturating arithmetic (a quarter of the float version's cost; each term
+    rounds to a whole grey level)."""
+    layer = smear(layer, *blur_px)
+    if layer.dtype != np.uint8:
+        layer = cv2.convertScaleAbs(layer)  # rounded and saturated to 0..255
     region = canvas[y0:y0 + layer.shape[0], x0:x0 + layer.shape[1]]
-    region[:] = np.clip(region * (1.0 - alpha) + layer[..., :3], 0, 255).astype(np.uint8)
+    transparency = cv2.merge([255 - layer[..., 3]] * 3)
+    cv2.add(cv2.multiply(region, transparency, scale=1.0 / 255.0), layer[..., :3], dst=region)
 
 
 def _draw_plane(canvas: np.ndarray, K: np.ndarray, size: tuple[int, int], image: np.ndarray, R: np.ndarray, t: np.ndarray,
@@ -223,31 +237,28 @@ def _draw_cloth(canvas: np.ndarray, K: np.ndarray, size: tuple[int, int], mip: n
     x0, y0, x1, y1 = _box(np.vstack([px_top, px_bottom]), 2 + smear_reach(*blur_px), size)
     if x1 <= x0 or y1 <= y0:
         return False
-    acc = np.zeros((y1 - y0, x1 - x0, 4), np.uint16)  # integer sums: the seams add to at most 2 x 255
+    acc = np.zeros((y1 - y0, x1 - x0, 4), np.float32)  # the strips' sums (the seams add to at most 2 x 255)
     rows = mip.shape[0]
-    for k in range(len(cols) - 1):
+    # Every strip's quad and its pixel box (grown by 2, clipped to the layer's), at once.
+    quads = np.stack([px_top[:-1], px_top[1:], px_bottom[1:], px_bottom[:-1]], axis=1).astype(np.float32)
+    boxes = np.column_stack([np.maximum(np.floor(quads[..., 0].min(axis=1)) - 2, x0), np.maximum(np.floor(quads[..., 1].min(axis=1)) - 2, y0),
+                             np.minimum(np.ceil(quads[..., 0].max(axis=1)) + 3, x1), np.minimum(np.ceil(quads[..., 1].max(axis=1)) + 3, y1)]).astype(int)
+    for k, (sx0, sy0, sx1, sy1) in enumerate(boxes.tolist()):
         c0, c1 = int(cols[k]), int(cols[k + 1])
-        if c1 <= c0:  # a coarse mip level has fewer columns than strips
-            continue
-        dst = np.array([px_top[k], px_top[k + 1], px_bottom[k + 1], px_bottom[k]], np.float32)
-        sx0, sy0, sx1, sy1 = _box(dst, 2, size)
-        sx0, sy0, sx1, sy1 = max(sx0, x0), max(sy0, y0), min(sx1, x1), min(sy1, y1)
-        if sx1 <= sx0 or sy1 <= sy0:
+        if c1 <= c0 or sx1 <= sx0 or sy1 <= sy0:  # a coarse mip level has fewer columns than strips
             continue
         src = np.array([[-0.5, -0.5], [c1 - c0 - 0.5, -0.5], [c1 - c0 - 0.5, rows - 0.5], [-0.5, rows - 0.5]], np.float32)
-        H = cv2.getPerspectiveTransform(src, dst - np.array([sx0, sy0], np.float32))
+        H = cv2.getPerspectiveTransform(src, quads[k] - np.array([sx0, sy0], np.float32))
         strip = cv2.warpPerspective(mip[:, c0:c1], H, (sx1 - sx0, sy1 - sy0), flags=cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
-        region = acc[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
-        np.add(region, strip, out=region)
+        cv2.accumulate(strip, acc[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0])
     # Coverage from the surface's outline (anti-aliased), colour from the strips un-premultiplied:
     # where strips meet, their bilinear edges need not sum to exactly full coverage.
     outline = np.vstack([px_top, px_bottom[::-1]]) - np.array([x0, y0])
     coverage = np.zeros(acc.shape[:2], np.uint8)
     cv2.fillPoly(coverage, [np.round(outline * 16).astype(np.int32)], 255, cv2.LINE_AA, 4)
-    scale = coverage.astype(np.float32) / np.maximum(acc[..., 3].astype(np.float32), 1.0)
-    layer = np.empty(acc.shape, np.float32)
-    layer[..., :3] = acc[..., :3] * scale[..., None]
+    scale = coverage.astype(np.float32) / np.maximum(acc[..., 3], np.float32(1.0))
+    layer = acc * scale[..., None]
     layer[..., 3] = coverage
     _composite(canvas, layer, x0, y0, blur_px)
     return True
