@@ -36,7 +36,7 @@ coarser ones are tried (at most ``fallback_levels``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -55,6 +55,16 @@ class TemplateLevel:
     image: np.ndarray
     points: np.ndarray
     scale: float
+    #: what every frame compares with, computed once: the level's centred pixels and their
+    #: norm (correlation), and its cells' light statistics (match_light)
+    centred: np.ndarray | None = None
+    norm_sq: np.float32 = np.float32(0.0)
+    light_cells: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        x = self.image.astype(np.float32).ravel()
+        self.centred = x - x.mean()
+        self.norm_sq = self.centred @ self.centred  # float32, as correlation's
 
 
 def template_levels(gray: np.ndarray, max_points: int = 300, levels: int = 4) -> list[TemplateLevel]:
@@ -77,12 +87,11 @@ def apparent_scale(H: np.ndarray, template_size: tuple[int, int]) -> float:
     """Image pixels per template pixel where the template is seen smallest: the least singular
     value of H's Jacobian over the template's corners and centre (a foreshortened side counts)."""
     w, h = template_size
-    least = np.inf
-    for x, y in ((0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (w / 2.0, h / 2.0)):
-        p = project(H, np.array([[x, y], [x + 1.0, y], [x, y + 1.0]]))
-        J = np.c_[p[1] - p[0], p[2] - p[0]]
-        least = min(least, float(np.linalg.svd(J, compute_uv=False)[-1]))
-    return least
+    at = np.array([(0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (w / 2.0, h / 2.0)])
+    # each point and its neighbours one pixel right and down, projected at once
+    p = project(H, np.concatenate([at, at + [1.0, 0.0], at + [0.0, 1.0]])).reshape(3, len(at), 2)
+    J = np.stack([p[1] - p[0], p[2] - p[0]], axis=2)  # (points, 2, 2): columns d/dx, d/dy
+    return float(np.linalg.svd(J, compute_uv=False)[:, -1].min())
 
 
 def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
@@ -103,6 +112,13 @@ def correlation(a: np.ndarray, b: np.ndarray) -> float:
     return float(x @ y / max(np.sqrt((x @ x) * (y @ y)), 1e-9))
 
 
+def level_correlation(level: TemplateLevel, image: np.ndarray) -> float:
+    """:func:`correlation` of ``level``'s image with ``image``, the level's half computed once."""
+    y = image.astype(np.float32).ravel()
+    y = y - y.mean()
+    return float(level.centred @ y / max(np.sqrt(level.norm_sq * (y @ y)), 1e-9))
+
+
 @dataclass
 class Alignment:
     H: np.ndarray
@@ -112,26 +128,63 @@ class Alignment:
     refined: bool = True      # False: the given H was confirmed, not changed (module docstring)
 
 
-def match_light(image: np.ndarray, reference: np.ndarray, cells: int = 6) -> np.ndarray:
-    """``image`` (uint8) under ``reference``'s light: I' = g I + b, with the gain g the median
-    over a ``cells`` x ``cells`` grid of the cells' standard-deviation ratios and the bias b
-    the median of their mean differences. Medians over cells, not one global mean and
-    deviation: a hidden part of the target (up to half of it) changes its cells, not the fit."""
-    h, w = reference.shape[:2]
+def cell_statistics(image: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(means, standard deviations) of ``image``'s ``cells`` x ``cells`` grid (cell edges at
+    np.linspace(0, size, cells + 1), as ints), from its integral images: the sums are exact
+    integers, so these are cv2.meanStdDev's figures, for all cells in one pass."""
+    h, w = image.shape[:2]
     ys, xs = np.linspace(0, h, cells + 1).astype(int), np.linspace(0, w, cells + 1).astype(int)
-    stats = []
-    for y0, y1 in zip(ys[:-1], ys[1:]):
-        for x0, x1 in zip(xs[:-1], xs[1:]):
-            m, sd = cv2.meanStdDev(image[y0:y1, x0:x1])
-            rm, rsd = cv2.meanStdDev(reference[y0:y1, x0:x1])
-            stats.append((float(m[0, 0]), float(sd[0, 0]), float(rm[0, 0]), float(rsd[0, 0])))
-    m, sd, rm, rsd = np.array(stats).T
+    total, squares = cv2.integral2(image, sdepth=cv2.CV_64F, sqdepth=cv2.CV_64F)
+
+    def cell_sums(table: np.ndarray) -> np.ndarray:
+        corners = table[np.ix_(ys, xs)]
+        return corners[1:, 1:] - corners[:-1, 1:] - corners[1:, :-1] + corners[:-1, :-1]
+
+    scale = 1.0 / np.outer(np.diff(ys), np.diff(xs)).astype(np.float64)  # as OpenCV: sums times 1/n
+    mean = cell_sums(total) * scale
+    sd = np.sqrt(np.maximum(cell_sums(squares) * scale - mean * mean, 0.0))
+    return mean.ravel(), sd.ravel()
+
+
+def light_change(image: np.ndarray, reference: np.ndarray | TemplateLevel, cells: int = 6) -> tuple[float, float] | None:
+    """(g, b) that bring ``image`` (uint8) to ``reference``'s light (an image, or a template
+    level, whose statistics are computed once), I' = g I + b: the gain g the median over a
+    ``cells`` x ``cells`` grid of the cells' standard-deviation ratios, the bias b the median
+    of their mean differences; None when no cell is textured in both. Medians over cells, not
+    one global mean and deviation: a hidden part of the target (up to half of it) changes its
+    cells, not the fit."""
+    if isinstance(reference, TemplateLevel):
+        if cells not in reference.light_cells:
+            reference.light_cells[cells] = cell_statistics(reference.image, cells)
+        rm, rsd = reference.light_cells[cells]
+    else:
+        rm, rsd = cell_statistics(reference, cells)
+    m, sd = cell_statistics(image, cells)
     textured = (sd > 1.0) & (rsd > 1.0)  # a flat cell (a plain occluder, a clipped highlight) says nothing of the gain
     if not textured.any():
-        return image
+        return None
     gain = float(np.median(rsd[textured] / sd[textured]))
-    bias = float(np.median(rm[textured] - gain * m[textured]))
-    return cv2.convertScaleAbs(image, alpha=gain, beta=bias)
+    return gain, float(np.median(rm[textured] - gain * m[textured]))
+
+
+def match_light(image: np.ndarray, reference: np.ndarray | TemplateLevel, cells: int = 6,
+                change: tuple[float, float] | None = None) -> np.ndarray:
+    """``image`` (uint8) under ``reference``'s light: g I + b of :func:`light_change` (or of
+    ``change``, when already measured); ``image`` itself when no cell tells."""
+    change = light_change(image, reference, cells) if change is None else change
+    if change is None:
+        return image
+    return cv2.convertScaleAbs(image, alpha=change[0], beta=change[1])
+
+
+def relighting_changes(image: np.ndarray, change: tuple[float, float] | None) -> bool:
+    """Whether relighting ``image`` by ``change`` (g, b) moves any pixel to another grey level:
+    |(g - 1) v + b| >= 0.5 at the darkest or brightest pixel v (linear in v: those bound it)."""
+    if change is None:
+        return False
+    low, high, _, _ = cv2.minMaxLoc(image)
+    gain, bias = change
+    return max(abs((gain - 1.0) * low + bias), abs((gain - 1.0) * high + bias)) >= 0.5
 
 
 def level_to_template(scale: float) -> np.ndarray:
@@ -140,10 +193,19 @@ def level_to_template(scale: float) -> np.ndarray:
     return np.diag([1.0 / scale, 1.0 / scale, 1.0])
 
 
+def warp_to_level(level: TemplateLevel, image: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """``image`` seen through H (template -> image) in ``level``'s pixels: W(x) = I(H x)."""
+    h, w = level.image.shape
+    return cv2.warpPerspective(image, H @ level_to_template(level.scale), (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_REPLICATE)
+
+
 def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
-              threshold_px: float, confirm_px: float, relight: bool, view_scale: float) -> Alignment | None:
-    """One attempt at one level (align_to_template); ``relight``: under the template's light;
-    ``view_scale``: the target's apparent scale (image px per template px)."""
+              threshold_px: float, confirm_px: float, relight: bool, view_scale: float,
+              warped: np.ndarray | None = None, change: tuple[float, float] | None = None) -> Alignment | None:
+    """One attempt at one level (align_to_template); ``relight``: under the template's light
+    (``change``, when measured already); ``view_scale``: the target's apparent scale (image px
+    per template px); ``warped``: :func:`warp_to_level` of the image, when made already."""
     # The forward-backward and confirmation limits are in pixels of the coarser of the level
     # and the image: a view seen smaller than the level is measured to a fraction of its own
     # pixels, not of the level's (a view at 0.3 on the level at 0.5: 0.25 level px would ask 0.15 image px).
@@ -159,9 +221,9 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
     from_level = level_to_template(s)
     H_level = H @ from_level
     h, w = level.image.shape
-    warped = cv2.warpPerspective(image, H_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    warped = warp_to_level(level, image, H) if warped is None else warped
     if relight:
-        warped = match_light(warped, level.image)
+        warped = match_light(warped, level, change=change)
     params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=LEVELS, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
     p0 = level.points.reshape(-1, 1, 2)
     p1, status, _ = cv2.calcOpticalFlowPyrLK(level.image, warped, p0, None, **params)
@@ -178,9 +240,8 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
         return None
     # Only where it pays: the template must match the image better under the refined H.
     # (NCC is blind to gain and bias: no relighting needed here)
-    refined = cv2.warpPerspective(image, fit.H @ from_level, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_REPLICATE)
-    if correlation(level.image, refined) > correlation(level.image, warped):
+    refined = warp_to_level(level, image, fit.H)
+    if level_correlation(level, refined) > level_correlation(level, warped):
         return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))
     residual = np.linalg.norm(p1[good][fit.inliers] - level.points[good][fit.inliers], axis=1)
     if float(np.median(residual)) < confirm_px:
@@ -196,16 +257,26 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
 
     Attempts in order of what they assume, each only when the one before did not align: the
     level the target's size asks for (pick_level), as it is; the same under the template's
-    light; then up to ``fallback_levels`` coarser levels under the template's light (a blurred view)."""
+    light, unless relighting moves no pixel to another grey level (the same attempt again);
+    then up to ``fallback_levels`` coarser levels under the template's light (a blurred view).
+    The level's warp of the image is made once for its two attempts. (Relighting first
+    wherever the light differs measurably saves a third of the attempts on the realistic
+    sim's frames but lost 5 of 25 frames of the occluded-50 % stress case: docs/perception.md.)"""
     if not levels:
         return None
     template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
     view_scale = apparent_scale(H, template_size)
     matched = pick_level(levels, view_scale)
     first = next(i for i, level in enumerate(levels) if level is matched)
-    attempts = [(matched, False)] + [(level, True) for level in levels[first:first + 1 + fallback_levels]]
-    for level, relight in attempts:
-        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, relight, view_scale)
+    warped = warp_to_level(matched, image, H) if len(matched.points) >= min_points else None
+    aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, False, view_scale, warped)
+    if aligned is None and warped is not None:
+        change = light_change(warped, matched)
+        if relighting_changes(warped, change):
+            aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale,
+                                warped, change)
+    for level in levels[first + 1:first + 1 + fallback_levels]:
         if aligned is not None:
-            return aligned
-    return None
+            break
+        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale)
+    return aligned
