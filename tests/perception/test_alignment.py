@@ -3,8 +3,9 @@ import cv2
 import numpy as np
 import pytest
 
-from services.perception.alignment import (align_to_template, apparent_scale, level_to_template, match_light, pick_level,
-                                            template_levels)
+from services.perception.alignment import (TemplateLevel, align_to_template, apparent_scale, cell_statistics, correlation,
+                                           level_correlation, level_to_template, match_light, pick_level, relighting_changes,
+                                           template_levels)
 from services.perception.homography import project
 from services.perception.template import TemplateError, rectify_quad
 
@@ -135,3 +136,29 @@ def test_a_homography_already_in_place_is_confirmed_without_moving(scene):
     template, frame, truth = scene
     aligned = align_to_template(template_levels(template), frame, truth)
     assert aligned is not None and corner_error(aligned.H, truth, template.shape[::-1]) < 0.3
+
+
+def test_cell_statistics_are_opencvs_per_cell_mean_and_deviation():
+    image = np.random.default_rng(4).integers(0, 256, (61, 47), dtype=np.uint8)
+    means, deviations = cell_statistics(image, 6)
+    ys, xs = np.linspace(0, 61, 7).astype(int), np.linspace(0, 47, 7).astype(int)
+    expected = [cv2.meanStdDev(image[y0:y1, x0:x1]) for y0, y1 in zip(ys[:-1], ys[1:]) for x0, x1 in zip(xs[:-1], xs[1:])]
+    assert means.tolist() == [float(m[0, 0]) for m, _ in expected]
+    assert deviations.tolist() == [float(s[0, 0]) for _, s in expected]
+
+
+def test_relighting_changes_a_view_only_when_a_pixel_moves_by_half_a_grey_level():
+    view = np.array([[10, 200]], np.uint8)
+    assert not relighting_changes(view, None)  # no textured cell: match_light leaves it as it is
+    assert not relighting_changes(view, (1.002, 0.0))  # 200 * 0.002 = 0.4
+    assert relighting_changes(view, (1.003, 0.0))  # 0.6 at 200
+    assert relighting_changes(view, (1.0, -0.5))
+    assert not relighting_changes(view, (0.998, 0.39))  # -0.01 at 200, 0.37 at 10
+
+
+def test_a_levels_correlation_is_the_plain_correlation():
+    rng = np.random.default_rng(5)
+    level = TemplateLevel(rng.integers(0, 256, (40, 30), dtype=np.uint8), np.zeros((0, 2), np.float32), 1.0)
+    other = rng.integers(0, 256, (40, 30), dtype=np.uint8)
+    assert level_correlation(level, other) == correlation(level.image, other)
+    assert level_correlation(level, level.image) == pytest.approx(1.0)
