@@ -36,6 +36,7 @@ coarser ones are tried (at most ``fallback_levels``).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -62,9 +63,13 @@ class TemplateLevel:
     light_cells: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        x = self.image.astype(np.float32).ravel()
-        self.centred = x - x.mean()
-        self.norm_sq = self.centred @ self.centred  # float32, as correlation's
+        self.centred, self.norm_sq = _centred(self.image)
+
+    def cell_statistics(self, cells: int) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`cell_statistics` of the level's image, computed once per grid."""
+        if cells not in self.light_cells:
+            self.light_cells[cells] = cell_statistics(self.image, cells)
+        return self.light_cells[cells]
 
 
 def template_levels(gray: np.ndarray, max_points: int = 300, levels: int = 4) -> list[TemplateLevel]:
@@ -105,18 +110,26 @@ def pick_level(levels: list[TemplateLevel], scale: float) -> TemplateLevel:
     return chosen
 
 
+def _centred(image: np.ndarray) -> tuple[np.ndarray, np.float32]:
+    """An image's pixels (float32, flattened) less their mean, and their squared norm."""
+    x = image.astype(np.float32).ravel()
+    x = x - x.mean()
+    return x, x @ x
+
+
+def _normalised_product(x: np.ndarray, x_norm_sq, image: np.ndarray) -> float:
+    y, y_norm_sq = _centred(image)
+    return float(x @ y / max(np.sqrt(x_norm_sq * y_norm_sq), 1e-9))
+
+
 def correlation(a: np.ndarray, b: np.ndarray) -> float:
     """Normalised cross-correlation of two same-size images (1 = identical up to gain and offset)."""
-    x, y = a.astype(np.float32).ravel(), b.astype(np.float32).ravel()
-    x, y = x - x.mean(), y - y.mean()
-    return float(x @ y / max(np.sqrt((x @ x) * (y @ y)), 1e-9))
+    return _normalised_product(*_centred(a), b)
 
 
 def level_correlation(level: TemplateLevel, image: np.ndarray) -> float:
     """:func:`correlation` of ``level``'s image with ``image``, the level's half computed once."""
-    y = image.astype(np.float32).ravel()
-    y = y - y.mean()
-    return float(level.centred @ y / max(np.sqrt(level.norm_sq * (y @ y)), 1e-9))
+    return _normalised_product(level.centred, level.norm_sq, image)
 
 
 @dataclass
@@ -153,12 +166,8 @@ def light_change(image: np.ndarray, reference: np.ndarray | TemplateLevel, cells
     of their mean differences; None when no cell is textured in both. Medians over cells, not
     one global mean and deviation: a hidden part of the target (up to half of it) changes its
     cells, not the fit."""
-    if isinstance(reference, TemplateLevel):
-        if cells not in reference.light_cells:
-            reference.light_cells[cells] = cell_statistics(reference.image, cells)
-        rm, rsd = reference.light_cells[cells]
-    else:
-        rm, rsd = cell_statistics(reference, cells)
+    statistics = reference.cell_statistics if isinstance(reference, TemplateLevel) else functools.partial(cell_statistics, reference)
+    rm, rsd = statistics(cells)
     m, sd = cell_statistics(image, cells)
     textured = (sd > 1.0) & (rsd > 1.0)  # a flat cell (a plain occluder, a clipped highlight) says nothing of the gain
     if not textured.any():

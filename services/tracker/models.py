@@ -312,11 +312,17 @@ class CtrvModel:
     def _decay(self, dt: float) -> float:
         return math.exp(-dt / self.torso_offset_time) if self.torso_offset_time > 0 else 0.0
 
+    def _step(self, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The state transition over ``dt`` (CTRV on the first five, delta decaying) and F."""
+        x5, F5 = ctrv_predict(x[:5], dt)
+        a = self._decay(dt)
+        F = np.eye(6)
+        F[:5, :5] = F5
+        F[5, 5] = a
+        return np.append(x5, a * x[5]), F
+
     def F(self, x: np.ndarray, dt: float) -> np.ndarray:
-        f = np.eye(6)
-        f[:5, :5] = ctrv_predict(x[:5], dt)[1]
-        f[5, 5] = self._decay(dt)
-        return f
+        return self._step(x, dt)[1]
 
     def Q(self, x: np.ndarray, dt: float) -> np.ndarray:
         q = np.zeros((6, 6))
@@ -336,14 +342,9 @@ class CtrvModel:
         x, P = self.x, self.P
         steps = max(1, int(math.ceil(dt * self.nominal_rate_hz)))
         h = dt / steps
-        a = self._decay(h)
         for _ in range(steps):
             Q = self.Q(x, h)
-            x5, F5 = ctrv_predict(x[:5], h)
-            F = np.eye(6)
-            F[:5, :5] = F5
-            F[5, 5] = a
-            x = np.append(x5, a * x[5])
+            x, F = self._step(x, h)
             P = F @ P @ F.T + Q
         return x, P
 

@@ -29,7 +29,6 @@ from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
 from shared.geometry import wrap_angle as wrap
-from shared.odometry_history import OdometryHistory
 
 DT_S = 0.05  # control ticks (20 Hz)
 FRAME_S = 0.1  # detections at 10 Hz
@@ -59,7 +58,6 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
     config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config,
                               ptu=ptu_config)
     loop, search, aim = ControlLoop(config), Search(config.search, config.ptu.speed_rad_s), PtuAim(config.ptu)
-    odometry = OdometryHistory()
     trend = BearingTrend()
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
@@ -85,12 +83,11 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             noisy = np.array([tx, tz, phi]) + rng.normal(0.0, NOISE)
             pending.append((t + DELAY_S, t, noisy, pan, wrap(bearing - pan)))
         tracker.add_odometry(t, xr, yr, th, loop.v, loop.omega)
-        odometry.add(t, xr, yr, th, loop.v, loop.omega)
         centroid = None
         while pending and pending[0][0] <= t + 1e-9:
             _, t_capture, z, frame_pan, pan_error = pending.popleft()
             if tracker.update(PoseSample(t_capture, *z, 0.3), arrived=t) in ("init", "fused", "reset"):
-                centroid, capture = (frame_pan, pan_error, odometry.turned(t_capture, t)), t_capture
+                centroid, capture = (frame_pan, pan_error, tracker.odometry.turned(t_capture, t)), t_capture
             trend.add(t_capture, frame_pan + pan_error)
         est = tracker.estimate(t)
         known = est.status in ("tracking", "predicting") or (est.status == "lost" and est.coasted)

@@ -55,13 +55,17 @@ class Body:
     texture: np.ndarray
     alpha: np.ndarray
     columns: int
-    shade: np.ndarray | None = None
+    #: each column's surface slant (rad) and its shading 0.55 + 0.45 cos(slant) as an image of
+    #: the texture's rows (fixed by the body's shape: made once, OpenCV multiplies it in a pass)
+    slant: np.ndarray
+    shade: np.ndarray
 
     @classmethod
     def make(cls, print_image: np.ndarray, seed: int) -> "Body":
         texture = body_texture(print_image, seed)
         columns = int(round(2 * BODY_RADIUS_M / _TEXEL_M))
-        x = ((np.arange(columns) + 0.5) / columns * 2.0 - 1.0) * BODY_RADIUS_M
+        across = (np.arange(columns) + 0.5) / columns * 2.0 - 1.0  # -1..1 over the body's width
+        x = across * BODY_RADIUS_M
         z = BODY_HEIGHT_M - (np.arange(texture.shape[0]) + 0.5) * _ROW_M
         head = z >= SHIRT_Z_M[1] + 0.02
         legs = z < SHIRT_Z_M[0] - 0.05
@@ -69,29 +73,22 @@ class Body:
         alpha[np.ix_(head, np.abs(x) > 0.09)] = 0
         alpha[np.ix_(legs, np.abs(x) < 0.02)] = 0  # the gap between the legs
         alpha[np.ix_(legs, np.abs(x) > 0.17)] = 0
-        return cls(texture, alpha, columns)
+        slant = np.arcsin(np.clip(across, -1.0, 1.0))
+        row = (0.55 + 0.45 * np.cos(slant)).astype(np.float32)
+        shade = np.ascontiguousarray(np.broadcast_to(row[None, :, None], (texture.shape[0], columns, 3)))
+        return cls(texture, alpha, columns, slant, shade)
 
     def billboard(self, bearing_to_camera: float, yaw: float) -> np.ndarray:
         """The BGRA billboard seen from ``bearing_to_camera`` (world angle from the body axis to
         the camera) when the body faces ``yaw``: columns gathered from the unwrapped texture,
         shaded by the surface's slant."""
-        x = ((np.arange(self.columns) + 0.5) / self.columns * 2.0 - 1.0)
-        slant = np.arcsin(np.clip(x, -1.0, 1.0))
         # Image right is counter-clockwise seen from above: the normal there points at bearing + slant.
-        azimuth = (bearing_to_camera + slant - yaw) % (2.0 * math.pi)
+        azimuth = (bearing_to_camera + self.slant - yaw) % (2.0 * math.pi)
         cols = np.minimum((azimuth / (2.0 * math.pi) * UNWRAP_PX).astype(np.intp), UNWRAP_PX - 1)
-        colour = cv2.multiply(np.take(self.texture, cols, axis=1), self._shade(slant), dtype=cv2.CV_8U)
+        colour = cv2.multiply(np.take(self.texture, cols, axis=1), self.shade, dtype=cv2.CV_8U)
         out = cv2.cvtColor(colour, cv2.COLOR_BGR2BGRA)
         out[..., 3] = self.alpha
         return out
-
-    def _shade(self, slant: np.ndarray) -> np.ndarray:
-        """The slant's shading 0.55 + 0.45 cos(slant) per column, as an image of the texture's
-        rows (the same every frame: made once; OpenCV multiplies it in a pass)."""
-        if self.shade is None:
-            row = (0.55 + 0.45 * np.cos(slant)).astype(np.float32)
-            self.shade = np.ascontiguousarray(np.broadcast_to(row[None, :, None], (self.texture.shape[0], self.columns, 3)))
-        return self.shade
 
     @property
     def size_m(self) -> tuple[float, float]:
