@@ -49,3 +49,26 @@ def test_camera_rotation_smears_the_background_not_a_tracked_target(renderer):
     assert sharpness(turning, info.corners_px) == pytest.approx(sharpness(still, info.corners_px))
     wall = (slice(0, 100), slice(0, 640))
     assert cv2.Laplacian(turning[wall], cv2.CV_64F).var() < 0.7 * cv2.Laplacian(still[wall], cv2.CV_64F).var()
+
+
+def test_a_target_behind_the_camera_has_no_smear():
+    """Recorded in a realistic run: the PTU swinging with the person about 100 deg off the
+    optical axis (depth just under zero) gave a target smear of millions of pixels, one
+    warp per pixel, and the capture hung in the renderer for good. Behind or at the camera's
+    plane the target is not in the image and moves nowhere in it."""
+    R = rot_y(0.0)
+    for t0, t1 in [((2.0, 0.0, -0.01), (2.0, 0.0, 0.01)), ((2.0, 0.0, -0.5), (1.9, 0.0, -0.5))]:
+        target, background = render.blur_vectors(CAM, R, np.array(t0), R, np.array(t1), 1.75, 0.0, 0.02)
+        assert target == (0.0, 0.0)
+        assert background[0] == pytest.approx(CAM.fx * 1.75 * render.DEFAULT_EXPOSURE_S)
+
+
+def test_a_smear_longer_than_the_image_is_cut_to_its_diagonal():
+    """The work is one warp per pixel of path, so an unbounded path is unbounded work; past the
+    diagonal every further copy lies outside the image, so the cut changes nothing in sight."""
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (40, 30, 4), dtype=np.uint8)
+    diagonal = math.hypot(40, 30)
+    cut = render.smear(image, 3.0e7, 4.0e7)
+    assert np.array_equal(cut, render.smear(image, diagonal * 0.6, diagonal * 0.8))
+    assert not np.array_equal(cut, render.smear(image, 0.3 * diagonal, 0.4 * diagonal))

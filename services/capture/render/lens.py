@@ -17,6 +17,8 @@ from shared.geometry import project_plane_points
 
 #: Default exposure time of the simulated camera (indoor, no strobe).
 DEFAULT_EXPOSURE_S = 0.02
+#: Nearer than this to the camera's plane (or behind it) the target has no image motion.
+MIN_DEPTH_M = 0.05
 
 
 class Lens:
@@ -60,10 +62,17 @@ def smear(image: np.ndarray, dx: float, dy: float) -> np.ndarray:
     """Straight-line motion blur of displacement (dx, dy) pixels: the mean of sub-pixel shifted
     copies (``cv2.warpAffine``) at evenly spaced points of the path, one per pixel of length.
     Equal to convolving with an anti-aliased line kernel, and several times faster than
-    ``filter2D`` with such a kernel. Returns ``image`` itself when the smear is under half a pixel."""
+    ``filter2D`` with such a kernel. Returns ``image`` itself when the smear is under half a pixel.
+
+    A path longer than the image's diagonal is cut to the diagonal: every copy beyond it lies
+    wholly outside the image, and the work (one warp per pixel of path) must stay bounded
+    whatever the motion says."""
     length = math.hypot(dx, dy)
     if length < 0.5:
         return image
+    diagonal = math.hypot(image.shape[0], image.shape[1])
+    if length > diagonal:
+        dx, dy, length = dx * diagonal / length, dy * diagonal / length, diagonal
     samples = int(math.ceil(length)) + 1
     acc = np.zeros(image.shape, np.float32)
     shape = (image.shape[1], image.shape[0])
@@ -92,10 +101,14 @@ def blur_vectors(camera: CameraModel, R0: np.ndarray, t0: np.ndarray, R1: np.nda
     """
     if dt <= 0:
         return (0.0, 0.0), (0.0, 0.0)
+    background = (camera.fx * yaw_rate_rad_s * exposure_s, camera.fy * pitch_rate_rad_s * exposure_s)
+    if min(float(t0[2]), float(t1[2])) < MIN_DEPTH_M:
+        # The centre at or behind the camera's plane in either pose: its projection is
+        # meaningless (it diverges as the depth nears 0), and the target is not in the image.
+        return (0.0, 0.0), background
     centre = np.zeros((1, 2))
     p0 = project_plane_points(camera, R0, t0, centre, distorted=False)[0]
     p1 = project_plane_points(camera, R1, t1, centre, distorted=False)[0]
     scale = exposure_s / dt
     target = ((p1[0] - p0[0]) * scale, (p1[1] - p0[1]) * scale)
-    background = (camera.fx * yaw_rate_rad_s * exposure_s, camera.fy * pitch_rate_rad_s * exposure_s)
     return target, background
