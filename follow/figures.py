@@ -232,6 +232,15 @@ def pot_stress_table(bar) -> tuple[str, dict, str]:
     return stress.markdown(report), report, "follow bench stress --dataset ../shared/data/pot-V25_2 --markdown"
 
 
+def match_pairs_table(bar) -> tuple[str, dict, str]:
+    from experiments import match_pairs
+
+    data = REPO.parent / "shared" / "data"
+    report = match_pairs.run(data / "graf", data / "pot-V25_2" / "frames" / "00000001.jpg")
+    bar.update(1)
+    return match_pairs.markdown(report), report, "python -m follow.figures --only match-pairs (experiments/match_pairs.py)"
+
+
 def pose_clip_table(bar) -> tuple[str, dict, str]:
     from experiments import pose_clip
 
@@ -260,6 +269,7 @@ FIGURES = {f.name: f for f in [
     Figure("pot-tracking", 1, pot_tracking_table),
     Figure("pot-stress", 1, pot_stress_table),
     Figure("pose-clip", 1, pose_clip_table),
+    Figure("match-pairs", 1, match_pairs_table),
     Figure("controller-design", 1, controller_design_table),
 ]}
 
