@@ -25,8 +25,8 @@ Robustness (hand-written, filterpy has none of it):
   person in plain view (the fault run with ``unplug:pioneer``, session 5);
 - a gap longer than ``lost_after_s`` makes the state ``lost``. For ``reacquire_within_s``
   after the last fused measurement the lost estimate still carries the *coasted* pose
-  (the model's straight-line extrapolation, models' ``coast``: position uncertainty growing
-  by ``walk_sigma_m_s`` per second), which the controller searches at; a detection in that
+  (models' ``coast``: the prediction up to ``lost_after_s``, straight on from there, position
+  uncertainty growing by ``walk_sigma_m_s`` per second), which the controller searches at; a detection in that
   window re-initialises the filter only when it passes :func:`mahalanobis_gate` on position
   against that coasted pose (``reacquire_gate_probability``, 2 dof): a look-alike elsewhere
   is refused (``elsewhere``), never followed. After the window any detection re-initialises;
@@ -261,7 +261,7 @@ class Tracker:
         if gap > c.reacquire_within_s:
             return Estimate(t, "lost", since_measurement_s=gap)
         if gap > c.lost_after_s:  # lost, with the pose it is searched at
-            x, P = self.model.coast(gap, c.walk_sigma_m_s)
+            x, P = self.model.coast(gap, c.walk_sigma_m_s, c.lost_after_s)
             out = self.model.output(x, P, self.odometry.pose(t))
             return Estimate(t, "lost", float(out.pose[0]), float(out.pose[1]), float(out.pose[2]), out.covariance,
                             vx=out.vx, vz=out.vz, since_measurement_s=gap, coasted=True)
@@ -302,7 +302,7 @@ class Tracker:
             return True
         model = self.model
         z, R = model.measurement(sample.vector(), R, self.odometry.pose(sample.t))
-        x, P = model.coast(gap, self.config.walk_sigma_m_s)
+        x, P = model.coast(gap, self.config.walk_sigma_m_s, self.config.lost_after_s)
         y = models.residual(z, x, model.H)[:2]
         S = (model.H @ P @ model.H.T + R)[:2, :2]
         return mahalanobis_gate(y, S, self._reacquire_gate)

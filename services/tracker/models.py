@@ -246,9 +246,9 @@ class ThesisModel:
         self.x, self.P = correct(x, P, y, R, self.H)
         self.dt_prev = dt
 
-    def coast(self, dt: float, walk_sigma_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def coast(self, dt: float, walk_sigma_m_s: float, turn_for_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The pose a lost target is searched at ``dt`` after the posterior: held (the model
-        has no velocity), its position variance grown by (walk_sigma dt)^2. In the
+        has no velocity; ``turn_for_s`` has nothing to act on), its position variance grown by (walk_sigma dt)^2. In the
         base-aligned frame: a robot turning meanwhile is not compensated (ctrv is)."""
         P = self.P.copy()
         P[:2, :2] += np.eye(2) * (walk_sigma_m_s * dt) ** 2
@@ -351,16 +351,33 @@ class CtrvModel:
     def correct(self, x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, dt: float) -> None:
         self.x, self.P = correct(x, P, y, R, self.H)
 
-    def coast(self, dt: float, walk_sigma_m_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The pose a lost target is searched at ``dt`` after the posterior: straight on at
-        the estimated speed along the walking direction (a turn rate extrapolated for seconds
-        would spiral), turn rate zero; the position variance grown by the speed's (P_vv dt^2)
-        and the walk's (walk_sigma dt)^2."""
-        px, py, psi, v, _, delta = self.x
-        x = np.array([px + v * math.cos(psi) * dt, py + v * math.sin(psi) * dt, psi, v, 0.0, delta])
-        P = self.P.copy()
-        P[:2, :2] += np.eye(2) * (self.P[3, 3] * dt**2 + (walk_sigma_m_s * dt) ** 2)
+    def coast(self, dt: float, walk_sigma_m_s: float, turn_for_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The pose a lost target is searched at ``dt`` after the posterior: the model's own
+        prediction (turn rate and all) for the first ``turn_for_s``, then straight on at the
+        estimated speed along the walking direction reached (a turn rate extrapolated for
+        seconds would spiral), turn rate zero; beyond ``turn_for_s`` the position variance
+        grows by the speed's (P_vv r^2) and the walk's (walk_sigma r)^2, r the time past it.
+
+        With ``turn_for_s`` the tracker's ``lost_after_s`` the pose searched at the moment of
+        the loss is the one predicted until then: straight on from the last measurement
+        instead (before session 9) jumped 30 deg of bearing at that moment on a circling
+        person, and the search looked where the prediction had never been."""
+        turning = min(max(turn_for_s, 0.0), dt)
+        x, P = self._predicted(turning) if turning > 0 else (self.x, self.P)
+        r = dt - turning
+        px, py, psi, v, _, delta = x
+        x = np.array([px + v * math.cos(psi) * r, py + v * math.sin(psi) * r, psi, v, 0.0, delta])
+        P = P.copy()
+        P[:2, :2] += np.eye(2) * (P[3, 3] * r**2 + (walk_sigma_m_s * r) ** 2)
         return x, P
+
+    def _predicted(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """predict(dt), kept while the posterior stands: a lost track is searched at the same
+        prediction at every publish for seconds."""
+        key = (dt, self.x.tobytes(), self.P.tobytes())
+        if getattr(self, "_prediction", None) is None or self._prediction[0] != key:
+            self._prediction = (key, *self.predict(dt))
+        return self._prediction[1], self._prediction[2]
 
     def output(self, x: np.ndarray, P: np.ndarray, robot) -> Output:
         """The person's pose at the robot pose ``robot`` (base-aligned; phi from the body's
