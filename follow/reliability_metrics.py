@@ -1,5 +1,6 @@
 """What faults and long runs did, from a sim run's records: each fault's stop and recovery at
-the platform (``fault_outcome``) and each service's memory (``memory_summary``).
+the platform (``fault_outcome``), each service's memory (``memory_summary``) and its CPU time
+(``cpu_summary``).
 
 Pure numpy over arrays, like follow/sim_metrics.py (the rest of the summary).
 """
@@ -39,6 +40,46 @@ def memory_summary(samples: dict[str, list[tuple[float, int, float]]], start: fl
             "restarted": len({r[1] for r in rows}) > 1,
         }
     return out
+
+
+def cpu_summary(samples: dict[str, list[tuple[float, int, float]]], start: float, end: float, frames: int,
+                processed: dict[str, int] | None = None) -> dict:
+    """The CPU the services used from ``start`` to ``end``, from ``(wall time, pid, CPU seconds so
+    far)`` samples: per service ``{cpu_s, cores, ms_per_frame, restarted}`` and ``total`` (the sum
+    of the services'). A process's CPU counts from its last sample at or before ``start`` (from 0
+    for one started later: a restart) to its last at or before ``end``; CPU a process used after
+    its last sample before it died is not seen (``restarted`` says a process changed). ``cores``:
+    ``cpu_s`` per second of the interval; ``ms_per_frame``: per frame of ``frames`` (the frames
+    captured in it; None without any); ``processed`` (service -> frames it handled, e.g.
+    perception's processed frames) adds ``ms_per_processed_frame`` to those services."""
+    span = end - start
+    used: dict[str, float] = {}
+    restarted: dict[str, bool] = {}
+    for name, rows in samples.items():
+        before = [r for r in rows if r[0] <= start]
+        since = before[-1:] + [r for r in rows if start < r[0] <= end]  # the process at the start, then any later
+        if not since:
+            continue
+        pids = list(dict.fromkeys(r[1] for r in since))
+        used[name] = 0.0
+        for pid in pids:
+            mine = [r for r in since if r[1] == pid]
+            used[name] += mine[-1][2] - (mine[0][2] if mine[0][0] <= start else 0.0)
+        restarted[name] = len(pids) > 1
+    out: dict = {}
+    for name, seconds in used.items():
+        out[name] = {**_cpu_row(seconds, span, frames), "restarted": restarted[name]}
+        handled = (processed or {}).get(name)
+        if handled is not None:
+            out[name]["ms_per_processed_frame"] = round(1000.0 * seconds / handled, 1) if handled > 0 else None
+    if used:
+        out["total"] = _cpu_row(sum(used.values()), span, frames)
+    return out
+
+
+def _cpu_row(seconds: float, span: float, frames: int) -> dict:
+    return {"cpu_s": round(seconds, 2), "cores": round(seconds / span, 3) if span > 0 else None,
+            "ms_per_frame": round(1000.0 * seconds / frames, 1) if frames > 0 else None}
 
 
 def fault_outcome(t0: float, cleared_at: float, window_end: float, truth_t, cmd_v, cmd_omega, detection_times,

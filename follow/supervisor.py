@@ -14,7 +14,10 @@ unexpected exit wait the next delay of its :class:`shared.backoff.Backoff` (0.5 
 back to the first delay once a run lasted more than 10 s), then start again; the hardware
 service's first delay is 0.05 s (``FIRST_RESTART_S``). Memory: every
 ``rss_period_s`` the resident set size of every running child (``VmRSS`` in
-``/proc/<pid>/status``) is appended to :attr:`Supervisor.rss` as ``(wall time, pid, MB)``.
+``/proc/<pid>/status``) is appended to :attr:`Supervisor.rss` as ``(wall time, pid, MB)``, and
+its CPU time so far (user + system, ``/proc/<pid>/stat``) to :attr:`Supervisor.cpu` as ``(wall
+time, pid, CPU seconds)``; :meth:`Supervisor.sample_usage` takes both samples at once (``follow
+sim`` also at the walk's start and end, so the walk's CPU per service is exact).
 """
 from __future__ import annotations
 
@@ -80,6 +83,17 @@ def rss_mb(pid: int | str = "self") -> float | None:
     return None
 
 
+def cpu_seconds(pid: int | str = "self") -> float | None:
+    """CPU time process ``pid`` has used so far, all its threads, user + system (``utime`` +
+    ``stime`` of /proc/<pid>/stat), None when the process is gone or /proc is unavailable."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            fields = stat.read().rpartition(")")[2].split()  # after the command name, which may hold spaces
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # fields 14 and 15 of proc(5)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 @dataclass
 class ServiceSpec:
     name: str
@@ -118,6 +132,7 @@ class Supervisor:
                          for spec in specs}
         self.rss_period_s = rss_period_s
         self.rss: dict[str, list[tuple[float, int, float]]] = {spec.name: [] for spec in specs}
+        self.cpu: dict[str, list[tuple[float, int, float]]] = {spec.name: [] for spec in specs}
         self.env = {**os.environ, **env}
         self.log_dir = Path(log_dir)
         self.restart = restart
@@ -131,7 +146,7 @@ class Supervisor:
             await self._spawn(running)
             self._watchers.append(asyncio.create_task(self._watch(running)))
         if self.rss_period_s > 0:
-            self._watchers.append(asyncio.create_task(self._sample_rss()))
+            self._watchers.append(asyncio.create_task(self._sample_usage()))
 
     @staticmethod
     def _first_backoff(spec: ServiceSpec, default: float) -> float:
@@ -139,19 +154,21 @@ class Supervisor:
             return spec.backoff_min_s
         return FIRST_RESTART_S.get(spec.module or f"services.{spec.name}", default)
 
-    def sample_rss(self) -> None:
-        """Append one RSS sample of every running service to :attr:`rss`."""
+    def sample_usage(self) -> None:
+        """Append one RSS sample of every running service to :attr:`rss` and one CPU time sample to :attr:`cpu`."""
         now = time.time()
         for name, running in self.services.items():
             p = running.process
             if p is not None and p.returncode is None:
-                mb = rss_mb(p.pid)
+                mb, seconds = rss_mb(p.pid), cpu_seconds(p.pid)
                 if mb is not None:
                     self.rss[name].append((now, p.pid, mb))
+                if seconds is not None:
+                    self.cpu[name].append((now, p.pid, seconds))
 
-    async def _sample_rss(self) -> None:
+    async def _sample_usage(self) -> None:
         while not self._stopping:
-            self.sample_rss()
+            self.sample_usage()
             await asyncio.sleep(self.rss_period_s)
 
     async def _spawn(self, running: _Running) -> None:

@@ -28,7 +28,7 @@ from follow.simulation.faults import SERVICES, Fault, fault_outcomes, inject
 from follow.simulation.recorder import Recorder
 from follow.simulation.run_files import write_run_files
 from follow.sim_world import EnrolError
-from follow.supervisor import ServiceSpec, Supervisor, free_port, hosted_services, rss_mb
+from follow.supervisor import ServiceSpec, Supervisor, cpu_seconds, free_port, hosted_services, rss_mb
 from shared.messages import SimControl, header
 from shared.world import WorldConfig
 
@@ -94,6 +94,7 @@ async def simulate(opts: SimOptions) -> dict:
     aborted: Optional[str] = None
     fault_reports: list[dict] = []
     own_rss: list[tuple[float, int, float]] = []  # the supervisor's own (this process)
+    own_cpu: list[tuple[float, int, float]] = []
     started_wall = 0.0
     recording_stop = asyncio.Event()
     end_early = asyncio.Event()
@@ -113,6 +114,7 @@ async def simulate(opts: SimOptions) -> dict:
 
         await _wait_for(locked, LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
         started_wall = time.time()
+        _sample_usage(supervisor, own_cpu)  # the walk's CPU counts from here
         for _ in range(3):  # a lost control message would stall the run: repeat, the world starts once
             control.put(SimControl(header(0), command="start"))
             await asyncio.sleep(0.05)
@@ -151,6 +153,7 @@ async def simulate(opts: SimOptions) -> dict:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
         ended_wall = time.time()
+        _sample_usage(supervisor, own_cpu)
         pids = supervisor.pids()
         restarts = supervisor.restarts()
         await supervisor.stop()
@@ -168,6 +171,10 @@ async def simulate(opts: SimOptions) -> dict:
     series = {**supervisor.rss, "supervisor": own_rss}
     summary["memory"] = reliability_metrics.memory_summary(series, t_ref)
     summary["memory_series"] = {name: [[round(t - t_ref, 1), round(mb, 1)] for t, _, mb in rows] for name, rows in series.items()}
+    # CPU per service over the walk (none when it never started): where each frame's time went
+    processed = {"perception": sum(1 for p in rec.poses if started_wall <= p.capture_stamp <= ended_wall)}
+    summary["cpu"] = reliability_metrics.cpu_summary({**supervisor.cpu, "supervisor": own_cpu}, started_wall, ended_wall,
+                                                     summary["frames"], processed) if started_wall else {}
     summary["run_dir"] = str(run_dir)
     if recorded is not None:
         summary["recording"] = {"path": str(opts.record), "messages": recorded.messages}
@@ -181,6 +188,12 @@ async def simulate(opts: SimOptions) -> dict:
         shutil.rmtree(run_dir, ignore_errors=True)
         summary["run_dir"] = None
     return summary
+
+
+def _sample_usage(supervisor: Supervisor, own_cpu: list) -> None:
+    """A memory and CPU sample of every service, and of this process's CPU (into ``own_cpu``)."""
+    supervisor.sample_usage()
+    own_cpu.append((time.time(), os.getpid(), cpu_seconds() or 0.0))
 
 
 def _progress_line(recorder: Recorder, elapsed: float, total: float) -> None:

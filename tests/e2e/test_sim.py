@@ -53,6 +53,13 @@ def test_short_run_follows_the_target(tmp_path):
         assert mem["rss_start_mb"] > 5.0 and abs(mem["growth_mb"] - (mem["rss_end_mb"] - mem["rss_start_mb"])) <= 0.11, name
         assert len(summary["memory_series"][name]) >= 2, name
     assert summary["latency_windows_ms"][0]["commands"] > 0
+    # Per-service CPU over the walk from /proc (sampled at its start and end): each process used some,
+    # perception's per processed frame at least its per captured frame (it processes no more frames than there are)
+    cpu = summary["cpu"]
+    assert set(cpu) == set(pids) | {"supervisor", "total"}
+    assert all(cpu[name]["cpu_s"] > 0 and not cpu[name]["restarted"] for name in set(pids) | {"supervisor"})
+    assert cpu["total"]["cpu_s"] == pytest.approx(sum(cpu[name]["cpu_s"] for name in set(pids) | {"supervisor"}), abs=0.05)
+    assert cpu["perception"]["ms_per_processed_frame"] >= cpu["perception"]["ms_per_frame"] > 0
     assert "faults" not in summary and summary["restarts"] == dict.fromkeys(pids, 0)
 
     # The recording replays into a subset of the services: perception and tracker on recorded frames.

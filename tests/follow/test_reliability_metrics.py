@@ -65,3 +65,24 @@ def test_memory_summary_counts_growth_of_the_final_process_after_the_start():
                                  "samples": 3, "restarted": True}
     assert out["tracker"]["growth_mb"] == 2.5 and out["tracker"]["rss_start_mb"] == 81.0
     assert not out["tracker"]["restarted"]
+
+
+def test_cpu_summary_counts_the_interval_only_and_a_restarted_process_from_its_start():
+    samples = {"perception": [(0.0, 10, 1.0), (5.0, 10, 3.0), (10.0, 10, 5.0), (12.0, 11, 0.5), (20.0, 11, 4.5),
+                              (25.0, 11, 9.0)],
+               "tracker": [(0.0, 20, 0.2), (5.0, 20, 0.4), (20.0, 20, 1.4)],
+               "late": [(30.0, 30, 1.0)]}
+    out = reliability_metrics.cpu_summary(samples, start=5.0, end=20.0, frames=300, processed={"perception": 150})
+    # perception: 5.0 - 3.0 of the first process, then 4.5 of the second from its start; the sample at 25 s is after the end
+    assert out["perception"] == {"cpu_s": 6.5, "cores": round(6.5 / 15, 3), "ms_per_frame": round(6500 / 300, 1),
+                                 "restarted": True, "ms_per_processed_frame": round(6500 / 150, 1)}
+    assert out["tracker"] == {"cpu_s": 1.0, "cores": round(1.0 / 15, 3), "ms_per_frame": round(1000 / 300, 1), "restarted": False}
+    assert "late" not in out  # not running in the interval
+    assert out["total"]["cpu_s"] == 7.5 and out["total"]["ms_per_frame"] == 25.0
+
+
+def test_cpu_summary_without_frames_or_time_gives_no_rates():
+    out = reliability_metrics.cpu_summary({"capture": [(1.0, 5, 2.0), (1.0, 5, 2.5)]}, 1.0, 1.0, 0, {"capture": 0})
+    assert out["capture"]["cpu_s"] == 0.0  # the last sample at the start is the baseline
+    assert out["capture"]["cores"] is None and out["capture"]["ms_per_frame"] is None
+    assert out["capture"]["ms_per_processed_frame"] is None

@@ -5,7 +5,9 @@ import os
 import signal
 from pathlib import Path
 
-from follow.supervisor import FIRST_RESTART_S, ServiceSpec, Supervisor, rss_mb
+import pytest
+
+from follow.supervisor import FIRST_RESTART_S, ServiceSpec, Supervisor, cpu_seconds, rss_mb
 
 HERE = Path(__file__).resolve().parent
 
@@ -56,6 +58,7 @@ async def test_crashing_service_is_restarted_with_doubling_backoff(tmp_path):
         assert running.exits[-1] == -signal.SIGKILL and sup.pids()["flaky"] != pid
         assert sup.restarts()["flaky"] == running.starts - 1
         assert all(mb > 0.0 for _, _, mb in sup.rss["flaky"])  # sampled from /proc while it ran
+        assert sup.cpu["flaky"] and all(seconds >= 0.0 for _, _, seconds in sup.cpu["flaky"])
     finally:
         await sup.stop()
     # stop() is an orderly SIGTERM (exit 0 once the stand-in installed its handler), nothing restarts after it
@@ -73,6 +76,19 @@ def test_hardware_is_restarted_sooner_than_the_rest(tmp_path):
 def test_rss_of_this_process_and_of_a_missing_one():
     assert rss_mb() > 5.0
     assert rss_mb(2**22 + 12345) is None  # above pid_max on Linux: never a process
+
+
+def test_cpu_seconds_is_the_process_cpu_time_from_proc():
+    before, own_before = cpu_seconds(), os.times()
+    deadline = own_before.user + own_before.system + 0.3
+    while sum(os.times()[:2]) < deadline:  # burn 0.3 s of CPU
+        pass
+    after, own_after = cpu_seconds(), os.times()
+    # /proc's ticks are os.times()'s (whole process, user + system), to a tick each
+    tick = 1.0 / os.sysconf("SC_CLK_TCK")
+    assert after - before == pytest.approx((own_after.user + own_after.system) - (own_before.user + own_before.system), abs=2 * tick)
+    assert after - before >= 0.3 - 2 * tick
+    assert cpu_seconds(2**22 + 12345) is None
 
 
 async def test_exit_2_is_not_restarted_and_its_error_line_is_kept(tmp_path):
