@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -46,6 +47,9 @@ from services.perception.homography import estimate_homography, project
 
 #: LK window (px) and pyramid levels; the residual after features is a few pixels at most.
 WINDOW_PX, LEVELS = 21, 2
+
+#: told (M, size) before an image is read through cv2.warpPerspective(image, M, size, WARP_INVERSE_MAP)
+Prepare = Callable[[np.ndarray, tuple[int, int]], object]
 
 
 @dataclass
@@ -202,16 +206,21 @@ def level_to_template(scale: float) -> np.ndarray:
     return np.diag([1.0 / scale, 1.0 / scale, 1.0])
 
 
-def warp_to_level(level: TemplateLevel, image: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """``image`` seen through H (template -> image) in ``level``'s pixels: W(x) = I(H x)."""
+def warp_to_level(level: TemplateLevel, image: np.ndarray, H: np.ndarray, prepare: Prepare | None = None) -> np.ndarray:
+    """``image`` seen through H (template -> image) in ``level``'s pixels: W(x) = I(H x).
+    ``prepare(M, size)`` is told what is read first (a frame undistorted on demand fills it:
+    perception/camera.py)."""
     h, w = level.image.shape
-    return cv2.warpPerspective(image, H @ level_to_template(level.scale), (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                               borderMode=cv2.BORDER_REPLICATE)
+    M = H @ level_to_template(level.scale)
+    if prepare is not None:
+        prepare(M, (w, h))
+    return cv2.warpPerspective(image, M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
 
 def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
               threshold_px: float, confirm_px: float, relight: bool, view_scale: float,
-              warped: np.ndarray | None = None, change: tuple[float, float] | None = None) -> Alignment | None:
+              warped: np.ndarray | None = None, change: tuple[float, float] | None = None,
+              prepare: Prepare | None = None) -> Alignment | None:
     """One attempt at one level (align_to_template); ``relight``: under the template's light
     (``change``, when measured already); ``view_scale``: the target's apparent scale (image px
     per template px); ``warped``: :func:`warp_to_level` of the image, when made already."""
@@ -230,7 +239,7 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
     from_level = level_to_template(s)
     H_level = H @ from_level
     h, w = level.image.shape
-    warped = warp_to_level(level, image, H) if warped is None else warped
+    warped = warp_to_level(level, image, H, prepare) if warped is None else warped
     if relight:
         warped = match_light(warped, level, change=change)
     params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=LEVELS, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
@@ -249,7 +258,7 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
         return None
     # Only where it pays: the template must match the image better under the refined H.
     # (NCC is blind to gain and bias: no relighting needed here)
-    refined = warp_to_level(level, image, fit.H)
+    refined = warp_to_level(level, image, fit.H, prepare)
     if level_correlation(level, refined) > level_correlation(level, warped):
         return Alignment(fit.H, template_pts[fit.inliers], image_pts[fit.inliers], int(good.sum()))
     residual = np.linalg.norm(p1[good][fit.inliers] - level.points[good][fit.inliers], axis=1)
@@ -260,7 +269,7 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
 
 def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndarray, min_points: int = 12,
                       fb_max_px: float = 0.5, threshold_px: float = 1.0, confirm_px: float = 0.25,
-                      fallback_levels: int = 1) -> Alignment | None:
+                      fallback_levels: int = 1, prepare: Prepare | None = None) -> Alignment | None:
     """H refined against the template or confirmed by it (module docstring), or None when too
     few points align (the caller keeps the unrefined H). ``image`` gray, full frame.
 
@@ -277,15 +286,17 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     view_scale = apparent_scale(H, template_size)
     matched = pick_level(levels, view_scale)
     first = next(i for i, level in enumerate(levels) if level is matched)
-    warped = warp_to_level(matched, image, H) if len(matched.points) >= min_points else None
-    aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, False, view_scale, warped)
+    warped = warp_to_level(matched, image, H, prepare) if len(matched.points) >= min_points else None
+    aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, False, view_scale, warped,
+                        prepare=prepare)
     if aligned is None and warped is not None:
         change = light_change(warped, matched)
         if relighting_changes(warped, change):
             aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale,
-                                warped, change)
+                                warped, change, prepare)
     for level in levels[first + 1:first + 1 + fallback_levels]:
         if aligned is not None:
             break
-        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale)
+        aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale,
+                            prepare=prepare)
     return aligned

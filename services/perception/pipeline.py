@@ -24,7 +24,7 @@ import msgspec
 import numpy as np
 
 from services.perception.alignment import align_to_template, template_levels
-from services.perception.camera import Undistorter
+from services.perception.camera import UndistortedFrame, Undistorter
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
 from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Correspondences, require_features
@@ -182,6 +182,10 @@ class Perception:
         self.attempt = 0
         self.searched = False
         self.unanchored = 0  # consecutive KLT detections the template alignment did not confirm
+        #: the frame being processed and the one before (the KLT tracks' previous image), each
+        #: undistorted box by box as the steps read it (camera.py); None without a lens to undo
+        self._frame: UndistortedFrame | None = None
+        self._previous_frame: UndistortedFrame | None = None
 
     def reset(self) -> None:
         """Forget the target: the next search is an acquisition of the whole frame."""
@@ -208,15 +212,18 @@ class Perception:
             gray = check_frame(image)
         except TemplateError as error:
             return self._finish(Detection(False, f"bad frame: {error}"), start, stamp)
-        camera = None
+        camera, frame = None, None
         if self.undistort is not None:
             try:
-                gray, camera = self.undistort(gray)
+                frame, camera = self.undistort.frame(gray)
             except CameraFileError as error:
                 return self._finish(Detection(False, f"camera: {error}"), start, stamp)
+            gray = frame.image
+        self._previous_frame, self._frame = self._frame, frame
         height, width = gray.shape
         detection = None
         if self.klt is not None and self.klt.active:
+            self._readable_for_tracks(gray)
             detection = self._try_klt(gray, camera)
         if detection is None and self.klt is not None and self.previous_H is not None and self.levels:
             detection = self._try_alignment(gray, camera)
@@ -227,7 +234,7 @@ class Perception:
             if self.roi[2] < 16 or self.roi[3] < 16 or not self.config.use_roi:
                 self.roi = None
             if self.klt is not None and detection.source != "klt":
-                self.klt.seed(self.template, gray, detection.H)
+                self._seed(gray, detection.H)
                 self.unanchored = 0
             if detection.pose is not None:
                 self.prior_R = detection.pose.R
@@ -251,6 +258,8 @@ class Perception:
                                lost_grow=cfg.lost_grow, acquire=not self.searched or not cfg.use_roi)
         x, y, w, h = region.box
         scale = region.scale
+        if self._frame is not None:
+            self._frame.ensure((x, y, x + w, y + h))
         crop = gray[y:y + h, x:x + w]
         if scale < 1.0:
             crop = cv2.resize(crop, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
@@ -284,8 +293,31 @@ class Perception:
             self.klt.points = project(detection.H, self.klt.template_pts).astype(np.float32)
         fraction = self.config.klt_reseed_fraction
         if len(self.klt.points) < fraction * self.klt.seeded or self.klt.coverage(self.template.size) < fraction * self.klt.seeded_coverage:
-            self.klt.seed(self.template, gray, detection.H)
+            self._seed(gray, detection.H)
         return detection
+
+    # -- what each step reads of a frame undistorted box by box (camera.py) ---------------
+    def _readable_for_tracks(self, gray: np.ndarray) -> None:
+        """The KLT tracks' crop (klt.crop), in this frame and in the previous one (the tracks'
+        previous image is always the frame processed last: seeded or tracked there)."""
+        if self._frame is None:
+            return
+        box = self.klt.crop(gray.shape)
+        self._frame.ensure(box)
+        if self._previous_frame is not None and self.klt.prev is self._previous_frame.image:
+            self._previous_frame.ensure(box)
+
+    def _prepare_warp(self, M: np.ndarray, size: tuple[int, int]) -> None:
+        if self._frame is not None:
+            self._frame.ensure_warp(M, size)
+
+    def _seed(self, gray: np.ndarray, H: np.ndarray) -> None:
+        """klt.seed on this frame: its corner detector reads the projected template (eroded by 3 px)
+        and 3 px around for its eigenvalues' window and local maxima: the box of the template's
+        corners grown by 4 px covers it."""
+        if self._frame is not None:
+            self._frame.ensure_points(project(H, self.template.corners), 4)
+        self.klt.seed(self.template, gray, H)
 
     def _try_alignment(self, gray: np.ndarray, camera) -> Detection | None:
         """The template aligned from the last frame's homography (alignment.py), or None (search);
@@ -294,7 +326,7 @@ class Perception:
         at a coarser level when the view is blurred, still aligns, and a few milliseconds'
         alignment anchored to the template replaces a search that finds few features in a
         blurred window."""
-        aligned = align_to_template(self.levels, gray, self.previous_H)
+        aligned = align_to_template(self.levels, gray, self.previous_H, prepare=self._prepare_warp)
         if aligned is None:
             return None
         corr = Correspondences(aligned.template_pts, aligned.image_pts, aligned.tracked)
@@ -311,6 +343,8 @@ class Perception:
         if x1 - x0 < 16 or y1 - y0 < 16:
             return H
         shift = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]])
+        if self._frame is not None:
+            self._frame.ensure((x0, y0, x1, y1))
         refined = refine_homography_ecc(self.template.image, gray[y0:y1, x0:x1], shift @ H, self.config.ecc_iterations)
         return np.linalg.inv(shift) @ refined
 
@@ -330,7 +364,7 @@ class Perception:
             H = self._refine(H, gray)
             image_pts = project(H, template_pts)  # the refined homography's own correspondences
         anchored = source != "klt" or cfg.refine != "lk"  # matched to the template, or refined against it
-        aligned = align_to_template(self.levels, gray, H) if cfg.refine == "lk" else None
+        aligned = align_to_template(self.levels, gray, H, prepare=self._prepare_warp) if cfg.refine == "lk" else None
         if aligned is not None:
             anchored = True
             if aligned.refined:
