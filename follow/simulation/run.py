@@ -82,7 +82,7 @@ async def simulate(opts: SimOptions) -> dict:
         config_path = write_run_files(opts, run_dir)
     except EnrolError as error:
         raise SimError(str(error)) from None
-    threads = {"perception": 2, "capture": 1}
+    threads = {"perception": 1, "capture": 1}
     specs = [ServiceSpec(name, ["--config", str(config_path)] + (["--threads", str(threads[name])] if name in threads else []))
              for name in SERVICES]
     hub = opts.listen or f"tcp/127.0.0.1:{free_port()}"

@@ -24,12 +24,15 @@ and in every heartbeat's ``no_calibration`` counter, never the sim's lens on rea
 Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_frames``
 (overwritten before processing), ``stale_frames``, ``bad_frames``, ``frames_rewritten``
 (read in place from capture's ring and rewritten before the copy out was complete: dropped),
-``published``.
+``published``; per path that made the frame's result (Detection.source: ``klt``, ``aligned``, or
+a search's region kind, search.py), ``frames_<source>`` and ``cpu_ms_<source>`` (the processing
+thread's CPU time for those frames, OpenCV's helper threads not included): where the time goes.
 """
 from __future__ import annotations
 
 import asyncio
 import math
+import time
 from typing import Optional
 
 import cv2
@@ -123,7 +126,10 @@ def process_in_place(perception: Perception, frame: Frame, image: np.ndarray) ->
         gray = gray.copy()
     if not frame.intact():
         return None
-    return perception.process(gray, frame.header.capture_stamp)
+    start = time.thread_time()
+    detection = perception.process(gray, frame.header.capture_stamp)
+    detection.extra["thread_cpu_s"] = time.thread_time() - start
+    return detection
 
 
 def to_message(d: Detection, frame: Frame, seq: int) -> PoseMeasurement:
@@ -202,6 +208,9 @@ async def main(ctx) -> None:
             if detection.reason.startswith("bad frame"):
                 ctx.count("bad_frames")
             ctx.count("processed")
+            source = detection.source or "none"
+            ctx.count(f"frames_{source}")
+            ctx.count(f"cpu_ms_{source}", round(1000.0 * detection.extra.get("thread_cpu_s", 0.0), 3))
             seq += 1
             msg = to_message(detection, frame, seq)
             ctx.count("detected", int(msg.detected))

@@ -169,7 +169,7 @@ def test_a_frame_read_in_place_is_copied_out_then_checked(encoding, enrolment, c
     intact = [True]
     frame = ref.frame(memoryview(slot), lambda: intact[0])
     detection = process_in_place(perception, frame, frame.image())
-    assert detection.detected and detection.timestamp == 4.9
+    assert detection.detected and detection.timestamp == 4.9 and detection.extra["thread_cpu_s"] > 0
     assert not np.shares_memory(seen[-1], np.frombuffer(slot, np.uint8))  # a copy of its own
     slot[:] = bytes(len(slot))  # the publisher rewrites the slot: the copy already taken is unchanged
     assert seen[-1].any()
