@@ -220,12 +220,18 @@ class Controller:
 
 
 def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains = DEFAULT_GAINS,
-             limits: Limits = DESIGN_LIMITS, bar=None, filtered: bool = False) -> Outcome:
+             limits: Limits = DESIGN_LIMITS, bar=None, filtered: bool = False, rows=None) -> Outcome:
     """Run every target against controller ``name``; vectorised over runs.
 
     ``filtered`` feeds a thesis law through the ctrv tracker too (the ablation that tells the
-    law's share of ``fov``'s gain from the tracker's)."""
-    runs = len(targets.v_t)
+    law's share of ``fov``'s gain from the tracker's). ``rows`` (indices into ``targets``)
+    simulates only those runs, each with the noise it gets in a simulation of all of them (every
+    step draws the noise of every run and keeps these rows; runs do not interact), so the
+    outcomes of a split of the runs are those of one call (what :func:`run_all`'s ``jobs`` uses)."""
+    total = len(targets.v_t)
+    rows = np.arange(total) if rows is None else np.asarray(rows, int)
+    runs = len(rows)
+    v_t, omega_t = targets.v_t[rows], targets.omega_t[rows]
     dt = 1.0 / sc.rate_hz
     steps = steps_per_controller(sc)
     noise = np.random.default_rng(targets.seed + 1)  # same draws for every controller
@@ -278,7 +284,7 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
             break
         # -- 2. the noisy measurement, converted to the base-aligned frame
         cov = pose_error_covariance(tx_c, tz_c, yaw_c, np.maximum(n, sc.min_features), sc)
-        err = np.einsum("rij,rj->ri", np.linalg.cholesky(cov), noise.standard_normal((runs, 6)))
+        err = np.einsum("rij,rj->ri", np.linalg.cholesky(cov), noise.standard_normal((total, 6))[rows])
         mtx, mtz, myaw = tx_c + err[:, 3], tz_c + err[:, 5], yaw_c + err[:, 1]
         # camera -> base: (x, y) = Rz(pan) (tz, -tx); phi_base = yaw_cam - pan
         bx = mtz * np.cos(pan) + mtx * np.sin(pan)
@@ -300,10 +306,10 @@ def simulate(name: str, targets: RunSet, sc: Scenario = Scenario(), gains: Gains
         xr += v * np.cos(th + w * dt / 2) * dt
         yr += v * np.sin(th + w * dt / 2) * dt
         th = laws.wrap(th + w * dt)
-        xt += targets.v_t * np.cos(psi + targets.omega_t * dt / 2) * dt
-        yt += targets.v_t * np.sin(psi + targets.omega_t * dt / 2) * dt
-        psi = laws.wrap(psi + targets.omega_t * dt)
-        walked += targets.v_t * dt
+        xt += v_t * np.cos(psi + omega_t * dt / 2) * dt
+        yt += v_t * np.sin(psi + omega_t * dt / 2) * dt
+        psi = laws.wrap(psi + omega_t * dt)
+        walked += v_t * dt
         if bar is not None:
             bar.update(1)
     success |= alive  # survived max_time
@@ -315,11 +321,18 @@ def steps_per_controller(sc: Scenario = Scenario()) -> int:
     return int(math.ceil(sc.max_time_s * sc.rate_hz))
 
 
-def run_all(runs: int, seed: int, controllers=CONTROLLERS, sc: Scenario = Scenario(), bar=None):
+def run_all(runs: int, seed: int, controllers=CONTROLLERS, sc: Scenario = Scenario(), bar=None, jobs: int = 1):
     """(targets, {controller: Outcome}); ``bar``: a tqdm-like progress bar of
-    ``steps_per_controller(sc) * len(controllers)`` steps, or None."""
+    ``steps_per_controller(sc) * len(controllers)`` steps, or None.
+
+    ``jobs`` > 1 splits each controller's runs over that many processes (spawned: no fork of a
+    process that may hold a Zenoh session), with the outcomes of one process (see
+    :func:`simulate`'s ``rows``); the bar then advances as the parts finish. Worth it for the
+    tracker-fed laws (``fov``, ``hold``): one Python tracker per run is most of their time."""
     targets = draw_targets(runs, seed, sc)
     steps = steps_per_controller(sc)
+    if jobs > 1 and runs > 1:
+        return targets, _run_split(targets, controllers, sc, bar, min(jobs, runs), steps)
     results = {}
     done = 0
     for name in controllers:
@@ -328,6 +341,27 @@ def run_all(runs: int, seed: int, controllers=CONTROLLERS, sc: Scenario = Scenar
         if bar is not None:
             bar.update(done - bar.n)  # a controller that ends early still fills its share
     return targets, results
+
+
+def _run_split(targets: RunSet, controllers, sc: Scenario, bar, jobs: int, steps: int) -> dict[str, Outcome]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    runs = len(targets.v_t)
+    parts = [np.arange(j, runs, jobs) for j in range(jobs)]  # interleaved: alike mixes of targets
+    merged = {name: Outcome(np.zeros(runs, bool), np.full(runs, "", dtype=object), np.zeros(runs)) for name in controllers}
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(simulate, name, targets, sc, rows=rows): (name, rows)
+                   for name in controllers for rows in parts}
+        for future in as_completed(futures):
+            name, rows = futures[future]
+            part = future.result()
+            merged[name].success[rows], merged[name].cause[rows], merged[name].time_s[rows] = part.success, part.cause, part.time_s
+            if bar is not None:
+                bar.update(steps * len(rows) / runs)
+    if bar is not None:
+        bar.update(steps * len(controllers) - bar.n)
+    return {name: merged[name] for name in controllers}
 
 
 def plot(path: str, targets: RunSet, results: dict[str, Outcome]) -> None:

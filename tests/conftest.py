@@ -4,14 +4,16 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 # Hypothesis is deterministic unless asked otherwise: the same examples every run and no
 # example database, so a red run means a regression, not an unlucky draw. To explore new
 # examples locally: HYPOTHESIS_PROFILE=explore (falsifying ones found then get an @example).
-# No deadline: an example's run time on a shared two-core machine is no test result.
-settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True, deadline=None)
-settings.register_profile("explore", derandomize=False, database=None, print_blob=True, deadline=None)
+# No deadline and no too_slow health check: how long an example takes to run or to draw on a
+# shared two-core machine is no test result (the other health checks stay on).
+_UNTIMED = dict(database=None, print_blob=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("deterministic", derandomize=True, **_UNTIMED)
+settings.register_profile("explore", derandomize=False, **_UNTIMED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 REPO = Path(__file__).resolve().parents[1]

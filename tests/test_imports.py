@@ -1,6 +1,7 @@
 """The project's import graph (read with ast, every import: module-level, lazy, TYPE_CHECKING):
 no cycle among its modules, and the layers point one way (follow -> experiments -> services -> shared)."""
 import ast
+import functools
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -16,6 +17,7 @@ def _modules(root: Path) -> dict[str, Path]:
     return mods
 
 
+@functools.cache  # the repo's graph is read once for the tests below (they only read it)
 def import_graph(root: Path = REPO) -> dict[str, set[str]]:
     """Module -> the project modules it imports anywhere in its text (a package's
     ``from p import m`` counts as importing ``p.m`` when that is a module)."""

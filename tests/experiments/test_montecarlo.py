@@ -47,11 +47,27 @@ def test_first_order_pose_covariance_matches_least_squares_pose_from_noisy_point
     assert np.all(predicted / measured > 0.6) and np.all(predicted / measured < 1.6)
 
 
+def test_runs_split_over_processes_have_the_outcomes_of_one_process():
+    """What lets the finding below use two processes: a split of the runs (each part drawing the
+    noise of every run and keeping its own) changes no run's outcome, a tracker-fed law's included."""
+    names, short = ("p2p", "fov"), mc.Scenario(max_time_s=8.0)  # 8 s: runs end both ways by then
+    _, one = mc.run_all(24, seed=5, controllers=names, sc=short)
+    _, split = mc.run_all(24, seed=5, controllers=names, sc=short, jobs=2)
+    for name in names:
+        assert np.array_equal(split[name].success, one[name].success), name
+        assert list(split[name].cause) == list(one[name].cause), name
+        assert np.array_equal(split[name].time_s, one[name].time_s), name
+    assert all(0 < one[name].success.sum() < 24 for name in names)  # runs that end both ways were compared
+
+
 def test_the_thesis_finding_and_ours_on_the_same_runs():
-    # only the laws asserted on below (hybrid-printed and hold, a third of the cost, are not);
-    # simulate() draws each controller's noise afresh from the seed, so these outcomes are the ones
-    # a run of every controller gives
-    targets, results = mc.run_all(240, seed=11, controllers=("p2p", "direction", "hybrid-prose", "fov"))
+    """240 runs, not fewer: fov's 62 failures against the hybrid's 130 leave 3 runs of margin
+    on the halving asserted, so a smaller sample could not tell the claim from chance.
+    Only the laws asserted on below (hybrid-printed and hold, a third of the cost, are not);
+    simulate() draws each controller's noise afresh from the seed, so these outcomes are the ones
+    a run of every controller gives. Two processes (one Python tracker per run is fov's cost):
+    the test above shows the outcomes are those of one."""
+    targets, results = mc.run_all(240, seed=11, controllers=("p2p", "direction", "hybrid-prose", "fov"), jobs=2)
     rate = {name: float(out.success.mean()) for name, out in results.items()}
     print(rate)
     # figure 4.12: the hybrid (prose weighting) beats both of its components
@@ -70,7 +86,7 @@ def run_cli(*args):
 
 def test_cli_json_and_plot(tmp_path):
     plot = tmp_path / "map.png"
-    result = run_cli("--runs", "40", "--seed", "3", "--controllers", "p2p,direction,hybrid-prose",
+    result = run_cli("--runs", "40", "--seed", "3", "--controllers", "p2p,direction,hybrid-prose", "--jobs", "2",
                      "--plot", str(plot), "--json")
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
@@ -84,7 +100,7 @@ def test_cli_json_and_plot(tmp_path):
 
 
 @pytest.mark.parametrize("args", [["--runs", "0"], ["--controllers", "zigzag"], ["--plot", "map.txt"],
-                                  ["--seed", "-2"], ["--runs", "many"]])
+                                  ["--seed", "-2"], ["--runs", "many"], ["--jobs", "0"]])
 def test_cli_bad_arguments_exit_2_with_one_line(follow_cli, args):
     result = follow_cli("experiment", "montecarlo", *args)  # in this process: a refusal runs nothing
     assert result.returncode == 2

@@ -14,6 +14,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plot", metavar="FILE.png", help="write a figure-4.12 style map")
     parser.add_argument("--controllers", default=",".join(mc.CONTROLLERS),
                         help=f"comma-separated subset of {','.join(mc.CONTROLLERS)}")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="processes to split each controller's runs over (default 1; the same outcomes)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -22,6 +24,8 @@ def run(args) -> int:
         raise CliError(f"--runs {args.runs}: expected 1..{mc.MAX_RUNS}")
     if args.seed < 0:
         raise CliError(f"--seed {args.seed}: expected a non-negative integer")
+    if args.jobs < 1:
+        raise CliError(f"--jobs {args.jobs}: expected a positive integer")
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     unknown = [n for n in names if n not in mc.CONTROLLERS]
     if unknown or not names:
@@ -30,7 +34,7 @@ def run(args) -> int:
         raise CliError(f"--plot {args.plot}: expected a .png file name")
     started = time.perf_counter()
     with progress(total=mc.steps_per_controller() * len(names), desc="montecarlo") as bar:
-        targets, results = mc.run_all(args.runs, args.seed, names, bar=bar)
+        targets, results = mc.run_all(args.runs, args.seed, names, bar=bar, jobs=args.jobs)
     summary = {
         "runs": args.runs,
         "seed": args.seed,
