@@ -8,10 +8,12 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
+# --no-compile: Python compiles a module when it is first imported; byte-compiling every installed
+# module up front, most never imported (scipy, matplotlib, ...), made the install 67 s of CPU, not 42.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q --no-compile --upgrade pip
+	$(PY) -m pip install -q --no-compile -e '.[dev]'
 	touch $(STAMP)
 
 # The live view's browser test needs Debian's chromium (CI is a fresh machine, as root).

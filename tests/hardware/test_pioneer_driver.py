@@ -259,7 +259,13 @@ async def test_vanished_port_reconnects_and_the_pose_continues(link, transport, 
             true_start = (robot.x_m, robot.y_m)
             await until_driving(driver, 0.2, 0.0, lambda: math.dist(true_start, (robot.x_m, robot.y_m)) > 0.3,
                                 what="driving again")
-            s = await driver.wait_sip(2.0)
+            # compared at a standstill: a SIP read while it drives trails the emulator's pose by its
+            # transit (0.2 m/s over a loaded machine's 0.1 s is already 2 cm); at rest two SIPs agree
+            driver.set_velocity(0.0, 0.0)
+            await until(lambda: robot.v_m_s == 0.0, what="stopped")
+            s, previous = await driver.wait_sip(2.0), None
+            while previous is None or (s.x_m, s.y_m) != (previous.x_m, previous.y_m):
+                previous, s = s, await driver.wait_sip(2.0)
             # the driver's frame is the first session's odometry frame: the true frame for a
             # robot that keeps its position, the frame of its first OPEN for one that resets
             frame_yaw = math.radians(30) if resets else 0.0
