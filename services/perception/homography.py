@@ -37,11 +37,24 @@ class HomographyFit:
         return int(self.inliers.sum())
 
 
+def homogeneous(points: np.ndarray) -> np.ndarray:
+    """Points (N, 2) as rows (x, y, 1), float64 (the array np.c_[p, ones] makes, without its
+    index machinery: a tenth of the time, and perception projects a dozen sets a frame)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out = np.empty((len(p), 3))
+    out[:, :2] = p
+    out[:, 2] = 1.0
+    return out
+
+
 def project(H: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points (N, 2) mapped by H, dehomogenised."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    q = np.c_[p, np.ones(len(p))] @ np.asarray(H, dtype=np.float64).T
+    q = homogeneous(points) @ np.asarray(H, dtype=np.float64).T
     return q[:, :2] / q[:, 2:3]
+
+
+#: each corner's next one round a quadrilateral (np.roll(q, -1, axis=0) without its generality's cost)
+NEXT_CORNER = [1, 2, 3, 0]
 
 
 def corners_of(width: float, height: float) -> np.ndarray:
@@ -65,18 +78,18 @@ def check_homography(H: np.ndarray, template_size: tuple[float, float], min_area
         return "near-singular homography"
     width, height = template_size
     corners = corners_of(width, height)
-    w = np.c_[corners, np.ones(4)] @ H.T
+    w = homogeneous(corners) @ H.T
     # All corners must have the same sign of w (no corner beyond the horizon); the
     # overall sign of H is arbitrary, so compare with the first.
     if np.any(w[:, 2] * np.sign(w[0, 2]) <= 1e-12 * np.abs(w[:, 2]).max()) or w[0, 2] == 0:
         return "template crosses the vanishing line (points behind the camera)"
     quad = w[:, :2] / w[:, 2:3]
-    edges = np.roll(quad, -1, axis=0) - quad
-    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    edges = quad[NEXT_CORNER] - quad
+    turns = edges[:, 0] * edges[NEXT_CORNER, 1] - edges[:, 1] * edges[NEXT_CORNER, 0]
     # The template corners turn clockwise on screen (positive cross products in y-down axes).
     if np.any(turns <= 0):
         return "mirrored or non-convex projection"
-    area = 0.5 * abs(np.dot(quad[:, 0], np.roll(quad[:, 1], -1)) - np.dot(quad[:, 1], np.roll(quad[:, 0], -1)))
+    area = 0.5 * abs(np.dot(quad[:, 0], quad[NEXT_CORNER, 1]) - np.dot(quad[:, 1], quad[NEXT_CORNER, 0]))
     if area < min_area_px:
         return f"projected template too small ({area:.1f} px^2)"
     return None

@@ -21,17 +21,19 @@ import math
 
 import numpy as np
 
+from services.perception.homography import NEXT_CORNER
+
 
 def quad_area(quad: np.ndarray) -> float:
     """Area of a quadrilateral (shoelace), px^2."""
     x, y = np.asarray(quad, dtype=float).reshape(4, 2).T
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    return 0.5 * abs(float(np.dot(x, y[NEXT_CORNER]) - np.dot(y, x[NEXT_CORNER])))
 
 
 def quad_aspect(quad: np.ndarray) -> float:
     """Mean length of the top and bottom sides over the mean of the left and right ones."""
     q = np.asarray(quad, dtype=float).reshape(4, 2)
-    side = np.linalg.norm(np.roll(q, -1, axis=0) - q, axis=1)
+    side = np.linalg.norm(q[NEXT_CORNER] - q, axis=1)
     return float((side[0] + side[2]) / max(side[1] + side[3], 1e-9))
 
 
