@@ -21,6 +21,23 @@ perception is blind (a short gap) the pan follows the tracker's predicted bearin
 ``atan2(-tx, tz)`` (base-aligned state) and the tilt holds; when the target is lost the
 PTU holds its last set-point. A deadband keeps measurement noise from jittering the unit
 (motion blur, section 3.6.1).
+
+Pacing (:class:`PtuPacing`, this project's): a centroid or prediction set-point is slewed to
+at the speed that carries the unit from where it reports it is (``hardware/ptu_state``; the
+last set-point when that is stale) to the new set-point in the time between set-points (their
+measured interval, ``pace_intervals`` of them), not at the unit's top speed. A camera
+that jumps to each new set-point at 100 deg/s smears the frames taken while it jumps (at the
+sim's 20 ms exposure and 525 px focal length, 18 px) and stands still between; paced, it turns
+as smoothly as the person's bearing does. In the kinematic loop (tests/controller/
+kinematic_loop.py, where a frame whose image moves faster than 0.6 rad/s is not detected) the
+share of frames with the person in view that are detected went 0.933 -> 0.985 over five
+scenarios at 1.0 and 1.5 m/s, and ``zigzag`` at 1.5 m/s was no longer lost on either seed;
+half an interval (the top speed nearly always) changed nothing, two intervals were in between;
+slewing from the last set-point instead of the unit's position lost one of the two.
+The speeds come from a ladder (``min_speed_rad_s`` times powers of sqrt 2 up to
+``speed_rad_s``; the slowest that arrives in time) so that the unit is sent a new speed only
+when the need changes by about 40 %: every command is one more exchange on the 9600-baud line.
+The search's looks keep the top speed (their timing assumes it).
 """
 from __future__ import annotations
 
@@ -43,12 +60,20 @@ class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: PU/TU). The D46's power-on default is 1000 counts/s (51 deg/s); at that speed the PTU
     #: trails a person whose bearing swings at 80-110 deg/s at a figure-eight's crossing.
     speed_rad_s: float = math.radians(100.0)
+    #: a centroid set-point is reached in this many set-point intervals (module docstring; 0:
+    #: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
+    pace_intervals: float = 1.0
+    min_speed_rad_s: float = math.radians(10.0)
 
     def validate(self) -> None:
         if not (self.pan_min_rad < self.pan_max_rad and self.tilt_min_rad < self.tilt_max_rad and self.deadband_rad >= 0):
             raise ValueError("ptu: need pan_min < pan_max, tilt_min < tilt_max, deadband >= 0")
         if not (math.isfinite(self.speed_rad_s) and self.speed_rad_s > 0):
             raise ValueError("ptu: speed_rad_s must be finite and positive")
+        if not (math.isfinite(self.pace_intervals) and self.pace_intervals >= 0):
+            raise ValueError("ptu: pace_intervals must be finite and >= 0")
+        if not (math.isfinite(self.min_speed_rad_s) and 0 < self.min_speed_rad_s <= self.speed_rad_s):
+            raise ValueError("ptu: need 0 < min_speed_rad_s <= speed_rad_s")
 
 
 @dataclass(frozen=True)
@@ -97,3 +122,45 @@ class PtuAim:
 
     def hold(self) -> PtuSetpoint:
         return PtuSetpoint(self.pan, self.tilt, "hold")
+
+
+def speed_ladder(min_speed_rad_s: float, max_speed_rad_s: float) -> list[float]:
+    """``min`` times powers of sqrt 2 below ``max``, then ``max``."""
+    ladder, speed = [], min_speed_rad_s
+    while speed < max_speed_rad_s * (1.0 - 1e-9):
+        ladder.append(speed)
+        speed *= math.sqrt(2.0)
+    return ladder + [max_speed_rad_s]
+
+
+def paced_speed(step_rad: float, time_s: float, ladder: list[float]) -> float:
+    """The slowest speed of ``ladder`` that covers ``step_rad`` within ``time_s`` (the top one
+    when none does, or when there is no time)."""
+    if not (time_s > 0 and math.isfinite(step_rad)):
+        return ladder[-1]
+    need = abs(step_rad) / time_s
+    return next((speed for speed in ladder if speed >= need), ladder[-1])
+
+
+class PtuPacing:
+    """The pan speed for each centroid set-point (module docstring): ``speed(step, now)`` with
+    ``step`` the change of the set-point; the interval between set-points is a running mean
+    (weight ``smoothing`` on the newest), restarted after a pause longer than ``max_interval_s``."""
+
+    def __init__(self, config: PtuConfig = PtuConfig(), smoothing: float = 0.3, max_interval_s: float = 0.5):
+        self.config = config
+        self.ladder = speed_ladder(config.min_speed_rad_s, config.speed_rad_s)
+        self.smoothing, self.max_interval_s = smoothing, max_interval_s
+        self.interval_s: Optional[float] = None
+        self._last: Optional[float] = None
+
+    def speed(self, step_rad: float, now: float) -> float:
+        if self._last is not None and 0.0 < now - self._last <= self.max_interval_s:
+            dt = now - self._last
+            self.interval_s = dt if self.interval_s is None else self.interval_s + self.smoothing * (dt - self.interval_s)
+        elif self._last is None or now - self._last > self.max_interval_s:
+            self.interval_s = None
+        self._last = now
+        if self.config.pace_intervals <= 0 or self.interval_s is None:
+            return self.config.speed_rad_s
+        return paced_speed(step_rad, self.config.pace_intervals * self.interval_s, self.ladder)

@@ -16,7 +16,8 @@ The PTU set-point follows each new detection's centroid (perception/pose, eqs. 3
 sweep after a loss (search.py, ``[controller.search]``: it also turns the platform in place
 toward a bearing beyond the PTU's reach, and gives up after ``give_up_after_s``); it is
 published when it changes and at least every ``PTU_KEEPALIVE_S``, with the slew speed
-``[controller.ptu] speed_rad_s``. The follower's state
+``[controller.ptu] speed_rad_s`` for the search's looks and the paced speed (ptu.py) for the
+centroid's and the prediction's, from where the unit reports it is (``hardware/ptu_state``). The follower's state
 (following, searching, given_up) goes out as a FollowerState on ``controller/state`` when it
 changes and every ``FOLLOWER_KEEPALIVE_S``. The latest ``hardware/sonar`` reading (when the
 hardware publishes one) limits the forward speed before obstacles (safety.py,
@@ -32,13 +33,15 @@ import math
 import time
 
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
-from services.controller.ptu import PtuAim
+from services.controller.ptu import PtuAim, PtuPacing
 from services.controller.search import BearingTrend, Search, bearing_rate, bearing_sigma
-from shared.messages import (FollowerState, Header, Odometry, PoseMeasurement, PtuCommand, Sonar, TrackerState,
+from shared.messages import (FollowerState, Header, Odometry, PoseMeasurement, PtuCommand, PtuState, Sonar, TrackerState,
                              VelocityCommand, header)
 from shared.odometry_history import OdometryHistory
 
 PTU_KEEPALIVE_S = 0.5
+#: a reported PTU position older than this is not where the unit is now
+PTU_STATE_FRESH_S = 0.5
 FOLLOWER_KEEPALIVE_S = 1.0
 
 __all__ = ["ControllerConfig", "main"]
@@ -53,6 +56,7 @@ async def main(ctx) -> None:
     config = ctx.section(ControllerConfig)
     loop = ControlLoop(config)
     aim = PtuAim(config.ptu)
+    pacing = PtuPacing(config.ptu)
     search = Search(config.search, config.ptu.speed_rad_s)
     odometry = OdometryHistory(horizon_s=2.0)  # the robot's turn since a frame's capture, for the PTU
 
@@ -68,6 +72,14 @@ async def main(ctx) -> None:
     state_slot = ctx.bus.latest(ctx.keys.state, TrackerState)
     pose_slot = ctx.bus.latest(ctx.keys.pose, PoseMeasurement)
     sonar_slot = ctx.bus.latest(ctx.keys.sonar, Sonar)
+    ptu_state_slot = ctx.bus.latest(ctx.keys.ptu_state, PtuState)
+
+    def pan_now(fallback: float) -> float:
+        """Where the unit is: its reported pan when fresh, else the last set-point (ptu.py's pacing)."""
+        reported = ptu_state_slot.value
+        if reported is not None and reported.connected and 0.0 <= time.time() - reported.header.stamp <= PTU_STATE_FRESH_S:
+            return reported.pan_rad
+        return fallback
     cmd_pub = ctx.bus.publisher(ctx.keys.cmd_vel)
     ptu_pub = ctx.bus.publisher(ctx.keys.ptu_cmd)
     ctx.log.info("controller law=%s rate_hz=%.1f stale_after_s=%.2f desired_range_m=%.2f", config.law,
@@ -114,19 +126,24 @@ async def main(ctx) -> None:
                 ctx.counters[name] = loop.counters[name]
             # -- PTU
             setpoint = None
+            pan_speed = config.ptu.speed_rad_s  # the search's looks: the top speed (their timing assumes it)
             if looking.pan_rad is not None:  # searching: a detection the tracker refused must not steer it
                 setpoint = aim.toward(looking.pan_rad)
             elif pose is not None and pose.detected:
+                unit = pan_now(aim.pan)
                 setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad,
                                              odometry.turned(pose.header.capture_stamp, wall))
+                pan_speed = pacing.speed(aim.pan - unit, wall)
             elif cmd.reason == "predict" and state is not None:
+                unit = pan_now(aim.pan)
                 setpoint = aim.from_bearing(state.tx, state.tz)
+                pan_speed = pacing.speed(aim.pan - unit, wall)
             target = (aim.pan, aim.tilt)
             now_m = time.monotonic()
             if setpoint is not None and (target != last_ptu[0] or now_m - last_ptu[1] > PTU_KEEPALIVE_S):
                 ptu_seq += 1
                 capture = pose.header.capture_stamp if pose is not None else None
-                ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt, config.ptu.speed_rad_s))
+                ptu_pub.put(PtuCommand(header(ptu_seq, capture), aim.pan, aim.tilt, pan_speed, config.ptu.speed_rad_s))
                 last_ptu = (target, now_m)
                 ctx.count("ptu_out")
             if not woke_early:

@@ -247,8 +247,8 @@ class PtuD46:
         await self.command(f"TP{tilt_counts}")
         return self.pan_sign * pan_counts * pan.rad_per_count, self.tilt_sign * tilt_counts * tilt.rad_per_count
 
-    async def set_speed(self, pan_rad_s: float, tilt_rad_s: float | None = None) -> None:
-        """Axis speeds in rad/s (magnitudes), clamped to the unit's upper speed limits."""
+    async def set_speed(self, pan_rad_s: float | None, tilt_rad_s: float | None = None) -> None:
+        """Axis speeds in rad/s (magnitudes; None leaves an axis as it is), clamped to the unit's upper speed limits."""
         pan, tilt = self._require_open()
         for letter, axis, value in (("P", pan, pan_rad_s), ("T", tilt, tilt_rad_s)):
             if value is None:

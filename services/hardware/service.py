@@ -230,9 +230,12 @@ async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
             command = commands.take()
             if command is not None:
                 ctx.count("ptu_cmd_in")
-                if command.pan_speed_rad_s > 0 and command.pan_speed_rad_s != last_speed:
-                    await ptu.set_speed(command.pan_speed_rad_s, command.pan_speed_rad_s)
-                    last_speed = command.pan_speed_rad_s
+                # each axis's speed only when it changes: every command is an exchange on the line
+                speeds = (command.pan_speed_rad_s, command.tilt_speed_rad_s or command.pan_speed_rad_s)
+                if speeds[0] > 0 and speeds != last_speed:
+                    changed = [a != b for a, b in zip(speeds, last_speed or (None, None))]
+                    await ptu.set_speed(speeds[0] if changed[0] else None, speeds[1] if changed[1] and speeds[1] > 0 else None)
+                    last_speed = speeds
                 pan, tilt = await ptu.set_position(command.pan_rad, command.tilt_rad, clamp=True)
                 if abs(pan - command.pan_rad) > ptu.pan.rad_per_count or abs(tilt - command.tilt_rad) > ptu.tilt.rad_per_count:
                     ctx.count("ptu_clamped")

@@ -228,6 +228,8 @@ class PtuCommand(Message):
     pan_rad: Finite = 0.0
     tilt_rad: Finite = 0.0
     pan_speed_rad_s: Finite = 0.0  # 0: leave the unit's speed as it is
+    #: 0: the tilt axis takes ``pan_speed_rad_s`` too (as before this field existed)
+    tilt_speed_rad_s: Finite = 0.0
 
 
 class Odometry(Message):

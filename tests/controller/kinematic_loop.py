@@ -2,8 +2,8 @@
 
 Not `follow sim`: no rendering, no perception, no processes. The person walks a scenario
 (services/sim/scenarios.py); the robot is a unicycle with the controller's limits; the PTU
-pans toward its set-point at ``[controller.ptu] speed_rad_s`` (the speed the controller asks of the unit; the
-driver); an idealised detector sees the person every ``FRAME_S`` while they are inside the
+pans toward its set-point at the speed the controller asks of the unit (``[controller.ptu]
+speed_rad_s``, or the paced speed of a centroid set-point: services/controller/ptu.py); an idealised detector sees the person every ``FRAME_S`` while they are inside the
 camera's field of view (+-``HALF_FOV_RAD`` about the pan), 0.5-4 m away, at most 60 deg of yaw
 to the line of sight (Table 4.1) and the person's image moves slower than ``BLUR_RATE_RAD_S``
 (the rate of their direction in the camera frame: the camera sweeping past them, or them
@@ -23,7 +23,7 @@ import numpy as np
 
 from services.controller import laws
 from services.controller.loop import ControllerConfig, ControlLoop, StateInput
-from services.controller.ptu import PtuAim, PtuConfig
+from services.controller.ptu import PtuAim, PtuConfig, PtuPacing
 from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
@@ -58,6 +58,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
     config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config,
                               ptu=ptu_config)
     loop, search, aim = ControlLoop(config), Search(config.search, config.ptu.speed_rad_s), PtuAim(config.ptu)
+    pacing, pan_speed = PtuPacing(config.ptu), config.ptu.speed_rad_s
     trend = BearingTrend()
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
@@ -107,11 +108,15 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         cmd = loop.step(state, t, looking.omega_rad_s, pursue=looking.pursue)
         if looking.pan_rad is not None:
             aim.toward(looking.pan_rad)
+            pan_speed = config.ptu.speed_rad_s
         elif centroid is not None:
+            before = aim.pan
             aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0, centroid[2])
+            pan_speed = pacing.speed(aim.pan - pan, t)
         elif cmd.reason == "predict":
             aim.from_bearing(est.tx, est.tz)
-        step = config.ptu.speed_rad_s * DT_S
+            pan_speed = pacing.speed(aim.pan - pan, t)
+        step = pan_speed * DT_S  # the unit keeps the last speed it was sent
         pan += min(max(aim.pan - pan, -step), step)
         now_in_camera = wrap(bearing - pan)
         image_rate = 0.0 if in_camera is None else wrap(now_in_camera - in_camera) / DT_S

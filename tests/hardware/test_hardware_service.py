@@ -100,6 +100,12 @@ async def test_service_end_to_end(tmp_path, hub_endpoint):
             await until(lambda: ptu_state and ptu_state[-1].pan_rad == pytest.approx(0.3, abs=0.002)
                         and ptu_state[-1].tilt_rad == pytest.approx(-0.1, abs=0.002), what="PTU state")
             assert unit.pan_rad == pytest.approx(0.3, abs=0.002) and ptu_state[-1].connected
+            # each axis gets its own speed (the controller paces the pan, the tilt keeps the top)
+            assert unit.pan.speed == unit.tilt.speed == round(1.0 / unit.pan.rad_per_count)
+            ptu_cmd.put(PtuCommand(header(0), pan_rad=0.2, tilt_rad=-0.1, pan_speed_rad_s=0.5, tilt_speed_rad_s=1.0))
+            await until(lambda: unit.pan.speed == round(0.5 / unit.pan.rad_per_count) and unit.pan_rad == pytest.approx(0.2, abs=0.002),
+                        what="the pan's own speed")
+            assert unit.tilt.speed == round(1.0 / unit.tilt.rad_per_count)
             await until(lambda: diag and diag[-1].rejected >= 4 and diag[-1].counters.get("cmd_vel_stale", 0) >= 1, what="heartbeat counters")
             assert diag[-1].counters["rejected_packets"] > 0 and diag[-1].counters["serial_noise_bytes"] > 0
             # the serial link vanishes: status says so while it is down, then the driver is back
