@@ -38,6 +38,12 @@ The speeds come from a ladder (``min_speed_rad_s`` times powers of sqrt 2 up to
 ``speed_rad_s``; the slowest that arrives in time) so that the unit is sent a new speed only
 when the need changes by about 40 %: every command is one more exchange on the 9600-baud line.
 The search's looks keep the top speed (their timing assumes it).
+
+Off by default (``pace_intervals`` 0) until it shows end to end: in six pairs of realistic
+`follow sim` runs at 1.5 m/s (`zigzag`, `figure8` seeds 0-1, `circle`, `turn`; the old and the
+new code in turn, at load 8-11 with two other agents' work beside) the person was kept in 3
+before and 1 after, the lost runs lost where the robot had fallen behind a pedestrian, not
+where the PTU trailed; a quiet machine has to decide.
 """
 from __future__ import annotations
 
@@ -60,9 +66,9 @@ class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: PU/TU). The D46's power-on default is 1000 counts/s (51 deg/s); at that speed the PTU
     #: trails a person whose bearing swings at 80-110 deg/s at a figure-eight's crossing.
     speed_rad_s: float = math.radians(100.0)
-    #: a centroid set-point is reached in this many set-point intervals (module docstring; 0:
-    #: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
-    pace_intervals: float = 1.0
+    #: a centroid or prediction set-point is reached in this many set-point intervals (module
+    #: docstring; 0, the default: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
+    pace_intervals: float = 0.0
     min_speed_rad_s: float = math.radians(10.0)
 
     def validate(self) -> None:

@@ -28,7 +28,7 @@ def test_the_paced_speed_is_the_slowest_rung_that_arrives_in_time():
 
 
 def test_pacing_measures_the_interval_between_set_points_and_restarts_after_a_pause():
-    pacing = PtuPacing(PtuConfig(speed_rad_s=100 * DEG, min_speed_rad_s=10 * DEG), smoothing=0.5)
+    pacing = PtuPacing(PtuConfig(speed_rad_s=100 * DEG, min_speed_rad_s=10 * DEG, pace_intervals=1.0), smoothing=0.5)
     assert pacing.speed(3 * DEG, 10.0) == pytest.approx(100 * DEG)  # no interval yet: the top speed
     assert pacing.speed(3 * DEG, 10.1) == pytest.approx(40 * DEG) and pacing.interval_s == pytest.approx(0.1)
     pacing.speed(3 * DEG, 10.3)
@@ -51,8 +51,8 @@ def test_a_paced_ptu_keeps_a_zigzag_at_1_5_m_s_that_the_top_speed_loses(seed):
     """At the top speed every correction is a 100 deg/s jump that smears the frames it spans
     (the kinematic loop's detector misses a person whose image moves faster than 0.6 rad/s):
     the zigzag's corners at 1.5 m/s are lost on both seeds. Paced, the person is kept."""
-    top = run("zigzag", 1.5, seed, "hold", ptu_config=PtuConfig(pace_intervals=0.0))
-    paced = run("zigzag", 1.5, seed, "hold")
+    top = run("zigzag", 1.5, seed, "hold")  # the default: always the top speed
+    paced = run("zigzag", 1.5, seed, "hold", ptu_config=PtuConfig(pace_intervals=1.0))
     print("zigzag 1.5", seed, "top speed", top, "paced", paced)
     assert any(s["found_after_s"] is None for s in top.searches)
     assert all(s["found_after_s"] is not None for s in paced.searches) and paced.range_error_rms_m < 0.15
