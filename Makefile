@@ -8,12 +8,10 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# --no-compile: Python compiles a module when it is first imported; byte-compiling every installed
-# module up front, most never imported (scipy, matplotlib, ...), made the install 67 s of CPU, not 42.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile --upgrade pip
-	$(PY) -m pip install -q --no-compile -e '.[dev]'
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
 # The live view's browser test needs Debian's chromium (CI is a fresh machine, as root).
@@ -22,8 +20,11 @@ browser:
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; \
 	  else echo "chromium missing: sudo apt-get install -y chromium (the view's browser test needs it)" >&2; fi; }
 
+# Bytecode caching on for the run, whatever the environment says (PYTHONDONTWRITEBYTECODE): pytest's
+# assertion-rewritten test modules and the project's modules are then compiled once, not in every
+# run and every service process the tests start (collection alone: 13.4 s of CPU, 6.9 s cached).
 test: venv browser
-	$(PY) -m pytest -q
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -q
 
 demo: venv
 	mkdir -p out
