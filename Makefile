@@ -20,9 +20,10 @@ browser:
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; \
 	  else echo "chromium missing: sudo apt-get install -y chromium (the view's browser test needs it)" >&2; fi; }
 
-# Bytecode caching on for the run, whatever the environment says (PYTHONDONTWRITEBYTECODE): pytest's
-# assertion-rewritten test modules and the project's modules are then compiled once, not in every
-# run and every service process the tests start (collection alone: 13.4 s of CPU, 6.9 s cached).
+# Bytecode caching on for the run, whatever the environment says (PYTHONDONTWRITEBYTECODE): the
+# project's modules are compiled once, not again in each of the service processes the tests start
+# (about 0.1 s of CPU each), and a second run reuses pytest's rewritten test modules (collection
+# 13.4 s of CPU, 6.9 s cached).
 test: venv browser
 	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -q
 
