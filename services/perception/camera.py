@@ -10,7 +10,7 @@ A tracked target covers a fifth of the frame, and the pipeline reads nothing els
 :meth:`Undistorter.frame` undistorts on demand (:class:`UndistortedFrame`), each box the
 pipeline is about to read before it reads it. Each output pixel of ``cv2.remap`` is computed
 from its own map entry alone, so a box remapped through the maps' sub-arrays holds exactly
-the pixels the whole frame's remap gives there (tests/perception/test_camera.py).
+the pixels the whole frame's remap gives there (tests/perception/test_perception_camera.py).
 """
 from __future__ import annotations
 
