@@ -3,6 +3,7 @@ so, naming the keys, the endpoint and the robots that are there (real Zenoh, rea
 import asyncio
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -66,7 +67,9 @@ async def test_no_hub_says_no_peer_answers(tmp_path):
     monitor = await run_tool("monitor", "--robot", "r", "--connect", endpoint, "--duration", "1.5")
     assert monitor.returncode == 0, monitor.stderr
     assert f"nothing seen on follow/r/** at {endpoint}: no Zenoh peer answers there" in monitor.stdout  # in the table
-    assert "monitored 1.5 s: no messages" in monitor.stdout
+    # it ran its 1.5 s (its span starts before its deadline is set; a loaded machine ends it later)
+    monitored = re.search(r"monitored (\d+\.\d) s: no messages", monitor.stdout)
+    assert monitored and float(monitored.group(1)) >= 1.5, monitor.stdout
 
 
 async def test_the_right_robot_gets_no_hint(hub_endpoint, tmp_path):
