@@ -25,7 +25,8 @@ Robustness (hand-written, filterpy has none of it):
   person in plain view (the fault run with ``unplug:pioneer``, session 5);
 - a gap longer than ``lost_after_s`` makes the state ``lost``. For ``reacquire_within_s``
   after the last fused measurement the lost estimate still carries the *coasted* pose
-  (models' ``coast``: the prediction up to ``lost_after_s``, straight on from there, position
+  (models' ``coast``: the prediction up to ``lost_after_s``, from there its turn rate fading
+  with ``lost_turn_time_s``, position
   uncertainty growing by ``walk_sigma_m_s`` per second), which the controller searches at; a detection in that
   window re-initialises the filter only when it passes :func:`mahalanobis_gate` on position
   against that coasted pose (``reacquire_gate_probability``, 2 dof): a look-alike elsewhere
@@ -87,6 +88,9 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     torso_offset_time_s: float = 2.0
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
+    #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
+    #: progress ends; models.CtrvModel.coast); 0: straight on at once
+    lost_turn_time_s: float = 2.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
     #: service: no pose message at all (detected or not) for this long while running means the
     #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:
@@ -101,6 +105,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError("lost_after_s, nominal_rate_hz and publish_rate_hz must be positive")
         if not 0 < self.silent_after_s <= self.lost_after_s:
             raise ValueError(f"silent_after_s {self.silent_after_s}: expected 0 < silent_after_s <= lost_after_s")
+        if not (math.isfinite(self.lost_turn_time_s) and self.lost_turn_time_s >= 0):
+            raise ValueError("lost_turn_time_s must be finite and >= 0")
         if self.reacquire_within_s < self.lost_after_s or self.walk_sigma_m_s < 0:
             raise ValueError("need reacquire_within_s >= lost_after_s and walk_sigma_m_s >= 0")
         if not 0 < self.reacquire_gate_probability < 1:
@@ -119,7 +125,7 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                 "sigma_accel_m_s2": self.sigma_accel_m_s2, "sigma_yaw_accel_rad_s2": self.sigma_yaw_accel_rad_s2,
                 "torso_sway_rad": self.torso_sway_rad, "torso_offset_sigma_rad": self.torso_offset_sigma_rad,
                 "torso_offset_time_s": self.torso_offset_time_s, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
-                "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s}
+                "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s, "lost_turn_time_s": self.lost_turn_time_s}
 
 
 @dataclass

@@ -294,13 +294,14 @@ class CtrvModel:
                  nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 2.0,
                  torso_sway_rad: float = math.radians(5.0), torso_offset_sigma_rad: float = math.radians(20.0),
                  torso_offset_time_s: float = 2.0, initial_speed_sigma_m_s: float = 1.0,
-                 initial_turn_sigma_rad_s: float = 1.0, **_):
+                 initial_turn_sigma_rad_s: float = 1.0, lost_turn_time_s: float = 2.0, **_):
         self.nominal_rate_hz = nominal_rate_hz
         self.sigma_accel = sigma_accel_m_s2
         self.sigma_yaw_accel = sigma_yaw_accel_rad_s2
         self.torso_sway_rad = torso_sway_rad
         self.torso_offset_sigma = torso_offset_sigma_rad
         self.torso_offset_time = torso_offset_time_s
+        self.lost_turn_time = lost_turn_time_s
         zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
         self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0, 0.0])
         self.P = np.zeros((6, 6))
@@ -353,20 +354,39 @@ class CtrvModel:
 
     def coast(self, dt: float, walk_sigma_m_s: float, turn_for_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The pose a lost target is searched at ``dt`` after the posterior: the model's own
-        prediction (turn rate and all) for the first ``turn_for_s``, then straight on at the
-        estimated speed along the walking direction reached (a turn rate extrapolated for
-        seconds would spiral), turn rate zero; beyond ``turn_for_s`` the position variance
-        grows by the speed's (P_vv r^2) and the walk's (walk_sigma r)^2, r the time past it.
+        prediction (turn rate and all) for the first ``turn_for_s``, then on at the estimated
+        speed with the turn rate reached fading, omega(r) = omega e^(-r / tau), tau =
+        ``lost_turn_time_s`` (a turn in progress ends; extrapolated at full rate for seconds it
+        would spiral), so that the heading turns by at most omega tau more::
+
+            psi(r) = psi + omega tau (1 - e^(-r / tau))
+
+        integrated in 50 ms steps for the position; turn rate zero in the returned state;
+        beyond ``turn_for_s`` the position variance grows by the speed's (P_vv r^2) and the
+        walk's (walk_sigma r)^2, r the time past it.
 
         With ``turn_for_s`` the tracker's ``lost_after_s`` the pose searched at the moment of
         the loss is the one predicted until then: straight on from the last measurement
         instead (before session 9) jumped 30 deg of bearing at that moment on a circling
-        person, and the search looked where the prediction had never been."""
+        person, and the search looked where the prediction had never been. Replayed over 97
+        recorded realistic runs, 5-9 s into a gap: median error 5.71 m going straight on from
+        the loss, 4.97 m with tau = 2 s (bearing 47 -> 35 deg); longer taus fit the sim's
+        long circles better still (4.16 m at 8 s), which is the scenarios', not people's."""
         turning = min(max(turn_for_s, 0.0), dt)
         x, P = self._predicted(turning) if turning > 0 else (self.x, self.P)
         r = dt - turning
-        px, py, psi, v, _, delta = x
-        x = np.array([px + v * math.cos(psi) * r, py + v * math.sin(psi) * r, psi, v, 0.0, delta])
+        px, py, psi, v, omega, delta = x
+        tau = self.lost_turn_time
+        steps = max(1, int(math.ceil(r / 0.05))) if tau > 0 and omega != 0.0 and r > 0 else 0
+        if steps:
+            h = r / steps
+            for k in range(steps):  # the heading at each step's middle, in closed form
+                heading = psi + omega * tau * (1.0 - math.exp(-(k + 0.5) * h / tau))
+                px, py = px + v * math.cos(heading) * h, py + v * math.sin(heading) * h
+            psi = psi + omega * tau * (1.0 - math.exp(-r / tau))
+        else:
+            px, py = px + v * math.cos(psi) * r, py + v * math.sin(psi) * r
+        x = np.array([px, py, psi, v, 0.0, delta])
         P = P.copy()
         P[:2, :2] += np.eye(2) * (P[3, 3] * r**2 + (walk_sigma_m_s * r) ** 2)
         return x, P

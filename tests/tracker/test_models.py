@@ -213,22 +213,34 @@ def test_ctrv_model_is_measurably_better_than_the_thesis_model():
         assert mean(table["ctrv"], key) < mean(table["held"], key)
 
 
-def test_the_coasted_pose_is_the_prediction_until_the_loss_and_straight_on_after():
+def test_the_coasted_pose_is_the_prediction_until_the_loss_and_its_turn_fades_after():
     """A person walking a circle (1 m/s, 0.5 rad/s), then unseen: up to ``turn_for_s`` the
     coasted state is the model's own prediction (no jump of the searched bearing when the
-    track turns lost), after it straight on along the direction reached, turn rate zero."""
-    model = models.CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.01]), (0.0, 0.0, 0.0))
-    model.x = np.array([2.0, 0.0, math.pi / 2, 1.0, 0.5, 0.0])
+    track turns lost); after it the turn rate fades with ``lost_turn_time_s`` (2 s), so the
+    heading turns by omega tau (1 - e^(-r/tau)) more; with 0 it goes straight on."""
+    def circling(**options):
+        model = models.CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.01]), (0.0, 0.0, 0.0), **options)
+        model.x = np.array([2.0, 0.0, math.pi / 2, 1.0, 0.5, 0.0])
+        return model
+    model = circling()
     predicted, P_predicted = model.predict(2.0)
     at_loss, P_at_loss = model.coast(2.0, 0.5, turn_for_s=2.0)
     pose = [0, 1, 2, 3, 5]  # all but the turn rate, which the coast sets to zero
     np.testing.assert_allclose(at_loss[pose], predicted[pose])
     np.testing.assert_allclose(P_at_loss, P_predicted)
-    later, P_later = model.coast(3.0, 0.5, turn_for_s=2.0)
+    later, P_later = model.coast(6.0, 0.5, turn_for_s=2.0)
     psi = predicted[2]
-    np.testing.assert_allclose(later[:2], predicted[:2] + np.array([math.cos(psi), math.sin(psi)]), atol=1e-9)
-    assert later[2] == pytest.approx(psi) and later[4] == 0.0
-    assert P_later[0, 0] > P_at_loss[0, 0] + 0.25  # at least the walk's (0.5 m/s x 1 s)^2
-    # without turn_for_s: straight on from the posterior, as before
-    straight, _ = model.coast(1.0, 0.5)
-    np.testing.assert_allclose(straight[:3], [2.0, 1.0, math.pi / 2], atol=1e-12)
+    assert later[2] == pytest.approx(psi + 0.5 * 2.0 * (1 - math.exp(-2.0))) and later[4] == 0.0
+    # the position: the same fading turn integrated finely
+    x, y, h = predicted[0], predicted[1], 1e-4
+    for k in range(int(4.0 / h)):
+        heading = psi + 1.0 * (1 - math.exp(-(k + 0.5) * h / 2.0))
+        x, y = x + math.cos(heading) * h, y + math.sin(heading) * h
+    np.testing.assert_allclose(later[:2], [x, y], atol=5e-3)
+    assert P_later[0, 0] > P_at_loss[0, 0] + 4.0  # at least the walk's (0.5 m/s x 4 s)^2
+    straight_model = circling(lost_turn_time_s=0.0)
+    straight, _ = straight_model.coast(3.0, 0.5, turn_for_s=2.0)
+    np.testing.assert_allclose(straight[:3], [predicted[0] + math.cos(psi), predicted[1] + math.sin(psi), psi], atol=1e-9)
+    # without turn_for_s: from the posterior, the fading turn from there
+    first, _ = model.coast(1.0, 0.5)
+    assert first[2] == pytest.approx(math.pi / 2 + 0.5 * 2.0 * (1 - math.exp(-0.5)))
