@@ -368,7 +368,7 @@ class CtrvModel:
         With ``turn_for_s`` the tracker's ``lost_after_s`` the pose searched at the moment of
         the loss is the one predicted until then: straight on from the last measurement
         instead (before session 9) jumped 30 deg of bearing at that moment on a circling
-        person, and the search looked where the prediction had never been. Replayed over 97
+        person, and the search looked where the prediction had never been. Replayed over 110
         recorded realistic runs, 5-9 s into a gap: median error 5.71 m going straight on from
         the loss, 4.97 m with tau = 2 s (bearing 47 -> 35 deg); longer taus fit the sim's
         long circles better still (4.16 m at 8 s), which is the scenarios', not people's."""
