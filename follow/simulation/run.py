@@ -107,10 +107,12 @@ async def simulate(opts: SimOptions) -> dict:
     try:
         await supervisor.start()
         await _wait_for(lambda: set(SERVICES) <= set(recorder.status), STARTUP_TIMEOUT_S, "every service's heartbeat", supervisor)
-        # locked on: perception sees the person and the tracker has an estimate (the walk's metrics
-        # count from its start, so a tracker still without one then would count as a loss)
+        # locked on: perception sees the person and the tracker is tracking them (the walk's metrics
+        # count from its start, so a tracker still without an estimate then would count as a loss,
+        # and one merely predicting from a detection a second old, as a loaded machine's first
+        # frames can leave it, would start the walk with the follower already searching)
         def locked() -> bool:
-            return any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status not in sim_metrics.NO_ESTIMATE
+            return any(p.detected for p in rec.poses[-5:]) and bool(rec.states) and rec.states[-1].status == "tracking"
 
         await _wait_for(locked, LOCK_TIMEOUT_S, "the first detection of the person", supervisor)
         started_wall = time.time()
