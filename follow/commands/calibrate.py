@@ -10,7 +10,8 @@ with ``cv2.cornerSubPix``; then ``cv2.calibrateCamera`` (Zhang's method) with
 ``--square`` metres per square. The RMS reprojection error (pixels) and the per-view
 errors are reported; views whose error is over 3x the median are listed as suspect.
 
-JSON: ``file``, ``views_used``, ``views_rejected`` (no board found), ``rms_px``,
+JSON: ``file``, ``views_used``, ``views_rejected`` (no board found), ``views_still`` (live: the
+board where an accepted view had it, skipped), ``rms_px``,
 ``per_view_rms_px``, ``suspect_views``, ``K``, ``dist``, ``fx``, ``fy``, ``cx``, ``cy``,
 ``width``, ``height``.
 """
@@ -118,15 +119,22 @@ def views_from_folder(folder: Path, board: tuple[int, int]):
     return corners, names, size, rejected
 
 
+#: a live view whose board corners moved less than this share of the image's diagonal (mean
+#: over the corners) from an accepted view's adds nothing to the calibration: it is skipped
+STILL_SHARE = 0.01
+
+
 class LiveViews:
     """Collects views from a stream of frames: one every ``every_s`` seconds (of the stream's
-    clock) in which the board is found, until ``wanted``."""
+    clock) in which the board is found and has moved since every accepted view (``STILL_SHARE``:
+    a still board, or the same frame seen twice, would weigh one pose twice), until ``wanted``."""
 
     def __init__(self, board: tuple[int, int], wanted: int, every_s: float) -> None:
         self.board, self.wanted, self.every_s = board, wanted, every_s
         self.corners: list[np.ndarray] = []
         self.names: list[str] = []
         self.rejected: list[str] = []
+        self.still = 0  # views skipped: the board where an accepted view already had it
         self.size: tuple[int, int] | None = None
         self.frames = 0
         self._last = -float("inf")
@@ -149,6 +157,10 @@ class LiveViews:
         found = find_corners(gray, self.board)
         if found is None:
             self.rejected.append(f"frame {self.frames}")
+            return False
+        still = STILL_SHARE * float(np.hypot(*size))
+        if any(float(np.mean(np.linalg.norm(found.reshape(-1, 2) - seen.reshape(-1, 2), axis=1))) < still for seen in self.corners):
+            self.still += 1
             return False
         self._last = now
         self.corners.append(found)
@@ -220,15 +232,18 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.exists() and str(out.parent) not in ("", "."):
         raise CliError(f"folder not found: {out.parent}")
     cv2.setNumThreads(2)  # a one-off tool: use both cores
+    live = None
     if args.images:
         folder = Path(args.images)
         if not folder.is_dir():
             raise CliError(f"image folder not found: {folder}")
         corners, names, size, rejected = views_from_folder(folder, board)
     elif args.device:
-        corners, names, size, rejected = views_from_device(args.device, LiveViews(board, args.views, args.every), args.timeout)
+        live = LiveViews(board, args.views, args.every)
+        corners, names, size, rejected = views_from_device(args.device, live, args.timeout)
     else:
-        corners, names, size, rejected = views_from_bus(args, LiveViews(board, args.views, args.every), args.timeout)
+        live = LiveViews(board, args.views, args.every)
+        corners, names, size, rejected = views_from_bus(args, live, args.timeout)
     if size is None:
         raise CliError("no readable image")
     try:
@@ -245,6 +260,7 @@ def run(args: argparse.Namespace) -> int:
     summary = {
         "file": str(out), "width": cam.width, "height": cam.height,
         "views_used": len(result.views), "views_rejected": rejected,
+        "views_still": live.still if live is not None else 0,
         "rms_px": result.rms_px, "per_view_rms_px": dict(zip(result.views, result.per_view_rms_px)),
         "suspect_views": suspect,
         "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "K": cam.K, "dist": cam.dist,

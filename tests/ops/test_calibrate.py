@@ -145,3 +145,16 @@ async def test_calibrate_and_enrol_from_the_frames_on_a_live_bus(tmp_path, hub_e
     assert enrol.returncode == 0, err.decode()[-2000:]
     sidecar = json.loads((tmp_path / "t.json").read_text())
     assert sidecar["source"] == "bus" and sidecar["size_px"] == list(SIZE) and sidecar["features"] >= 30
+
+
+def test_a_live_view_of_a_board_that_has_not_moved_is_skipped():
+    """The same frame twice (a still board, or a frame seen again) would weigh one pose twice:
+    only views whose corners moved by 1 % of the diagonal from every accepted one count."""
+    from follow.commands.calibrate import LiveViews
+
+    views = LiveViews(BOARD, 3, 0.0)
+    first, second = render_view(*POSES[0]), render_view(*POSES[1])
+    assert not views.offer(first, 0.0) and views.still == 0
+    assert not views.offer(first, 0.1) and views.still == 1 and len(views.corners) == 1
+    assert not views.offer(second, 0.2) and len(views.corners) == 2
+    assert views.offer(render_view(*POSES[2]), 0.3) and views.still == 1
