@@ -238,12 +238,12 @@ def run(args: argparse.Namespace) -> int:
         if not folder.is_dir():
             raise CliError(f"image folder not found: {folder}")
         corners, names, size, rejected = views_from_folder(folder, board)
-    elif args.device:
-        live = LiveViews(board, args.views, args.every)
-        corners, names, size, rejected = views_from_device(args.device, live, args.timeout)
     else:
         live = LiveViews(board, args.views, args.every)
-        corners, names, size, rejected = views_from_bus(args, live, args.timeout)
+        if args.device:
+            corners, names, size, rejected = views_from_device(args.device, live, args.timeout)
+        else:
+            corners, names, size, rejected = views_from_bus(args, live, args.timeout)
     if size is None:
         raise CliError("no readable image")
     try:

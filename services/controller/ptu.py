@@ -161,11 +161,11 @@ class PtuPacing:
         self._last: Optional[float] = None
 
     def speed(self, step_rad: float, now: float) -> float:
-        if self._last is not None and 0.0 < now - self._last <= self.max_interval_s:
-            dt = now - self._last
-            self.interval_s = dt if self.interval_s is None else self.interval_s + self.smoothing * (dt - self.interval_s)
-        elif self._last is None or now - self._last > self.max_interval_s:
+        dt = now - self._last if self._last is not None else math.inf
+        if dt > self.max_interval_s:  # the first set-point, or the first after a pause
             self.interval_s = None
+        elif dt > 0:
+            self.interval_s = dt if self.interval_s is None else self.interval_s + self.smoothing * (dt - self.interval_s)
         self._last = now
         if self.config.pace_intervals <= 0 or self.interval_s is None:
             return self.config.speed_rad_s

@@ -126,18 +126,17 @@ async def main(ctx) -> None:
                 ctx.counters[name] = loop.counters[name]
             # -- PTU
             setpoint = None
-            pan_speed = config.ptu.speed_rad_s  # the search's looks: the top speed (their timing assumes it)
+            unit = pan_now(aim.pan)
             if looking.pan_rad is not None:  # searching: a detection the tracker refused must not steer it
                 setpoint = aim.toward(looking.pan_rad)
             elif pose is not None and pose.detected:
-                unit = pan_now(aim.pan)
                 setpoint = aim.from_centroid(pose.frame_pan_rad, pose.frame_tilt_rad, pose.pan_error_rad, pose.tilt_error_rad,
                                              odometry.turned(pose.header.capture_stamp, wall))
-                pan_speed = pacing.speed(aim.pan - unit, wall)
             elif cmd.reason == "predict" and state is not None:
-                unit = pan_now(aim.pan)
                 setpoint = aim.from_bearing(state.tx, state.tz)
-                pan_speed = pacing.speed(aim.pan - unit, wall)
+            # the search's looks at the top speed (their timing assumes it); the centroid's and the prediction's paced
+            paced = setpoint is not None and setpoint.source != "search"
+            pan_speed = pacing.speed(aim.pan - unit, wall) if paced else config.ptu.speed_rad_s
             target = (aim.pan, aim.tilt)
             now_m = time.monotonic()
             if setpoint is not None and (target != last_ptu[0] or now_m - last_ptu[1] > PTU_KEEPALIVE_S):

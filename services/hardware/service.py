@@ -208,13 +208,13 @@ async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
     commands = ctx.bus.latest(ctx.keys.ptu_cmd, PtuCommand)
     period = 1.0 / cfg.ptu_rate_hz
     backoff = Backoff(PTU_RECONNECT_FIRST_S, PTU_RECONNECT_MAX_S)
-    last_speed = None
+    last_speed = (None, None)
     while True:
         if not ptu.connected or ptu.pan is None:
             try:
                 await ptu.open()
                 backoff.reset()
-                last_speed = None
+                last_speed = (None, None)
                 ctx.count("ptu_connects")
             except (PtuLinkError, PtuError) as error:
                 delay = backoff.next_delay()
@@ -231,10 +231,9 @@ async def _ptu_loop(ctx, cfg: HardwareConfig, ptu: PtuD46) -> None:
             if command is not None:
                 ctx.count("ptu_cmd_in")
                 # each axis's speed only when it changes: every command is an exchange on the line
-                speeds = (command.pan_speed_rad_s, command.tilt_speed_rad_s or command.pan_speed_rad_s)
+                speeds = (command.pan_speed_rad_s, command.tilt_speed_rad_s if command.tilt_speed_rad_s > 0 else command.pan_speed_rad_s)
                 if speeds[0] > 0 and speeds != last_speed:
-                    changed = [a != b for a, b in zip(speeds, last_speed or (None, None))]
-                    await ptu.set_speed(speeds[0] if changed[0] else None, speeds[1] if changed[1] and speeds[1] > 0 else None)
+                    await ptu.set_speed(*(new if new != old else None for new, old in zip(speeds, last_speed)))
                     last_speed = speeds
                 pan, tilt = await ptu.set_position(command.pan_rad, command.tilt_rad, clamp=True)
                 if abs(pan - command.pan_rad) > ptu.pan.rad_per_count or abs(tilt - command.tilt_rad) > ptu.tilt.rad_per_count:

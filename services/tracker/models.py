@@ -302,6 +302,7 @@ class CtrvModel:
         self.torso_offset_sigma = torso_offset_sigma_rad
         self.torso_offset_time = torso_offset_time_s
         self.lost_turn_time = lost_turn_time_s
+        self._prediction = None  # (dt, x, P) of the last _predicted call, with the posterior it came from
         zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
         self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0, 0.0])
         self.P = np.zeros((6, 6))
@@ -377,12 +378,11 @@ class CtrvModel:
         r = dt - turning
         px, py, psi, v, omega, delta = x
         tau = self.lost_turn_time
-        steps = max(1, int(math.ceil(r / 0.05))) if tau > 0 and omega != 0.0 and r > 0 else 0
-        if steps:
-            h = r / steps
-            for k in range(steps):  # the heading at each step's middle, in closed form
-                heading = psi + omega * tau * (1.0 - math.exp(-(k + 0.5) * h / tau))
-                px, py = px + v * math.cos(heading) * h, py + v * math.sin(heading) * h
+        if tau > 0 and r > 0:
+            h = r / math.ceil(r / 0.05)
+            # the heading at each step's middle, in closed form
+            headings = psi + omega * tau * (1.0 - np.exp(-(np.arange(0.5, r / h) * h) / tau))
+            px, py = px + v * h * float(np.cos(headings).sum()), py + v * h * float(np.sin(headings).sum())
             psi = psi + omega * tau * (1.0 - math.exp(-r / tau))
         else:
             px, py = px + v * math.cos(psi) * r, py + v * math.sin(psi) * r
@@ -395,7 +395,7 @@ class CtrvModel:
         """predict(dt), kept while the posterior stands: a lost track is searched at the same
         prediction at every publish for seconds."""
         key = (dt, self.x.tobytes(), self.P.tobytes())
-        if getattr(self, "_prediction", None) is None or self._prediction[0] != key:
+        if self._prediction is None or self._prediction[0] != key:
             self._prediction = (key, *self.predict(dt))
         return self._prediction[1], self._prediction[2]
 

@@ -106,16 +106,15 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             searches[-1]["left_view_at_s"] = last_seen
         state = StateInput(t, est.status, est.tx, est.tz, est.phi, est.vx, est.vz, est.omega, capture)
         cmd = loop.step(state, t, looking.omega_rad_s, pursue=looking.pursue)
+        setpoint = None
         if looking.pan_rad is not None:
-            aim.toward(looking.pan_rad)
-            pan_speed = config.ptu.speed_rad_s
+            setpoint = aim.toward(looking.pan_rad)
         elif centroid is not None:
-            before = aim.pan
-            aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0, centroid[2])
-            pan_speed = pacing.speed(aim.pan - pan, t)
+            setpoint = aim.from_centroid(centroid[0], 0.0, centroid[1], 0.0, centroid[2])
         elif cmd.reason == "predict":
-            aim.from_bearing(est.tx, est.tz)
-            pan_speed = pacing.speed(aim.pan - pan, t)
+            setpoint = aim.from_bearing(est.tx, est.tz)
+        if setpoint is not None:  # as the controller service: the search's looks at the top speed
+            pan_speed = pacing.speed(aim.pan - pan, t) if setpoint.source != "search" else config.ptu.speed_rad_s
         step = pan_speed * DT_S  # the unit keeps the last speed it was sent
         pan += min(max(aim.pan - pan, -step), step)
         now_in_camera = wrap(bearing - pan)

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
+from experiments.match_pairs import WHOLE_PICTURE_H, corner_error
 from experiments.planar_tracking import PlainSift
-from services.perception.homography import project
 
 REPO = Path(__file__).resolve().parents[2]
 GRAF = REPO.parent / "shared" / "data" / "graf"
@@ -27,17 +27,11 @@ def follow_match(follow_cli):
     return run
 
 
-def corner_error(H, truth, size):
-    w, h = size
-    c = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-    return float(np.mean(np.linalg.norm(project(H, c) - project(truth, c), axis=1)))
-
-
 def compare(follow_match, template_path, image_path, truth, *extra):
     template = cv2.imread(str(template_path))
     size = template.shape[1], template.shape[0]
     plain = PlainSift(template).homography(cv2.imread(str(image_path)))
-    plain_error = corner_error(plain, truth, size) if plain is not None else np.inf
+    plain_error = corner_error(plain, truth, size)
     ours = follow_match(template_path, image_path, *extra)
     assert ours["detected"], ours["reason"]
     return corner_error(np.array(ours["homography"]), truth, size), plain_error
@@ -58,7 +52,7 @@ def whole_picture_pair(tmp_path_factory):
     assert POT_FRAME.is_file(), f"the real clip is missing: {POT_FRAME}"
     d = tmp_path_factory.mktemp("whole")
     picture = cv2.imread(str(POT_FRAME))
-    truth = np.array([[1.02, 0.03, -15.0], [-0.02, 0.99, 10.0], [1e-5, -2e-5, 1.0]])
+    truth = WHOLE_PICTURE_H
     cv2.imwrite(str(d / "template.png"), picture)
     cv2.imwrite(str(d / "view.jpg"), cv2.warpPerspective(picture, truth, picture.shape[1::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
     return d, truth
