@@ -8,6 +8,7 @@ often the same physical point seen in two views, which a plain ratio test would 
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -22,6 +23,31 @@ class FeatureSet:
     pts: np.ndarray          # (N, 2) template pixels
     descriptors: np.ndarray  # (N, D)
     base_count: int          # features of the fronto-parallel view alone
+
+    @functools.cached_property
+    def l2_train(self) -> tuple[np.ndarray, np.ndarray]:
+        """The descriptors as float32 and their squared norms (the exact L2 product's constant half)."""
+        train = self.descriptors.astype(np.float32)
+        return train, np.einsum("ij,ij->i", train, train)
+
+    def near(self, distinct_px: float) -> np.ndarray:
+        """(N, N) bool: template point j lies within ``distinct_px`` of point i (not a distinct
+        point for the ratio test), from the same offsets pts[j] - pts[i] the k lists compare."""
+        cache = self.__dict__.setdefault("_near", {})
+        if distinct_px not in cache:
+            offsets = self.pts[None, :, :] - self.pts[:, None, :]
+            cache[distinct_px] = ~(np.hypot(offsets[..., 0], offsets[..., 1]) > distinct_px)
+        return cache[distinct_px]
+
+
+def distinct_second(pts: np.ndarray, idx: np.ndarray, dist: np.ndarray, distinct_px: float) -> np.ndarray:
+    """Per row of k lists (``idx``, ``dist``: nearest first, -1 / inf where a list is short):
+    the distance of the first neighbour at a template point (``pts``) more than ``distinct_px``
+    from the first neighbour's, or inf when the list holds none."""
+    offsets = pts[np.maximum(idx, 0)] - pts[np.maximum(idx[:, :1], 0)]
+    distinct = (np.hypot(offsets[..., 0], offsets[..., 1]) > distinct_px) & (idx >= 0)
+    distinct[:, 0] = False
+    return np.where(distinct.any(axis=1), dist[np.arange(len(idx)), np.argmax(distinct, axis=1)], np.inf)
 
 
 class DescriptorMatcher:
@@ -83,15 +109,21 @@ class DescriptorMatcher:
             template.cache[key] = FeatureSet(pts, desc, base)
         return template.cache[key].base_count
 
-    def _knn(self, features: FeatureSet, desc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(train indices, distances), each (Q, k), nearest first.
+    def _nearest_and_distinct(self, features: FeatureSet, desc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each query descriptor: its nearest template feature's index (-1 if none) and
+        distance, and the distance of the nearest one at a *different* template point (more than
+        ``distinct_px`` from the first) among the ``k`` nearest (inf when none is).
 
-        SIFT: a FLANN k-d forest for the large pooled sets of the ASIFT lattice (brute force
-        costs seconds there), else exact L2 by one matrix product (|q|^2 + |t|^2 - 2 q.t), which
-        is several times faster than cv2.BFMatcher at these sizes (measured 2.8 vs 17 ms for
-        300 x 1386 descriptors, one thread). ORB: brute-force Hamming.
+        SIFT: a FLANN k-d forest's k lists for the large pooled sets of the ASIFT lattice (brute
+        force costs seconds there); else the exact L2 distances by one matrix product
+        (|q|^2 + |t|^2 - 2 q.t; measured 2.8 against cv2.BFMatcher's 17 ms for 300 x 1386
+        descriptors, one thread), reduced by two arg-minima instead of sorted k lists (the
+        k lists' partition was two thirds of the matching's time; the same figures). ORB:
+        brute-force Hamming k lists.
         """
-        if self.kind == "sift" and len(features.pts) > 6000:
+        if self.kind == "sift" and len(features.pts) <= 6000:
+            return self._nearest_dense(features, desc, k)
+        if self.kind == "sift":
             if self._flann is None or self._flann[0] is not features:
                 flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
                 flann.add([features.descriptors.astype(np.float32)])
@@ -99,17 +131,6 @@ class DescriptorMatcher:
                 flann.train()
                 self._flann = (features, flann)
             rows = self._flann[1].knnMatch(desc.astype(np.float32), k=k)
-        elif self.kind == "sift":
-            train = features.descriptors.astype(np.float32)
-            train_sq = np.einsum("ij,ij->i", train, train)
-            query = desc.astype(np.float32)
-            # cv2.gemm, not numpy's matmul: it honours cv2.setNumThreads, where a multi-threaded
-            # BLAS on two shared cores runs ten times slower than one thread.
-            d2 = np.einsum("ij,ij->i", query, query)[:, None] + train_sq[None, :] - 2.0 * cv2.gemm(query, train, 1.0, None, 0.0, flags=cv2.GEMM_2_T)
-            idx = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < d2.shape[1] else np.tile(np.arange(d2.shape[1]), (len(d2), 1))
-            dist = np.take_along_axis(d2, idx, axis=1)
-            order = np.argsort(dist, axis=1)
-            return np.take_along_axis(idx, order, axis=1), np.sqrt(np.maximum(np.take_along_axis(dist, order, axis=1), 0.0))
         else:
             rows = self._bf.knnMatch(desc, features.descriptors, k=k)
         idx = np.full((len(rows), k), -1, dtype=np.int64)
@@ -117,7 +138,28 @@ class DescriptorMatcher:
         for i, row in enumerate(rows):
             for j, m in enumerate(row[:k]):
                 idx[i, j], dist[i, j] = m.trainIdx, m.distance
-        return idx, dist
+        return idx[:, 0], dist[:, 0], distinct_second(features.pts, idx, dist, self.distinct_px)
+
+    def _nearest_dense(self, features: FeatureSet, desc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_nearest_and_distinct` from the whole (queries x template) matrix of squared
+        distances: the nearest is its row's minimum; the nearest distinct one the minimum over
+        the template points not near it, which is among the k nearest when fewer than k
+        distances in the row are smaller (what sorted k lists of the matrix hold). Equal distances
+        (SIFT's descriptors are whole numbers, so they occur) go to the lower template index,
+        as a stable sort orders them."""
+        train, train_sq = features.l2_train
+        query = desc.astype(np.float32)
+        # cv2.gemm, not numpy's matmul: it honours cv2.setNumThreads, where a multi-threaded
+        # BLAS on two shared cores runs ten times slower than one thread.
+        d2 = np.einsum("ij,ij->i", query, query)[:, None] + train_sq[None, :] - 2.0 * cv2.gemm(query, train, 1.0, None, 0.0, flags=cv2.GEMM_2_T)
+        rows = np.arange(len(d2))
+        best = np.argmin(d2, axis=1)
+        best_d2 = d2[rows, best]
+        d2_far = np.where(features.near(self.distinct_px)[best], np.float32(np.inf), d2)
+        second_d2 = d2_far[rows, np.argmin(d2_far, axis=1)]
+        ranked = np.count_nonzero(d2 < second_d2[:, None], axis=1) < k  # fewer than k nearer: in the k lists
+        second = np.where(ranked & np.isfinite(second_d2), np.sqrt(np.maximum(second_d2, 0.0)), np.inf)
+        return best, np.sqrt(np.maximum(best_d2, 0.0)), second
 
     def match(self, template: Template, image: np.ndarray, budget: int | None = None) -> Correspondences:
         self.prepare(template)
@@ -131,15 +173,8 @@ class DescriptorMatcher:
         if desc is None or len(pts) < 2:
             return Correspondences.empty(len(pts))
         k = min(2 if len(template.views) == 1 else 8, len(features.pts))
-        idx, dist = self._knn(features, desc, k)
-        has_best = idx[:, 0] >= 0
-        # Second neighbour = the nearest one at a different template point (see module docstring).
-        offsets = features.pts[np.maximum(idx, 0)] - features.pts[np.maximum(idx[:, :1], 0)]
-        distinct = (np.hypot(offsets[..., 0], offsets[..., 1]) > self.distinct_px) & (idx >= 0)
-        distinct[:, 0] = False
-        has_second = distinct.any(axis=1)
-        second = np.where(has_second, dist[np.arange(len(idx)), np.argmax(distinct, axis=1)], np.inf)
-        keep = has_best & (~has_second | (dist[:, 0] < self.ratio * second))
+        best, best_dist, second = self._nearest_and_distinct(features, desc, k)
+        keep = (best >= 0) & (best_dist < self.ratio * second)  # no distinct second (inf): kept
         if not keep.any():
             return Correspondences.empty(len(pts))
-        return Correspondences(features.pts[idx[keep, 0]], pts[keep], len(pts))
+        return Correspondences(features.pts[best[keep]], pts[keep], len(pts))
