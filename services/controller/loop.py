@@ -44,6 +44,7 @@ from services.controller.ptu import PtuConfig
 from services.controller.safety import (LeadSpeed, SafetyConfig, obstacle_clearance, obstacle_speed_limit,
                                         person_speed_limit, speed_behind)
 from services.controller.search import SearchConfig
+from services.controller.trail import TrailConfig, pursuit_omega
 
 
 class ControllerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -63,6 +64,7 @@ class ControllerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     ptu: PtuConfig = msgspec.field(default_factory=PtuConfig)
     search: SearchConfig = msgspec.field(default_factory=SearchConfig)
     safety: SafetyConfig = msgspec.field(default_factory=SafetyConfig)
+    trail: TrailConfig = msgspec.field(default_factory=TrailConfig)
 
     def validate(self) -> None:
         if self.law not in LAW_NAMES:
@@ -146,12 +148,14 @@ class ControlLoop:
         return Command(0.0, 0.0, reason, self.config.law, capture_stamp)
 
     def step(self, state: Optional[StateInput], now: float, search_omega: float = 0.0,
-             sonar: Optional[SonarInput] = None, pursue: bool = False) -> Command:
+             sonar: Optional[SonarInput] = None, pursue: bool = False,
+             aim: Optional[tuple[float, float]] = None) -> Command:
         """One tick of the loop at wall-clock ``now`` with the latest state (or None);
         ``search_omega``: the search's turn in place, used only while the target is lost;
         ``pursue``: the search asks to drive on toward a lost state's coasted prediction;
         ``sonar``: the latest sonar reading (None: no sonar; older than ``sonar_stale_s``:
-        not used, counted ``sonar_stale``)."""
+        not used, counted ``sonar_stale``); ``aim``: the point of the person's trail to steer for
+        (trail.py, base frame; None: the law's own turn)."""
         c = self.config
         nominal = 1.0 / c.rate_hz
         if not math.isfinite(now) or (self._last_now is not None and now < self._last_now):
@@ -169,7 +173,7 @@ class ControlLoop:
         if state.status == "blind":
             return self._zero("blind", capture)
         if state.status == "lost" and pursue and state.tz > 0.0:
-            return self._follow(state, dt, now, sonar, "pursue")
+            return self._follow(state, dt, now, sonar, "pursue", aim)
         if state.status == "lost":
             self.integral = 0.0
             v, omega = laws.limit(0.0, search_omega, self.v, self.omega, dt, c.limits)
@@ -182,9 +186,10 @@ class ControlLoop:
             return Command(self.v, self.omega, reason, c.law, capture)
         if state.status not in ("tracking", "predicting") or state.tz <= 0.0:
             return self._zero("invalid", capture)
-        return self._follow(state, dt, now, sonar, "track" if state.status == "tracking" else "predict")
+        return self._follow(state, dt, now, sonar, "track" if state.status == "tracking" else "predict", aim)
 
-    def _follow(self, state: StateInput, dt: float, now: float, sonar: Optional[SonarInput], reason: str) -> Command:
+    def _follow(self, state: StateInput, dt: float, now: float, sonar: Optional[SonarInput], reason: str,
+                aim: Optional[tuple[float, float]] = None) -> Command:
         """The law on ``state``, the PI integral, the safety and platform limits (step 5)."""
         c = self.config
         capture = state.capture_stamp
@@ -194,6 +199,11 @@ class ControlLoop:
         away = (state.vx * state.tx + state.vz * state.tz) / max(float(geo.range_m), 1e-6)
         v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now,
                            measured=reason == "track")
+        trail = c.trail
+        if (aim is not None and reason == "track" and trail.lookahead_m > 0
+                and abs(float(geo.alpha_rad)) <= trail.max_bearing_rad):
+            share = min(max(v_raw / trail.blend_speed_m_s, 0.0), 1.0) if trail.blend_speed_m_s > 0 else 1.0
+            omega_raw = share * pursuit_omega(v_raw, *aim) + (1.0 - share) * float(omega_raw)
         v, omega = laws.limit(v_raw, omega_raw, self.v, self.omega, dt, c.limits)
         self.v, self.omega = float(v), float(omega)
         self.counters[reason] += 1

@@ -68,7 +68,7 @@ class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     speed_rad_s: float = math.radians(100.0)
     #: a centroid or prediction set-point is reached in this many set-point intervals (module
     #: docstring; 0, the default: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
-    pace_intervals: float = 0.0
+    pace_intervals: float = 1.0
     min_speed_rad_s: float = math.radians(10.0)
 
     def validate(self) -> None:

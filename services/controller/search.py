@@ -88,6 +88,11 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: kinematic loop: it delays finding a person who sidestepped). Only while perception answers:
     #: a silent perception makes the status ``blind``, a dead one resets the track.
     pursue_s: float = 0.0
+    #: drive on toward the coasted prediction (as ``pursue_s``) whenever it is farther than this
+    #: (inf: never): a person who walks on while the robot stands is beyond recognition within
+    #: seconds (about 3-4 m for a template enrolled at 1.5 m), while a sidestep's coasted
+    #: prediction stays near (the robot stands and looks: driving on lost sidesteps, above)
+    pursue_beyond_m: float = 2.5
     #: the sweep covers this many standard deviations of the predicted bearing ...
     sweep_sigmas: float = 2.0
     #: ... beyond this much either side of the camera's axis, where perception's search window
@@ -101,6 +106,8 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
         if self.look_step_rad <= 0:
             raise ValueError("search: look_step_rad must be positive")
+        if not self.pursue_beyond_m > 0:
+            raise ValueError("search: pursue_beyond_m must be positive (inf: never)")
 
 
 @dataclass(frozen=True)
@@ -212,7 +219,8 @@ class Search:
         return min(c.sweep_half_width_rad, max(0.0, c.sweep_sigmas * sigma - c.view_half_width_rad))
 
     def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
-             now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0) -> SearchStep:
+             now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0,
+             predicted_range_m: Optional[float] = None) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
         estimate (None when it has none), the tracker's time since it last fused a measurement
         (None or negative: it never did) at ``now``; the bearing's standard deviation
@@ -255,4 +263,6 @@ class Search:
         offset = self._side * looks[self._look % len(looks)]
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
-        return SearchStep("searching", self.since, self.bearing, pan, omega, changed, pursue=now - self.since <= c.pursue_s)
+        far = predicted_range_m is not None and predicted_range_m > c.pursue_beyond_m
+        return SearchStep("searching", self.since, self.bearing, pan, omega, changed,
+                          pursue=(c.pursue_s > 0 and now - self.since <= c.pursue_s) or far)

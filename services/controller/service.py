@@ -35,6 +35,7 @@ import time
 from services.controller.loop import Command, ControllerConfig, ControlLoop, SonarInput, StateInput
 from services.controller.ptu import PtuAim, PtuPacing
 from services.controller.search import BearingTrend, Search, bearing_rate, bearing_sigma
+from services.controller.trail import Trail
 from shared.messages import (FollowerState, Header, Odometry, PoseMeasurement, PtuCommand, PtuState, Sonar, TrackerState,
                              VelocityCommand, header)
 from shared.odometry_history import OdometryHistory
@@ -59,6 +60,7 @@ async def main(ctx) -> None:
     pacing = PtuPacing(config.ptu)
     search = Search(config.search, config.ptu.speed_rad_s)
     odometry = OdometryHistory(horizon_s=2.0)  # the robot's turn since a frame's capture, for the PTU
+    trail = Trail(config.trail)  # where the person walked (odometry frame), for the law's turn
 
     def on_odom(msg: Odometry) -> None:
         if not odometry.add(msg.header.stamp, msg.x_m, msg.y_m, msg.theta_rad, msg.v_m_s, msg.omega_rad_s):
@@ -107,7 +109,7 @@ async def main(ctx) -> None:
             measured = trend.rate(wall)
             drift = measured if measured is not None else (bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if known else 0.0)
             looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall,
-                                  sigma, drift)
+                                  sigma, drift, math.hypot(msg.tx, msg.tz) if known else None)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))
@@ -117,7 +119,14 @@ async def main(ctx) -> None:
                                                looking.pan_rad if looking.pan_rad is not None else aim.pan))
                 last_follower = time.monotonic()
             sonar = SonarInput.from_message(sonar_slot.value) if sonar_slot.value is not None else None
-            cmd = loop.step(state, wall, looking.omega_rad_s, sonar, pursue=looking.pursue)
+            if fresh and msg.status == "tracking":  # measured, never predicted: the path the person walked
+                x_r, y_r, th_r = odometry.pose(state.stamp)
+                trail.add(state.stamp, x_r + state.tz * math.cos(th_r) + state.tx * math.sin(th_r),
+                          y_r + state.tz * math.sin(th_r) - state.tx * math.cos(th_r))
+            elif fresh and msg.status in ("lost", "blind"):
+                trail.clear()
+            cmd = loop.step(state, wall, looking.omega_rad_s, sonar, pursue=looking.pursue,
+                            aim=trail.aim(*odometry.pose(wall)) if config.trail.lookahead_m > 0 else None)
             seq += 1
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")

@@ -25,6 +25,7 @@ from services.controller import laws
 from services.controller.loop import ControllerConfig, ControlLoop, StateInput
 from services.controller.ptu import PtuAim, PtuConfig, PtuPacing
 from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma
+from services.controller.trail import Trail, TrailConfig
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
@@ -52,14 +53,15 @@ class Result:
 
 def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: float = 30.0,
         desired_range_m: float = 1.5, search_config: SearchConfig = SearchConfig(),
-        ptu_config: PtuConfig = PtuConfig()) -> Result:
+        ptu_config: PtuConfig = PtuConfig(), trail_config: TrailConfig = TrailConfig()) -> Result:
     sc = Scenario(scenario, speed, seed)
     rng = np.random.default_rng(seed)
     config = ControllerConfig(law=law, desired_range_m=desired_range_m, limits=laws.DESIGN_LIMITS, search=search_config,
-                              ptu=ptu_config)
+                              ptu=ptu_config, trail=trail_config)
     loop, search, aim = ControlLoop(config), Search(config.search, config.ptu.speed_rad_s), PtuAim(config.ptu)
     pacing, pan_speed = PtuPacing(config.ptu), config.ptu.speed_rad_s
     trend = BearingTrend()
+    trail = Trail(trail_config)
     tracker = Tracker(TrackerConfig())
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
     pending: deque = deque()
@@ -96,7 +98,8 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         sigma = bearing_sigma(est.tx, est.tz, est.covariance.reshape(-1)) if known else None
         measured = trend.rate(t)
         drift = measured if measured is not None else (bearing_rate(est.tx, est.tz, est.vx, est.vz) if known else 0.0)
-        looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift)
+        looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift,
+                              math.hypot(est.tx, est.tz) if known else None)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
         elif looking.changed and looking.state == "following" and searches:
@@ -104,8 +107,12 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
             searches[-1]["out_of_view_for_s"] = round(t - searches[-1]["left_view_at_s"], 3)
         if looking.changed and looking.state == "searching":
             searches[-1]["left_view_at_s"] = last_seen
+        if est.status == "tracking":  # the person's measured path, as the controller service keeps it
+            trail.add(t, xr + est.tz * math.cos(th) + est.tx * math.sin(th), yr + est.tz * math.sin(th) - est.tx * math.cos(th))
+        elif est.status == "lost":
+            trail.clear()
         state = StateInput(t, est.status, est.tx, est.tz, est.phi, est.vx, est.vz, est.omega, capture)
-        cmd = loop.step(state, t, looking.omega_rad_s, pursue=looking.pursue)
+        cmd = loop.step(state, t, looking.omega_rad_s, pursue=looking.pursue, aim=trail.aim(xr, yr, th))
         setpoint = None
         if looking.pan_rad is not None:
             setpoint = aim.toward(looking.pan_rad)

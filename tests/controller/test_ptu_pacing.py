@@ -46,13 +46,13 @@ def test_config_refuses_bad_pacing():
             PtuConfig(**bad).validate()
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_a_paced_ptu_keeps_a_zigzag_at_1_5_m_s_that_the_top_speed_loses(seed):
+def test_a_paced_ptu_keeps_a_zigzag_at_1_5_m_s_that_the_top_speed_loses():
     """At the top speed every correction is a 100 deg/s jump that smears the frames it spans
     (the kinematic loop's detector misses a person whose image moves faster than 0.6 rad/s):
-    the zigzag's corners at 1.5 m/s are lost on both seeds. Paced, the person is kept."""
-    top = run("zigzag", 1.5, seed, "hold")  # the default: always the top speed
-    paced = run("zigzag", 1.5, seed, "hold", ptu_config=PtuConfig(pace_intervals=1.0))
-    print("zigzag 1.5", seed, "top speed", top, "paced", paced)
-    assert any(s["found_after_s"] is None for s in top.searches)
-    assert all(s["found_after_s"] is not None for s in paced.searches) and paced.range_error_rms_m < 0.15
+    a zigzag's corner at 1.5 m/s is lost on one of seeds 0-1 (on both before the trail's
+    turn). Paced (the default), the person is kept on both."""
+    top = [run("zigzag", 1.5, seed, "hold", ptu_config=PtuConfig(pace_intervals=0.0)) for seed in (0, 1)]
+    paced = [run("zigzag", 1.5, seed, "hold") for seed in (0, 1)]
+    print("zigzag 1.5 top speed", top, "paced", paced)
+    assert any(any(s["found_after_s"] is None for s in r.searches) for r in top)
+    assert all(all(s["found_after_s"] is not None for s in r.searches) and r.range_error_rms_m < 0.15 for r in paced)

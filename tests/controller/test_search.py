@@ -152,6 +152,18 @@ def test_the_search_drives_on_toward_the_prediction_only_in_its_first_pursue_s()
         SearchConfig(pursue_s=-1.0).validate()
 
 
+def test_the_search_drives_on_toward_a_prediction_beyond_pursue_beyond_m_until_it_gives_up():
+    search = Search(SearchConfig(pursue_beyond_m=2.5, give_up_after_s=10.0))
+    search.step("tracking", None, 0.05, 0.0)
+    assert not search.step("lost", 0.2, 3.0, 1.0, predicted_range_m=2.0).pursue  # near: stand and look
+    assert search.step("lost", 0.2, 3.0, 2.0, predicted_range_m=3.0).pursue  # walking out of recognition range
+    assert not search.step("lost", 0.2, 3.0, 3.0).pursue  # no range known: stand
+    assert not search.step("lost", 0.2, 3.0, 12.0, predicted_range_m=3.0).pursue  # given up: stands
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError):
+            SearchConfig(pursue_beyond_m=bad).validate()
+
+
 def test_bearing_sigma_to_first_order():
     # 0.2 m lateral standard deviation at 2 m ahead: 0.1 rad; 0.3 m along tz for a target at 90 deg: 0.15 rad
     assert bearing_sigma(0.0, 2.0, [0.04, 0, 0, 0, 0.09, 0, 0, 0, 0]) == pytest.approx(0.1)
