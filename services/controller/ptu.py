@@ -39,11 +39,11 @@ The speeds come from a ladder (``min_speed_rad_s`` times powers of sqrt 2 up to
 when the need changes by about 40 %: every command is one more exchange on the 9600-baud line.
 The search's looks keep the top speed (their timing assumes it).
 
-Off by default (``pace_intervals`` 0) until it shows end to end: in six pairs of realistic
-`follow sim` runs at 1.5 m/s (`zigzag`, `figure8` seeds 0-1, `circle`, `turn`; the old and the
-new code in turn, at load 8-11 with two other agents' work beside) the person was kept in 3
-before and 1 after, the lost runs lost where the robot had fallen behind a pedestrian, not
-where the PTU trailed; a quiet machine has to decide.
+On by default (``pace_intervals`` 1; 0: always the top speed) since session 10: in thirteen
+pairs of realistic `follow sim` runs at 1 m/s run in turn (``zigzag``, ``figure8``, ``circle``,
+``escape`` seeds 0-2, ``turn`` seed 1) the median longest gap without a detection fell from
+17.9 s to 5.5 s (shorter with pacing in 7 pairs, longer in 4); session 9's six pairs at 1.5 m/s
+at load 8-11 had kept the person in 3 before and 1 after.
 """
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ class PtuConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: trails a person whose bearing swings at 80-110 deg/s at a figure-eight's crossing.
     speed_rad_s: float = math.radians(100.0)
     #: a centroid or prediction set-point is reached in this many set-point intervals (module
-    #: docstring; 0, the default: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
+    #: docstring; 0: always at ``speed_rad_s``), at no less than ``min_speed_rad_s``
     pace_intervals: float = 1.0
     min_speed_rad_s: float = math.radians(10.0)
 

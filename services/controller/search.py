@@ -89,10 +89,14 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: a silent perception makes the status ``blind``, a dead one resets the track.
     pursue_s: float = 0.0
     #: drive on toward the coasted prediction (as ``pursue_s``) whenever it is farther than this
-    #: (inf: never): a person who walks on while the robot stands is beyond recognition within
-    #: seconds (about 3-4 m for a template enrolled at 1.5 m), while a sidestep's coasted
-    #: prediction stays near (the robot stands and looks: driving on lost sidesteps, above)
-    pursue_beyond_m: float = 2.5
+    #: (inf, the default: never). A person who walks on while the robot stands is beyond
+    #: recognition within seconds (about 3-4 m for a template enrolled at 1.5 m), while a
+    #: sidestep's coasted prediction stays near. The kinematic loop lost no run with 2.5 m, but
+    #: end to end (session 10, four realistic pairs at 1 m/s in turn) the person was lost for good
+    #: in three runs with it that were found again without: the coasted prediction of a lost
+    #: person is often far off (a zigzag's corner turns it 40-100 deg past the person), and
+    #: driving to it takes the camera away from where the person comes back into view.
+    pursue_beyond_m: float = math.inf
     #: the sweep covers this many standard deviations of the predicted bearing ...
     sweep_sigmas: float = 2.0
     #: ... beyond this much either side of the camera's axis, where perception's search window
