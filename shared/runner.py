@@ -12,6 +12,9 @@
 - publishes a :class:`~shared.messages.ServiceStatus` heartbeat on
   ``follow/<robot>/diag/<service>`` every second (counters, rejected payloads) and
   pings the systemd watchdog (``sd_notify``) when run under systemd,
+- after each heartbeat gives the C allocator's free memory back to the OS
+  (shared/allocator.py: without it a compute thread's arena stays as large as its largest
+  frame's temporaries and grows in steps),
 - on the way out undeclares everything and closes the session, because a Python
   process that still holds an open Zenoh session can fail to exit.
 """
@@ -30,6 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Optional
 
 from shared import config as configlib
+from shared.allocator import release_free_memory
 from shared.bus import Bus, BusConfig
 from shared.cpus import unpin_this_thread
 from shared.keys import Keys
@@ -152,6 +156,9 @@ async def _heartbeat(ctx: ServiceContext) -> None:
             ctx.log.warning("heartbeat not published: %s", error)
         if watchdog:
             sd_notify("WATCHDOG=1")
+        # Off the loop's thread (ctypes releases the GIL): trimming a 50 MB arena takes a few
+        # ms, which frames arriving meanwhile need not wait for.
+        await asyncio.to_thread(release_free_memory)
         try:
             await asyncio.wait_for(ctx.stop.wait(), HEARTBEAT_S)
         except asyncio.TimeoutError:

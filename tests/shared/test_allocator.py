@@ -1,0 +1,54 @@
+"""shared/allocator.py: a worker thread's freed frame-sized temporaries stay resident in its
+malloc arena until release_free_memory gives them back (the mechanism behind the services'
+memory steps; README, "soak")."""
+from __future__ import annotations
+
+import sys
+import threading
+
+import numpy as np
+
+from shared.allocator import can_release, release_free_memory
+
+MB = 1 << 20
+
+
+def anonymous_mb() -> float:
+    """This process's resident anonymous memory (RssAnon), MB."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("RssAnon:"):
+                return int(line.split()[1]) / 1024.0
+    raise AssertionError("no RssAnon in /proc/self/status")
+
+
+def transient_peak(kept: list) -> None:
+    """What a compute thread does on a frame: a large temporary, then 40 frame-sized ones with
+    small blocks between them that outlive them (so the freed ones cannot merge into the
+    arena's top and be trimmed on free), all written, then freed."""
+    large = np.ones(8 * MB, np.uint8)  # freeing a large block raises glibc's mmap threshold
+    del large
+    temporaries = []
+    for _ in range(40):
+        temporaries.append(np.ones(MB, np.uint8))
+        kept.append(np.ones(4096, np.uint8))
+    temporaries.clear()
+
+
+def test_the_c_library_can_release_on_linux():
+    assert sys.platform != "linux" or can_release()  # glibc (CI, the robot): must work there
+
+
+def test_freed_temporaries_stay_resident_until_released():
+    kept: list = []
+    before = anonymous_mb()
+    worker = threading.Thread(target=transient_peak, args=(kept,))
+    worker.start()
+    worker.join()
+    held = anonymous_mb() - before
+    # Precondition, so that the test shows something: the freed 40 MB are still resident.
+    assert held > 30.0, f"only {held:.1f} MB held after the free: the allocator behaved otherwise"
+    assert release_free_memory()
+    after = anonymous_mb() - before
+    assert after < 5.0, f"{after:.1f} MB still resident after release_free_memory ({held:.1f} before)"
+    assert len(kept) == 40  # the small blocks outlived the release
