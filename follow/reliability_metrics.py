@@ -16,13 +16,34 @@ STOPPED_EPS = 1e-3
 #: in the preceding ``RESUME_DETECTION_S``.
 RESUME_SPEED_M_S = 0.05
 RESUME_DETECTION_S = 0.5
+#: The soak target counts each service's growth after its first minute. One RSS sample varies by
+#: what the process touched since its allocator last gave memory back (shared/allocator.py:
+#: perception 48-62 MB of anonymous memory from one 5 s sample to the next), so growth compares
+#: the medians of whole minutes: a step or a leak moves a median, one high or low sample does not.
+GROWTH_WINDOW_S = 60.0
+
+
+def growth_after_first_minute(rows: list[tuple[float, int, float]]) -> float | None:
+    """The median RSS (MB) of the last minute's samples minus the median of the second minute's
+    (``GROWTH_WINDOW_S``, from the first of ``rows``: (wall time, pid, MB) of one process); None
+    when the rows span less than three minutes (the windows would overlap)."""
+    if not rows or rows[-1][0] - rows[0][0] < 3 * GROWTH_WINDOW_S:
+        return None
+    t0, end = rows[0][0], rows[-1][0]
+    second = [mb for t, _, mb in rows if t0 + GROWTH_WINDOW_S <= t < t0 + 2 * GROWTH_WINDOW_S]
+    last = [mb for t, _, mb in rows if t > end - GROWTH_WINDOW_S]
+    if not second:
+        return None
+    return round(float(np.median(last) - np.median(second)), 1)
 
 
 def memory_summary(samples: dict[str, list[tuple[float, int, float]]], start: float) -> dict:
-    """Per service ``{rss_start_mb, rss_end_mb, growth_mb, rss_max_mb, samples, restarted}`` from
-    ``(wall time, pid, rss MB)`` samples. Start is the first sample at or after ``start`` (the
-    walk's start: the services are warm by then) of the process that was running at the end,
-    so a restart does not count as growth; ``restarted`` says the pid changed."""
+    """Per service ``{rss_start_mb, rss_end_mb, growth_mb, growth_after_first_minute_mb,
+    rss_max_mb, samples, restarted}`` from ``(wall time, pid, rss MB)`` samples. Start is the
+    first sample at or after ``start`` (the walk's start: the services are warm by then) of the
+    process that was running at the end, so a restart does not count as growth; ``restarted``
+    says the pid changed. ``growth_after_first_minute_mb``: :func:`growth_after_first_minute`
+    from that start (the soak target's figure)."""
     out = {}
     for name, rows in samples.items():
         if not rows:
@@ -35,6 +56,7 @@ def memory_summary(samples: dict[str, list[tuple[float, int, float]]], start: fl
             "rss_start_mb": round(mbs[0], 1),
             "rss_end_mb": round(mbs[-1], 1),
             "growth_mb": round(mbs[-1] - mbs[0], 1),
+            "growth_after_first_minute_mb": growth_after_first_minute(warm),
             "rss_max_mb": round(max(mbs), 1),
             "samples": len(warm),
             "restarted": len({r[1] for r in rows}) > 1,

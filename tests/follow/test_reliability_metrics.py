@@ -61,10 +61,40 @@ def test_memory_summary_counts_growth_of_the_final_process_after_the_start():
                               (20.0, 11, 195.0), (25.0, 11, 196.0)],
                "tracker": [(0.0, 20, 80.0), (10.0, 20, 81.0), (25.0, 20, 83.5)]}
     out = reliability_metrics.memory_summary(samples, start=5.0)
-    assert out["perception"] == {"rss_start_mb": 190.0, "rss_end_mb": 196.0, "growth_mb": 6.0, "rss_max_mb": 196.0,
-                                 "samples": 3, "restarted": True}
+    assert out["perception"] == {"rss_start_mb": 190.0, "rss_end_mb": 196.0, "growth_mb": 6.0,
+                                 "growth_after_first_minute_mb": None, "rss_max_mb": 196.0, "samples": 3,
+                                 "restarted": True}
     assert out["tracker"]["growth_mb"] == 2.5 and out["tracker"]["rss_start_mb"] == 81.0
     assert not out["tracker"]["restarted"]
+
+
+def minutes(levels_by_minute: list[list[float]], pid: int = 1) -> list[tuple[float, int, float]]:
+    """(wall time, pid, MB) samples every 5 s, minute k's twelve samples cycling through levels_by_minute[k]."""
+    return [(60.0 * k + 5.0 * i, pid, levels[i % len(levels)]) for k, levels in enumerate(levels_by_minute) for i in range(12)]
+
+
+def test_growth_after_first_minute_ignores_single_samples_and_counts_a_step():
+    swing = [150.0, 158.0, 149.0, 162.0]  # what a trimmed process's samples do: no trend
+    assert reliability_metrics.growth_after_first_minute(minutes([[200.0]] + [swing] * 5)) == 0.0
+    # one high sample at the end and one low at the second minute's start: no growth either
+    rows = minutes([[200.0]] + [swing] * 5)
+    rows[12], rows[-1] = (rows[12][0], 1, 140.0), (rows[-1][0], 1, 170.0)
+    assert reliability_metrics.growth_after_first_minute(rows) == 0.0
+    # a 12 MB step in the fourth minute stays: it counts whole, the first minute's level does not
+    stepped = minutes([[100.0], [150.0], [150.0], [162.0], [162.0]])
+    assert reliability_metrics.growth_after_first_minute(stepped) == 12.0
+    # a spike in the second minute does not hide a later step
+    spiky = minutes([[100.0], [150.0, 150.0, 190.0], [150.0], [153.0]])
+    assert reliability_metrics.growth_after_first_minute(spiky) == 3.0
+    # under three minutes the windows would overlap: no figure
+    assert reliability_metrics.growth_after_first_minute(minutes([[100.0], [150.0], [150.0]])[:-1]) is None
+    assert reliability_metrics.growth_after_first_minute([]) is None
+
+
+def test_memory_summary_gives_the_growth_after_the_first_minute_of_the_final_process():
+    samples = {"capture": minutes([[300.0]] * 2, pid=5) + [(r[0] + 120.0, 6, r[2]) for r in minutes([[90.0], [100.0], [100.0], [104.0]], 6)]}
+    out = reliability_metrics.memory_summary(samples, start=0.0)["capture"]
+    assert out["restarted"] and out["growth_after_first_minute_mb"] == 4.0  # from the restarted process's own first minute
 
 
 def test_cpu_summary_counts_the_interval_only_and_a_restarted_process_from_its_start():
