@@ -11,7 +11,13 @@ processed, however long it takes, so the figures say what perception can do, not
 a loaded machine lets it run. Printed (JSON): frames, detections, detections while the
 print was fully hidden, range error rms of the detections (horizontal distance camera to
 print centre), detections nearer another person than the target, and the CPU time per
-frame of rendering and of perception (thread time: what the work costs, not the wait).
+frame of rendering and of perception (thread time: what the work costs, not the wait), and
+perception's per result path (``by_source``: frames, CPU ms p50, CPU s in all).
+
+``--recording R.mcap`` (a ``follow sim --world realistic --record R.mcap`` run) replaces the walk
+by the frames perception processed in that closed-loop run (the recorded poses' frame_seq), in
+their order, through a pipeline built the same way: the searches after losses that the open loop
+rarely has, at their share of the closed loop's frames.
 """
 from __future__ import annotations
 
@@ -39,13 +45,55 @@ from shared.messages import Header, SimTruth  # noqa: E402
 from shared.world import world_preset  # noqa: E402
 
 
+def sim_perception(world, distance_m: float, seed: int):
+    """The pipeline as ``follow sim`` builds it (follow/sim_world.py)."""
+    folder = Path(tempfile.mkdtemp(prefix="world-perception-"))
+    files = world_files(world, folder, distance_m, seed, "sift")
+    return build_perception(PerceptionServiceConfig(template=str(files.template), template_width_m=files.template_width_m,
+                                                    camera=str(files.perception_camera)))
+
+
+def by_source(sources: list[str], cpu_s: list[float]) -> dict:
+    """Per result path: [frames, CPU ms p50, CPU s in all]."""
+    out = {}
+    for source in dict.fromkeys(sources):
+        values = [c for s, c in zip(sources, cpu_s) if s == source]
+        out[source] = [len(values), round(1000 * float(np.median(values)), 1), round(float(np.sum(values)), 3)]
+    return out
+
+
+def recorded_frames(path: str) -> list[np.ndarray]:
+    """The frames of a recording that perception processed (its poses' frame_seq), in order."""
+    from shared import recording
+    from shared.messages import Frame, PoseMeasurement
+
+    keys = list(recording.info(path).counts)
+    processed = {PoseMeasurement.decode(s.payload).frame_seq for s in recording.read(path, [k for k in keys if k.endswith("/perception/pose")])}
+    frames = (Frame.decode(s.payload) for s in recording.read(path, [k for k in keys if k.endswith("/camera/frame")]))
+    return [frame.image() for frame in frames if frame.header.seq in processed]
+
+
+def replay(path: str, world_name: str, seed: int, distance_m: float) -> dict:
+    """Perception over a closed-loop run's processed frames (``--recording``)."""
+    cv2.setNumThreads(1)
+    perception = sim_perception(world_preset(world_name), distance_m, seed)
+    cpu, sources, detected = [], [], 0
+    for k, image in enumerate(recorded_frames(path)):
+        start = time.thread_time()
+        detection = perception.process(image, float(k))
+        cpu.append(time.thread_time() - start)
+        sources.append(detection.source or "none")
+        detected += bool(detection.detected)
+    return {"recording": path, "frames": len(cpu), "detected": detected,
+            "perception_cpu_ms_p50": round(1000 * float(np.median(cpu)), 1),
+            "perception_cpu_ms_p95": round(1000 * float(np.percentile(cpu, 95)), 1),
+            "perception_cpu_s": round(float(np.sum(cpu)), 3), "by_source": by_source(sources, cpu)}
+
+
 def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance_m: float, fps: float) -> dict:
     cv2.setNumThreads(1)
     world = world_preset(world_name)
-    folder = Path(tempfile.mkdtemp(prefix="world-perception-"))
-    files = world_files(world, folder, distance_m, seed, "sift")
-    perception = build_perception(PerceptionServiceConfig(template=str(files.template), template_width_m=files.template_width_m,
-                                                          camera=str(files.perception_camera)))
+    perception = sim_perception(world, distance_m, seed)
     scenario = Scenario(scenario_name, 1.0, seed, start=(distance_m, 0.0, 0.0))
 
     def path(t):
@@ -56,7 +104,7 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
     source = SimSource(sim_camera(), seed=seed, world=world)
     previous = None
     rows = []
-    render_cpu, perceive_cpu = [], []
+    render_cpu, perceive_cpu, sources = [], [], []
     for k in range(int(seconds * fps)):
         t = k / fps
         p = scenario.state(t)
@@ -75,6 +123,7 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
         detection = perception.process(image, t)
         perceive_cpu.append(time.thread_time() - b)
         render_cpu.append(b - a)
+        sources.append(detection.source or "none")
         previous = truth
         row = {"t": t, "visible": visible, "detected": bool(detection.detected)}
         if detection.detected and detection.pose is not None:
@@ -99,6 +148,7 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
         "render_cpu_ms_p50": round(1000 * float(np.median(render_cpu)), 1),
         "perception_cpu_ms_p50": round(1000 * float(np.median(perceive_cpu)), 1),
         "perception_cpu_ms_p95": round(1000 * float(np.percentile(perceive_cpu, 95)), 1),
+        "perception_cpu_s": round(float(np.sum(perceive_cpu)), 3), "by_source": by_source(sources, perceive_cpu),
     }
 
 
@@ -110,8 +160,12 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--distance", type=float, default=1.5)
     parser.add_argument("--fps", type=float, default=20.0)
+    parser.add_argument("--recording", metavar="R.mcap", help="perception alone over the frames it processed in this follow sim recording")
     args = parser.parse_args()
-    print(json.dumps(run(args.world, args.scenario, args.seconds, args.seed, args.distance, args.fps)))
+    if args.recording:
+        print(json.dumps(replay(args.recording, args.world, args.seed, args.distance)))
+    else:
+        print(json.dumps(run(args.world, args.scenario, args.seconds, args.seed, args.distance, args.fps)))
     return 0
 
 

@@ -76,7 +76,7 @@ class KltTracker:
             return 0.0
         w, h = template_size
         ij = np.floor(self.template_pts / [w / cells, h / cells]).astype(int).clip(0, cells - 1)
-        return len(set(map(tuple, ij))) / float(cells * cells)
+        return np.count_nonzero(np.bincount(ij[:, 1] * cells + ij[:, 0], minlength=cells * cells)) / float(cells * cells)
 
     def start_from_template(self, template: Template) -> int:
         """Tracks on the template itself (a cold start for an image pair: the template is the previous frame)."""
