@@ -144,7 +144,8 @@ def world_cell(s: dict) -> str:
              bold("reacq never" if slowest == float("inf") else f"reacq {_fmt(slowest, '.1f')} s", slowest is not None and slowest > 1.0),
              bold(f"{_fmt(s.get('perception_fps'), '.0f')} fps", (s.get("perception_fps") or 0.0) < 15.0),
              bold(f"p95 {_fmt(lat, '.0f')} ms", lat is None or lat > 100.0),
-             bold(f"follow {_fmt(follow, '.2f')} m", follow is None or follow > follow_target),
+             bold(f"follow {_fmt(follow, '.2f')} m", follow is None or follow > follow_target)
+             + f" ({_fmt(s.get('following_error_unobstructed_rms_m'), '.2f')} m unobstructed)",
              bold(f"nearest {_fmt(nearest, '.2f')} m", nearest is None or nearest < 0.8)]
     if found:
         parts.append(bold("search: never found" if None in found else f"found in {max(found):.1f} s",

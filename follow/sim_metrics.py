@@ -32,7 +32,9 @@ interval counts from the start of the walk to its end. Definitions (also in the 
   torso centre in the robot base frame (left positive); orientation the torso's heading
   relative to the robot's heading.
 - ``following_error_rms_m``: true range minus the desired following distance (how well
-  the controller holds the distance, rather than how well it is estimated).
+  the controller holds the distance, rather than how well it is estimated);
+  ``obstructed_s`` and ``following_error_unobstructed_rms_m``: how long a pedestrian stood in
+  the robot's path ahead, and the following error away from those times (follow/sim_obstruction.py).
 - ``latency_ms``: for each frame, the time from its capture to the first velocity command
   that acted on it (over commands on a tracked target); ``command_age_ms``: for every such
   command, its time minus the capture time of the frame behind it (the fixed-rate ticks
@@ -45,6 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
+from follow.sim_obstruction import obstruction_summary
 from follow.sim_records import Recording, TruthSample
 from shared.geometry import camera_pose, wrap_angle as wrap  # the one angle wrap
 
@@ -361,12 +364,17 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
             wrong_by_status = {status: round(time_where(all_states[:, 0], wrong & (statuses == status), start, end,
                                                         STATE_HOLD_S), 3) for status in ("tracking", "predicting", "lost")}
         following = following_error_rms(truth, desired_range_m, start, end)
+        result.update(obstruction_summary(truth.t, [r.robot_x for r in truth_rows], [r.robot_y for r in truth_rows],
+                                          [r.robot_theta for r in truth_rows], people,
+                                          np.hypot(truth.person_x - truth.camera_x, truth.person_y - truth.camera_y)
+                                          - desired_range_m, start, end))
         nearest = min_distance(truth.camera_x, truth.camera_y, truth.person_x, truth.person_y, people)
         result["robot_distance_m"] = path_length([r.robot_x for r in truth_rows], [r.robot_y for r in truth_rows])
         result["target_distance_m"] = path_length(truth.person_x, truth.person_y)
     else:
         result["robot_distance_m"] = 0.0
         result["target_distance_m"] = 0.0
+        result.update({"obstructed_s": 0.0, "following_error_unobstructed_rms_m": None})
     result.update(errors)
     result["following_error_rms_m"] = following
     result["wrong_target_s"] = round(wrong_target, 3)

@@ -47,9 +47,9 @@ def test_world_cell_marks_every_missed_target_and_only_those():
             "perception_fps": 16.0, "latency_ms": {"p50": 60.0, "p95": 95.0, "max": 99.0}, "following_error_rms_m": 0.12,
             "min_distance_m": 0.9, "occlusions": [{"start_s": 5.0, "duration_s": 1.2, "reacquired_after_s": 0.4, "observed_after_s": 9.0},
                                                   {"start_s": 29.0, "duration_s": 0.7, "reacquired_after_s": None, "observed_after_s": 0.3}],
-            "searches": [{"lost_at_s": 9.0, "found_after_s": 2.5}]}
+            "searches": [{"lost_at_s": 9.0, "found_after_s": 2.5}], "following_error_unobstructed_rms_m": 0.05}
     assert figures.world_cell(good) == ("gap 1.8 s / occl 1.2 s; wrong 0.0 s; est 0.080 m; reacq 0.4 s; 16 fps; "
-                                        "p95 95 ms; follow 0.12 m; nearest 0.90 m; found in 2.5 s")
+                                        "p95 95 ms; follow 0.12 m (0.05 m unobstructed); nearest 0.90 m; found in 2.5 s")
     bad = {**good, "longest_loss_s": 2.5, "wrong_target_s": 0.3, "range_error_rms_m": 0.12, "perception_fps": 14.0,
            "latency_ms": {"p50": 90.0, "p95": 130.0, "max": 140.0}, "following_error_rms_m": 0.2, "min_distance_m": 0.7,
            "occlusions": [{"start_s": 5.0, "duration_s": 1.2, "reacquired_after_s": None, "observed_after_s": 9.0}],
