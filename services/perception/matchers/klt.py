@@ -24,6 +24,12 @@ from services.perception.homography import project
 from services.perception.matchers.base import Correspondences
 from services.perception.template import Template
 
+#: the seed's box around the projected template: the mask's 7x7 erosion keeps corners 3 px inside
+#: the polygon, and the corner map there reads 2 px around (3x3 Sobel, 3x3 window) and its local
+#: maxima 1 px: every pixel the detector reads for a corner lies within the box, and the crop's
+#: own border handling never reaches one
+SEED_MARGIN_PX = 4
+
 
 class KltTracker:
     name = "klt"
@@ -46,18 +52,29 @@ class KltTracker:
 
     def seed(self, template: Template, image: np.ndarray, H: np.ndarray) -> int:
         """Start tracks on ``image`` (gray, full frame) where H (template -> image) puts the template."""
-        mask = np.zeros(image.shape[:2], np.uint8)
         quad = project(H, template.corners)
         if not np.all(np.isfinite(quad)):
             self.reset()
             return 0
-        cv2.fillConvexPoly(mask, np.rint(quad).astype(np.int32), 255)
+        # Only the projected template's box grown by SEED_MARGIN_PX is read (the whole frame's
+        # corner map was most of a seed's cost): the same corners in the same order, as each is a
+        # local maximum of the same map, ranked by value then raster order, thinned by distance.
+        # A box under 8 px holds no pixel the 7x7 erosion leaves (the template sliver is under 4 px).
+        polygon = np.rint(quad).astype(np.int32)
+        height, width = image.shape[:2]
+        (x0, y0), (x1, y1) = np.maximum(polygon.min(axis=0) - SEED_MARGIN_PX, 0), polygon.max(axis=0) + SEED_MARGIN_PX + 1
+        x1, y1 = min(int(x1), width), min(int(y1), height)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            self.reset()
+            return 0
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillConvexPoly(mask, polygon - np.array([x0, y0], np.int32), 255)
         mask = cv2.erode(mask, np.ones((7, 7), np.uint8))
-        pts = cv2.goodFeaturesToTrack(image, maxCorners=self.max_tracks, qualityLevel=0.01, minDistance=6, mask=mask)
+        pts = cv2.goodFeaturesToTrack(image[y0:y1, x0:x1], maxCorners=self.max_tracks, qualityLevel=0.01, minDistance=6, mask=mask)
         if pts is None:
             self.reset()
             return 0
-        pts = pts.reshape(-1, 2).astype(np.float32)
+        pts = pts.reshape(-1, 2).astype(np.float32) + np.array([x0, y0], np.float32)
         tpl = project(np.linalg.inv(H), pts)
         w, h = template.size
         inside = np.all(np.isfinite(tpl), axis=1) & (tpl[:, 0] >= 0) & (tpl[:, 0] < w) & (tpl[:, 1] >= 0) & (tpl[:, 1] < h)
