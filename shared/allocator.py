@@ -13,10 +13,17 @@ gives the free pages of every arena back (``madvise``), so that a process's resi
 its live memory plus what it touched since the last call: bounded, where a high-water mark
 only grows.
 
-Not chosen: a fixed ``M_MMAP_THRESHOLD`` (every large temporary its own mapping, returned on
-free) also bounds it, but faults in every page of every such temporary on every frame, which
-the dynamic threshold exists to avoid; ``malloc_trim`` costs about 0.13 ms of CPU per MB it
-returns, once a call.
+Large blocks in their own mappings (:func:`map_large_blocks`, capture and perception): the
+trim gives back only what is free when it runs, and a compute thread re-touches within a
+second much of its arena's free space, which fragments as the frames' temporaries change size
+(capture's compute arena, 13 minutes into a realistic run: 63 MB, 36 MB of it in use, RSS still
+rising in steps). A fixed ``M_MMAP_THRESHOLD`` (which also switches the dynamic threshold off)
+serves every block of at least that size from its own mapping, returned to the OS on free, so
+those never enter an arena. Measured (docs/reliability.md, "Memory"): rendering in a worker thread
+as capture does, its arenas together 145 MB (77 MB free) by default, 29 MB (6 MB
+free) at 1 MB; CPU a frame render 19.0 -> 20.1 ms, perception 35.7 -> 35.6 ms at 1 MB, render
+24.8 ms at 128 KB (its pages faulted in on every frame, which the dynamic threshold exists to
+avoid).
 
 Hand-written: one ``ctypes`` call into the C library; no maintained Python package wraps it.
 Elsewhere than glibc (musl, macOS) there is no ``malloc_trim``: :func:`release_free_memory`
@@ -41,11 +48,28 @@ def _load_malloc_trim() -> Optional[Callable[[int], int]]:
 
 
 _MALLOC_TRIM = _load_malloc_trim()
+M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter (malloc.h)
+#: The threshold capture and perception set: a frame's float layers (640x480x3 float32: 3.7 MB)
+#: and every other block of a megabyte or more get their own mapping (the module docstring says
+#: what it costs).
+LARGE_BLOCK_BYTES = 1 << 20
 
 
 def can_release() -> bool:
     """Whether this process's C library can give free memory back (glibc)."""
     return _MALLOC_TRIM is not None
+
+
+def map_large_blocks(threshold_bytes: int = LARGE_BLOCK_BYTES) -> bool:
+    """Serve every malloc block of at least ``threshold_bytes`` from its own mapping, returned to
+    the OS when freed, for the whole process from now on (glibc ``mallopt(M_MMAP_THRESHOLD)``;
+    it also stops glibc raising the threshold as large blocks are freed). True when set, False
+    (nothing done) without glibc. Call it at the start, before the large allocations."""
+    if _MALLOC_TRIM is None:
+        return False
+    mallopt = ctypes.CDLL(ctypes.util.find_library("c")).mallopt
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return mallopt(M_MMAP_THRESHOLD, int(threshold_bytes)) == 1
 
 
 def release_free_memory() -> bool:

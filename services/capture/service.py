@@ -38,6 +38,7 @@ from services.capture.ptu_angles import PtuHistory
 from services.capture.sources import (SOURCES, CameraSource, ImagesSource, ReplaySource, SimSource, SourceError,
                                       VideoSource, check_image)
 from shared import config as configlib
+from shared.allocator import map_large_blocks
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.geometry import CameraMount
 from shared.world import WorldConfig
@@ -165,6 +166,10 @@ class Refusals:
 async def main(ctx) -> None:
     if ctx.args.threads is None:
         cv2.setNumThreads(1)  # one core for rendering/decoding; perception needs the other
+    # The renderer's frame-sized float layers change size with what is in view; in the compute
+    # thread's arena they left its free space resident and fragmenting, RSS rising in steps over a
+    # soak (shared/allocator.py): blocks of 1 MB and more get their own mappings instead.
+    map_large_blocks()
     cfg = capture_config(ctx)
     publisher = ctx.bus.publisher(ctx.keys.frame, shared_memory=True)
     executor = compute_executor("capture")  # its thread keeps every CPU when the bus threads are pinned

@@ -42,6 +42,7 @@ import numpy as np
 from services.perception.pipeline import Detection, Perception, PerceptionConfig, algorithm_config, build_template
 from services.perception.template import TemplateError, as_gray, read_image
 from shared.camera import CameraFileError, CameraModel, sim_camera
+from shared.allocator import map_large_blocks
 from shared.config import ConfigError
 from shared.messages import Frame, MessageError, PoseMeasurement, header, now
 from shared.runner import compute_executor
@@ -158,6 +159,10 @@ async def main(ctx) -> None:
     cfg: PerceptionServiceConfig = ctx.section(PerceptionServiceConfig, "perception")
     threads = getattr(ctx.args, "threads", None) or cfg.threads
     cv2.setNumThreads(threads)
+    # A search's pyramids and a window's temporaries change size from frame to frame; in the compute
+    # thread's arena they stayed resident as its high-water mark (a 64 MB heap, 34-57 MB of it
+    # free; shared/allocator.py): blocks of 1 MB and more get their own mappings instead.
+    map_large_blocks()
     loop = asyncio.get_running_loop()
     # One worker thread: OpenCV releases the GIL, so the event loop keeps receiving
     # (and overwriting) frames while one is processed. It also builds the pipeline: OpenCV's

@@ -1,10 +1,13 @@
 """shared/allocator.py: a worker thread's freed frame-sized temporaries stay resident in its
-malloc arena until release_free_memory gives them back (the mechanism behind the services'
-memory steps; README, "soak")."""
+malloc arena until release_free_memory gives them back, or never get there with large blocks
+mapped (the mechanism behind the services' memory steps; docs/reliability.md, "Memory")."""
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -52,3 +55,27 @@ def test_freed_temporaries_stay_resident_until_released():
     after = anonymous_mb() - before
     assert after < 5.0, f"{after:.1f} MB still resident after release_free_memory ({held:.1f} before)"
     assert len(kept) == 40  # the small blocks outlived the release
+
+
+MAPPED_CHECK = """
+import threading
+from shared.allocator import map_large_blocks
+from tests.shared.test_allocator import anonymous_mb, transient_peak
+assert map_large_blocks()
+kept = []
+before = anonymous_mb()
+worker = threading.Thread(target=transient_peak, args=(kept,))
+worker.start()
+worker.join()
+print(anonymous_mb() - before)
+"""
+
+
+def test_with_large_blocks_mapped_freed_temporaries_go_at_once():
+    # A process of its own: the threshold holds for the whole process from then on.
+    root = Path(__file__).resolve().parents[2]
+    run = subprocess.run([sys.executable, "-c", MAPPED_CHECK], cwd=root, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(root)}, timeout=120)
+    assert run.returncode == 0, run.stderr
+    held = float(run.stdout.strip())
+    assert held < 5.0, f"{held:.1f} MB of freed 1 MB temporaries still resident with large blocks mapped"
