@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Annotated, Optional
 
 import msgspec
 import numpy as np
@@ -96,7 +96,7 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: in three runs with it that were found again without: the coasted prediction of a lost
     #: person is often far off (a zigzag's corner turns it 40-100 deg past the person), and
     #: driving to it takes the camera away from where the person comes back into view.
-    pursue_beyond_m: float = math.inf
+    pursue_beyond_m: Annotated[float, msgspec.Meta(gt=0.0)] = math.inf  # Annotated: the config may say inf
     #: the sweep covers this many standard deviations of the predicted bearing ...
     sweep_sigmas: float = 2.0
     #: ... beyond this much either side of the camera's axis, where perception's search window

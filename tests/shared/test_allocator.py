@@ -3,8 +3,12 @@ malloc arena until release_free_memory gives them back (the mechanism behind the
 memory steps; README, "soak")."""
 from __future__ import annotations
 
+import json
+import os
+import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -39,16 +43,28 @@ def test_the_c_library_can_release_on_linux():
     assert sys.platform != "linux" or can_release()  # glibc (CI, the robot): must work there
 
 
-def test_freed_temporaries_stay_resident_until_released():
+def _measure_in_this_process() -> dict:
     kept: list = []
     before = anonymous_mb()
     worker = threading.Thread(target=transient_peak, args=(kept,))
     worker.start()
     worker.join()
     held = anonymous_mb() - before
+    released = release_free_memory()
+    return {"held": held, "released": released, "after": anonymous_mb() - before, "kept": len(kept)}
+
+
+def test_freed_temporaries_stay_resident_until_released():
+    # In a fresh interpreter: in a process that has run hundreds of tests the worker thread may
+    # get an arena that others' freed memory already fills, and the 40 MB then land elsewhere
+    # (the full suite saw only 16.7 MB held once).
+    code = "import json, test_allocator as t; print(json.dumps(t._measure_in_this_process()))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).parent, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    m = json.loads(out.stdout.strip().splitlines()[-1])
     # Precondition, so that the test shows something: the freed 40 MB are still resident.
-    assert held > 30.0, f"only {held:.1f} MB held after the free: the allocator behaved otherwise"
-    assert release_free_memory()
-    after = anonymous_mb() - before
-    assert after < 5.0, f"{after:.1f} MB still resident after release_free_memory ({held:.1f} before)"
-    assert len(kept) == 40  # the small blocks outlived the release
+    assert m["held"] > 30.0, f"only {m['held']:.1f} MB held after the free: the allocator behaved otherwise"
+    assert m["released"]
+    assert m["after"] < 5.0, f"{m['after']:.1f} MB still resident after release_free_memory ({m['held']:.1f} before)"
+    assert m["kept"] == 40  # the small blocks outlived the release
