@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.allocator import can_release, release_free_memory
+from shared.allocator import can_release, map_large_blocks, release_free_memory
 
 MB = 1 << 20
 
@@ -43,7 +43,11 @@ def test_the_c_library_can_release_on_linux():
     assert sys.platform != "linux" or can_release()  # glibc (CI, the robot): must work there
 
 
-def _measure_in_this_process() -> dict:
+def _measure_in_this_process(mapped: bool = False) -> dict:
+    """The worker thread's transient peak, measured: resident after the free (``held``), whether
+    the release ran, resident after it (``after``); with ``mapped`` large blocks mapped first."""
+    if mapped:
+        assert map_large_blocks()
     kept: list = []
     before = anonymous_mb()
     worker = threading.Thread(target=transient_peak, args=(kept,))
@@ -54,15 +58,20 @@ def _measure_in_this_process() -> dict:
     return {"held": held, "released": released, "after": anonymous_mb() - before, "kept": len(kept)}
 
 
-def test_freed_temporaries_stay_resident_until_released():
-    # In a fresh interpreter: in a process that has run hundreds of tests the worker thread may
-    # get an arena that others' freed memory already fills, and the 40 MB then land elsewhere
-    # (the full suite saw only 16.7 MB held once).
-    code = "import json, test_allocator as t; print(json.dumps(t._measure_in_this_process()))"
+def measure_in_fresh_interpreter(mapped: bool = False) -> dict:
+    """:func:`_measure_in_this_process` in a fresh interpreter: in a process that has run hundreds
+    of tests the worker thread may get an arena that others' freed memory already fills, and the
+    40 MB then land elsewhere (the full suite saw only 16.7 MB held once); and a mapping threshold
+    holds for the whole process from then on."""
+    code = f"import json, test_allocator as t; print(json.dumps(t._measure_in_this_process({mapped})))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                          cwd=Path(__file__).parent, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert out.returncode == 0, out.stderr[-2000:]
-    m = json.loads(out.stdout.strip().splitlines()[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_freed_temporaries_stay_resident_until_released():
+    m = measure_in_fresh_interpreter()
     # Precondition, so that the test shows something: the freed 40 MB are still resident.
     assert m["held"] > 30.0, f"only {m['held']:.1f} MB held after the free: the allocator behaved otherwise"
     assert m["released"]
@@ -70,25 +79,7 @@ def test_freed_temporaries_stay_resident_until_released():
     assert m["kept"] == 40  # the small blocks outlived the release
 
 
-MAPPED_CHECK = """
-import threading
-from shared.allocator import map_large_blocks
-from tests.shared.test_allocator import anonymous_mb, transient_peak
-assert map_large_blocks()
-kept = []
-before = anonymous_mb()
-worker = threading.Thread(target=transient_peak, args=(kept,))
-worker.start()
-worker.join()
-print(anonymous_mb() - before)
-"""
-
-
 def test_with_large_blocks_mapped_freed_temporaries_go_at_once():
-    # A process of its own: the threshold holds for the whole process from then on.
-    root = Path(__file__).resolve().parents[2]
-    run = subprocess.run([sys.executable, "-c", MAPPED_CHECK], cwd=root, capture_output=True, text=True,
-                         env={**os.environ, "PYTHONPATH": str(root)}, timeout=120)
-    assert run.returncode == 0, run.stderr
-    held = float(run.stdout.strip())
-    assert held < 5.0, f"{held:.1f} MB of freed 1 MB temporaries still resident with large blocks mapped"
+    m = measure_in_fresh_interpreter(mapped=True)
+    assert m["held"] < 5.0, f"{m['held']:.1f} MB of freed 1 MB temporaries still resident with large blocks mapped"
+    assert m["kept"] == 40
