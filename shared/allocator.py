@@ -7,11 +7,11 @@ compute threads of capture (the renderer) and perception (the matcher) allocate 
 frame-sized temporaries on every frame, so an arena's resident size is the largest working
 set it has seen, whether it is free now or not, and it rises in steps when a larger peak
 comes (a near pedestrian's full-frame layers, a search at a larger scale). Measured in a
-realistic ``follow sim`` (README, "soak"): perception's compute arena was a 64 MB heap, all
-resident, 34-57 MB of it free at any sample; capture's 47 MB, 10-12 MB free. ``malloc_trim(0)``
-gives the free pages of every arena back (``madvise``), so that a process's resident size is
-its live memory plus what it touched since the last call: bounded, where a high-water mark
-only grows.
+realistic ``follow sim`` (docs/reliability.md, "Memory"): perception's compute arena was a
+64 MB heap, all resident, 34-57 MB of it free at any sample; capture's 47 MB, 10-12 MB free.
+``malloc_trim(0)`` gives the free pages of every arena back (``madvise``), so that a process's
+resident size is its live memory plus what it touched since the last call, where a high-water
+mark only grows.
 
 Large blocks in their own mappings (:func:`map_large_blocks`, capture and perception): the
 trim gives back only what is free when it runs, and a compute thread re-touches within a
@@ -20,14 +20,14 @@ second much of its arena's free space, which fragments as the frames' temporarie
 rising in steps). A fixed ``M_MMAP_THRESHOLD`` (which also switches the dynamic threshold off)
 serves every block of at least that size from its own mapping, returned to the OS on free, so
 those never enter an arena. Measured (docs/reliability.md, "Memory"): rendering in a worker thread
-as capture does, its arenas together 145 MB (77 MB free) by default, 29 MB (6 MB
+as capture does, its arenas together 150 MB (82 MB free) by default, 29 MB (6 MB
 free) at 1 MB; CPU a frame render 19.0 -> 20.1 ms, perception 35.7 -> 35.6 ms at 1 MB, render
 24.8 ms at 128 KB (its pages faulted in on every frame, which the dynamic threshold exists to
 avoid).
 
-Hand-written: one ``ctypes`` call into the C library; no maintained Python package wraps it.
-Elsewhere than glibc (musl, macOS) there is no ``malloc_trim``: :func:`release_free_memory`
-returns False and nothing is done.
+Hand-written: two ``ctypes`` calls into the C library; no maintained Python package wraps them.
+Elsewhere than glibc (musl, macOS) there is no ``malloc_trim``: :func:`release_free_memory` and
+:func:`map_large_blocks` return False and nothing is done.
 """
 from __future__ import annotations
 
