@@ -51,12 +51,7 @@ def obstruction_summary(t, robot_x, robot_y, robot_theta, people, following_erro
     if t.size < 2 or not inside.any():
         return {"obstructed_s": 0.0, "following_error_unobstructed_rms_m": None}
     dt = np.diff(t, append=t[-1])  # each sample holds until the next
-    shadow = np.zeros_like(blocked)
-    last = -np.inf
-    for i in range(t.size):  # within CATCH_UP_S of the latest obstruction
-        if blocked[i]:
-            last = t[i]
-        shadow[i] = t[i] - last <= CATCH_UP_S
-    clear = inside & ~shadow
+    last = np.maximum.accumulate(np.where(blocked, t, -np.inf))  # the latest obstruction so far
+    clear = inside & ~(t - last <= CATCH_UP_S)
     return {"obstructed_s": round(float(np.sum(dt[inside & blocked])), 3),
             "following_error_unobstructed_rms_m": float(np.sqrt(np.mean(err[clear] ** 2))) if clear.any() else None}

@@ -119,14 +119,15 @@ async def main(ctx) -> None:
                                                looking.pan_rad if looking.pan_rad is not None else aim.pan))
                 last_follower = time.monotonic()
             sonar = SonarInput.from_message(sonar_slot.value) if sonar_slot.value is not None else None
-            if fresh and msg.status == "tracking":  # measured, never predicted: the path the person walked
+            trailing = config.trail.lookahead_m > 0
+            if trailing and fresh and msg.status == "tracking":  # measured, never predicted: the path walked
                 x_r, y_r, th_r = odometry.pose(state.stamp)
                 trail.add(state.stamp, x_r + state.tz * math.cos(th_r) + state.tx * math.sin(th_r),
                           y_r + state.tz * math.sin(th_r) - state.tx * math.cos(th_r))
             elif fresh and msg.status in ("lost", "blind"):
                 trail.clear()
             cmd = loop.step(state, wall, looking.omega_rad_s, sonar, pursue=looking.pursue,
-                            aim=trail.aim(*odometry.pose(wall)) if config.trail.lookahead_m > 0 else None)
+                            aim=trail.aim(*odometry.pose(wall)) if trailing else None)
             seq += 1
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")
