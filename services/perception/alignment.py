@@ -45,7 +45,9 @@ import numpy as np
 
 from services.perception.homography import estimate_homography, project
 
-#: LK window (px) and pyramid levels; the residual after features is a few pixels at most.
+#: LK window (px) and pyramid levels above the finest (cv2's maxLevel) when aligning from the
+#: last frame's homography: the residual is the whole motion between frames (tens of px in a
+#: closed loop). Half a window h captures up to about h (2^(L+1) - 1) px over L + 1 levels: 70.
 WINDOW_PX, LEVELS = 21, 2
 
 #: told (M, size) before an image is read through cv2.warpPerspective(image, M, size, WARP_INVERSE_MAP)
@@ -220,7 +222,7 @@ def warp_to_level(level: TemplateLevel, image: np.ndarray, H: np.ndarray, prepar
 def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points: int, fb_max_px: float,
               threshold_px: float, confirm_px: float, relight: bool, view_scale: float,
               warped: np.ndarray | None = None, change: tuple[float, float] | None = None,
-              prepare: Prepare | None = None) -> Alignment | None:
+              prepare: Prepare | None = None, max_level: int = LEVELS) -> Alignment | None:
     """One attempt at one level (align_to_template); ``relight``: under the template's light
     (``change``, when measured already); ``view_scale``: the target's apparent scale (image px
     per template px); ``warped``: :func:`warp_to_level` of the image, when made already."""
@@ -242,7 +244,7 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
     warped = warp_to_level(level, image, H, prepare) if warped is None else warped
     if relight:
         warped = match_light(warped, level, change=change)
-    params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=LEVELS, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    params = dict(winSize=(WINDOW_PX, WINDOW_PX), maxLevel=max_level, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
     p0 = level.points.reshape(-1, 1, 2)
     p1, status, _ = cv2.calcOpticalFlowPyrLK(level.image, warped, p0, None, **params)
     back, status_b, _ = cv2.calcOpticalFlowPyrLK(warped, level.image, p1, None, **params)
@@ -269,7 +271,7 @@ def _align_at(level: TemplateLevel, image: np.ndarray, H: np.ndarray, min_points
 
 def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndarray, min_points: int = 12,
                       fb_max_px: float = 0.5, threshold_px: float = 1.0, confirm_px: float = 0.25,
-                      fallback_levels: int = 1, prepare: Prepare | None = None) -> Alignment | None:
+                      fallback_levels: int = 1, prepare: Prepare | None = None, max_level: int = LEVELS) -> Alignment | None:
     """H refined against the template or confirmed by it (module docstring), or None when too
     few points align (the caller keeps the unrefined H). ``image`` gray, full frame.
 
@@ -279,7 +281,9 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     then up to ``fallback_levels`` coarser levels under the template's light (a blurred view).
     The level's warp of the image is made once for its two attempts. (Relighting first
     wherever the light differs measurably saves a third of the attempts on the realistic
-    sim's frames but lost 5 of 25 frames of the occluded-50 % stress case: docs/perception.md.)"""
+    sim's frames but lost 5 of 25 frames of the occluded-50 % stress case: docs/perception.md.)
+    ``max_level``: LK's pyramid levels above the finest, from the residual H may have (LEVELS
+    for the last frame's H; fewer for an H fitted to this frame's points: Perception._estimate)."""
     if not levels:
         return None
     template_size = (levels[0].image.shape[1], levels[0].image.shape[0])
@@ -288,15 +292,15 @@ def align_to_template(levels: list[TemplateLevel], image: np.ndarray, H: np.ndar
     first = next(i for i, level in enumerate(levels) if level is matched)
     warped = warp_to_level(matched, image, H, prepare) if len(matched.points) >= min_points else None
     aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, False, view_scale, warped,
-                        prepare=prepare)
+                        prepare=prepare, max_level=max_level)
     if aligned is None and warped is not None:
         change = light_change(warped, matched)
         if relighting_changes(warped, change):
             aligned = _align_at(matched, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale,
-                                warped, change, prepare)
+                                warped, change, prepare, max_level)
     for level in levels[first + 1:first + 1 + fallback_levels]:
         if aligned is not None:
             break
         aligned = _align_at(level, image, H, min_points, fb_max_px, threshold_px, confirm_px, True, view_scale,
-                            prepare=prepare)
+                            prepare=prepare, max_level=max_level)
     return aligned

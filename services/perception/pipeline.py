@@ -93,6 +93,11 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     #: (dense photometric alignment, homography.refine_homography_ecc: sub-pixel, costs 5-20 ms)
     refine: str = "lk"
     ecc_iterations: int = 30
+    #: LK pyramid levels above the finest (cv2's maxLevel) when the template is aligned to an H
+    #: fitted to this frame's points (tracks or descriptors, refine "lk"): its residual is about
+    #: the fit's inlier threshold, a few px, not the motion between frames, which the alignment
+    #: from the last frame's H (alignment.LEVELS, 2) must capture (docs/perception.md, session 11)
+    align_fitted_max_level: int = 1
 
     def validate(self) -> None:
         if self.matcher not in MATCHERS:
@@ -103,6 +108,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
         if self.klt_max_unanchored < 0:
             raise ValueError("klt_max_unanchored >= 0 required")
+        if not 0 <= self.align_fitted_max_level <= 5:
+            raise ValueError("align_fitted_max_level in [0, 5] required")
         if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
             raise ValueError(f"refine {self.refine!r}: use one of {', '.join(REFINEMENTS)} (ecc_iterations 1..500)")
         if not (0 <= self.min_inlier_fraction < 1 and self.outside_margin >= 0 and self.max_area_change > 1
@@ -364,7 +371,8 @@ class Perception:
             H = self._refine(H, gray)
             image_pts = project(H, template_pts)  # the refined homography's own correspondences
         anchored = source != "klt" or cfg.refine != "lk"  # matched to the template, or refined against it
-        aligned = align_to_template(self.levels, gray, H, prepare=self._prepare_warp) if cfg.refine == "lk" else None
+        aligned = (align_to_template(self.levels, gray, H, prepare=self._prepare_warp, max_level=cfg.align_fitted_max_level)
+                   if cfg.refine == "lk" else None)
         if aligned is not None:
             anchored = True
             if aligned.refined:

@@ -221,3 +221,9 @@ def test_when_the_tracks_die_the_template_is_aligned_from_the_last_homography(en
     perception.klt.reset()
     blank = np.full_like(frame, 90)
     assert perception.process(blank).source != "aligned"
+
+
+@pytest.mark.parametrize("level", [-1, 6])
+def test_the_fitted_alignment_pyramid_out_of_range_is_refused(level):
+    with pytest.raises(ValueError, match="align_fitted_max_level"):
+        PerceptionConfig(align_fitted_max_level=level).validate()
