@@ -1,5 +1,5 @@
-"""The target tracker: a motion model (models.py: the thesis's, section 3.5, or CTRV) behind one
-gate, on filterpy's Kalman update.
+"""The target tracker: a motion model (models.py: the thesis's, section 3.5, CTRV, or an IMM of
+constant velocity and CTRV) behind one gate, on filterpy's Kalman update.
 
 Measurement handling (section 3.5), whatever the model:
 
@@ -91,6 +91,12 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
+    # imm (models.ImmModel: a constant-velocity and the ctrv mode): the probability of leaving
+    # each mode per nominal frame interval 1 / nominal_rate_hz, the Markov chain's off-diagonal
+    # entries (0.005 at 12 Hz: a mean sojourn of 17 s in each; replays preferred 0.002-0.01 to
+    # 0.02-0.04, docs/tracking-control.md "Interacting multiple models")
+    imm_cv_switch_probability: float = 0.005
+    imm_ct_switch_probability: float = 0.005
     publish_rate_hz: float = 20.0  # service: state rate while predicting
     #: service: no pose message at all (detected or not) for this long while running means the
     #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:
@@ -115,6 +121,13 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError("need 0 < gate_probability < 1, max_gated >= 1, 0 < min_weight <= 1")
         if not (self.torso_offset_sigma_rad >= 0 and self.torso_offset_time_s > 0):
             raise ValueError("need torso_offset_sigma_rad >= 0 and torso_offset_time_s > 0")
+        for name in ("imm_cv_switch_probability", "imm_ct_switch_probability"):
+            p = getattr(self, name)
+            if not 0 < p < 1:  # also refuses NaN
+                raise ValueError(f"{name} {p}: a mode transition probability per frame interval, expected 0 < p < 1")
+        if not self.imm_cv_switch_probability + self.imm_ct_switch_probability < 1:
+            raise ValueError("imm_cv_switch_probability + imm_ct_switch_probability must be below 1 (a Markov chain "
+                             "that switches more often than not per frame has no continuous-time rates)")
 
     def sigma(self) -> np.ndarray:
         return np.array([self.typical_variation_tx_m, self.typical_variation_tz_m, self.typical_variation_phi_rad]) / 3.0
@@ -125,7 +138,9 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                 "sigma_accel_m_s2": self.sigma_accel_m_s2, "sigma_yaw_accel_rad_s2": self.sigma_yaw_accel_rad_s2,
                 "torso_sway_rad": self.torso_sway_rad, "torso_offset_sigma_rad": self.torso_offset_sigma_rad,
                 "torso_offset_time_s": self.torso_offset_time_s, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
-                "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s, "lost_turn_time_s": self.lost_turn_time_s}
+                "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s, "lost_turn_time_s": self.lost_turn_time_s,
+                "imm_cv_switch_probability": self.imm_cv_switch_probability,
+                "imm_ct_switch_probability": self.imm_ct_switch_probability}
 
 
 @dataclass

@@ -168,7 +168,7 @@ def test_correct_is_filterpys_update():
 
 
 def test_every_model_is_registered_under_its_config_name():
-    assert set(models.MODELS) == {"thesis", "ctrv"}
+    assert set(models.MODELS) == {"thesis", "ctrv", "imm"}
     assert all(cls.name == name for name, cls in models.MODELS.items())
 
 
