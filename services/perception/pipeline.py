@@ -78,6 +78,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     lost_grow: float = 2.0
     klt_min_inlier_ratio: float = 0.6
     klt_min_tracks: int = 20
+    #: most KLT tracks seeded (Shi-Tomasi corners on the projected template)
+    klt_max_tracks: int = 200
     klt_reseed_fraction: float = 0.5
     #: most consecutive tracked frames the template alignment does not confirm (refine "lk")
     #: before the descriptors re-detect: tracks alone drift (docs/perception.md)
@@ -108,6 +110,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError("ideal_features >= 0, max_features >= 10 and min_inliers >= 4 required")
         if self.klt_max_unanchored < 0:
             raise ValueError("klt_max_unanchored >= 0 required")
+        if self.klt_max_tracks < max(self.klt_min_tracks, 4):
+            raise ValueError("klt_max_tracks >= klt_min_tracks (and 4) required")
         if not 0 <= self.align_fitted_max_level <= 5:
             raise ValueError("align_fitted_max_level in [0, 5] required")
         if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
@@ -175,7 +179,7 @@ class Perception:
         self.ideal_features = self.config.ideal_features or max(base_count, 1)
         self.min_inliers = inlier_floor(base_count, self.config.min_inliers, self.config.min_inlier_fraction)
         self.undistort = Undistorter(camera) if camera is not None else None
-        self.klt = KltTracker() if self.config.matcher == "klt" else None
+        self.klt = KltTracker(self.config.klt_max_tracks) if self.config.matcher == "klt" else None
         self.levels = template_levels(template.image) if self.config.refine == "lk" else []
         self.roi: tuple[int, int, int, int] | None = None
         self.prior_R: np.ndarray | None = None

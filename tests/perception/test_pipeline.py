@@ -227,3 +227,9 @@ def test_when_the_tracks_die_the_template_is_aligned_from_the_last_homography(en
 def test_the_fitted_alignment_pyramid_out_of_range_is_refused(level):
     with pytest.raises(ValueError, match="align_fitted_max_level"):
         PerceptionConfig(align_fitted_max_level=level).validate()
+
+
+def test_fewer_klt_tracks_than_their_floor_are_refused():
+    with pytest.raises(ValueError, match="klt_max_tracks"):
+        PerceptionConfig(klt_max_tracks=10, klt_min_tracks=20).validate()
+    PerceptionConfig(klt_max_tracks=50).validate()
