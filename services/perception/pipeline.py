@@ -96,10 +96,10 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     refine: str = "lk"
     ecc_iterations: int = 30
     #: LK pyramid levels above the finest (cv2's maxLevel) when the template is aligned to an H
-    #: fitted to this frame's points (tracks or descriptors, refine "lk"): its residual is about
-    #: the fit's inlier threshold, a few px, not the motion between frames, which the alignment
-    #: from the last frame's H (alignment.LEVELS, 2) must capture (docs/perception.md, session 11)
-    align_fitted_max_level: int = 1
+    #: fitted to this frame's points (tracks or descriptors, refine "lk"); the alignment from the
+    #: last frame's H always uses alignment.LEVELS (2). 1 costs about a fifth less per alignment
+    #: but lost blurred and shaken frames of the stress benchmark (docs/perception.md, session 11)
+    align_fitted_max_level: int = 2
 
     def validate(self) -> None:
         if self.matcher not in MATCHERS:
