@@ -97,6 +97,10 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     # 0.02-0.04, docs/tracking-control.md "Interacting multiple models")
     imm_cv_switch_probability: float = 0.005
     imm_ct_switch_probability: float = 0.005
+    #: the imm's CV mode: white acceleration across the walking direction (1 sigma), which lets
+    #: its velocity turn; 0: its heading moves only with the measurements (at 1.5, the
+    #: along-track sigma, the CT mode takes the weight of a straight walker: docs)
+    imm_cv_lateral_sigma_accel_m_s2: float = 0.0
     publish_rate_hz: float = 20.0  # service: state rate while predicting
     #: service: no pose message at all (detected or not) for this long while running means the
     #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:
@@ -125,6 +129,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             p = getattr(self, name)
             if not 0 < p < 1:  # also refuses NaN
                 raise ValueError(f"{name} {p}: a mode transition probability per frame interval, expected 0 < p < 1")
+        if not (math.isfinite(self.imm_cv_lateral_sigma_accel_m_s2) and self.imm_cv_lateral_sigma_accel_m_s2 >= 0):
+            raise ValueError("imm_cv_lateral_sigma_accel_m_s2 must be finite and >= 0")
         if not self.imm_cv_switch_probability + self.imm_ct_switch_probability < 1:
             raise ValueError("imm_cv_switch_probability + imm_ct_switch_probability must be below 1 (a Markov chain "
                              "that switches more often than not per frame has no continuous-time rates)")
@@ -140,7 +146,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                 "torso_offset_time_s": self.torso_offset_time_s, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
                 "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s, "lost_turn_time_s": self.lost_turn_time_s,
                 "imm_cv_switch_probability": self.imm_cv_switch_probability,
-                "imm_ct_switch_probability": self.imm_ct_switch_probability}
+                "imm_ct_switch_probability": self.imm_ct_switch_probability,
+                "imm_cv_lateral_sigma_accel_m_s2": self.imm_cv_lateral_sigma_accel_m_s2}
 
 
 @dataclass

@@ -425,7 +425,8 @@ class ImmModel(CtrvModel):
     - CV (mode 0): constant velocity, the same state with omega held at 0: omega's process
       noise 0 and omega and its covariance row and column pinned at 0 after the mixing (so the
       states mix at one size), F and Q otherwise CtrvModel's (at omega = 0 the transition is
-      px += v cos(psi) dt, py += v sin(psi) dt);
+      px += v cos(psi) dt, py += v sin(psi) dt), plus, with ``imm_cv_lateral_sigma_accel_m_s2``,
+      white acceleration across the walking direction (:meth:`cv_lateral_noise`);
     - CT (mode 1): CtrvModel's constant turn rate and velocity, unchanged.
 
     The mode chain leaves CV with probability ``imm_cv_switch_probability`` and CT with
@@ -450,8 +451,9 @@ class ImmModel(CtrvModel):
     ANGLE = 2  # psi's
 
     def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], *,
-                 imm_cv_switch_probability: float = 0.005, imm_ct_switch_probability: float = 0.005, **options):
+                 imm_cv_switch_probability: float = 0.005, imm_ct_switch_probability: float = 0.005, imm_cv_lateral_sigma_accel_m_s2: float = 0.0, **options):
         super().__init__(z, sigma2, robot, **options)
+        self.cv_lateral_sigma = imm_cv_lateral_sigma_accel_m_s2
         self.p_leave = (imm_cv_switch_probability, imm_ct_switch_probability)
         self.mu = imm.stationary(self.p_leave)
         self.modes = [self._pinned(self.x, self.P), (self.x.copy(), self.P.copy())]
@@ -468,9 +470,17 @@ class ImmModel(CtrvModel):
         P[:, cls.OMEGA] = 0.0
         return x, P
 
+    def cv_lateral_noise(self, x: np.ndarray, dt: float) -> np.ndarray:
+        """The CV mode's white acceleration across the walking direction (sigma_n
+        ``imm_cv_lateral_sigma_accel_m_s2``), which turns the velocity: Q_n = g g^T sigma_n^2,
+        g = [-sin(psi) dt^2 / 2, cos(psi) dt^2 / 2, dt / max(v, 0.5 m/s), 0, 0, 0]."""
+        psi, v = x[2], max(abs(float(x[3])), 0.5)
+        g = np.array([-0.5 * dt**2 * math.sin(psi), 0.5 * dt**2 * math.cos(psi), dt / v, 0.0, 0.0, 0.0])
+        return np.outer(g, g) * self.cv_lateral_sigma**2
+
     def _mode_predict(self, mode: int, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One mode's x = f(x), P = F P F^T + Q in frame-sized steps (CtrvModel.predict), the CV
-        mode's Q without omega's row and column."""
+        mode's Q without omega's row and column, plus its lateral acceleration."""
         steps = max(1, int(math.ceil(dt * self.nominal_rate_hz)))
         h = dt / steps
         for _ in range(steps):
@@ -478,6 +488,8 @@ class ImmModel(CtrvModel):
             if mode == self.CV:
                 Q[self.OMEGA, :] = 0.0
                 Q[:, self.OMEGA] = 0.0
+                if self.cv_lateral_sigma > 0:
+                    Q += self.cv_lateral_noise(x, h)
             x, F = self._step(x, h)
             P = F @ P @ F.T + Q
         return x, P

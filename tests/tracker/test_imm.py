@@ -172,6 +172,27 @@ def test_bad_mode_transition_probabilities_are_refused(field, value):
         TrackerConfig(model="imm", **{field: value}).validate()
 
 
+@pytest.mark.parametrize("value", [-0.1, float("nan"), float("inf")])
+def test_a_bad_lateral_acceleration_is_refused(value):
+    with pytest.raises(ValueError, match="imm_cv_lateral_sigma_accel_m_s2"):
+        TrackerConfig(model="imm", imm_cv_lateral_sigma_accel_m_s2=value).validate()
+
+
+def test_the_cv_modes_lateral_acceleration_turns_its_velocity_and_leaves_omega_pinned():
+    sigma2 = np.array([0.03, 0.03, math.radians(3.0)]) ** 2
+    stiff = models.ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=0.0)
+    loose = models.ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=1.0)
+    cv = models.ImmModel.CV
+    for m in (stiff, loose):
+        m.modes[cv][0][3] = 1.0  # walking at 1 m/s
+    x_stiff, P_stiff = stiff._mode_predict(cv, *stiff.modes[cv], 1.0)
+    x_loose, P_loose = loose._mode_predict(cv, *loose.modes[cv], 1.0)
+    assert x_loose == pytest.approx(x_stiff)  # the same mean: straight on
+    # 12 steps of (dt sigma_n / v)^2 on the heading
+    assert P_loose[2, 2] - P_stiff[2, 2] == pytest.approx(12 * (1.0 / 12) ** 2, rel=1e-9)
+    assert P_loose[4, 4] == 0.0 and not P_loose[4].any()
+
+
 def test_switch_probabilities_summing_to_1_or_more_are_refused():
     with pytest.raises(ValueError, match="below 1"):
         TrackerConfig(model="imm", imm_cv_switch_probability=0.6, imm_ct_switch_probability=0.4).validate()
