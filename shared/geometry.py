@@ -54,6 +54,13 @@ def wrap_angle(angle):
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def base_point_to_odom(tx: float, tz: float, robot_x: float, robot_y: float, robot_theta: float) -> tuple[float, float]:
+    """A point of the base-aligned camera frame (``tz`` forward, ``tx`` to the right: the
+    tracker's frame) -> the odometry frame, with the robot at (x, y, theta) there."""
+    c, s = math.cos(robot_theta), math.sin(robot_theta)
+    return robot_x + tz * c + tx * s, robot_y + tz * s - tx * c
+
+
 def rot_z(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

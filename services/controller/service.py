@@ -36,6 +36,7 @@ from services.controller.loop import Command, ControllerConfig, ControlLoop, Son
 from services.controller.ptu import PtuAim, PtuPacing
 from services.controller.search import BearingTrend, Search, bearing_rate, bearing_sigma
 from services.controller.trail import Trail
+from shared.geometry import base_point_to_odom
 from shared.messages import (FollowerState, Header, Odometry, PoseMeasurement, PtuCommand, PtuState, Sonar, TrackerState,
                              VelocityCommand, header)
 from shared.odometry_history import OdometryHistory
@@ -122,8 +123,7 @@ async def main(ctx) -> None:
             trailing = config.trail.lookahead_m > 0
             if trailing and fresh and msg.status == "tracking":  # measured, never predicted: the path walked
                 x_r, y_r, th_r = odometry.pose(state.stamp)
-                trail.add(state.stamp, x_r + state.tz * math.cos(th_r) + state.tx * math.sin(th_r),
-                          y_r + state.tz * math.sin(th_r) - state.tx * math.cos(th_r))
+                trail.add(state.stamp, *base_point_to_odom(state.tx, state.tz, x_r, y_r, th_r))
             elif fresh and msg.status in ("lost", "blind"):
                 trail.clear()
             cmd = loop.step(state, wall, looking.omega_rad_s, sonar, pursue=looking.pursue,

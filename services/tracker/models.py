@@ -52,6 +52,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.geometry import base_point_to_odom
 from shared.geometry import wrap_angle as wrap  # the one angle wrap; ekf and tests use it as models.wrap
 
 
@@ -96,7 +97,7 @@ def base_to_odom(sample_xyz: np.ndarray, robot: tuple[float, float, float]) -> t
     tx, tz, phi = sample_xyz
     xr, yr, th = robot
     c, s = math.cos(th), math.sin(th)
-    z = np.array([xr + tz * c + tx * s, yr + tz * s - tx * c, wrap(th - phi)])
+    z = np.array([*base_point_to_odom(tx, tz, xr, yr, th), wrap(th - phi)])
     jac = np.array([[s, c, 0.0], [-c, s, 0.0], [0.0, 0.0, -1.0]])
     return z, jac
 

@@ -29,6 +29,7 @@ from services.controller.trail import Trail, TrailConfig
 from services.sim.scenarios import Scenario
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
+from shared.geometry import base_point_to_odom
 from shared.geometry import wrap_angle as wrap
 
 DT_S = 0.05  # control ticks (20 Hz)
@@ -108,7 +109,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         if looking.changed and looking.state == "searching":
             searches[-1]["left_view_at_s"] = last_seen
         if est.status == "tracking":  # the person's measured path, as the controller service keeps it
-            trail.add(t, xr + est.tz * math.cos(th) + est.tx * math.sin(th), yr + est.tz * math.sin(th) - est.tx * math.cos(th))
+            trail.add(t, *base_point_to_odom(est.tx, est.tz, xr, yr, th))
         elif est.status == "lost":
             trail.clear()
         state = StateInput(t, est.status, est.tx, est.tz, est.phi, est.vx, est.vz, est.omega, capture)

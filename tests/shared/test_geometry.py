@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from shared.geometry import CameraMount, camera_pose, plane_in_camera, torso_pose, wrap_angle
+from shared.geometry import CameraMount, base_point_to_odom, camera_pose, plane_in_camera, torso_pose, wrap_angle
 
 
 def test_camera_pose_frames():
@@ -49,3 +49,10 @@ def test_wrap_angle_maps_arrays_elementwise_and_keeps_their_shape():
     np.testing.assert_allclose(out, [[0.1, 4.0 - 2 * math.pi], [-4.0 + 2 * math.pi, 0.2]], atol=1e-12)
     np.testing.assert_allclose(np.sin(out), np.sin(angles), atol=1e-12)  # the same direction
     assert isinstance(wrap_angle(np.float64(4.0)), float)  # numpy scalars are floats too
+
+
+def test_a_point_ahead_and_to_the_right_of_a_turned_robot_lands_where_a_hand_drawing_puts_it():
+    # robot at (1, 2) facing +y: forward is +y, its right is +x
+    x, y = base_point_to_odom(0.5, 2.0, 1.0, 2.0, math.pi / 2)
+    assert (x, y) == pytest.approx((1.5, 4.0))
+    assert base_point_to_odom(0.0, 0.0, -3.0, 7.0, 1.0) == pytest.approx((-3.0, 7.0))
