@@ -4,9 +4,9 @@ Pure and deterministic (no bus, no asyncio). Each pedestrian walks a path define
 target's path frame (origin at the target's smooth path point, x along its heading, y to
 its left) that repeats every ``CYCLE_S`` = 20 s of scenario time, so that every 20 s:
 
-- the **crosser** crosses between the robot and the target, half way between the camera and
-  the target (``gap_m / 2`` behind the target, within 0.45-1.5 m), at ``CROSS_SPEED_M_S``
-  sideways while keeping pace, alternating sides (continuous: each cycle ends where the
+- the **crosser** crosses the line of sight between the camera and the target, half way
+  along it (``gap_m / 2`` from the target, within 0.45-1.5 m), at ``CROSS_SPEED_M_S``
+  across it while keeping pace, alternating sides (continuous: each cycle ends where the
   next starts). Its 0.44 m wide body hides the 0.40 m print fully for about 0.7-0.9 s at
   0.9-2.5 m of following distance (tests/sim/test_people.py);
 - the **companion** comes up from behind the robot on one side, walks beside the target
@@ -123,27 +123,46 @@ def keep_clear(x_m: float, y_m: float, robot_xy: tuple[float, float] | None, hea
 
 
 def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[float], tuple[float, float, float]],
-                     gap_m: float = 1.5, dt_s: float = 0.1, robot_xy: tuple[float, float] | None = None) -> list[list[float]]:
+                     gap_m: float = 1.5, dt_s: float = 0.1, robot_xy: tuple[float, float] | None = None,
+                     camera_xy: tuple[float, float] | None = None,
+                     previous: Sequence[Sequence[float]] | None = None) -> list[list[float]]:
     """[x_m, y_m, yaw_rad] in the world frame of each pedestrian at scenario time ``t_s``;
     ``path(t)`` is the target's smooth path (x, y, heading), ``gap_m`` the camera's distance
     to the target, ``robot_xy`` the robot's centre (kept clear of, :func:`keep_clear`; None:
-    no robot). Yaw: the walking direction over the last ``dt_s`` (the path's heading while
-    standing)."""
+    no robot), ``camera_xy`` the camera's ground point (None: straight behind the target's
+    path point along its heading). Yaw: the walking direction since ``previous`` (the poses
+    this returned a step before; the previous yaw while standing), or without it over the last
+    ``dt_s`` of the paths (the path's heading while standing). The crosser's motion depends on
+    where the camera went, so only ``previous`` gives its true walking direction.
+
+    The crosser's frame is the line of sight, not the target's heading: it crosses the line
+    from the camera to the target wherever the robot is. In the target's heading frame a robot
+    off that line (the inside of a curve, an oblique view) saw the crosser sweep across the
+    line of sight slowly or turn with it: on ``figure8`` and ``circle`` the target was hidden
+    for 3-4 s where the world's specification says 0.5-2 s."""
     def world(person: Pedestrian, t: float) -> tuple[float, float]:
         if person.role == "passer-by":
             x, y = person.own_path(t, path)
             return keep_clear(x, y, robot_xy, path(t)[2])
         px, py, heading = path(t)
+        frame = heading
+        if person.role == "crosser" and camera_xy is not None and math.hypot(px - camera_xy[0], py - camera_xy[1]) > 1e-6:
+            frame = math.atan2(py - camera_xy[1], px - camera_xy[0])
         along, left = person.offset(t, gap_m)
-        c, s = math.cos(heading), math.sin(heading)
+        c, s = math.cos(frame), math.sin(frame)
         return keep_clear(px + along * c - left * s, py + along * s + left * c, robot_xy, heading)
 
+    if previous is not None and len(previous) != len(people):
+        raise ValueError(f"previous: {len(previous)} poses for {len(people)} people")
     out = []
-    for person in people:
+    for k, person in enumerate(people):
         x, y = world(person, t_s)
-        x0, y0 = world(person, t_s - dt_s)
+        if previous is not None:
+            x0, y0, standing_yaw = previous[k]
+        else:
+            (x0, y0), standing_yaw = world(person, t_s - dt_s), path(t_s)[2]
         moved = math.hypot(x - x0, y - y0)
-        yaw = math.atan2(y - y0, x - x0) if moved > 1e-3 else path(t_s)[2]
+        yaw = math.atan2(y - y0, x - x0) if moved > 1e-3 else standing_yaw
         out.append([x, y, yaw])
     return out
 

@@ -257,7 +257,7 @@ class World:
             device(dt_s)
         self.t_s += dt_s
         self.person = self.scenario.state(self.scenario_t_s)
-        self.people = self._people_now()
+        self.people = self._people_now(self.people)
         self._update_sonar_world()
         if self.odometry is not None:
             self.odometry.update(self.pioneer.x_m, self.pioneer.y_m, self.pioneer.theta_rad, dt_s)
@@ -276,13 +276,14 @@ class World:
         state = self.scenario.state(max(0.0, t_s))
         return state.path_x_m, state.path_y_m, state.path_heading_rad
 
-    def _people_now(self) -> list[list[float]]:
+    def _people_now(self, previous: list[list[float]] | None = None) -> list[list[float]]:
         if not self.pedestrians:
             return []
         camera = self.camera_pose()[:3, 3]
         gap = math.hypot(self.person.x_m - camera[0], self.person.y_m - camera[1])
         return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path, gap,
-                                robot_xy=(self.pioneer.x_m, self.pioneer.y_m))
+                                robot_xy=(self.pioneer.x_m, self.pioneer.y_m), camera_xy=(camera[0], camera[1]),
+                                previous=previous)
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)

@@ -12,25 +12,30 @@ from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose
 CAMERA = sim_camera()
 
 
-def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: float = 0.05, keep_clear_of_robot: bool = True):
-    """A robot exactly ``distance_m`` behind the walking target, camera on it: per step
-    (t, target state, people, in view, visible); the people step round the robot as in the
-    sim unless ``keep_clear_of_robot`` is False (their paths alone)."""
+def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: float = 0.05, keep_clear_of_robot: bool = True,
+                  view_deg: float = 0.0, count: int = 3):
+    """A robot exactly ``distance_m`` from the walking target, ``view_deg`` off straight behind
+    it (0: on its heading's line; the robot cuts a curve's inside), facing it, camera on it:
+    per step (t, target state, people, in view, visible); the people step round the robot as
+    in the sim unless ``keep_clear_of_robot`` is False (their paths alone); ``count`` people
+    (1: the crosser alone)."""
     scenario = Scenario(scenario_name, 1.0, 0, start=(distance_m, 0.0, 0.0))
 
     def path(t):
         s = scenario.state(max(0.0, t))
         return s.path_x_m, s.path_y_m, s.path_heading_rad
 
-    people = default_pedestrians(3)
+    people = default_pedestrians(count)
     out = []
     for k in range(int(duration_s / dt)):
         t = k * dt
         p = scenario.state(t)
-        th = p.path_heading_rad
+        th = p.path_heading_rad + math.radians(view_deg)
         rx, ry = p.path_x_m - distance_m * math.cos(th), p.path_y_m - distance_m * math.sin(th)
         T = camera_pose(rx, ry, th, math.atan2(p.y_m - ry, p.x_m - rx) - th, math.atan2(0.1, distance_m))
-        poses = pedestrian_poses(people, t, path, distance_m, robot_xy=(rx, ry) if keep_clear_of_robot else None)
+        camera = T[:3, 3]
+        poses = pedestrian_poses(people, t, path, distance_m, robot_xy=(rx, ry) if keep_clear_of_robot else None,
+                                 camera_xy=(camera[0], camera[1]), previous=out[-1][2] if out else None)
         in_view, visible = target_visibility(T, CAMERA, (p.x_m, p.y_m, p.heading_rad), poses, TORSO_CENTRE_HEIGHT_M)
         out.append((t, p, poses, in_view, visible))
     return out
@@ -53,6 +58,20 @@ def test_someone_crosses_between_robot_and_target_every_20_s_hiding_it_half_a_se
     run = follow_behind(scenario, distance, 60.0)
     spells = hidden_spells(run)
     assert all(in_view for *_, in_view, _ in run)  # the camera looks at the target throughout
+    for cycle in range(3):
+        inside = [length for start, length in spells if cycle * CYCLE_S <= start < (cycle + 1) * CYCLE_S]
+        assert inside and all(0.5 <= length <= 2.0 for length in inside), spells
+
+
+@pytest.mark.parametrize("scenario,distance,view_deg", [("straight", 1.5, 35.0), ("circle", 1.5, -30.0), ("circle", 2.5, 25.0),
+                                                      ("figure8", 2.0, 40.0)])
+def test_the_crossing_hides_the_target_half_a_second_to_two_seen_from_off_its_heading(scenario, distance, view_deg):
+    # The robot is seldom straight behind: it cuts the inside of curves, and the PTU looks
+    # obliquely. The crossing is across the line of sight, so it hides the target as long
+    # from any side (in the target's heading frame it swept slowly or turned with the view).
+    # The crosser alone: seen obliquely, the companion's approach hides the target briefly too.
+    run = follow_behind(scenario, distance, 60.0, view_deg=view_deg, count=1)
+    spells = hidden_spells(run)
     for cycle in range(3):
         inside = [length for start, length in spells if cycle * CYCLE_S <= start < (cycle + 1) * CYCLE_S]
         assert inside and all(0.5 <= length <= 2.0 for length in inside), spells
