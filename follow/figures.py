@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from shared.child_python import child_env, module_command
+
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ("straight", "turn", "circle", "figure8", "zigzag", "stop-go")
 TARGET_SCENARIOS = ("straight", "turn", "circle", "figure8")
@@ -38,9 +40,9 @@ def _fmt(value, spec: str, none: str = "-") -> str:
 
 def follow_json(args: list[str], timeout_s: float = 900.0) -> dict:
     """The JSON summary of one ``follow ARGS --json`` run, or ``{"failed": reason}``."""
-    env = {**os.environ, "FOLLOW_PROGRESS": "0"}
+    env = child_env({**os.environ, "FOLLOW_PROGRESS": "0"})
     try:
-        proc = subprocess.run([sys.executable, "-m", "follow", *args, "--json"], capture_output=True, text=True,
+        proc = subprocess.run(module_command("follow", *args, "--json"), capture_output=True, text=True,
                               timeout=timeout_s, env=env, cwd=REPO)
     except subprocess.TimeoutExpired:
         return {"failed": f"timed out after {timeout_s:.0f} s"}

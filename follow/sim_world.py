@@ -17,12 +17,12 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from shared.child_python import child_env, module_command
 from shared.world import WorldConfig
 
 INTRINSICS_ERROR = 0.02
@@ -117,10 +117,10 @@ def world_files(world: WorldConfig, run_dir: Path, start_distance_m: float, seed
     # as a user enrols: the width the picture shows at the distance they measured, through their
     # calibration (follow enrol --width-from-distance; the tape's width is recorded beside it)
     distance_m = start_distance_m * (1.0 + ENROL_DISTANCE_ERROR) if world.sensor_errors else start_distance_m
-    command = [sys.executable, "-m", "follow", "enrol", "--image", str(frame_path), "--box", *map(str, box),
-               "--width-m", f"{width_m:.4f}", "--distance-m", f"{distance_m:.4f}", "--width-from-distance",
-               "--camera", str(perception_camera), "--matcher", matcher, "--out", str(template_path), "--json"]
-    done = subprocess.run(command, capture_output=True, text=True)
+    command = module_command("follow", "enrol", "--image", str(frame_path), "--box", *map(str, box),
+                             "--width-m", f"{width_m:.4f}", "--distance-m", f"{distance_m:.4f}", "--width-from-distance",
+                             "--camera", str(perception_camera), "--matcher", matcher, "--out", str(template_path), "--json")
+    done = subprocess.run(command, capture_output=True, text=True, env=child_env())
     if done.returncode != 0:
         reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise EnrolError(f"follow enrol refused the rendered enrolment frame: {reason}")

@@ -27,13 +27,13 @@ import os
 import re
 import signal
 import socket
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
 from shared.backoff import Backoff
+from shared.child_python import child_env, module_command
 from shared.cpus import every_cpu
 
 if TYPE_CHECKING:
@@ -106,7 +106,7 @@ class ServiceSpec:
     backoff_min_s: Optional[float] = None
 
     def command(self) -> list[str]:
-        return [sys.executable, "-m", self.module or f"services.{self.name}", *self.argv]
+        return module_command(self.module or f"services.{self.name}", *self.argv)
 
 
 @dataclass
@@ -180,7 +180,7 @@ class Supervisor:
         with every_cpu():  # a child inherits our thread's CPUs: not our bus threads' pin
             running.process = await asyncio.create_subprocess_exec(
                 *spec.command(),
-                env={**self.env, **spec.env},
+                env=child_env({**self.env, **spec.env}),
                 stdin=asyncio.subprocess.DEVNULL,
                 stdout=running.log_file,
                 stderr=running.log_file,

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from follow.commands.common import CliError, emit_json, parse_cpus, progress
+from shared.child_python import child_env, module_command
 from shared.cpus import every_cpu
 from follow.supervisor import free_port
 
@@ -126,10 +127,11 @@ async def _parent(args: argparse.Namespace) -> dict:
         bus.subscribe_raw(bus.keys.root + "/bench/ready", lambda k, p: ready.set())
         with every_cpu():  # it pins its own bus threads, as a service does
             child = subprocess.Popen(
-                [sys.executable, "-m", "follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
-                 "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height), "--publish", args.publish, "--bus-cpus", args.bus_cpus]
+                module_command("follow.commands.bench_bus", "--child", endpoint, "--frames", str(args.frames),
+                               "--rate", str(args.rate), "--width", str(args.width), "--height", str(args.height),
+                               "--publish", args.publish, "--bus-cpus", args.bus_cpus)
                 + (["--no-shm"] if args.no_shm else []),
-                stdin=subprocess.DEVNULL,
+                stdin=subprocess.DEVNULL, env=child_env(),
             )
         try:
             await asyncio.wait_for(ready.wait(), 20)

@@ -23,13 +23,13 @@ import json
 import os
 import re
 import subprocess
-import sys
 import threading
 import time
 import urllib.parse
 import urllib.request
 
 from follow.commands.common import CliError, emit_json, stop_process
+from shared.child_python import child_env, module_command
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -70,10 +70,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _sim(args, view: bool) -> dict:
-    command = [sys.executable, "-m", "follow", "sim", "--duration", str(args.duration), "--fps", str(args.fps), "--json"]
+    command = module_command("follow", "sim", "--duration", str(args.duration), "--fps", str(args.fps), "--json")
     if view:
         command += ["--view", "--view-port", "0", "--view-image", args.image]
-    env = {**os.environ, "FOLLOW_PROGRESS": "0"}
+    env = child_env({**os.environ, "FOLLOW_PROGRESS": "0"})
     sim = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in iter(sim.stderr.readline, b"")],
@@ -236,9 +236,9 @@ async def _bus_source(args) -> dict:
     base = cv2.GaussianBlur(rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), (0, 0), 3)  # a textured scene
     frames_pub = bus.publisher(bus.keys.frame, shared_memory=True)
     pubs = {k: bus.publisher(getattr(bus.keys, k)) for k in ("pose", "state", "odom", "cmd_vel")}
-    view = subprocess.Popen([sys.executable, "-m", "follow", "view", "--connect", hub, "--robot", "bench", "--port", "0",
-                             "--image", "latest"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env={**os.environ, "FOLLOW_PROGRESS": "0"})
+    view = subprocess.Popen(module_command("follow", "view", "--connect", hub, "--robot", "bench", "--port", "0", "--image", "latest"),
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env=child_env({**os.environ, "FOLLOW_PROGRESS": "0"}))
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(r.decode(errors="replace")) for r in iter(view.stderr.readline, b"")],
                      daemon=True).start()

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from follow.commands.common import CliError, emit_json, is_loopback, json_safe, parse_cpus, stop_process
 from services.sim.scenarios import SCENARIOS
+from shared.child_python import child_env, module_command
 from shared.world import WORLDS, world_preset
 
 CONTROLLERS = ("p2p", "direction", "hybrid", "fov", "hold")
@@ -129,9 +130,8 @@ def start_view(listen: str, port: int, image: str = "detected"):
     CPU time slice, and its cost is then measurable on its own)."""
     import subprocess
 
-    command = [sys.executable, "-m", "follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port),
-               "--image", image]
-    return subprocess.Popen(command, stdin=subprocess.DEVNULL)
+    command = module_command("follow", "view", "--connect", listen, "--robot", "sim", "--port", str(port), "--image", image)
+    return subprocess.Popen(command, stdin=subprocess.DEVNULL, env=child_env())
 
 
 def _num(value, spec: str, unit: str = "") -> str:

@@ -46,6 +46,7 @@ import sys
 import time
 
 from services.hardware import arcos
+from shared.child_python import child_env, module_command
 from shared.cpus import every_cpu
 
 QUIT = b"q"
@@ -134,9 +135,9 @@ class StopGuard:
         try:
             with every_cpu():  # not on the pinned CPU of the threads it must outlive (shared/cpus.py)
                 process = subprocess.Popen(
-                    [sys.executable, "-m", "services.hardware.guard", "--fd", str(port_fd), "--pipe", str(read_fd),
-                     "--label", label, "--silence", str(silence_s)],
-                    pass_fds=(port_fd, read_fd), stdin=subprocess.DEVNULL, close_fds=True,
+                    module_command("services.hardware.guard", "--fd", str(port_fd), "--pipe", str(read_fd),
+                                   "--label", label, "--silence", str(silence_s)),
+                    env=child_env(), pass_fds=(port_fd, read_fd), stdin=subprocess.DEVNULL, close_fds=True,
                     start_new_session=True,  # a terminal's Ctrl-C or hangup is not for it
                 )
         except BaseException:
