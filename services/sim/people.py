@@ -20,7 +20,9 @@ to the robot's centre steps round it at that distance (radially out, the least d
 as people do round a robot in their way. Their paths are laid out relative to the target's
 path, which the robot does not walk (it cuts the inside of every curve), so without this
 the companion walked through the robot on ``circle`` and ``figure8`` (the nearest person
-0.01 m from the camera), which no sensor, law or metric of this project can answer.
+0.01 m from the camera), which no sensor, law or metric of this project can answer. Nor
+through the target: a pedestrian steps round it at ``PASS_CLEAR_M`` (session 11;
+``escape``'s sidestep put the target on the passer-by's line, and the two bodies overlapped).
 
 Extra people (``[world] people`` > 3) are more passers-by, on other offsets and phases.
 Positions are the ground points of the body axes (``shared.world.BODY_RADIUS_M``
@@ -54,6 +56,9 @@ PASS_SPEED_M_S = 1.0
 #: how near a pedestrian comes to the robot's centre: the P3-AT's half-diagonal (0.40 m), a
 #: body's radius (0.22 m) and a step of room (0.2 m)
 KEEP_CLEAR_M = 0.8
+#: how near a pedestrian comes to the target's centre: two bodies' radii and 0.1 m between
+#: shoulders (two people passing)
+PASS_CLEAR_M = 2 * BODY_RADIUS_M + 0.1
 VISIBILITY_SCALE = 0.25
 
 Pose2 = tuple[float, float]  # (along, left) in the target's path frame
@@ -107,25 +112,27 @@ def default_pedestrians(count: int) -> list[Pedestrian]:
     return people[:count]
 
 
-def keep_clear(x_m: float, y_m: float, robot_xy: tuple[float, float] | None, heading_rad: float = 0.0,
+def keep_clear(x_m: float, y_m: float, centre_xy: tuple[float, float] | None, heading_rad: float = 0.0,
                clear_m: float = KEEP_CLEAR_M) -> tuple[float, float]:
-    """(x, y) moved radially out to ``clear_m`` from ``robot_xy`` when nearer (None: as is); a
-    point on the robot's centre steps to the left of ``heading_rad``."""
-    if robot_xy is None:
+    """(x, y) moved radially out to ``clear_m`` from ``centre_xy`` (the robot's, or the
+    target's) when nearer (None: as is); a point on the centre steps to the left of
+    ``heading_rad``."""
+    if centre_xy is None:
         return x_m, y_m
-    dx, dy = x_m - robot_xy[0], y_m - robot_xy[1]
+    dx, dy = x_m - centre_xy[0], y_m - centre_xy[1]
     d = math.hypot(dx, dy)
     if d >= clear_m:
         return x_m, y_m
     if d < 1e-9:
         dx, dy, d = -math.sin(heading_rad), math.cos(heading_rad), 1.0
-    return robot_xy[0] + dx * clear_m / d, robot_xy[1] + dy * clear_m / d
+    return centre_xy[0] + dx * clear_m / d, centre_xy[1] + dy * clear_m / d
 
 
 def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[float], tuple[float, float, float]],
                      gap_m: float = 1.5, dt_s: float = 0.1, robot_xy: tuple[float, float] | None = None,
                      camera_xy: tuple[float, float] | None = None,
-                     previous: Sequence[Sequence[float]] | None = None) -> list[list[float]]:
+                     previous: Sequence[Sequence[float]] | None = None,
+                     target_xy: tuple[float, float] | None = None) -> list[list[float]]:
     """[x_m, y_m, yaw_rad] in the world frame of each pedestrian at scenario time ``t_s``;
     ``path(t)`` is the target's smooth path (x, y, heading), ``gap_m`` the camera's distance
     to the target, ``robot_xy`` the robot's centre (kept clear of, :func:`keep_clear`; None:
@@ -134,6 +141,14 @@ def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[f
     this returned a step before; the previous yaw while standing), or without it over the last
     ``dt_s`` of the paths (the path's heading while standing). The crosser's motion depends on
     where the camera went, so only ``previous`` gives its true walking direction.
+    ``target_xy``: the target's position now (None: not kept clear of), which a pedestrian
+    passes no nearer than ``PASS_CLEAR_M``, as the robot no nearer than ``KEEP_CLEAR_M``.
+
+    Nobody walks through the target either: the paths are laid out from the target's *path*,
+    and a scenario that leaves it (``escape``'s sidestep of 60 deg and more, 1.6 m to the left)
+    put the target on the passer-by's line at the moment the passer-by came by: on every
+    recorded ``escape`` run the two bodies' centres came within 0.02-0.03 m, the two drawn one
+    inside the other for about 0.4 s.
 
     The crosser's frame is the line of sight, not the target's heading: it crosses the line
     from the camera to the target wherever the robot is. In the target's heading frame a robot
@@ -141,16 +156,18 @@ def pedestrian_poses(people: Sequence[Pedestrian], t_s: float, path: Callable[[f
     line of sight slowly or turn with it: on ``figure8`` and ``circle`` the target was hidden
     for 3-4 s where the world's specification says 0.5-2 s."""
     def world(person: Pedestrian, t: float) -> tuple[float, float]:
+        px, py, heading = path(t)
         if person.role == "passer-by":
             x, y = person.own_path(t, path)
-            return keep_clear(x, y, robot_xy, path(t)[2])
-        px, py, heading = path(t)
-        frame = heading
-        if person.role == "crosser" and camera_xy is not None and math.hypot(px - camera_xy[0], py - camera_xy[1]) > 1e-6:
-            frame = math.atan2(py - camera_xy[1], px - camera_xy[0])
-        along, left = person.offset(t, gap_m)
-        c, s = math.cos(frame), math.sin(frame)
-        return keep_clear(px + along * c - left * s, py + along * s + left * c, robot_xy, heading)
+        else:
+            frame = heading
+            if person.role == "crosser" and camera_xy is not None and math.hypot(px - camera_xy[0], py - camera_xy[1]) > 1e-6:
+                frame = math.atan2(py - camera_xy[1], px - camera_xy[0])
+            along, left = person.offset(t, gap_m)
+            c, s = math.cos(frame), math.sin(frame)
+            x, y = px + along * c - left * s, py + along * s + left * c
+        x, y = keep_clear(x, y, target_xy, heading, PASS_CLEAR_M)
+        return keep_clear(x, y, robot_xy, heading)
 
     if previous is not None and len(previous) != len(people):
         raise ValueError(f"previous: {len(previous)} poses for {len(people)} people")

@@ -283,7 +283,7 @@ class World:
         gap = math.hypot(self.person.x_m - camera[0], self.person.y_m - camera[1])
         return pedestrian_poses(self.pedestrians, self.scenario_t_s, self._path, gap,
                                 robot_xy=(self.pioneer.x_m, self.pioneer.y_m), camera_xy=(camera[0], camera[1]),
-                                previous=previous)
+                                previous=previous, target_xy=(self.person.x_m, self.person.y_m))
 
     def step_to(self, t_s: float) -> None:
         self.step(t_s - self.t_s)

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from services.sim.people import CYCLE_S, KEEP_CLEAR_M, default_pedestrians, keep_clear, pedestrian_poses, target_visibility
+from services.sim.people import (CYCLE_S, KEEP_CLEAR_M, PASS_CLEAR_M, default_pedestrians, keep_clear, pedestrian_poses,
+                                 target_visibility)
 from services.sim.scenarios import Scenario
 from shared.camera import sim_camera
 from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose
@@ -13,12 +14,12 @@ CAMERA = sim_camera()
 
 
 def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: float = 0.05, keep_clear_of_robot: bool = True,
-                  view_deg: float = 0.0, count: int = 3):
+                  view_deg: float = 0.0, count: int = 3, keep_clear_of_target: bool = True):
     """A robot exactly ``distance_m`` from the walking target, ``view_deg`` off straight behind
     it (0: on its heading's line; the robot cuts a curve's inside), facing it, camera on it:
     per step (t, target state, people, in view, visible); the people step round the robot as
-    in the sim unless ``keep_clear_of_robot`` is False (their paths alone); ``count`` people
-    (1: the crosser alone)."""
+    in the sim unless ``keep_clear_of_robot`` is False (their paths alone), and round the
+    target unless ``keep_clear_of_target`` is False; ``count`` people (1: the crosser alone)."""
     scenario = Scenario(scenario_name, 1.0, 0, start=(distance_m, 0.0, 0.0))
 
     def path(t):
@@ -35,7 +36,8 @@ def follow_behind(scenario_name: str, distance_m: float, duration_s: float, dt: 
         T = camera_pose(rx, ry, th, math.atan2(p.y_m - ry, p.x_m - rx) - th, math.atan2(0.1, distance_m))
         camera = T[:3, 3]
         poses = pedestrian_poses(people, t, path, distance_m, robot_xy=(rx, ry) if keep_clear_of_robot else None,
-                                 camera_xy=(camera[0], camera[1]), previous=out[-1][2] if out else None)
+                                 camera_xy=(camera[0], camera[1]), previous=out[-1][2] if out else None,
+                                 target_xy=(p.x_m, p.y_m) if keep_clear_of_target else None)
         in_view, visible = target_visibility(T, CAMERA, (p.x_m, p.y_m, p.heading_rad), poses, TORSO_CENTRE_HEIGHT_M)
         out.append((t, p, poses, in_view, visible))
     return out
@@ -140,3 +142,13 @@ def test_nobody_walks_through_the_robot():
     # the robot: the crosser steps round its front and hides the target only briefly
     spells = hidden_spells(follow_behind("straight", 0.9, 30.0))
     assert spells and all(length < 0.5 for _, length in spells)
+
+
+def test_nobody_walks_through_the_target_even_where_it_leaves_its_path():
+    # escape's sidestep (60 deg and more, 1.6 m left) puts the target on the passer-by's line
+    # as the passer-by comes by: without the rule the two bodies overlap
+    def nearest(run):
+        return min(math.hypot(x - p.x_m, y - p.y_m) for _, p, poses, _, _ in run for x, y, _ in poses)
+    assert nearest(follow_behind("escape", 1.5, 40.0, keep_clear_of_target=False)) < 0.1
+    for scenario in ("escape", "circle", "zigzag"):
+        assert nearest(follow_behind(scenario, 1.5, 40.0)) >= PASS_CLEAR_M - 1e-9
