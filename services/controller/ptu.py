@@ -42,8 +42,14 @@ The search's looks keep the top speed (their timing assumes it).
 On by default (``pace_intervals`` 1; 0: always the top speed) since session 10: in thirteen
 pairs of realistic `follow sim` runs at 1 m/s run in turn (``zigzag``, ``figure8``, ``circle``,
 ``escape`` seeds 0-2, ``turn`` seed 1) the median longest gap without a detection fell from
-17.9 s to 5.5 s (shorter with pacing in 7 pairs, longer in 4); session 9's six pairs at 1.5 m/s
-at load 8-11 had kept the person in 3 before and 1 after.
+17.9 s to 5.5 s (shorter with pacing in 7 pairs, longer in 4). At 1.5 m/s (session 11, twelve
+pairs: ``straight``, ``turn``, ``circle``, ``figure8`` seeds 0-2, load about 4) the detected share
+of the frames with the person in view and at least half visible rose 0.835 -> 0.881 (mean of
+the runs) with the pointing error unchanged (median 2.5 deg), while the person was kept in 10
+runs without and 8 with (6 pairs differed: 4 for the top speed, 2 for pacing; no mechanism of
+pacing's found in the lost runs). Session 9's six pairs at 1.5 m/s did not measure pacing: the
+pan speeds recorded show both sides unpaced (their services had imported another checkout's
+code; shared/child_python.py).
 """
 from __future__ import annotations
 
