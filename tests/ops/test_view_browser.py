@@ -58,6 +58,38 @@ def _near(image: np.ndarray, bgr, x: float, y: float, radius: int = 3, tol: int 
     return int(np.all(np.abs(patch - np.array(bgr)) <= tol, axis=-1).sum())
 
 
+SHOWN_DETECTION = ("window.followView && followView.shownDetected && followView.camera && followView.corners && "
+                   "followView.corners.length === 8 ? JSON.parse(JSON.stringify(followView)) : null")
+
+
+def _overlay_drawn(shot: np.ndarray, state: dict) -> bool:
+    """The quad's four edges in the quad colour and the centroid in its own, where ``state``
+    (the view's) says they are."""
+    cam = _camera(shot, state["camera"])
+    c = np.asarray(state["corners"], float).reshape(4, 2)
+    edges = all(_near(cam, QUAD_BGR, *((c[i] + c[(i + 1) % 4]) / 2)) >= 3 for i in range(4))
+    return edges and _near(cam, CENTROID_BGR, *state["centroid"]) >= 9
+
+
+def _shown_frame(browser, tries: int = 5):
+    """(the view's state, a screenshot) of a shown frame with a detection whose overlay the
+    screenshot shows. The state is read just before and just after the screenshot; a frame
+    can be drawn meanwhile (the state of the first detection and a screenshot taken later
+    showed frames 14 px apart), so the screenshot is checked against both, on up to
+    ``tries`` screenshots; AssertionError when none shows the overlay."""
+    states = []
+    for _ in range(tries):
+        before = browser.evaluate(SHOWN_DETECTION)
+        shot = browser.screenshot()
+        after = browser.evaluate(SHOWN_DETECTION)
+        for state in (after, before):
+            if state and _overlay_drawn(shot, state):
+                return state, shot
+        states.append((before and before["corners"], after and after["corners"]))
+        time.sleep(0.3)
+    raise AssertionError(f"no screenshot showed the quad and centroid where the view's state put them: {states}")
+
+
 def _camera(shot: np.ndarray, rect: dict) -> np.ndarray:
     x, y = int(round(rect["x"])), int(round(rect["y"]))
     return shot[y:y + int(rect["height"]), x:x + int(rect["width"])]
@@ -80,16 +112,13 @@ def test_sim_view_in_headless_chromium(tmp_path):
         bus = stderr.wait(r"follow monitor --connect (\S+) --robot sim", 240, sim).group(1)
         url = stderr.wait(r"view: (http://127\.0\.0\.1:\d+/)", 120, sim).group(1)
         browser.open(url)
-        first = browser.wait_for("window.followView && followView.shownDetected && followView.camera && "
-                                 "followView.corners && followView.corners.length === 8 ? "
-                                 "JSON.parse(JSON.stringify(followView)) : null", 300, "a shown frame with a detection",
-                                 alive=lambda: sim.poll() is None)
+        browser.wait_for(SHOWN_DETECTION, 300, "a shown frame with a detection", alive=lambda: sim.poll() is None)
         # the printed line, pasted: the monitor reaches the sim's bus (it listens while the
         # screenshots below are taken)
         monitor = subprocess.Popen([sys.executable, "-m", "follow", "monitor", "--connect", bus, "--robot", "sim",
                                     "--duration", "2", "--json"], env=_env(), cwd=REPO, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        shot1 = browser.screenshot()
+        first, shot1 = _shown_frame(browser)
         # the walk starts once the pipeline has locked on: until then frames may be alike, so
         # take later screenshots until one differs (or the sim ends)
         cam1 = _camera(shot1, first["camera"])
@@ -113,12 +142,9 @@ def test_sim_view_in_headless_chromium(tmp_path):
         # the camera image is there: a rendered scene has texture, an empty canvas has none
         gray = cv2.cvtColor(cam1, cv2.COLOR_BGR2GRAY)
         assert gray.std() > 15 and len(np.unique(gray)) > 64, (gray.std(), len(np.unique(gray)))
-        # the overlay is there: the quad's edges in the quad colour, the centroid in its own
-        c = np.asarray(first["corners"], float).reshape(4, 2)
-        for i in range(4):
-            mid = (c[i] + c[(i + 1) % 4]) / 2
-            assert _near(cam1, QUAD_BGR, *mid) >= 3, f"no quad edge at {mid} (corners {c.tolist()}), see {tmp_path}"
-        assert _near(cam1, CENTROID_BGR, *first["centroid"]) >= 9, f"no centroid at {first['centroid']}, see {tmp_path}"
+        # the overlay is there (_shown_frame found the quad's edges in the quad colour and the
+        # centroid in its own where the view's state put them)
+        assert _overlay_drawn(shot1, first), f"see {tmp_path}"
         # and it moves: a later frame's pixels differ where the image is
         assert changed > 200, f"the camera region did not change ({changed} pixels), see {tmp_path}"
     finally:
