@@ -98,9 +98,10 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     imm_cv_switch_probability: float = 0.005
     imm_ct_switch_probability: float = 0.005
     #: the imm's CV mode: white acceleration across the walking direction (1 sigma), which lets
-    #: its velocity turn; 0: its heading moves only with the measurements (at 1.5, the
-    #: along-track sigma, the CT mode takes the weight of a straight walker: docs)
-    imm_cv_lateral_sigma_accel_m_s2: float = 0.0
+    #: its velocity turn; 0: its heading moves only with the measurements (replayed worse at
+    #: 2-3 s into a gap); at 1.5, the along-track sigma, the CT mode takes the weight of a
+    #: straight walker (docs/tracking-control.md)
+    imm_cv_lateral_sigma_accel_m_s2: float = 0.5
     publish_rate_hz: float = 20.0  # service: state rate while predicting
     #: service: no pose message at all (detected or not) for this long while running means the
     #: chain upstream is broken (perception or capture stalled or dead), not an occlusion:

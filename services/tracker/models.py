@@ -452,7 +452,7 @@ class ImmModel(CtrvModel):
     ANGLE = 2  # psi's
 
     def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], *,
-                 imm_cv_switch_probability: float = 0.005, imm_ct_switch_probability: float = 0.005, imm_cv_lateral_sigma_accel_m_s2: float = 0.0, **options):
+                 imm_cv_switch_probability: float = 0.005, imm_ct_switch_probability: float = 0.005, imm_cv_lateral_sigma_accel_m_s2: float = 0.5, **options):
         super().__init__(z, sigma2, robot, **options)
         self.cv_lateral_sigma = imm_cv_lateral_sigma_accel_m_s2
         self.p_leave = (imm_cv_switch_probability, imm_ct_switch_probability)
