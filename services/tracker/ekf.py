@@ -44,10 +44,13 @@ import msgspec
 import numpy as np
 
 from services.tracker import models
+from services.tracker.imm_model import ImmModel
 from services.tracker.models import PoseSample
 from shared.odometry_history import OdometryHistory
 
-MODELS = tuple(models.MODELS)
+#: the motion models by their config name ([tracker] model)
+MODEL_CLASSES = {model.name: model for model in (models.ThesisModel, models.CtrvModel, ImmModel)}
+MODELS = tuple(MODEL_CLASSES)
 
 
 class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -91,7 +94,7 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
-    # imm (models.ImmModel: a constant-velocity and the ctrv mode): the probability of leaving
+    # imm (imm_model.ImmModel: a constant-velocity and the ctrv mode): the probability of leaving
     # each mode per nominal frame interval 1 / nominal_rate_hz, the Markov chain's off-diagonal
     # entries (0.005 at 12 Hz: a mean sojourn of 17 s in each; replays preferred 0.002-0.01 to
     # 0.02-0.04, docs/tracking-control.md "Interacting multiple models")
@@ -225,7 +228,7 @@ class Tracker:
         self._reacquire_gate = gate_threshold(config.reacquire_gate_probability, 2)
         self._sigma2 = config.sigma() ** 2
         self._R_unit = np.diag(self._sigma2)
-        self._model_class = models.MODELS[config.model]
+        self._model_class = MODEL_CLASSES[config.model]
         self._reset_state()
 
     # -- inputs -----------------------------------------------------------------------------
@@ -314,7 +317,7 @@ class Tracker:
         self._t_last: Optional[float] = None
         self._arrived = -math.inf  # when the last fused measurement reached the tracker
         self._gated_in_a_row = 0
-        self.model = None  # a models.MODELS class, made on the first measurement
+        self.model = None  # a MODEL_CLASSES class, made on the first measurement
 
     def _init(self, sample: PoseSample) -> None:
         self._reset_state()

@@ -1,6 +1,6 @@
 """Interacting multiple models: the mixing, mode probabilities and combination of the IMM
 estimator (Bar-Shalom, Li & Kirubarajan, "Estimation with Applications to Tracking and
-Navigation", Wiley 2001, section 11.6: the IMM estimator), for models.ImmModel.
+Navigation", Wiley 2001, section 11.6: the IMM estimator), for imm_model.ImmModel.
 
 Modes j = 1 .. r with mode probabilities mu_j, a Markov chain between them with transition
 probabilities p_ij = P(mode j at k | mode i at k-1) (the matrix ``Pi``). One cycle:

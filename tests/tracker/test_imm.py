@@ -1,4 +1,4 @@
-"""The IMM of a constant-velocity and the CTRV mode (services/tracker/imm.py, models.ImmModel):
+"""The IMM of a constant-velocity and the CTRV mode (services/tracker/imm.py, ImmModel):
 the mixing against filterpy's IMMEstimator, the mode probabilities, and the prediction of a
 straight walker after a spurious heading kink (seeded, no timings)."""
 import math
@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from services.tracker import imm, models
+from services.tracker import ekf, imm, models
+from services.tracker.imm_model import ImmModel
 from services.tracker.ekf import Tracker, TrackerConfig
 from services.tracker.models import PoseSample
 from tracker_streams import make_stream
@@ -127,7 +128,7 @@ def test_mode_probabilities_are_probabilities_on_a_turning_stream(seed):
         mu = tracker.model.mu
         assert mu.sum() == pytest.approx(1.0, abs=1e-12) and ((0.0 <= mu) & (mu <= 1.0)).all()
         assert np.isfinite(tracker.model.x).all() and np.all(np.linalg.eigvalsh(tracker.model.P) > -1e-9)
-        assert tracker.model.modes[models.ImmModel.CV][0][models.ImmModel.OMEGA] == 0.0  # pinned
+        assert tracker.model.modes[ImmModel.CV][0][ImmModel.OMEGA] == 0.0  # pinned
         seen += 1
     assert seen > 100
 
@@ -135,13 +136,13 @@ def test_mode_probabilities_are_probabilities_on_a_turning_stream(seed):
 def test_a_straight_walker_gives_the_cv_mode_most_weight():
     for seed in (0, 1, 2):
         mu = walk("imm", straight_samples(seed)).model.mu
-        assert mu[models.ImmModel.CV] > 0.8, mu
+        assert mu[ImmModel.CV] > 0.8, mu
 
 
 def test_a_steadily_turning_walker_gives_the_ct_mode_most_weight():
     for seed in (0, 1, 2):
         mu = walk("imm", circle_samples(seed)).model.mu
-        assert mu[models.ImmModel.CT] > 0.8, mu
+        assert mu[ImmModel.CT] > 0.8, mu
 
 
 def test_a_straight_walker_after_a_spurious_heading_kink_is_predicted_straighter_than_by_ctrv():
@@ -180,9 +181,9 @@ def test_a_bad_lateral_acceleration_is_refused(value):
 
 def test_the_cv_modes_lateral_acceleration_turns_its_velocity_and_leaves_omega_pinned():
     sigma2 = np.array([0.03, 0.03, math.radians(3.0)]) ** 2
-    stiff = models.ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=0.0)
-    loose = models.ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=1.0)
-    cv = models.ImmModel.CV
+    stiff = ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=0.0)
+    loose = ImmModel(np.array([0.0, 2.0, 0.0]), sigma2, ROBOT, imm_cv_lateral_sigma_accel_m_s2=1.0)
+    cv = ImmModel.CV
     for m in (stiff, loose):
         m.modes[cv][0][3] = 1.0  # walking at 1 m/s
     x_stiff, P_stiff = stiff._mode_predict(cv, *stiff.modes[cv], 1.0)
@@ -200,6 +201,6 @@ def test_switch_probabilities_summing_to_1_or_more_are_refused():
 
 def test_imm_is_a_registered_model_and_its_default_config_validates():
     TrackerConfig(model="imm").validate()
-    assert models.MODELS["imm"] is models.ImmModel
+    assert ekf.MODEL_CLASSES["imm"] is ImmModel
     with pytest.raises(ValueError, match="imm"):  # the error lists the choices
         TrackerConfig(model="imn").validate()

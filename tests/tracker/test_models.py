@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.tracker import models
+from services.tracker import ekf, models
 from services.tracker.ekf import Tracker, TrackerConfig
 from tracker_streams import errors, make_stream, run_tracker
 
@@ -168,8 +168,8 @@ def test_correct_is_filterpys_update():
 
 
 def test_every_model_is_registered_under_its_config_name():
-    assert set(models.MODELS) == {"thesis", "ctrv", "imm"}
-    assert all(cls.name == name for name, cls in models.MODELS.items())
+    assert set(ekf.MODEL_CLASSES) == {"thesis", "ctrv", "imm"}
+    assert all(cls.name == name for name, cls in ekf.MODEL_CLASSES.items())
 
 
 DELAY_S = 0.08  # processing delay: a measurement is available this long after its capture
