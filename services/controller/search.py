@@ -204,15 +204,22 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
-        self._look_from = 0.0  # when the search's current look began
+        self._arrive = 0.0  # when the PTU gets to the current look (at pan_speed_rad_s); it holds look_s
         self._look = 0  # which look of the cycle (look_offsets; its width changes with the uncertainty)
-        self._look_for = self.config.look_s  # how long the current look lasts: its move and look_s
+        self._look_offset = 0.0  # the current look's offset from the searched bearing, unsigned
         self._side = 1.0  # the sweep's first side: +1 left, -1 right
+        self._sided = False  # the first side was chosen (from the bearing's rate)
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
-        self.since = self._look_from = now
-        self._look, self._look_for, self._side = 0, self.config.look_s, 1.0
+        self.since = self._arrive = now
+        self._look, self._side, self._look_offset = 0, 1.0, 0.0
+        self._sided = False
+
+    def _choose_side(self, bearing_rate: float) -> None:
+        """The sweep's first side: the way the bearing moved (unchanged when it did not)."""
+        if not self._sided and bearing_rate != 0.0 and math.isfinite(bearing_rate):
+            self._side, self._sided = math.copysign(1.0, bearing_rate), True
 
     def sweep_half_width(self, sigma: Optional[float]) -> float:
         """How far either side of the predicted bearing to sweep for a bearing uncertainty of
@@ -243,11 +250,14 @@ class Search:
                 self._enter("following", now)
         elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
+            # the first side: the way the person was moving when last seen, at the search's
+            # start (a look later the measured trend may have expired, BearingTrend.rate)
+            self._choose_side(bearing_rate)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):
             # nothing looks at the frames: hold the bearing, look (and sweep) again later
-            self._look_from, self._look, self._look_for = now, 0, c.look_s
+            self._arrive, self._look, self._look_offset = now, 0, 0.0
         changed = self.state != before
         if self.state == "following":
             return SearchStep("following", self.since, 0.0, None, 0.0, changed)
@@ -257,14 +267,18 @@ class Search:
         centre = min(max(self.bearing, -reach), reach)
         half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
         looks = look_offsets(half, c.look_step_rad)
-        if now - self._look_from > self._look_for and len(looks) > 1:  # on to the next look
-            if self._look == 0 and bearing_rate != 0.0 and math.isfinite(bearing_rate):
-                self._side = math.copysign(1.0, bearing_rate)
-            before_offset = looks[self._look % len(looks)]
+        if now - self._arrive > c.look_s and len(looks) > 1:  # on to the next look
+            if self._look == 0:
+                self._choose_side(bearing_rate)
             self._look += 1
-            move = abs(looks[self._look % len(looks)] - before_offset)
-            self._look_from, self._look_for = now, move / self.pan_speed_rad_s + c.look_s
-        offset = self._side * looks[self._look % len(looks)]
+        # each look holds look_s once the PTU got there: its move at pan_speed_rad_s, also when
+        # the look moves on while the PTU is on its way (it widens with the uncertainty; a look
+        # timed by its first, narrower move ended before the PTU got there)
+        move = abs(looks[self._look % len(looks)] - self._look_offset)
+        if move > 0.0:
+            self._arrive = max(self._arrive, now) + move / self.pan_speed_rad_s
+        self._look_offset = looks[self._look % len(looks)]
+        offset = self._side * self._look_offset
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
         far = predicted_range_m is not None and predicted_range_m > c.pursue_beyond_m

@@ -14,7 +14,8 @@ Robustness (hand-written, filterpy has none of it):
 
 - :func:`mahalanobis_gate`: a measurement with y^T S^-1 y above the chi-square quantile
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
-  filter re-initialises on the measurement (the target really moved, or the filter drifted);
+  filter re-initialises on the measurement (the target really moved, or the filter drifted),
+  at the old track's speed (``carry_speed``: the same person walks on);
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
   than the last fused one (time going backwards) and samples with a capture time more than
   ``max_future_s`` ahead of their arrival (the tracker's clock) are refused and counted. Odometry
@@ -30,7 +31,8 @@ Robustness (hand-written, filterpy has none of it):
   uncertainty growing by ``walk_sigma_m_s`` per second), which the controller searches at; a detection in that
   window re-initialises the filter only when it passes :func:`mahalanobis_gate` on position
   against that coasted pose (``reacquire_gate_probability``, 2 dof): a look-alike elsewhere
-  is refused (``elsewhere``), never followed. After the window any detection re-initialises;
+  is refused (``elsewhere``), never followed, and one that passes starts at the old track's
+  speed (``carry_speed``). After the window any detection re-initialises, standing;
 - predictions are never committed: :meth:`Tracker.estimate` extrapolates from the last
   posterior to any time up to ``lost_after_s`` without touching it.
 """
@@ -91,6 +93,13 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     torso_offset_time_s: float = 2.0
     initial_speed_sigma_m_s: float = 1.0
     initial_turn_sigma_rad_s: float = 1.0
+    #: a track re-initialised on the same person (a reset after ``max_gated`` gated
+    #: measurements, or a re-detection that passed the re-acquisition gate) starts walking
+    #: along the measured heading at the old track's speed, with ``initial_speed_sigma_m_s``,
+    #: rather than standing: a walker keeps their pace through a sidestep or a turn the old
+    #: track could not follow, and a standing re-initialised prediction falls 1 m behind a
+    #: 1 m/s walker within a second (the ``escape`` scenario, session 12)
+    carry_speed: bool = True
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
@@ -265,14 +274,15 @@ class Tracker:
             if not self._consistent_after_loss(sample, R):
                 self.counters.elsewhere += 1
                 return "elsewhere"
-            self._init(sample)
+            same_person = self.model is not None and sample.t - self._t_last <= c.reacquire_within_s
+            self._init(sample, self._carried_speed() if same_person else 0.0)
             return "init"
         if not self._fuse(sample, R):
             self.counters.gated += 1
             self._gated_in_a_row += 1
             if self._gated_in_a_row >= c.max_gated:
                 self.counters.resets += 1
-                self._init(sample)
+                self._init(sample, self._carried_speed())
                 return "reset"
             return "gated"
         self._gated_in_a_row = 0
@@ -319,11 +329,16 @@ class Tracker:
         self._gated_in_a_row = 0
         self.model = None  # a MODEL_CLASSES class, made on the first measurement
 
-    def _init(self, sample: PoseSample) -> None:
+    def _init(self, sample: PoseSample, speed_m_s: float = 0.0) -> None:
         self._reset_state()
         self._t_last = sample.t
         self.model = self._model_class(sample.vector(), self._sigma2, self.odometry.pose(sample.t),
-                                       **self.config.model_options())
+                                       initial_speed_m_s=speed_m_s, **self.config.model_options())
+
+    def _carried_speed(self) -> float:
+        """The speed a re-initialised track of the same person starts with (``carry_speed``):
+        the old track's, else 0."""
+        return self.model.speed_m_s if self.config.carry_speed and self.model is not None else 0.0
 
     def _consistent_after_loss(self, sample: PoseSample, R: np.ndarray) -> bool:
         """A re-detection after a loss: True when there is nothing to be consistent with (no

@@ -216,6 +216,9 @@ class ThesisModel:
     uses_odometry = False
     H = np.eye(3)
 
+    #: the model has no velocity: a re-initialised track has no speed to carry over
+    speed_m_s = 0.0
+
     def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], max_ratio: float = 4.0, **_):
         self.Q = np.diag(sigma2 / 2.0)
         self.x = np.array(z, dtype=float)
@@ -288,8 +291,10 @@ class CtrvModel:
     ``F``, ``Q`` from :func:`ctrv_predict` and :func:`ctrv_process_noise` (and delta's),
     integrated in frame-sized steps (1 / ``nominal_rate_hz``) so that the linearisation holds
     over a gap; ``R`` rotated into the odometry frame with the robot pose at capture, plus the
-    sway on the heading. The initial ``P``: the measurement's (rotated), ``initial_speed_sigma``,
-    ``initial_turn_sigma`` and delta's stationary sigma.
+    sway on the heading. The initial state: the measured pose, walking along the measured heading
+    at ``initial_speed_m_s`` (0 for a new person; ekf.py carries a re-initialised track's speed
+    over), no turn, no torso offset; the initial ``P``: the measurement's (rotated),
+    ``initial_speed_sigma``, ``initial_turn_sigma`` and delta's stationary sigma.
     """
 
     name = "ctrv"
@@ -300,7 +305,7 @@ class CtrvModel:
                  nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 2.0,
                  torso_sway_rad: float = math.radians(5.0), torso_offset_sigma_rad: float = math.radians(20.0),
                  torso_offset_time_s: float = 2.0, initial_speed_sigma_m_s: float = 1.0,
-                 initial_turn_sigma_rad_s: float = 1.0, lost_turn_time_s: float = 2.0, **_):
+                 initial_turn_sigma_rad_s: float = 1.0, lost_turn_time_s: float = 2.0, initial_speed_m_s: float = 0.0, **_):
         self.nominal_rate_hz = nominal_rate_hz
         self.sigma_accel = sigma_accel_m_s2
         self.sigma_yaw_accel = sigma_yaw_accel_rad_s2
@@ -310,12 +315,17 @@ class CtrvModel:
         self.lost_turn_time = lost_turn_time_s
         self._prediction = None  # (dt, x, P) of the last _predicted call, with the posterior it came from
         zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
-        self.x = np.array([zw[0], zw[1], zw[2], 0.0, 0.0, 0.0])
+        self.x = np.array([zw[0], zw[1], zw[2], initial_speed_m_s, 0.0, 0.0])
         self.P = np.zeros((6, 6))
         self.P[:3, :3] = jac @ np.diag(sigma2) @ jac.T
         self.P[3, 3] = initial_speed_sigma_m_s**2
         self.P[4, 4] = initial_turn_sigma_rad_s**2
         self.P[5, 5] = torso_offset_sigma_rad**2
+
+    @property
+    def speed_m_s(self) -> float:
+        """The walking speed of the posterior (m/s, along the walking direction psi)."""
+        return float(self.x[3])
 
     def _decay(self, dt: float) -> float:
         return math.exp(-dt / self.torso_offset_time) if self.torso_offset_time > 0 else 0.0

@@ -221,3 +221,44 @@ def test_bearing_trend_is_the_slope_of_the_last_detections_bearings():
     assert trend.rate(0.8) == pytest.approx(0.4)
     trend.add(2.0, -0.3)  # a second later: only this one within the window
     assert trend.rate(2.0) is None
+
+
+def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
+    """The search looks at the prediction, then first on the side the bearing was moving to when
+    the search began (the measured trend then: it may be gone by the end of that look, and an
+    unknown rate later does not change the side)."""
+    config = SearchConfig(search_after_s=1.0, look_s=0.3, sweep_half_width_rad=math.radians(40),
+                          look_step_rad=math.radians(40), view_half_width_rad=0.0)
+    for rate, side in ((-0.8, -1.0), (0.8, 1.0)):
+        search = Search(config, PAN_SPEED)
+        search.step("tracking", 0.2, 0.05, 0.0)
+        first = search.step("predicting", 0.2, 1.1, 1.1, None, rate)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(0.2)  # the prediction first
+        pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0).pan_rad for k in range(1, 60)]
+        looks = holds([first.pan_rad] + pans, 0.05)
+        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
+                                                                  (0.0, math.radians(40), 0.0, -math.radians(40))]
+        assert looks[1][1] == pytest.approx(math.radians(40) / PAN_SPEED + 0.3, abs=0.06)  # its move and look_s
+
+
+def test_a_look_that_widens_on_the_way_holds_look_s_after_the_ptu_got_there():
+    """The looks open out as the coasted prediction's uncertainty grows: a look that widens while
+    the PTU slews to it still holds look_s once the PTU (at pan_speed) reached its final angle,
+    rather than ending on the time its first, narrower move took."""
+    config = SearchConfig(look_s=0.3, sweep_half_width_rad=math.radians(40), look_step_rad=math.radians(40),
+                          view_half_width_rad=0.0, sweep_sigmas=1.0)
+    search = Search(config, PAN_SPEED)
+    search.step("tracking", 0.0, 0.05, 0.0)
+    dt, pans = 0.01, []
+    for k in range(200):  # sigma grows 10 -> 40 deg over the first 0.75 s, at 40 deg/s (the PTU: 80)
+        t = 1.0 + k * dt
+        sigma = math.radians(min(10.0 + 40.0 * (t - 1.0), 40.0))
+        pans.append(search.step("lost", 0.0, 3.0, t, sigma, 0.5).pan_rad)
+    looks = holds(pans, dt)
+    assert looks[0][0] == 0.0 and looks[0][1] == pytest.approx(0.3, abs=0.02)  # the prediction
+    widening = [p for p in pans if p > 0]
+    assert max(widening) == pytest.approx(math.radians(40))
+    # the side look: from when it began (1.3 s) until the PTU, slewing at 80 deg/s toward an angle
+    # that grew to 40 deg, got there (0.5 s), and look_s more
+    side = sum(dt for p in pans if p > 0)
+    assert side == pytest.approx(0.5 + 0.3, abs=0.03)

@@ -223,3 +223,38 @@ def test_after_the_reacquire_window_any_detection_starts_a_new_track():
     tracker, t_last = lose_a_walking_target()
     tracker.add_odometry(t_last + 12.0, 0.0, 0.0, 0.0)
     assert tracker.update(PoseSample(t_last + 12.0, 3.0, 2.0, 0.0, 0.3)) == "init"
+
+
+@pytest.mark.parametrize("carry", (True, False))
+def test_a_reset_on_the_same_person_keeps_the_old_tracks_speed(carry):
+    """A walker receding at 0.8 m/s sidesteps 1.5 m to the left (heading unchanged) faster than
+    the gate follows: after ``max_gated`` gated detections the track re-initialises there,
+    walking on along the measured heading at the old speed (``carry_speed``), or standing."""
+    tracker = Tracker(TrackerConfig(model="ctrv", max_gated=3, carry_speed=carry))
+    t = feed_straight(tracker, n=48, speed=0.8)
+    tz = 1.5 + 0.8 * (t - 100.0)
+    verdicts = []
+    for i in range(1, 4):
+        tracker.add_odometry(t + i / 12.0, 0.0, 0.0, 0.0)
+        verdicts.append(tracker.update(PoseSample(t + i / 12.0, -1.5, tz + 0.8 * i / 12.0, 0.0, 0.3)))
+    assert verdicts == ["gated", "gated", "reset"]
+    later = tracker.estimate(t + 0.25 + 1.0)  # a second after the reset
+    if carry:
+        assert later.vz == pytest.approx(0.8, abs=0.15) and abs(later.vx) < 0.1
+        assert later.tz == pytest.approx(tz + 0.8 * 1.25, abs=0.15) and later.tx == pytest.approx(-1.5, abs=0.1)
+    else:
+        assert (later.vx, later.vz) == (0.0, 0.0) and later.tz == pytest.approx(tz + 0.8 * 0.25, abs=0.05)
+
+
+def test_a_re_detection_after_a_loss_keeps_the_old_tracks_speed_and_a_new_track_stands():
+    """A re-detection that passed the re-acquisition gate is the same person: the track starts
+    at the old speed; after the re-acquisition window it may be anyone: it starts standing."""
+    tracker, t_last = lose_a_walking_target()
+    predicted = tracker.estimate(t_last + 2.5)
+    tracker.add_odometry(t_last + 2.5, 0.0, 0.0, 0.0)
+    assert tracker.update(PoseSample(t_last + 2.5, predicted.tx, predicted.tz, 0.0, 0.3)) == "init"
+    assert tracker.estimate(t_last + 2.5).vz == pytest.approx(0.5, abs=0.15)
+    tracker, t_last = lose_a_walking_target()
+    tracker.add_odometry(t_last + 12.0, 0.0, 0.0, 0.0)
+    assert tracker.update(PoseSample(t_last + 12.0, 0.5, 2.0, 0.0, 0.3)) == "init"
+    assert (tracker.estimate(t_last + 12.0).vx, tracker.estimate(t_last + 12.0).vz) == (0.0, 0.0)
