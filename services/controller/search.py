@@ -20,8 +20,10 @@ time, and says what to do:
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
   overlap, out to one side and back, then the other), first toward the side the person was
-  leaving the view to, holding each look for the move (at the speed the PTU is asked to slew at,
-  ``[controller.ptu] speed_rad_s``) and ``look_s``. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
+  leaving the view to (the bearing's rate when the search starts: a look later the last
+  detections' trend has often expired), holding each look for ``look_s`` once the PTU got
+  there at the speed it is asked to slew at (``[controller.ptu] speed_rad_s``), also when the
+  look widens with the uncertainty on the way. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
   the sim's 20 ms exposure smears the frame by about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
   view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from

@@ -10,8 +10,8 @@ from kinematic_loop import run
 def test_escape_is_found_again_after_every_sidestep(seed):
     """Every sidestep out of view is found again. Within 3 s (#14's target) when the search's
     first side is right; a sidestep the camera blurs from its first step leaves no trend in the
-    last sharp frames, and the second side is looked at 1.5-2 s later (seeds 0 and 1 here:
-    4.5 s once each; 10 of 13 searches over seeds 0-3 within 3 s)."""
+    last sharp frames, and the second side is looked at 1.5-2 s later (session 12: 5 of the 8
+    searches over seeds 0-3 within 3 s, the others 3.55-3.65 s)."""
     result = run("escape", 1.0, seed, "hold")
     print("escape hold", result)
     assert len(result.searches) >= 2, "the sidesteps must take the person out of view (else this tests nothing)"
