@@ -20,8 +20,8 @@ time, and says what to do:
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
   overlap, out to one side and back, then the other), first toward the side the person was
-  leaving the view to (the bearing's rate when the search starts: a look later the last
-  detections' trend has often expired), holding each look for ``look_s`` once the PTU got
+  leaving the view to (the bearing's rate when the search starts: a significant trend of the
+  last detections, else the tracker's), holding each look for ``look_s`` once the PTU got
   there at the speed it is asked to slew at (``[controller.ptu] speed_rad_s``), also when the
   look widens with the uncertainty on the way. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
   the sim's 20 ms exposure smears the frame by about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
@@ -148,10 +148,19 @@ def bearing_rate(tx: float, tz: float, vx: float, vz: float) -> float:
     return (tx * vz - tz * vx) / r2 if r2 >= 1e-6 else 0.0
 
 
+#: a bearing trend counts when its slope is this many standard errors from zero (a t-test at
+#: about 95 %); not fitted: over 215 recorded realistic ``escape`` search starts, 1, 2 and 3 put
+#: the first look on the person's side in 74, 76 and 75 of the 113 with the person more than
+#: 25 deg off the searched bearing, against 69 taking every slope's sign (session 12)
+TREND_SIGNIFICANCE = 2.0
+
+
 class BearingTrend:
     """The rate (rad/s, positive left) at which the person's measured bearing moved over their
     last detections: the least-squares slope of (capture time, base-frame bearing: the frame's
-    pan plus the centroid's offset) over the newest ``window_s``; None with fewer than two.
+    pan plus the centroid's offset) over the newest ``window_s``; None with fewer than three,
+    or when the slope is within ``TREND_SIGNIFICANCE`` standard errors of zero (its sign is the
+    gait's sway and the detections' noise: the search then takes the tracker's side).
 
     The search's first side comes from it: the side the person was leaving the view to. The
     tracker's velocity cannot say: its motion model walks along the person's heading, so a
@@ -172,11 +181,19 @@ class BearingTrend:
             del self._t[0], self._b[0]
 
     def rate(self, now: float) -> Optional[float]:
-        """The slope, or None when fewer than two detections lie within ``window_s`` of the
-        newest, or the newest is older than 3 ``window_s`` at ``now`` (an old track's trend)."""
-        if len(self._t) < 2 or now - self._t[-1] > 3.0 * self.window_s:
-            return None  # (add keeps the times strictly increasing: two determine a slope)
-        return float(np.polyfit(np.asarray(self._t) - self._t[-1], np.asarray(self._b), 1)[0])
+        """The slope, or None when fewer than three detections lie within ``window_s`` of the
+        newest, the newest is older than 3 ``window_s`` at ``now`` (an old track's trend), or
+        the slope is not significant: |slope| <= ``TREND_SIGNIFICANCE`` se, se^2 = (sum of the
+        squared residuals / (n - 2)) / sum (t - mean t)^2 (two points have no residual to tell)."""
+        n = len(self._t)
+        if n < 3 or now - self._t[-1] > 3.0 * self.window_s:
+            return None  # (add keeps the times strictly increasing)
+        t = np.asarray(self._t) - self._t[-1]
+        b = np.asarray(self._b)
+        slope, intercept = np.polyfit(t, b, 1)
+        residual = b - (slope * t + intercept)
+        se = math.sqrt(float(residual @ residual) / (n - 2) / float(np.sum((t - t.mean()) ** 2)))
+        return float(slope) if abs(slope) > TREND_SIGNIFICANCE * se else None
 
 
 def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
@@ -252,8 +269,7 @@ class Search:
                 self._enter("following", now)
         elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
-            # the first side: the way the person was moving when last seen, at the search's
-            # start (a look later the measured trend may have expired, BearingTrend.rate)
+            # the first side: the way the person was moving when last seen, at the search's start
             self._choose_side(bearing_rate)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)

@@ -1,9 +1,11 @@
 """The search state machine: following -> searching (look, sweep, turn in place) -> given up."""
 import math
 
+import numpy as np
 import pytest
 
-from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma, look_offsets
+from services.controller.search import (TREND_SIGNIFICANCE, BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma,
+                                        look_offsets)
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
@@ -221,6 +223,30 @@ def test_bearing_trend_is_the_slope_of_the_last_detections_bearings():
     assert trend.rate(0.8) == pytest.approx(0.4)
     trend.add(2.0, -0.3)  # a second later: only this one within the window
     assert trend.rate(2.0) is None
+    two = BearingTrend(window_s=0.5)
+    two.add(0.0, 0.0)
+    two.add(0.1, 0.05)
+    assert two.rate(0.1) is None  # two points: a slope without a residual to judge it by
+
+
+def test_a_bearing_trend_within_its_noise_gives_no_side():
+    """The sway and the detections' noise make a slope of a few detections: its sign counts
+    only when the slope is beyond TREND_SIGNIFICANCE standard errors (the search takes the
+    tracker's side otherwise)."""
+    rng = np.random.default_rng(0)
+    noise = [float(x) for x in rng.normal(0.0, 0.02, 6)]  # 1.1 deg of scatter, no motion
+    still = BearingTrend(window_s=0.5)
+    leaving = BearingTrend(window_s=0.5)
+    for k, e in enumerate(noise):
+        still.add(0.08 * k, 0.1 + e)
+        leaving.add(0.08 * k, 0.1 + 0.8 * 0.08 * k + e)  # leaving to the left at 0.8 rad/s
+    t = np.arange(6) * 0.08
+    slope, intercept = np.polyfit(t, 0.1 + np.asarray(noise), 1)
+    residual = 0.1 + np.asarray(noise) - (slope * t + intercept)
+    se = math.sqrt(float(residual @ residual) / 4 / float(np.sum((t - t.mean()) ** 2)))
+    assert abs(slope) <= TREND_SIGNIFICANCE * se  # (this seed's scatter is not a trend ...)
+    assert still.rate(0.45) is None  # ... and gives no side
+    assert leaving.rate(0.45) == pytest.approx(0.8 + slope)  # a real one does, noise and all
 
 
 def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
