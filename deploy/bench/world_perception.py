@@ -11,8 +11,10 @@ processed, however long it takes, so the figures say what perception can do, not
 a loaded machine lets it run. Printed (JSON): frames, detections, detections while the
 print was fully hidden, range error rms of the detections (horizontal distance camera to
 print centre), detections nearer another person than the target, and the CPU time per
-frame of rendering and of perception (thread time: what the work costs, not the wait), and
-perception's per result path (``by_source``: frames, CPU ms p50, CPU s in all).
+frame of rendering and of perception (thread time: what the work costs, not the wait),
+perception's per result path (``by_source``: frames, CPU ms p50, CPU s in all), and the yaw
+error by the print's visible share (``yaw_error_deg``, :func:`yaw_error_summary`: of every
+detection, and of those that say they measured the yaw, ``Detection.yaw_measured``).
 
 ``--recording R.mcap`` (a ``follow sim --world realistic --record R.mcap`` run) replaces the walk
 by the frames perception processed in that closed-loop run (the recorded poses' frame_seq), in
@@ -40,7 +42,7 @@ from services.perception.service import PerceptionServiceConfig, build_perceptio
 from services.sim.people import default_pedestrians, pedestrian_poses, target_visibility  # noqa: E402
 from services.sim.scenarios import Scenario  # noqa: E402
 from shared.camera import sim_camera  # noqa: E402
-from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose  # noqa: E402
+from shared.geometry import TORSO_CENTRE_HEIGHT_M, camera_pose, wrap_angle  # noqa: E402
 from shared.messages import Header, SimTruth  # noqa: E402
 from shared.world import world_preset  # noqa: E402
 
@@ -59,6 +61,30 @@ def by_source(sources: list[str], cpu_s: list[float]) -> dict:
     for source in dict.fromkeys(sources):
         values = [c for s, c in zip(sources, cpu_s) if s == source]
         out[source] = [len(values), round(1000 * float(np.median(values)), 1), round(float(np.sum(values)), 3)]
+    return out
+
+
+#: the visible shares the yaw error is summarised over: [low, high)
+VISIBLE_BANDS = ((0.4, 0.7), (0.7, 0.9), (0.9, 1.01))
+
+
+def yaw_error_summary(rows: list[dict]) -> dict:
+    """Per visible band ("0.4-0.7", ...; rows' ``visible``), over the rows with a
+    ``yaw_error_deg``: the detections' count and |error| p50 / p90 and counts over 10 and 20
+    deg, all of them (``all``) and those with ``yaw_measured`` (``measured``). Empty bands
+    give a count of 0 and None for the percentiles."""
+    def figures(errors: list[float]) -> dict:
+        e = np.abs(np.asarray(errors, dtype=float))
+        if not e.size:
+            return {"n": 0, "p50": None, "p90": None, "over_10": 0, "over_20": 0}
+        return {"n": int(e.size), "p50": round(float(np.median(e)), 2), "p90": round(float(np.percentile(e, 90)), 2),
+                "over_10": int(np.sum(e > 10.0)), "over_20": int(np.sum(e > 20.0))}
+
+    out = {}
+    for low, high in VISIBLE_BANDS:
+        band = [r for r in rows if "yaw_error_deg" in r and low <= r["visible"] < high]
+        out[f"{low:g}-{min(high, 1.0):g}"] = {"all": figures([r["yaw_error_deg"] for r in band]),
+                                              "measured": figures([r["yaw_error_deg"] for r in band if r["yaw_measured"]])}
     return out
 
 
@@ -133,6 +159,11 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
             world_est = T[:3, :3] @ est + T[:3, 3]
             to_target = math.hypot(world_est[0] - p.x_m, world_est[1] - p.y_m)
             row["wrong"] = any(math.hypot(world_est[0] - x, world_est[1] - y) < to_target for x, y, _ in poses)
+            # the true yaw: the print's normal (the person's heading) against the line of sight
+            sight = math.atan2(p.y_m - T[1, 3], p.x_m - T[0, 3])
+            true_yaw = -wrap_angle(p.heading_rad - sight)
+            row["yaw_error_deg"] = math.degrees(wrap_angle(detection.pose.angles[2] - true_yaw))
+            row["yaw_measured"] = bool(detection.yaw_measured)
         rows.append(row)
     detected = [r for r in rows if r["detected"]]
     errors = np.array([r["range_error_m"] for r in detected if "range_error_m" in r])
@@ -149,6 +180,7 @@ def run(world_name: str, scenario_name: str, seconds: float, seed: int, distance
         "perception_cpu_ms_p50": round(1000 * float(np.median(perceive_cpu)), 1),
         "perception_cpu_ms_p95": round(1000 * float(np.percentile(perceive_cpu, 95)), 1),
         "perception_cpu_s": round(float(np.sum(perceive_cpu)), 3), "by_source": by_source(sources, perceive_cpu),
+        "yaw_error_deg": yaw_error_summary(rows),
     }
 
 

@@ -8,6 +8,11 @@ holds more than ``roi_max_pixels``. After a loss, search.py's plan: each search 
 one window (the last-seen place, the whole frame downsampled, a full-resolution quarter in
 turn), so a loss never stalls the frame rate.
 
+Yaw (``Detection.yaw_measured``): only a full homography of this frame's points measures it (an
+affine or similarity change of the last frame's, support.py, keeps that one's perspective; tracks
+the template did not confirm follow an occluder's edge unless they cover ``yaw_track_coverage``);
+the others place the target, fused as position only (docs/perception.md, session 12).
+
 Certainty (4.2) = inliers / ideal feature count, clipped to [0, 1]; the weight of the
 tracker's R_k (3.5) is w = 1 - n_i / n_t (n_i inliers, n_t matches).
 PTU errors (3.6): pan = -atan((u - cx) / fx), tilt = -atan((v - cy) / fy) for the
@@ -26,7 +31,7 @@ import numpy as np
 from services.perception.alignment import align_to_template, template_levels
 from services.perception.camera import UndistortedFrame, Undistorter
 from services.perception.homography import check_homography, estimate_homography, project, refine_homography_ecc
-from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, make_matcher
+from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, grid_coverage, make_matcher
 from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Correspondences, require_features
 from services.perception.plausibility import implausible, inlier_floor
 from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
@@ -100,6 +105,9 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
     #: last frame's H always uses alignment.LEVELS (2). 1 costs about a fifth less per alignment
     #: but lost blurred and shaken frames of the stress benchmark (docs/perception.md, session 11)
     align_fitted_max_level: int = 2
+    #: tracks the template did not confirm measure the yaw when they cover this share of a 4 x 4
+    #: grid over the template (module docstring, "Yaw"); 0: always
+    yaw_track_coverage: float = 0.75
 
     def validate(self) -> None:
         if self.matcher not in MATCHERS:
@@ -112,8 +120,8 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError("klt_max_unanchored >= 0 required")
         if self.klt_max_tracks < max(self.klt_min_tracks, 4):
             raise ValueError("klt_max_tracks >= klt_min_tracks (and 4) required")
-        if not 0 <= self.align_fitted_max_level <= 5:
-            raise ValueError("align_fitted_max_level in [0, 5] required")
+        if not (0 <= self.align_fitted_max_level <= 5 and 0 <= self.yaw_track_coverage <= 1):
+            raise ValueError("align_fitted_max_level in [0, 5] and yaw_track_coverage in [0, 1] required")
         if self.refine not in REFINEMENTS or not 1 <= self.ecc_iterations <= 500:
             raise ValueError(f"refine {self.refine!r}: use one of {', '.join(REFINEMENTS)} (ecc_iterations 1..500)")
         if not (0 <= self.min_inlier_fraction < 1 and self.outside_margin >= 0 and self.max_area_change > 1
@@ -150,6 +158,7 @@ class Detection:
     tilt_error_rad: float = 0.0
     processing_ms: float = 0.0
     matcher: str = ""
+    yaw_measured: bool = False  # False: the target placed, its yaw not measured (module docstring)
     source: str = ""  # which path produced it: "klt", "aligned" (the template from the last H) or a search.py region kind ("roi", "window", "centre", "coarse", "tile", "full")
     timestamp: float = 0.0
     extra: dict = field(default_factory=dict)
@@ -408,14 +417,16 @@ class Perception:
                 return Detection(False, f"implausibly oblique view ({view_angle:.0f} deg)", inliers=fit.n_inliers, **base)
             pan = -math.atan((u - camera.cx) / camera.fx)
             tilt = -math.atan((v - camera.cy) / camera.fy)
-        n_i, n_t = fit.n_inliers, max(1, len(corr))
+        n_i, n_t, coverage = fit.n_inliers, max(1, len(corr)), grid_coverage(template_pts, self.template.size)
         return Detection(
             True, "", H, pose, n_i, len(corr),
             certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source,
+            yaw_measured=pose is not None and supported.model == "homography" and (anchored or coverage >= cfg.yaw_track_coverage),
             extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored,
-                   "aligned": aligned is not None, "model": supported.model, "corner_error_px": supported.corner_error_px},
+                   "aligned": aligned is not None, "model": supported.model,
+                   "corner_error_px": supported.corner_error_px, "coverage": coverage},
         )
 
 

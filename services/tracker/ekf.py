@@ -49,6 +49,13 @@ from services.tracker.models import PoseSample
 from shared.odometry_history import OdometryHistory
 
 #: the motion models by their config name ([tracker] model)
+#: R's phi variance (rad^2) for a detection that did not measure phi (PoseSample.phi_measured):
+#: an infinite variance's finite stand-in, so that one update serves every model: the gain's
+#: phi column is P_phi / (P_phi + 1e6), under 1e-5 for any P_phi the filter reaches, and the
+#: position is fused as a 2-D measurement. (pi^2 / 3, a heading uniform on the circle, still
+#: let a 30 deg wrong phi turn the estimate by 4 deg in three frames.)
+UNMEASURED_PHI_VARIANCE = 1e6
+
 MODEL_CLASSES = {model.name: model for model in (models.ThesisModel, models.CtrvModel, ImmModel)}
 MODELS = tuple(MODEL_CLASSES)
 
@@ -261,6 +268,9 @@ class Tracker:
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight
+        if not sample.phi_measured:
+            R = R.copy()
+            R[2, 2] = UNMEASURED_PHI_VARIANCE
         if self._t_last is None or sample.t - self._t_last > c.lost_after_s:
             if not self._consistent_after_loss(sample, R):
                 self.counters.elsewhere += 1

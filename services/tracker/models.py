@@ -70,6 +70,8 @@ class PoseSample:
     tz: float
     phi: float
     weight: float = 1.0  # w = 1 - n_i / n_t (section 3.5)
+    #: False: phi was not measured (PoseMeasurement.yaw_measured): the position is fused, phi not
+    phi_measured: bool = True
 
     def vector(self) -> np.ndarray:
         return np.array([self.tx, self.tz, self.phi], dtype=float)

@@ -94,7 +94,8 @@ class TrackerNode:
             self._count("poses_undetected")
             return None
         tx, tz, phi = camera_to_base(msg.tx, msg.ty, msg.tz, msg.yaw, msg.frame_pan_rad, msg.frame_tilt_rad)
-        verdict = self.tracker.update(PoseSample(msg.header.capture_stamp, tx, tz, phi, msg.weight), arrived=now)
+        sample = PoseSample(msg.header.capture_stamp, tx, tz, phi, msg.weight, phi_measured=msg.yaw_measured)
+        verdict = self.tracker.update(sample, arrived=now)
         self._count(f"samples_{verdict}")
         if verdict not in ("init", "fused", "reset"):
             return None

@@ -114,6 +114,9 @@ class PoseMeasurement(Message):
     pixels, when detected (else empty); ``pan_error_rad`` and
     ``tilt_error_rad`` the angles from the optical axis to that centroid
     (3.6: alpha = atan(s (cx - xc) / f)), pan positive left, tilt positive up.
+    ``yaw_measured`` False: the frame placed the target (tx, ty, tz) but its points did not
+    measure the yaw (part of the print hidden: ``yaw`` is the last frame's perspective, or
+    follows tracks an occluder drags); fuse the position only.
     """
 
     TYPE: ClassVar[str] = "pose"
@@ -139,6 +142,7 @@ class PoseMeasurement(Message):
     matcher: str = ""
     processing_ms: Finite = 0.0
     corners: Annotated[list[Finite], Meta(max_length=8)] = field(default_factory=list)
+    yaw_measured: bool = True
 
     def validate(self) -> None:
         if len(self.corners) not in (0, 8):

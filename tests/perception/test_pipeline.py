@@ -233,3 +233,47 @@ def test_fewer_klt_tracks_than_their_floor_are_refused():
     with pytest.raises(ValueError, match="klt_max_tracks"):
         PerceptionConfig(klt_max_tracks=10, klt_min_tracks=20).validate()
     PerceptionConfig(klt_max_tracks=50).validate()
+
+
+def test_a_target_mostly_hidden_is_placed_but_its_yaw_is_not_measured(enrolment, camera, render):
+    """A flat occluder over the right 60 % of the target: the points left carry only an affine
+    change of the last frame's homography (support.py), whose perspective (the yaw) is that
+    frame's; the detections place the target and say the yaw is not measured."""
+    perception = make(enrolment, camera, matcher="klt")
+    first = perception.process(render(yaw_deg=10, tz=1.7)[0])
+    assert first.detected and first.yaw_measured
+    left, right = first.corners[:, 0].min(), first.corners[:, 0].max()
+    for k in range(1, 4):
+        frame, _, _ = render(yaw_deg=10 + 0.3 * k, tz=1.7, tx=0.005 * k)
+        frame = frame.copy()
+        frame[:, int(left + 0.4 * (right - left)):] = 90
+        d = perception.process(frame)
+        assert d.detected and d.extra["model"] != "homography", (d.reason, d.extra.get("model"))
+        assert not d.yaw_measured
+        assert abs(d.pose.tz - 1.7) < 0.05 and abs(d.pose.tx - 0.005 * k) < 0.02
+
+
+def test_tracks_the_template_does_not_confirm_measure_the_yaw_only_over_the_whole_target(enrolment, camera, render, monkeypatch):
+    """Frame-to-frame tracks follow whatever they sit on (an occluder's edge drags them): a
+    homography of tracks the template did not confirm measures the yaw while they cover the
+    target (yaw_track_coverage), not once they are left on a part of it. The descriptors'
+    detections (matched to the template) measure it."""
+    import services.perception.pipeline as pipeline
+
+    perception = make(enrolment, camera, matcher="klt", klt_max_unanchored=2, klt_min_tracks=8)
+    frames = [render(yaw_deg=5 + k, tz=1.7, tx=0.005 * k)[0] for k in range(4)]
+    assert perception.process(frames[0]).yaw_measured
+    monkeypatch.setattr(pipeline, "align_to_template", lambda *args, **kwargs: None)  # the template never agrees
+    whole = perception.process(frames[1])
+    assert whole.source == "klt" and whole.extra["coverage"] >= 0.75 and whole.yaw_measured
+    klt = perception.klt
+    klt.keep(klt.template_pts[:, 0] < 0.4 * perception.template.size[0])  # tracks on the left 40 % only
+    part = perception.process(frames[2])
+    assert part.source == "klt" and part.extra["coverage"] < 0.75 and not part.yaw_measured
+    anchored = perception.process(frames[3])
+    assert anchored.source == "roi" and anchored.yaw_measured
+
+
+def test_the_yaw_coverage_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="yaw_track_coverage"):
+        PerceptionConfig(yaw_track_coverage=1.5).validate()

@@ -89,6 +89,29 @@ def test_gate_rejects_a_wild_measurement_and_resets_after_several(model):
     assert tracker.estimate(t + 0.25).tz == pytest.approx(4.0, abs=0.05)
 
 
+@pytest.mark.parametrize("model", MODELS + ("imm",))
+def test_a_detection_without_a_measured_phi_moves_the_position_not_the_heading(model):
+    """A passer-by hides half of the print: its detections place the target but their phi is
+    30 deg off (PoseSample.phi_measured False). The position is fused as with phi measured;
+    the phi they carry changes nothing (as if it were the right one), where measured it turns
+    the estimate by degrees."""
+    def fuse(phi_deg, measured):
+        tracker = Tracker(TrackerConfig(model=model))
+        t = feed_straight(tracker)
+        for k in range(1, 4):
+            tracker.add_odometry(t + k / 12.0, 0.0, 0.0, 0.0)
+            sample = PoseSample(t + k / 12.0, 0.0, 1.6, math.radians(phi_deg), 0.3, phi_measured=measured)
+            assert tracker.update(sample) == "fused"
+        est = tracker.estimate(t + 3 / 12.0)
+        return np.array([est.tx, est.tz]), math.degrees(est.phi)
+
+    (hidden, hidden_phi), (right, right_phi) = fuse(30.0, False), fuse(0.0, False)
+    (kept, kept_phi), (wrong, wrong_phi) = fuse(0.0, True), fuse(30.0, True)
+    assert np.allclose(hidden, kept, atol=0.02) and hidden[1] > 1.55  # the position fused, toward the samples
+    assert np.allclose(hidden, right) and abs(hidden_phi - right_phi) < 0.01, (hidden_phi, right_phi)
+    assert abs(wrong_phi - kept_phi) > 5.0, (wrong_phi, kept_phi)
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_bad_input_is_refused_never_fused(model):
     tracker = Tracker(TrackerConfig(model=model))

@@ -63,3 +63,20 @@ def test_silent_after_s_is_configurable_and_checked():
     for bad in (0.0, -1.0, 2.5):  # 2.5 s: beyond lost_after_s, it could never act first
         with pytest.raises(configlib.ConfigError):
             configlib.section(TrackerConfig, {"silent_after_s": bad}, "tracker")
+
+
+def test_a_pose_whose_yaw_was_not_measured_is_fused_without_it():
+    """PoseMeasurement.yaw_measured False (perception placed the target but could not measure
+    its yaw), as it comes over the bus: the tracker fuses the position and leaves phi."""
+    node = TrackerNode(TrackerConfig())
+    for k in range(12):
+        feed(node, k, 100.0 + k / 12.0)
+    before = node.tracker.estimate(100.0 + 11 / 12.0)
+    t = 100.0 + 12 / 12.0
+    turned = PoseMeasurement(Header(12, t, t - 0.05), detected=True, tx=0.0, ty=0.0, tz=1.6, yaw=0.6, weight=0.8,
+                             yaw_measured=False)
+    received = PoseMeasurement.decode(turned.encode())
+    assert received.yaw_measured is False and PoseMeasurement.decode(pose(13, t).encode()).yaw_measured is True
+    assert node.on_pose(received, t) is not None
+    after = node.tracker.estimate(t - 0.05)
+    assert after.tz > before.tz + 0.02 and abs(after.phi - before.phi) < 0.01

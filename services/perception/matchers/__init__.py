@@ -12,7 +12,7 @@ from __future__ import annotations
 from services.perception.matchers.base import Correspondences, Matcher
 from services.perception.matchers.descriptors import DescriptorMatcher
 from services.perception.matchers.ferns import FernsMatcher
-from services.perception.matchers.klt import KltTracker
+from services.perception.matchers.klt import KltTracker, grid_coverage
 
 MATCHERS = ("sift", "asift", "orb", "klt", "ferns")
 #: Template warps each matcher wants by default (template.WARP_PRESETS).
@@ -30,4 +30,4 @@ def make_matcher(name: str, max_features: int = 1000) -> Matcher:
     raise ValueError(f"unknown matcher {name!r}; use one of {', '.join(MATCHERS)}")
 
 
-__all__ = ["Correspondences", "Matcher", "DescriptorMatcher", "FernsMatcher", "KltTracker", "MATCHERS", "DEFAULT_WARPS", "make_matcher"]
+__all__ = ["Correspondences", "Matcher", "DescriptorMatcher", "FernsMatcher", "KltTracker", "grid_coverage", "MATCHERS", "DEFAULT_WARPS", "make_matcher"]

@@ -31,6 +31,16 @@ from services.perception.template import Template
 SEED_MARGIN_PX = 4
 
 
+
+def grid_coverage(template_pts: np.ndarray, template_size: tuple[int, int], cells: int = 4) -> float:
+    """Share of a ``cells`` x ``cells`` grid over the template holding at least one of the
+    points ``template_pts`` (N, 2, template pixels)."""
+    if len(template_pts) == 0:
+        return 0.0
+    w, h = template_size
+    ij = np.floor(np.asarray(template_pts) / [w / cells, h / cells]).astype(int).clip(0, cells - 1)
+    return np.count_nonzero(np.bincount(ij[:, 1] * cells + ij[:, 0], minlength=cells * cells)) / float(cells * cells)
+
 class KltTracker:
     name = "klt"
 
@@ -89,11 +99,7 @@ class KltTracker:
         stay high while the tracks shrink to one corner of the target (an occluder that swept
         across it leaves them on the side it passed last), and a fit from one corner
         extrapolates badly to the rest."""
-        if len(self.template_pts) == 0:
-            return 0.0
-        w, h = template_size
-        ij = np.floor(self.template_pts / [w / cells, h / cells]).astype(int).clip(0, cells - 1)
-        return np.count_nonzero(np.bincount(ij[:, 1] * cells + ij[:, 0], minlength=cells * cells)) / float(cells * cells)
+        return grid_coverage(self.template_pts, template_size, cells)
 
     def start_from_template(self, template: Template) -> int:
         """Tracks on the template itself (a cold start for an image pair: the template is the previous frame)."""
