@@ -20,8 +20,10 @@ time, and says what to do:
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
   overlap, out to one side and back, then the other), first toward the side the person was
-  leaving the view to, holding each look for the move (at the speed the PTU is asked to slew at,
-  ``[controller.ptu] speed_rad_s``) and ``look_s``. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
+  leaving the view to (the bearing's rate when the search starts: a significant trend of the
+  last detections, else the tracker's), holding each look for ``look_s`` once the PTU got
+  there at the speed it is asked to slew at (``[controller.ptu] speed_rad_s``), also when the
+  look widens with the uncertainty on the way. A camera that sweeps continuously sees nothing: at the PTU's 51 deg/s
   the sim's 20 ms exposure smears the frame by about 10 px, and perception found no one in a single frame of a 4 s sweep (the person in
   view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
@@ -146,10 +148,19 @@ def bearing_rate(tx: float, tz: float, vx: float, vz: float) -> float:
     return (tx * vz - tz * vx) / r2 if r2 >= 1e-6 else 0.0
 
 
+#: a bearing trend counts when its slope is this many standard errors from zero (a t-test at
+#: about 95 %); not fitted: over 215 recorded realistic ``escape`` search starts, 1, 2 and 3 put
+#: the first look on the person's side in 74, 76 and 75 of the 113 with the person more than
+#: 25 deg off the searched bearing, against 69 taking every slope's sign (session 12)
+TREND_SIGNIFICANCE = 2.0
+
+
 class BearingTrend:
     """The rate (rad/s, positive left) at which the person's measured bearing moved over their
     last detections: the least-squares slope of (capture time, base-frame bearing: the frame's
-    pan plus the centroid's offset) over the newest ``window_s``; None with fewer than two.
+    pan plus the centroid's offset) over the newest ``window_s``; None with fewer than three,
+    or when the slope is within ``TREND_SIGNIFICANCE`` standard errors of zero (its sign is the
+    gait's sway and the detections' noise: the search then takes the tracker's side).
 
     The search's first side comes from it: the side the person was leaving the view to. The
     tracker's velocity cannot say: its motion model walks along the person's heading, so a
@@ -170,11 +181,19 @@ class BearingTrend:
             del self._t[0], self._b[0]
 
     def rate(self, now: float) -> Optional[float]:
-        """The slope, or None when fewer than two detections lie within ``window_s`` of the
-        newest, or the newest is older than 3 ``window_s`` at ``now`` (an old track's trend)."""
-        if len(self._t) < 2 or now - self._t[-1] > 3.0 * self.window_s:
-            return None  # (add keeps the times strictly increasing: two determine a slope)
-        return float(np.polyfit(np.asarray(self._t) - self._t[-1], np.asarray(self._b), 1)[0])
+        """The slope, or None when fewer than three detections lie within ``window_s`` of the
+        newest, the newest is older than 3 ``window_s`` at ``now`` (an old track's trend), or
+        the slope is not significant: |slope| <= ``TREND_SIGNIFICANCE`` se, se^2 = (sum of the
+        squared residuals / (n - 2)) / sum (t - mean t)^2 (two points have no residual to tell)."""
+        n = len(self._t)
+        if n < 3 or now - self._t[-1] > 3.0 * self.window_s:
+            return None  # (add keeps the times strictly increasing)
+        t = np.asarray(self._t) - self._t[-1]
+        b = np.asarray(self._b)
+        slope, intercept = np.polyfit(t, b, 1)
+        residual = b - (slope * t + intercept)
+        se = math.sqrt(float(residual @ residual) / (n - 2) / float(np.sum((t - t.mean()) ** 2)))
+        return float(slope) if abs(slope) > TREND_SIGNIFICANCE * se else None
 
 
 def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
@@ -204,15 +223,22 @@ class Search:
         self.since = 0.0
         self.bearing = 0.0
         self._seen_target = False
-        self._look_from = 0.0  # when the search's current look began
+        self._arrive = 0.0  # when the PTU gets to the current look (at pan_speed_rad_s); it holds look_s
         self._look = 0  # which look of the cycle (look_offsets; its width changes with the uncertainty)
-        self._look_for = self.config.look_s  # how long the current look lasts: its move and look_s
+        self._look_offset = 0.0  # the current look's offset from the searched bearing, unsigned
         self._side = 1.0  # the sweep's first side: +1 left, -1 right
+        self._sided = False  # the first side was chosen (from the bearing's rate)
 
     def _enter(self, state: str, now: float) -> None:
         self.state = state
-        self.since = self._look_from = now
-        self._look, self._look_for, self._side = 0, self.config.look_s, 1.0
+        self.since = self._arrive = now
+        self._look, self._side, self._look_offset = 0, 1.0, 0.0
+        self._sided = False
+
+    def _choose_side(self, bearing_rate: float) -> None:
+        """The sweep's first side: the way the bearing moved (unchanged when it did not)."""
+        if not self._sided and bearing_rate != 0.0 and math.isfinite(bearing_rate):
+            self._side, self._sided = math.copysign(1.0, bearing_rate), True
 
     def sweep_half_width(self, sigma: Optional[float]) -> float:
         """How far either side of the predicted bearing to sweep for a bearing uncertainty of
@@ -243,11 +269,13 @@ class Search:
                 self._enter("following", now)
         elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
+            # the first side: the way the person was moving when last seen, at the search's start
+            self._choose_side(bearing_rate)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):
             # nothing looks at the frames: hold the bearing, look (and sweep) again later
-            self._look_from, self._look, self._look_for = now, 0, c.look_s
+            self._arrive, self._look, self._look_offset = now, 0, 0.0
         changed = self.state != before
         if self.state == "following":
             return SearchStep("following", self.since, 0.0, None, 0.0, changed)
@@ -257,14 +285,18 @@ class Search:
         centre = min(max(self.bearing, -reach), reach)
         half = self.sweep_half_width(bearing_sigma if predicted_bearing is not None else None)
         looks = look_offsets(half, c.look_step_rad)
-        if now - self._look_from > self._look_for and len(looks) > 1:  # on to the next look
-            if self._look == 0 and bearing_rate != 0.0 and math.isfinite(bearing_rate):
-                self._side = math.copysign(1.0, bearing_rate)
-            before_offset = looks[self._look % len(looks)]
+        if now - self._arrive > c.look_s and len(looks) > 1:  # on to the next look
+            if self._look == 0:
+                self._choose_side(bearing_rate)
             self._look += 1
-            move = abs(looks[self._look % len(looks)] - before_offset)
-            self._look_from, self._look_for = now, move / self.pan_speed_rad_s + c.look_s
-        offset = self._side * looks[self._look % len(looks)]
+        # each look holds look_s once the PTU got there: its move at pan_speed_rad_s, also when
+        # the look moves on while the PTU is on its way (it widens with the uncertainty; a look
+        # timed by its first, narrower move ended before the PTU got there)
+        move = abs(looks[self._look % len(looks)] - self._look_offset)
+        if move > 0.0:
+            self._arrive = max(self._arrive, now) + move / self.pan_speed_rad_s
+        self._look_offset = looks[self._look % len(looks)]
+        offset = self._side * self._look_offset
         pan = min(max(centre + offset, -reach), reach)
         omega = math.copysign(c.turn_rate_rad_s, self.bearing) if abs(self.bearing) > reach else 0.0
         far = predicted_range_m is not None and predicted_range_m > c.pursue_beyond_m

@@ -1,9 +1,11 @@
 """The search state machine: following -> searching (look, sweep, turn in place) -> given up."""
 import math
 
+import numpy as np
 import pytest
 
-from services.controller.search import BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma, look_offsets
+from services.controller.search import (TREND_SIGNIFICANCE, BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma,
+                                        look_offsets)
 
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
@@ -221,3 +223,68 @@ def test_bearing_trend_is_the_slope_of_the_last_detections_bearings():
     assert trend.rate(0.8) == pytest.approx(0.4)
     trend.add(2.0, -0.3)  # a second later: only this one within the window
     assert trend.rate(2.0) is None
+    two = BearingTrend(window_s=0.5)
+    two.add(0.0, 0.0)
+    two.add(0.1, 0.05)
+    assert two.rate(0.1) is None  # two points: a slope without a residual to judge it by
+
+
+def test_a_bearing_trend_within_its_noise_gives_no_side():
+    """The sway and the detections' noise make a slope of a few detections: its sign counts
+    only when the slope is beyond TREND_SIGNIFICANCE standard errors (the search takes the
+    tracker's side otherwise)."""
+    rng = np.random.default_rng(0)
+    noise = [float(x) for x in rng.normal(0.0, 0.02, 6)]  # 1.1 deg of scatter, no motion
+    still = BearingTrend(window_s=0.5)
+    leaving = BearingTrend(window_s=0.5)
+    for k, e in enumerate(noise):
+        still.add(0.08 * k, 0.1 + e)
+        leaving.add(0.08 * k, 0.1 + 0.8 * 0.08 * k + e)  # leaving to the left at 0.8 rad/s
+    t = np.arange(6) * 0.08
+    slope, intercept = np.polyfit(t, 0.1 + np.asarray(noise), 1)
+    residual = 0.1 + np.asarray(noise) - (slope * t + intercept)
+    se = math.sqrt(float(residual @ residual) / 4 / float(np.sum((t - t.mean()) ** 2)))
+    assert abs(slope) <= TREND_SIGNIFICANCE * se  # (this seed's scatter is not a trend ...)
+    assert still.rate(0.45) is None  # ... and gives no side
+    assert leaving.rate(0.45) == pytest.approx(0.8 + slope)  # a real one does, noise and all
+
+
+def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
+    """The search looks at the prediction, then first on the side the bearing was moving to when
+    the search began (the measured trend then: it may be gone by the end of that look, and an
+    unknown rate later does not change the side)."""
+    config = SearchConfig(search_after_s=1.0, look_s=0.3, sweep_half_width_rad=math.radians(40),
+                          look_step_rad=math.radians(40), view_half_width_rad=0.0)
+    for rate, side in ((-0.8, -1.0), (0.8, 1.0)):
+        search = Search(config, PAN_SPEED)
+        search.step("tracking", 0.2, 0.05, 0.0)
+        first = search.step("predicting", 0.2, 1.1, 1.1, None, rate)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(0.2)  # the prediction first
+        pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0).pan_rad for k in range(1, 60)]
+        looks = holds([first.pan_rad] + pans, 0.05)
+        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
+                                                                  (0.0, math.radians(40), 0.0, -math.radians(40))]
+        assert looks[1][1] == pytest.approx(math.radians(40) / PAN_SPEED + 0.3, abs=0.06)  # its move and look_s
+
+
+def test_a_look_that_widens_on_the_way_holds_look_s_after_the_ptu_got_there():
+    """The looks open out as the coasted prediction's uncertainty grows: a look that widens while
+    the PTU slews to it still holds look_s once the PTU (at pan_speed) reached its final angle,
+    rather than ending on the time its first, narrower move took."""
+    config = SearchConfig(look_s=0.3, sweep_half_width_rad=math.radians(40), look_step_rad=math.radians(40),
+                          view_half_width_rad=0.0, sweep_sigmas=1.0)
+    search = Search(config, PAN_SPEED)
+    search.step("tracking", 0.0, 0.05, 0.0)
+    dt, pans = 0.01, []
+    for k in range(200):  # sigma grows 10 -> 40 deg over the first 0.75 s, at 40 deg/s (the PTU: 80)
+        t = 1.0 + k * dt
+        sigma = math.radians(min(10.0 + 40.0 * (t - 1.0), 40.0))
+        pans.append(search.step("lost", 0.0, 3.0, t, sigma, 0.5).pan_rad)
+    looks = holds(pans, dt)
+    assert looks[0][0] == 0.0 and looks[0][1] == pytest.approx(0.3, abs=0.02)  # the prediction
+    widening = [p for p in pans if p > 0]
+    assert max(widening) == pytest.approx(math.radians(40))
+    # the side look: from when it began (1.3 s) until the PTU, slewing at 80 deg/s toward an angle
+    # that grew to 40 deg, got there (0.5 s), and look_s more
+    side = sum(dt for p in pans if p > 0)
+    assert side == pytest.approx(0.5 + 0.3, abs=0.03)
