@@ -34,7 +34,7 @@ from services.perception.homography import check_homography, estimate_homography
 from services.perception.matchers import DEFAULT_WARPS, MATCHERS, KltTracker, grid_coverage, make_matcher
 from services.perception.matchers.base import MIN_TEMPLATE_FEATURES, Correspondences, require_features
 from services.perception.plausibility import implausible, inlier_floor
-from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography
+from services.perception.pose import POSE_METHODS, Pose, PoseError, pose_from_homography, yaw_sigma
 from services.perception.search import bounding_box, grow_box, search_region
 from services.perception.support import supported_model
 from services.perception.template import Template, TemplateError, as_gray
@@ -159,6 +159,7 @@ class Detection:
     processing_ms: float = 0.0
     matcher: str = ""
     yaw_measured: bool = False  # False: the target placed, its yaw not measured (module docstring)
+    yaw_sigma_rad: float = math.inf  # the yaw's first-order standard deviation (pose.yaw_sigma)
     source: str = ""  # which path produced it: "klt", "aligned" (the template from the last H) or a search.py region kind ("roi", "window", "centre", "coarse", "tile", "full")
     timestamp: float = 0.0
     extra: dict = field(default_factory=dict)
@@ -415,8 +416,7 @@ class Perception:
             view_angle = math.degrees(math.acos(min(1.0, float(normal @ pose.t) / float(np.linalg.norm(pose.t)))))
             if view_angle > cfg.max_view_angle_deg:
                 return Detection(False, f"implausibly oblique view ({view_angle:.0f} deg)", inliers=fit.n_inliers, **base)
-            pan = -math.atan((u - camera.cx) / camera.fx)
-            tilt = -math.atan((v - camera.cy) / camera.fy)
+            pan, tilt = -math.atan((u - camera.cx) / camera.fx), -math.atan((v - camera.cy) / camera.fy)
         n_i, n_t, coverage = fit.n_inliers, max(1, len(corr)), grid_coverage(template_pts, self.template.size)
         return Detection(
             True, "", H, pose, n_i, len(corr),
@@ -424,9 +424,9 @@ class Perception:
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source,
             yaw_measured=pose is not None and supported.model == "homography" and (anchored or coverage >= cfg.yaw_track_coverage),
-            extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored,
-                   "aligned": aligned is not None, "model": supported.model,
-                   "corner_error_px": supported.corner_error_px, "coverage": coverage},
+            yaw_sigma_rad=yaw_sigma(pose, camera.K, self.template.plane, template_pts, cfg.support_sigma_px) if pose else math.inf,
+            extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored, "aligned": aligned is not None,
+                   "model": supported.model, "corner_error_px": supported.corner_error_px, "coverage": coverage},
         )
 
 

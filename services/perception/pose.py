@@ -215,3 +215,30 @@ def pose_from_homography(
     if not (np.all(np.isfinite(pose.R)) and np.all(np.isfinite(pose.t))) or pose.tz <= 0:
         raise PoseError("pose not in front of the camera")
     return pose
+
+
+def yaw_sigma(pose: Pose, K: np.ndarray, frame: PlaneFrame, template_pts: np.ndarray, sigma_px: float) -> float:
+    """Standard deviation (rad) of the yaw of ``pose`` fitted by least squares to the points
+    ``template_pts`` (template pixels) with ``sigma_px`` of independent image noise each:
+    first-order propagation, cov(rvec, t) = sigma^2 (J^T J)^-1 with J the Jacobian of the
+    projected points (cv2.projectPoints), var(yaw) = g^T cov g with g the yaw's gradient in the
+    rotation vector. Infinite when the points cannot determine the pose (fewer than 4,
+    collinear). On the realistic sim's detections the yaw error grows with it (p50 1.8 deg
+    under 2 deg of it, 5.7 over 8: docs/perception.md, session 12)."""
+    obj = frame.to_plane(template_pts)
+    if len(obj) < 4:
+        return math.inf
+    rvec = cv2.Rodrigues(_closest_rotation(np.asarray(pose.R, dtype=np.float64)))[0]
+    tvec = np.asarray(pose.t, dtype=np.float64).reshape(3, 1)
+    J = cv2.projectPoints(obj, rvec, tvec, K, None)[1][:, :6]
+    normal = J.T @ J
+    if not np.all(np.isfinite(normal)) or np.linalg.cond(normal) > 1e14:
+        return math.inf
+    g, step = np.zeros(6), 1e-6
+    for i in range(3):  # the yaw's gradient in the rotation vector, by central differences
+        d = np.zeros((3, 1))
+        d[i] = step
+        change = euler_from_matrix(cv2.Rodrigues(rvec + d)[0])[2] - euler_from_matrix(cv2.Rodrigues(rvec - d)[0])[2]
+        g[i] = math.remainder(change, 2.0 * math.pi) / (2.0 * step)
+    variance = float(g @ np.linalg.solve(normal, g)) * sigma_px**2
+    return math.sqrt(variance) if math.isfinite(variance) and variance >= 0 else math.inf

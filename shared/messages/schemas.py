@@ -116,7 +116,9 @@ class PoseMeasurement(Message):
     (3.6: alpha = atan(s (cx - xc) / f)), pan positive left, tilt positive up.
     ``yaw_measured`` False: the frame placed the target (tx, ty, tz) but its points did not
     measure the yaw (part of the print hidden: ``yaw`` is the last frame's perspective, or
-    follows tracks an occluder drags); fuse the position only.
+    follows tracks an occluder drags); fuse the position only. ``yaw_sigma_rad``: the yaw's
+    standard deviation from the points' layout (first order, 1 px per point; at most pi; 0 =
+    not given).
     """
 
     TYPE: ClassVar[str] = "pose"
@@ -143,6 +145,7 @@ class PoseMeasurement(Message):
     processing_ms: Finite = 0.0
     corners: Annotated[list[Finite], Meta(max_length=8)] = field(default_factory=list)
     yaw_measured: bool = True
+    yaw_sigma_rad: Finite = 0.0
 
     def validate(self) -> None:
         if len(self.corners) not in (0, 8):

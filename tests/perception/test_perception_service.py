@@ -81,6 +81,7 @@ async def test_frames_in_poses_out_garbage_and_stale_refused(hub_endpoint, tmp_p
             assert pose.header.capture_stamp == source.header.capture_stamp
             assert pose.frame_pan_rad == pytest.approx(source.pan_rad) and pose.frame_tilt_rad == pytest.approx(-0.02)
             assert abs(pose.tz - 1.8) < 0.05 and abs(pose.yaw - 0.349) < 0.03 and pose.matcher == PerceptionConfig().matcher
+            assert pose.yaw_measured and 0 < pose.yaw_sigma_rad < 0.1  # a clear view, its points all over the target
             assert 0 < pose.certainty <= 1 and 0 <= pose.weight < 1 and pose.inliers <= pose.matches
         counters = status["last"].counters
         assert counters["stale_frames"] >= 1 and status["last"].rejected >= rejected_before + 8

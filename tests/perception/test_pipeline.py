@@ -241,7 +241,7 @@ def test_a_target_mostly_hidden_is_placed_but_its_yaw_is_not_measured(enrolment,
     frame's; the detections place the target and say the yaw is not measured."""
     perception = make(enrolment, camera, matcher="klt")
     first = perception.process(render(yaw_deg=10, tz=1.7)[0])
-    assert first.detected and first.yaw_measured
+    assert first.detected and first.yaw_measured and 0 < first.yaw_sigma_rad < math.radians(5)
     left, right = first.corners[:, 0].min(), first.corners[:, 0].max()
     for k in range(1, 4):
         frame, _, _ = render(yaw_deg=10 + 0.3 * k, tz=1.7, tx=0.005 * k)

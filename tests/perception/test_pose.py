@@ -74,3 +74,28 @@ def test_pose_sim_thesis_close_to_tables_and_best_far_better():
     # more features, smaller errors (tables 4.4, 4.5)
     assert thesis["pearson"]["yaw_vs_features"] < -0.1
     assert thesis["pearson"]["yaw_vs_certainty"] < -0.1
+
+
+def test_the_yaw_sigma_predicts_the_spread_of_noisy_fits_and_grows_for_a_cluster():
+    """pose.yaw_sigma (first-order) against the yaw's standard deviation over PnP + LM fits to
+    the same points with 1 px of Gaussian noise (seeded): within 20 %; the points of a quarter
+    of the template (the rest hidden) give a sigma several times larger; under 4 points, inf."""
+    import cv2
+
+    from services.perception.pose import Pose, yaw_sigma
+
+    R, t = matrix_from_euler(0.0, 0.0, math.radians(20.0)), np.array([0.05, 0.0, 1.8])
+    grid = np.array([(x, y) for x in np.linspace(5, 134, 9) for y in np.linspace(5, 170, 11)])
+    sigma = yaw_sigma(Pose(R, t), K, FRAME, grid, 1.0)
+    obj = FRAME.to_plane(grid)
+    image = cv2.projectPoints(obj, cv2.Rodrigues(R)[0], t, K, None)[0].reshape(-1, 2)
+    rng = np.random.default_rng(0)
+    yaws = []
+    for _ in range(300):
+        noisy = image + rng.normal(0.0, 1.0, image.shape)
+        pose = pose_from_homography(homography_of(R, t), K, FRAME, "best", grid, noisy)
+        yaws.append(pose.angles[2])
+    assert sigma == pytest.approx(float(np.std(yaws)), rel=0.2)
+    quarter = grid[grid[:, 0] < 40]
+    assert yaw_sigma(Pose(R, t), K, FRAME, quarter, 1.0) > 3 * sigma
+    assert yaw_sigma(Pose(R, t), K, FRAME, grid[:3], 1.0) == math.inf
