@@ -222,23 +222,22 @@ def yaw_sigma(pose: Pose, K: np.ndarray, frame: PlaneFrame, template_pts: np.nda
     ``template_pts`` (template pixels) with ``sigma_px`` of independent image noise each:
     first-order propagation, cov(rvec, t) = sigma^2 (J^T J)^-1 with J the Jacobian of the
     projected points (cv2.projectPoints), var(yaw) = g^T cov g with g the yaw's gradient in the
-    rotation vector. Infinite when the points cannot determine the pose (fewer than 4,
+    rotation vector (yaw = atan2(r13, r33), chained through cv2.Rodrigues' Jacobian). Infinite when the points cannot determine the pose (fewer than 4,
     collinear). On the realistic sim's detections the yaw error grows with it (p50 1.8 deg
     under 2 deg of it, 5.7 over 8: docs/perception.md, session 12)."""
     obj = frame.to_plane(template_pts)
     if len(obj) < 4:
         return math.inf
-    rvec = cv2.Rodrigues(_closest_rotation(np.asarray(pose.R, dtype=np.float64)))[0]
+    rvec = cv2.Rodrigues(np.asarray(pose.R, dtype=np.float64))[0]  # the closest rotation's (OpenCV orthonormalises)
+    R, dR = cv2.Rodrigues(rvec)  # dR (3, 9): d R (row-major) / d rvec
     tvec = np.asarray(pose.t, dtype=np.float64).reshape(3, 1)
     J = cv2.projectPoints(obj, rvec, tvec, K, None)[1][:, :6]
-    normal = J.T @ J
-    if not np.all(np.isfinite(normal)) or np.linalg.cond(normal) > 1e14:
+    r13, r33 = R[0, 2], R[2, 2]
+    g = np.zeros(6)
+    g[:3] = (r33 * dR[:, 2] - r13 * dR[:, 8]) / max(r13 * r13 + r33 * r33, 1e-12)
+    try:  # g^T (J^T J)^-1 g = |L^-1 g|^2 with J^T J = L L^T; not positive definite: undetermined
+        y = np.linalg.solve(np.linalg.cholesky(J.T @ J), g)
+    except np.linalg.LinAlgError:
         return math.inf
-    g, step = np.zeros(6), 1e-6
-    for i in range(3):  # the yaw's gradient in the rotation vector, by central differences
-        d = np.zeros((3, 1))
-        d[i] = step
-        change = euler_from_matrix(cv2.Rodrigues(rvec + d)[0])[2] - euler_from_matrix(cv2.Rodrigues(rvec - d)[0])[2]
-        g[i] = math.remainder(change, 2.0 * math.pi) / (2.0 * step)
-    variance = float(g @ np.linalg.solve(normal, g)) * sigma_px**2
-    return math.sqrt(variance) if math.isfinite(variance) and variance >= 0 else math.inf
+    variance = float(y @ y) * sigma_px**2
+    return math.sqrt(variance) if math.isfinite(variance) else math.inf
