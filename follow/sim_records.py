@@ -45,6 +45,7 @@ class PoseSample:
     tz: float
     yaw: float
     inliers: int
+    yaw_measured: bool = True  # PoseMeasurement.yaw_measured (False: the position only)
 
 
 @dataclass(frozen=True, slots=True)

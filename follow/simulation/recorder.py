@@ -43,7 +43,7 @@ class Recorder:
         k = bus.keys
         bus.subscribe(k.truth, SimTruth, lambda m: rec.truth.append(truth_sample(m)))
         bus.subscribe(k.pose, PoseMeasurement, lambda m: rec.poses.append(
-            PoseSample(m.header.capture_stamp, m.header.stamp, m.detected, m.tx, m.tz, m.yaw, m.inliers)))
+            PoseSample(m.header.capture_stamp, m.header.stamp, m.detected, m.tx, m.tz, m.yaw, m.inliers, m.yaw_measured)))
         bus.subscribe(k.state, TrackerState, lambda m: rec.states.append(
             StateSample(m.header.stamp, m.header.capture_stamp, m.status, m.tx, m.tz, m.phi, m.bearing_rad)))
         bus.subscribe(k.cmd_vel, VelocityCommand, lambda m: rec.commands.append(

@@ -24,7 +24,7 @@ and in every heartbeat's ``no_calibration`` counter, never the sim's lens on rea
 Counters in the heartbeat: ``frames``, ``processed``, ``detected``, ``dropped_frames``
 (overwritten before processing), ``stale_frames``, ``bad_frames``, ``frames_rewritten``
 (read in place from capture's ring and rewritten before the copy out was complete: dropped),
-``published``; per path that made the frame's result (Detection.source: ``klt``, ``aligned``, or
+``published``, ``yaw_unmeasured`` (detections placed, their yaw not measured: a part hidden); per path that made the frame's result (Detection.source: ``klt``, ``aligned``, or
 a search's region kind, search.py), ``frames_<source>`` and ``cpu_ms_<source>`` (the processing
 thread's CPU time for those frames, OpenCV's helper threads not included): where the time goes.
 """
@@ -183,7 +183,8 @@ async def main(ctx) -> None:
         ctx.log.warning("NO CAMERA CALIBRATION: [perception] camera is not set, so no pose is published (detections "
                         "stay image-only and the robot will not follow); set camera = \"camera.json\" from follow calibrate")
         ctx.counters["no_calibration"] = 1
-    for name in ("frames", "processed", "detected", "dropped_frames", "stale_frames", "bad_frames", "frames_rewritten", "published"):
+    for name in ("frames", "processed", "detected", "yaw_unmeasured", "dropped_frames", "stale_frames", "bad_frames",
+                 "frames_rewritten", "published"):
         ctx.counters.setdefault(name, 0)
     # Frames are read in place from capture's shared-memory ring (no copy of 900 KB on the
     # bus's latency path); process_in_place makes the one copy perception needs and drops
@@ -221,6 +222,7 @@ async def main(ctx) -> None:
             seq += 1
             msg = to_message(detection, frame, seq)
             ctx.count("detected", int(msg.detected))
+            ctx.count("yaw_unmeasured", int(msg.detected and not msg.yaw_measured))
             try:
                 publisher.put(msg)
                 ctx.count("published")

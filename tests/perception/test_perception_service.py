@@ -85,6 +85,7 @@ async def test_frames_in_poses_out_garbage_and_stale_refused(hub_endpoint, tmp_p
             assert 0 < pose.certainty <= 1 and 0 <= pose.weight < 1 and pose.inliers <= pose.matches
         counters = status["last"].counters
         assert counters["stale_frames"] >= 1 and status["last"].rejected >= rejected_before + 8
+        assert counters["yaw_unmeasured"] == 0  # every view clear
         # per result path, the frames and their CPU time; every processed frame counted under one path
         by_path = {name[len("frames_"):]: n for name, n in counters.items() if name.startswith("frames_") and name != "frames_rewritten"}
         assert sum(by_path.values()) == counters["processed"] and by_path.get("klt", 0) > 0
