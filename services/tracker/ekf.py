@@ -15,7 +15,8 @@ Robustness (hand-written, filterpy has none of it):
 - :func:`mahalanobis_gate`: a measurement with y^T S^-1 y above the chi-square quantile
   ``gate_probability`` (3 dof) is rejected; after ``max_gated`` consecutive rejections the
   filter re-initialises on the measurement (the target really moved, or the filter drifted),
-  at the old track's speed (``carry_speed``: the same person walks on);
+  at the old track's speed (``carry_speed``: the same person walks on; standing when that
+  detection did not measure its yaw, ``PoseSample.phi_measured``);
 - non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
   than the last fused one (time going backwards) and samples with a capture time more than
   ``max_future_s`` ahead of their arrival (the tracker's clock) are refused and counted. Odometry
@@ -50,7 +51,6 @@ from services.tracker.imm_model import ImmModel
 from services.tracker.models import PoseSample
 from shared.odometry_history import OdometryHistory
 
-#: the motion models by their config name ([tracker] model)
 #: R's phi variance (rad^2) for a detection that did not measure phi (PoseSample.phi_measured):
 #: an infinite variance's finite stand-in, so that one update serves every model: the gain's
 #: phi column is P_phi / (P_phi + 1e6), under 1e-5 for any P_phi the filter reaches, and the
@@ -58,6 +58,7 @@ from shared.odometry_history import OdometryHistory
 #: let a 30 deg wrong phi turn the estimate by 4 deg in three frames.)
 UNMEASURED_PHI_VARIANCE = 1e6
 
+#: the motion models by their config name ([tracker] model)
 MODEL_CLASSES = {model.name: model for model in (models.ThesisModel, models.CtrvModel, ImmModel)}
 MODELS = tuple(MODEL_CLASSES)
 
@@ -285,14 +286,14 @@ class Tracker:
                 self.counters.elsewhere += 1
                 return "elsewhere"
             same_person = self.model is not None and sample.t - self._t_last <= c.reacquire_within_s
-            self._init(sample, self._carried_speed() if same_person else 0.0)
+            self._init(sample, self._carried_speed(sample) if same_person else 0.0)
             return "init"
         if not self._fuse(sample, R):
             self.counters.gated += 1
             self._gated_in_a_row += 1
             if self._gated_in_a_row >= c.max_gated:
                 self.counters.resets += 1
-                self._init(sample, self._carried_speed())
+                self._init(sample, self._carried_speed(sample))
                 return "reset"
             return "gated"
         self._gated_in_a_row = 0
@@ -345,10 +346,13 @@ class Tracker:
         self.model = self._model_class(sample.vector(), self._sigma2, self.odometry.pose(sample.t),
                                        initial_speed_m_s=speed_m_s, **self.config.model_options())
 
-    def _carried_speed(self) -> float:
+    def _carried_speed(self, sample: PoseSample) -> float:
         """The speed a re-initialised track of the same person starts with (``carry_speed``):
-        the old track's, else 0."""
-        return self.model.speed_m_s if self.config.carry_speed and self.model is not None else 0.0
+        the old track's, else 0; also 0 when ``sample`` did not measure the heading the new track
+        would walk along (a print coming out from behind a passer-by, half seen: perception's
+        ``yaw_measured``), rather than send it off at walking speed on a guessed heading."""
+        carry = self.config.carry_speed and self.model is not None and sample.phi_measured
+        return self.model.speed_m_s if carry else 0.0
 
     def _consistent_after_loss(self, sample: PoseSample, R: np.ndarray) -> bool:
         """A re-detection after a loss: True when there is nothing to be consistent with (no

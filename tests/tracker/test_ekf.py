@@ -281,3 +281,10 @@ def test_a_re_detection_after_a_loss_keeps_the_old_tracks_speed_and_a_new_track_
     tracker.add_odometry(t_last + 12.0, 0.0, 0.0, 0.0)
     assert tracker.update(PoseSample(t_last + 12.0, 0.5, 2.0, 0.0, 0.3)) == "init"
     assert (tracker.estimate(t_last + 12.0).vx, tracker.estimate(t_last + 12.0).vz) == (0.0, 0.0)
+    # a re-detection whose yaw perception could not measure (half seen): no heading to walk along
+    tracker, t_last = lose_a_walking_target()
+    predicted = tracker.estimate(t_last + 2.5)
+    tracker.add_odometry(t_last + 2.5, 0.0, 0.0, 0.0)
+    unmeasured = PoseSample(t_last + 2.5, predicted.tx, predicted.tz, 0.6, 0.3, phi_measured=False)
+    assert tracker.update(unmeasured) == "init"
+    assert (tracker.estimate(t_last + 2.5).vx, tracker.estimate(t_last + 2.5).vz) == (0.0, 0.0)
