@@ -418,13 +418,16 @@ class Perception:
                 return Detection(False, f"implausibly oblique view ({view_angle:.0f} deg)", inliers=fit.n_inliers, **base)
             pan, tilt = -math.atan((u - camera.cx) / camera.fx), -math.atan((v - camera.cy) / camera.fy)
         n_i, n_t, coverage = fit.n_inliers, max(1, len(corr)), grid_coverage(template_pts, self.template.size)
+        sigma = yaw_sigma(pose, camera.K, self.template.plane, template_pts, cfg.support_sigma_px) if pose else math.inf
+        # a yaw sigma of pi or more: nothing is known of it, however the points were found
+        measured = (pose is not None and supported.model == "homography" and (anchored or coverage >= cfg.yaw_track_coverage)
+                    and sigma < math.pi)
         return Detection(
             True, "", H, pose, n_i, len(corr),
             certainty=min(1.0, n_i / self.ideal_features), weight=min(1.0, max(0.0, 1.0 - n_i / n_t)),
             roi=base["roi"], centroid=(float(u), float(v)), corners=corners,
             pan_error_rad=pan, tilt_error_rad=tilt, source=source,
-            yaw_measured=pose is not None and supported.model == "homography" and (anchored or coverage >= cfg.yaw_track_coverage),
-            yaw_sigma_rad=yaw_sigma(pose, camera.K, self.template.plane, template_pts, cfg.support_sigma_px) if pose else math.inf,
+            yaw_measured=measured, yaw_sigma_rad=sigma,
             extra={"inlier_mask": fit.inliers, "inlier_pts": image_pts, "anchored": anchored, "aligned": aligned is not None,
                    "model": supported.model, "corner_error_px": supported.corner_error_px, "coverage": coverage},
         )

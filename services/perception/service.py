@@ -152,7 +152,7 @@ def to_message(d: Detection, frame: Frame, seq: int) -> PoseMeasurement:
             if d.corners is not None and np.all(np.isfinite(d.corners)):
                 msg.corners = [float(v) for v in np.asarray(d.corners, dtype=float).reshape(-1)[:8]]
             msg.pan_error_rad, msg.tilt_error_rad = float(d.pan_error_rad), float(d.tilt_error_rad)
-            msg.yaw_measured = bool(d.yaw_measured) and d.yaw_sigma_rad < math.pi  # pi: nothing known of it
+            msg.yaw_measured = bool(d.yaw_measured)
             msg.yaw_sigma_rad = float(min(d.yaw_sigma_rad, math.pi))
     return msg
 

@@ -278,8 +278,7 @@ class Tracker:
             return "refused"
         weight = min(max(sample.weight, c.min_weight), 1.0)
         R = self._R_unit * weight
-        if not sample.phi_measured:
-            R = R.copy()
+        if not sample.phi_measured:  # (R is this sample's own array: _R_unit * weight)
             R[2, 2] = UNMEASURED_PHI_VARIANCE
         if self._t_last is None or sample.t - self._t_last > c.lost_after_s:
             if not self._consistent_after_loss(sample, R):
