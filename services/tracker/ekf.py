@@ -34,6 +34,9 @@ Robustness (hand-written, filterpy has none of it):
   against that coasted pose (``reacquire_gate_probability``, 2 dof): a look-alike elsewhere
   is refused (``elsewhere``), never followed, and one that passes starts at the old track's
   speed (``carry_speed``). After the window any detection re-initialises, standing;
+- a track started on a detection that did not measure phi starts with a heading uniform on
+  the circle (``UNMEASURED_INITIAL_PHI_VARIANCE``): its phi is a guess, so the first measured
+  phi, or the position track, sets the walking direction;
 - predictions are never committed: :meth:`Tracker.estimate` extrapolates from the last
   posterior to any time up to ``lost_after_s`` without touching it.
 """
@@ -57,6 +60,14 @@ from shared.odometry_history import OdometryHistory
 #: position is fused as a 2-D measurement. (pi^2 / 3, a heading uniform on the circle, still
 #: let a 30 deg wrong phi turn the estimate by 4 deg in three frames.)
 UNMEASURED_PHI_VARIANCE = 1e6
+
+#: the initial phi variance (rad^2) of a track started on a detection that did not measure phi:
+#: a heading uniform on the circle, (2 pi)^2 / 12. The detection's phi is a guess (a print half
+#: seen, or too far for its perspective), and an initial variance of the measured one's
+#: (20 deg / 3)^2 held the guess: a walk seen only by position took seconds to turn the walking
+#: direction, the prediction meanwhile going sideways (a re-acquired circle, session 13). Wide,
+#: the heading comes from the first measured phi, or from the position track.
+UNMEASURED_INITIAL_PHI_VARIANCE = math.pi**2 / 3.0
 
 #: the motion models by their config name ([tracker] model)
 MODEL_CLASSES = {model.name: model for model in (models.ThesisModel, models.CtrvModel, ImmModel)}
@@ -342,7 +353,10 @@ class Tracker:
     def _init(self, sample: PoseSample, speed_m_s: float = 0.0) -> None:
         self._reset_state()
         self._t_last = sample.t
-        self.model = self._model_class(sample.vector(), self._sigma2, self.odometry.pose(sample.t),
+        sigma2 = self._sigma2.copy()
+        if not sample.phi_measured:
+            sigma2[2] = UNMEASURED_INITIAL_PHI_VARIANCE
+        self.model = self._model_class(sample.vector(), sigma2, self.odometry.pose(sample.t),
                                        initial_speed_m_s=speed_m_s, **self.config.model_options())
 
     def _carried_speed(self, sample: PoseSample) -> float:

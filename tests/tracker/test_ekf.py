@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.tracker.ekf import Tracker, TrackerConfig
+from services.tracker.ekf import UNMEASURED_INITIAL_PHI_VARIANCE, Tracker, TrackerConfig
 from services.tracker.models import PoseSample
 from shared import config as configlib
 
@@ -110,6 +110,39 @@ def test_a_detection_without_a_measured_phi_moves_the_position_not_the_heading(m
     assert np.allclose(hidden, kept, atol=0.02) and hidden[1] > 1.55  # the position fused, toward the samples
     assert np.allclose(hidden, right) and abs(hidden_phi - right_phi) < 0.01, (hidden_phi, right_phi)
     assert abs(wrong_phi - kept_phi) > 5.0, (wrong_phi, kept_phi)
+
+
+@pytest.mark.parametrize("model", ["ctrv", "imm"])
+@pytest.mark.parametrize("measured_after", [True, False])
+def test_a_track_started_without_a_measured_phi_takes_its_heading_from_what_follows(model, measured_after):
+    """A track starts on a print half seen (its phi read 60 deg off, PoseSample.phi_measured
+    False); the person then walks straight away at 1 m/s for a second, seen with their phi
+    measured, or again by position only. The start's phi is a guess with a uniform heading's
+    variance: the walking direction and the prediction a second on follow the walk (with the
+    measured phi's variance instead the velocity still pointed 20 deg off and the prediction
+    went 0.7 m sideways)."""
+    tracker = Tracker(TrackerConfig(model=model))
+    tracker.add_odometry(0.0, 0.0, 0.0, 0.0)
+    assert tracker.update(PoseSample(0.0, 0.0, 2.0, math.radians(60.0), 0.3, phi_measured=False)) == "init"
+    assert tracker.estimate(0.0).covariance[2, 2] > 1.0  # rad^2: no heading known
+    for k in range(1, 13):
+        t = k / 12.0
+        tracker.add_odometry(t, 0.0, 0.0, 0.0)
+        assert tracker.update(PoseSample(t, 0.0, 2.0 + t, 0.0, 0.3, phi_measured=measured_after)) == "fused"
+    walk = tracker.estimate(1.0)
+    assert abs(math.degrees(math.atan2(walk.vx, walk.vz))) < 5.0, (walk.vx, walk.vz)
+    ahead = tracker.estimate(2.0)
+    assert abs(ahead.tx) < 0.15 and ahead.tz == pytest.approx(4.0, abs=0.15), (ahead.tx, ahead.tz)
+
+
+def test_a_track_started_on_a_measured_phi_keeps_its_variance():
+    """Only a guessed phi starts wide: a measured one starts with the measurement's sigma."""
+    tracker = Tracker(TrackerConfig(model="thesis"))
+    tracker.update(PoseSample(0.0, 0.0, 2.0, 0.3, 0.3))
+    assert tracker.estimate(0.0).covariance[2, 2] == pytest.approx(TrackerConfig().sigma()[2] ** 2)
+    guessed = Tracker(TrackerConfig(model="thesis"))
+    guessed.update(PoseSample(0.0, 0.0, 2.0, 0.3, 0.3, phi_measured=False))
+    assert guessed.estimate(0.0).covariance[2, 2] == pytest.approx(UNMEASURED_INITIAL_PHI_VARIANCE)
 
 
 @pytest.mark.parametrize("model", MODELS)
