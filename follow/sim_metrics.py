@@ -379,7 +379,9 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     result["following_error_rms_m"] = following
     result["wrong_target_s"] = round(wrong_target, 3)
     result["wrong_target_by_status_s"] = wrong_by_status
-    result["min_distance_m"] = nearest
+    # to the millimetre, as the times are to the millisecond: a pedestrian stepping round the
+    # robot at the world's 0.8 m came out 0.7999999999999999 and failed #14's 0.8 m by float noise
+    result["min_distance_m"] = None if nearest is None else round(nearest, 3)
     # a world that does not report visibility (None) has no occlusions to count
     result["occlusions"] = occlusions([r.stamp for r in truth_rows], [bool(r.target_in_view) for r in truth_rows],
                                       [1.0 if r.target_visible is None else r.target_visible for r in truth_rows],

@@ -184,6 +184,16 @@ def test_summarise_a_constructed_walk():
     assert out["min_distance_m"] == pytest.approx(1.5)  # the target; the person beside it is 1.8 m from the camera
 
 
+def test_the_nearest_person_is_reported_to_the_millimetre_and_can_still_miss_the_safe_distance():
+    """A person kept at 0.8 m from the camera (a sum that comes out 0.8 less 1e-16, as the
+    world's pedestrians stepping round the robot did) reads 0.8; one 2 mm nearer reads 0.798,
+    under #14's 0.8 m."""
+    keeps_clear = _summary(_walk(range_m=0.1 + 0.7, beside_m=3.0))
+    assert keeps_clear["min_distance_m"] == 0.8
+    nearer = _summary(_walk(range_m=0.798, beside_m=3.0))
+    assert nearer["min_distance_m"] == 0.798 and nearer["min_distance_m"] < 0.8
+
+
 def test_a_gap_within_the_trackers_timeout_is_no_loss_and_an_aborted_run_is_lost():
     timeout = sim_metrics.LOST_AFTER_S
     short = _summary(_walk(blind=(3.0, 3.0 + timeout - 0.1)))
