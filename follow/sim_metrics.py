@@ -38,7 +38,9 @@ interval counts from the start of the walk to its end. Definitions (also in the 
 - ``latency_ms``: for each frame, the time from its capture to the first velocity command
   that acted on it (over commands on a tracked target); ``command_age_ms``: for every such
   command, its time minus the capture time of the frame behind it (the fixed-rate ticks
-  between frames re-issue the newest state, which adds up to one frame interval).
+  between frames re-issue the newest state, which adds up to one frame interval);
+  ``latency_windows_ms`` the command age and ``frame_latency_windows_ms`` the per-frame
+  latency, each per minute of the run.
 """
 from __future__ import annotations
 
@@ -118,8 +120,8 @@ def true_intervals(t, flags) -> list[tuple[float, float | None]]:
     return out
 
 
-def first_command_latencies(commands) -> list[float]:
-    """For each distinct capture stamp, the time from capture to the first command carrying it.
+def first_commands(commands) -> list[tuple[float, float]]:
+    """For each distinct capture stamp, (the first command's stamp, the capture stamp).
 
     ``commands``: rows (command stamp, capture stamp, ...) in arrival order.
     """
@@ -128,7 +130,13 @@ def first_command_latencies(commands) -> list[float]:
         stamp, capture = row[0], row[1]
         if capture not in first or stamp < first[capture]:
             first[capture] = stamp
-    return [stamp - capture for capture, stamp in first.items()]
+    return [(stamp, capture) for capture, stamp in first.items()]
+
+
+def first_command_latencies(commands) -> list[float]:
+    """For each distinct capture stamp, the time from capture to the first command carrying it
+    (``commands`` as :func:`first_commands`)."""
+    return [stamp - capture for stamp, capture in first_commands(commands)]
 
 
 def percentiles_ms(seconds) -> dict:
@@ -397,6 +405,10 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     result["command_age_ms"] = percentiles_ms([c.stamp - c.capture_stamp for c in tracked])
     result["latency_windows_ms"] = latency_windows([c.stamp for c in tracked], [c.stamp - c.capture_stamp for c in tracked],
                                                    start, end)
+    # #19's soak target is the per-frame latency in every minute: latency_ms's figure per window
+    # (by the first command's time; "commands" there counts the frames acted on)
+    firsts = first_commands(pairs)
+    result["frame_latency_windows_ms"] = latency_windows([f for f, _ in firsts], [f - c for f, c in firsts], start, end)
     # Where the latency goes: capture -> pose published -> state published -> command.
     result["latency_breakdown_ms"] = {
         "perception": percentiles_ms([p.stamp - p.capture_stamp for p in poses if p.detected]),

@@ -184,6 +184,30 @@ def test_summarise_a_constructed_walk():
     assert out["min_distance_m"] == pytest.approx(1.5)  # the target; the person beside it is 1.8 m from the camera
 
 
+def test_per_frame_latency_per_minute_counts_each_frame_once_at_its_first_command():
+    """Two minutes of frames, each acted on 50 ms after capture in the first minute and 150 ms in
+    the second, every command re-issued 25 ms later (a fixed-rate tick): the per-frame windows
+    say 50 and 150 ms over every frame; the command age windows count both commands and reach
+    75 and 175 ms."""
+    rec = _walk(duration=120.0, blind=(0.0, 0.0))
+    commands = []
+    for c in rec.commands:
+        late = 0.1 if c.capture_stamp >= 160.0 else 0.0
+        first = CommandSample(c.stamp + late, c.capture_stamp, c.v, c.omega, c.reason)
+        commands += [first, CommandSample(first.stamp + 0.025, c.capture_stamp, c.v, c.omega, c.reason)]
+    rec.commands = commands
+    out = sim_metrics.summarise(rec, SETUP, 1.5, 100.0, 220.0, None)
+    frames = out["frame_latency_windows_ms"]
+    assert [(w["from_s"], w["to_s"]) for w in frames] == [(0.0, 60.0), (60.0, 120.0)]
+    assert [w["p50"] for w in frames] == [pytest.approx(50.0), pytest.approx(150.0)]
+    assert [w["max"] for w in frames] == [pytest.approx(50.0), pytest.approx(150.0)]
+    acted_in_run = sum(1 for first in rec.commands[::2] if first.stamp < 220.0)  # once per frame, not per command
+    assert sum(w["commands"] for w in frames) == acted_in_run > 2300
+    ages = out["latency_windows_ms"]
+    assert [w["max"] for w in ages] == [pytest.approx(75.0), pytest.approx(175.0)]
+    assert sum(w["commands"] for w in ages) > 1.9 * sum(w["commands"] for w in frames)
+
+
 def test_the_nearest_person_is_reported_to_the_millimetre_and_can_still_miss_the_safe_distance():
     """A person kept at 0.8 m from the camera (a sum that comes out 0.8 less 1e-16, as the
     world's pedestrians stepping round the robot did) reads 0.8; one 2 mm nearer reads 0.798,
