@@ -25,7 +25,8 @@ import numpy as np
 
 from experiments.planar_tracking import PlainSift
 from services.perception.homography import project
-from services.perception.pipeline import Perception, PerceptionConfig, build_template
+from services.perception.perception_config import PerceptionConfig
+from services.perception.pipeline import Perception, build_template
 
 SOLVED_PX = 4.0
 #: the known homography of the whole-picture pair (a mild perspective change)

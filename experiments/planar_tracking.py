@@ -155,7 +155,8 @@ def evaluate(images: list[np.ndarray], truth: np.ndarray, scored: np.ndarray, te
     ``score`` dict per method, the baseline last. ``baseline_scored_only``: run the stateless
     baseline on the scored frames alone (its scores are the same; its time per frame is then
     over those frames)."""
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception, build_template
 
     methods = {m: Perception(build_template(m, template, 1.0), None, PerceptionConfig(matcher=m)) for m in matchers}
     plain = PlainSift(template) if baseline else None

@@ -45,7 +45,8 @@ def summary(position_m: list[float], rotation_deg: list[float]) -> dict:
 def run(frames: int = 40, seed: int = 3) -> dict:
     from services.capture.render import Renderer, fronto_parallel_template
     from services.perception.camera import Undistorter
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception, build_template
     from shared.camera import sim_camera
 
     camera = sim_camera()

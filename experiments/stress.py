@@ -32,7 +32,7 @@ def load_clip(folder: str | Path) -> tuple[Clip, np.ndarray]:
 
 def run(folder: str | Path, names: Iterable[str] | None = None, on_frame: Callable[[], None] | None = None) -> dict:
     """One row per degradation: the default pipeline and the baseline, each scored."""
-    from services.perception.pipeline import PerceptionConfig
+    from services.perception.perception_config import PerceptionConfig
 
     default = PerceptionConfig().matcher
     clip, template = load_clip(folder)

@@ -67,7 +67,8 @@ def render_frames(n: int):
 
 
 def bench(name: str, camera, template_image, width_m, frames, truth) -> dict:
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception, build_template
     from services.perception.pose import euler_from_matrix
 
     config = PerceptionConfig(**CONFIGS[name])
@@ -106,7 +107,8 @@ def yaw_range(camera, template_image, width_m, distances=(1.5, 2.5), step_deg: f
     is detected with a yaw error under 10 deg: the matchers' orientation range (thesis
     figure 3.19 / table 4.1: about +-60 deg for SURF)."""
     from services.capture.render import Renderer
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception, build_template
     from services.perception.pose import matrix_from_euler
 
     renderer = Renderer(camera, seed=5)

@@ -155,7 +155,7 @@ def sidecar_path(image_path: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from services.perception.matchers import MATCHERS
-    from services.perception.pipeline import PerceptionConfig
+    from services.perception.perception_config import PerceptionConfig
     from services.perception.template import TemplateError, read_image
 
     if not (math.isfinite(args.width_m) and args.width_m > 0):

@@ -11,7 +11,8 @@ import cv2
 
 from follow.commands.common import CliError, camera_from_arg, emit_json, parse_box
 from services.perception.matchers import MATCHERS
-from services.perception.pipeline import Perception, PerceptionConfig, build_template
+from services.perception.perception_config import PerceptionConfig
+from services.perception.pipeline import Perception, build_template
 from services.perception.pose import POSE_METHODS
 from services.perception.template import WARP_PRESETS, TemplateError, read_image
 

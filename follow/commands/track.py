@@ -67,7 +67,8 @@ def open_source(path: str):
 
 def build(args: argparse.Namespace):
     """(Perception, camera or None) from the service's defaults and the arguments, or CliError."""
-    from services.perception.pipeline import Perception, algorithm_config, build_template
+    from services.perception.perception_config import algorithm_config
+    from services.perception.pipeline import Perception, build_template
     from services.perception.service import PerceptionServiceConfig
     from services.perception.template import TemplateError, read_image
 

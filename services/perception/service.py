@@ -9,7 +9,7 @@ would be processed are dropped as stale. Publishes ``perception/pose``
 the tracker's bearing.
 
 Config section ``[perception]`` (:class:`PerceptionServiceConfig`): the algorithm keys of
-:class:`~services.perception.pipeline.PerceptionConfig` (``matcher``, ``pose_method``,
+:class:`~services.perception.perception_config.PerceptionConfig` (``matcher``, ``pose_method``,
 ``ideal_features``, ``warps``, ROI and KLT tuning) plus ``template`` (image file),
 ``template_width_m`` (its physical width; or ``template = "sim"`` / ``"sim:D"`` to enrol
 the capture renderer's fronto-parallel view at D metres, default 1.5, width taken from
@@ -39,7 +39,8 @@ import cv2
 import msgspec
 import numpy as np
 
-from services.perception.pipeline import Detection, Perception, PerceptionConfig, algorithm_config, build_template
+from services.perception.perception_config import PerceptionConfig, algorithm_config
+from services.perception.pipeline import Detection, Perception, build_template
 from services.perception.template import TemplateError, as_gray, read_image
 from shared.camera import CameraFileError, CameraModel, sim_camera
 from shared.allocator import map_large_blocks

@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from services.perception.pipeline import PerceptionConfig
+from services.perception.perception_config import PerceptionConfig
 from shared.bus import Bus, BusConfig
 from shared.messages import Frame, Header, PoseMeasurement, ServiceStatus
 

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from services.perception.pipeline import Perception, PerceptionConfig, build_template
+from services.perception.perception_config import PerceptionConfig
+from services.perception.pipeline import Perception, build_template
 
 
 _TEMPLATES = {}

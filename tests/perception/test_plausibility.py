@@ -42,7 +42,8 @@ def test_the_inlier_floor_follows_the_template_feature_count():
 
 
 def test_the_pipeline_refuses_a_sudden_jump_then_accepts_the_target_again(enrolment, camera, render):
-    from services.perception.pipeline import Perception, PerceptionConfig, build_template
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception, build_template
 
     perception = Perception(build_template("sift", *enrolment), camera, PerceptionConfig())
     near, _, _ = render(yaw_deg=0, tz=1.5)

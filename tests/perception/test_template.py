@@ -33,7 +33,8 @@ def test_bad_images_and_arguments_are_refused(tmp_path, enrolment):
 
 
 def test_a_template_with_too_few_features_is_refused_at_the_documented_floor():
-    from services.perception.pipeline import Perception, PerceptionConfig
+    from services.perception.perception_config import PerceptionConfig
+    from services.perception.pipeline import Perception
 
     image = np.full((120, 160), 100, np.uint8)
     cv2.circle(image, (80, 60), 30, 200, -1)  # one smooth blob: a couple of features at most

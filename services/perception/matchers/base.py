@@ -9,7 +9,7 @@ import numpy as np
 from services.perception.template import Template, TemplateError
 
 #: Fewest features a template must yield: the default of ``[perception] min_template_features``
-#: (pipeline.PerceptionConfig), checked by the pipeline, not hidden in the matchers.
+#: (perception_config.PerceptionConfig), checked by the pipeline, not hidden in the matchers.
 MIN_TEMPLATE_FEATURES = 12
 
 
