@@ -401,13 +401,13 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     # latency); command_age_ms: every command, the age of the frame behind it (the fixed-rate
     # ticks between frames re-issue the newest state, so this adds up to one frame interval).
     pairs = [(c.stamp, c.capture_stamp) for c in tracked]
-    result["latency_ms"] = percentiles_ms(first_command_latencies(pairs))
+    firsts = first_commands(pairs)
+    result["latency_ms"] = percentiles_ms([f - c for f, c in firsts])
     result["command_age_ms"] = percentiles_ms([c.stamp - c.capture_stamp for c in tracked])
     result["latency_windows_ms"] = latency_windows([c.stamp for c in tracked], [c.stamp - c.capture_stamp for c in tracked],
                                                    start, end)
     # #19's soak target is the per-frame latency in every minute: latency_ms's figure per window
     # (by the first command's time; "commands" there counts the frames acted on)
-    firsts = first_commands(pairs)
     result["frame_latency_windows_ms"] = latency_windows([f for f, _ in firsts], [f - c for f, c in firsts], start, end)
     # Where the latency goes: capture -> pose published -> state published -> command.
     result["latency_breakdown_ms"] = {

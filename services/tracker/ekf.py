@@ -296,14 +296,14 @@ class Tracker:
                 self.counters.elsewhere += 1
                 return "elsewhere"
             same_person = self.model is not None and sample.t - self._t_last <= c.reacquire_within_s
-            self._init(sample, self._carried_speed(sample) if same_person else 0.0)
+            self._init(sample, self._carried_speed() if same_person else 0.0)
             return "init"
         if not self._fuse(sample, R):
             self.counters.gated += 1
             self._gated_in_a_row += 1
             if self._gated_in_a_row >= c.max_gated:
                 self.counters.resets += 1
-                self._init(sample, self._carried_speed(sample))
+                self._init(sample, self._carried_speed())
                 return "reset"
             return "gated"
         self._gated_in_a_row = 0
@@ -354,18 +354,18 @@ class Tracker:
         self._reset_state()
         self._t_last = sample.t
         sigma2 = self._sigma2.copy()
-        if not sample.phi_measured:
+        if not sample.phi_measured:  # a guessed heading: none to walk along, none known
+            speed_m_s = 0.0
             sigma2[2] = UNMEASURED_INITIAL_PHI_VARIANCE
         self.model = self._model_class(sample.vector(), sigma2, self.odometry.pose(sample.t),
                                        initial_speed_m_s=speed_m_s, **self.config.model_options())
 
-    def _carried_speed(self, sample: PoseSample) -> float:
+    def _carried_speed(self) -> float:
         """The speed a re-initialised track of the same person starts with (``carry_speed``):
-        the old track's, else 0; also 0 when ``sample`` did not measure the heading the new track
-        would walk along (a print coming out from behind a passer-by, half seen: perception's
-        ``yaw_measured``), rather than send it off at walking speed on a guessed heading."""
-        carry = self.config.carry_speed and self.model is not None and sample.phi_measured
-        return self.model.speed_m_s if carry else 0.0
+        the old track's, else 0. :meth:`_init` drops it when the new track's detection did not
+        measure the heading it would walk along (a print coming out from behind a passer-by, half
+        seen: perception's ``yaw_measured``), rather than send it off at walking speed on a guess."""
+        return self.model.speed_m_s if self.config.carry_speed and self.model is not None else 0.0
 
     def _consistent_after_loss(self, sample: PoseSample, R: np.ndarray) -> bool:
         """A re-detection after a loss: True when there is nothing to be consistent with (no
