@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
         "montecarlo": ("follow.commands.experiment.montecarlo", "controller Monte Carlo (thesis 4.4.1.2)"),
         "controller-design": ("follow.commands.experiment.controller_design", "z-domain loop design (thesis 3.6)"),
         "ibvs": ("follow.commands.experiment.ibvs", "IBVS simulations (thesis 3.1.1)"),
+        "tracker-replay": ("follow.commands.experiment.tracker_replay", "the tracker on recorded runs' inputs, against the sim's truth"),
     },
     "match": ("follow.commands.match", "match a template against one image"),
     "track": ("follow.commands.track", "the perception pipeline over a video, image folder or MCAP"),
