@@ -17,8 +17,8 @@ Scores (:func:`score`), over all steps of all replayed runs:
   predicts or, past its ``lost_after_s``, coasts through); ``n``, ``median``, ``p90``;
 - ``wrong_in_gap_share``: of the steps 0.2-``lost_after_s`` s into a gap, the share where the
   estimate was nearer another person than the target (``wrong_target_s``'s rule);
-- ``turn_rate_error_rad_s``: the estimate's turn rate against the person's true one (the slope
-  of the true walking direction over ``TURN_WINDOW_S``, where the person walks at 0.3 m/s or
+- ``turn_rate_error_rad_s``: the estimate's turn rate against the person's true one (the change
+  of the true walking direction across ``TURN_WINDOW_S`` either side, where the person walks at 0.3 m/s or
   more), while tracking: ``rms``, ``mean``, ``n``;
 - ``counters``: the tracker's verdicts (fused, gated, reset, init, elsewhere, refused).
 """
@@ -41,9 +41,10 @@ from shared.messages import Odometry, PoseMeasurement, SimTruth, decode_any
 
 #: time since the last fused measurement (s): the bins the position error is reported by
 BINS = ((0.0, 0.2), (0.2, 0.6), (0.6, 1.2), (1.2, 2.0), (2.0, 3.0), (3.0, 5.0))
-#: the true walking direction is taken over this window either side, its slope over twice
-#: that: short enough for a zigzag's corner, long enough for the gait's sway to average out
-TURN_WINDOW_S = 0.25
+#: the true walking direction is taken over this window either side, its change across the
+#: two: the turn that carries a 1-2 s prediction. The sim's walkers wander at the gait's scale
+#: (a realistic `straight` run: true rate rms 0.37 rad/s over 0.25 s windows, 0.25 over 0.5 s)
+TURN_WINDOW_S = 0.5
 MIN_WALKING_SPEED_M_S = 0.3
 REPLAYED_TOPICS = ("perception/pose", "hardware/odom", "sim/truth")
 

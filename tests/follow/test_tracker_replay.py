@@ -105,7 +105,8 @@ def test_the_true_turn_rate_of_a_circle_and_of_a_standing_person():
     times = np.arange(0.0, 20.0, 0.05)
     circle = truth_series(truth_rows(times, lambda t: (2.0 * math.cos(t / 2.0), 2.0 * math.sin(t / 2.0))))
     speed, omega = true_turn_rate(circle, np.array([5.0, 10.0]))
-    assert speed == pytest.approx([1.0, 1.0], abs=0.01) and omega == pytest.approx([0.5, 0.5], abs=0.01)
+    # the chord of 1 s of a 2 m circle: 4 sin(0.25) = 0.99 m
+    assert speed == pytest.approx([0.99, 0.99], abs=0.005) and omega == pytest.approx([0.5, 0.5], abs=0.01)
     standing = truth_series(truth_rows(times, lambda t: (1.0, 2.0)))
     speed, _ = true_turn_rate(standing, np.array([5.0]))
     assert speed[0] == 0.0
