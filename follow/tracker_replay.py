@@ -15,6 +15,8 @@ Scores (:func:`score`), over all steps of all replayed runs:
 - ``position_error_m``: the world distance between the estimate and the person, by the time
   since the last fused measurement (``BINS``; 0-0.2 s is tracking, the rest a gap the tracker
   predicts or, past its ``lost_after_s``, coasts through); ``n``, ``median``, ``p90``;
+- ``bearing_error_deg``: the same for the bearing from the camera (where the PTU aims the
+  search's first look), absolute, degrees;
 - ``wrong_in_gap_share``: of the steps 0.2-``lost_after_s`` s into a gap, the share where the
   estimate was nearer another person than the target (``wrong_target_s``'s rule);
 - ``turn_rate_error_rad_s``: the estimate's turn rate against the person's true one (the change
@@ -120,7 +122,7 @@ def true_turn_rate(truth, times: np.ndarray, window_s: float = TURN_WINDOW_S) ->
 def errors(replayed: Replayed, truth_rows: Sequence[TruthSample]) -> dict[str, np.ndarray]:
     """Per step of ``replayed`` within the truth's time span: the world position error (m),
     nearer another person (bool), the turn-rate error (rad/s; nan where the person walks
-    slower than ``MIN_WALKING_SPEED_M_S``), with the step's status and time since measurement."""
+    slower than ``MIN_WALKING_SPEED_M_S``), the absolute bearing error (deg), with the step's status and time since measurement."""
     if len(truth_rows) < 2:
         raise ReplayError("fewer than two sim/truth samples: a replay is scored against the sim's ground truth")
     truth = truth_series(truth_rows)
@@ -133,7 +135,9 @@ def errors(replayed: Replayed, truth_rows: Sequence[TruthSample]) -> dict[str, n
     wrong = nearer_another(est_x, est_y, at["person_x"], at["person_y"], [truth_rows[i].people for i in k])
     speed, omega = true_turn_rate(truth, t)
     turn_error = np.where(speed >= MIN_WALKING_SPEED_M_S, r.omega_rad_s[keep] - omega, np.nan)
-    return {"position": np.hypot(est_x - at["person_x"], est_y - at["person_y"]), "wrong": wrong,
+    true_bearing = np.arctan2(at["person_y"] - at["camera_y"], at["person_x"] - at["camera_x"]) - at["robot_theta"]
+    bearing = np.degrees(np.abs(wrap_angle(r.bearing_rad[keep] - true_bearing)))
+    return {"position": np.hypot(est_x - at["person_x"], est_y - at["person_y"]), "bearing": bearing, "wrong": wrong,
             "turn": turn_error, "status": r.status[keep], "since": r.since[keep]}
 
 
@@ -143,11 +147,13 @@ def score(per_run: Iterable[dict[str, np.ndarray]], lost_after_s: float, counter
     if not runs:
         raise ReplayError("nothing replayed")
     cat = {key: np.concatenate([e[key] for e in runs]) for key in runs[0]}
-    bins = {}
-    for lo, hi in BINS:
-        e = cat["position"][(cat["since"] >= lo) & (cat["since"] < hi)]
-        bins[f"{lo:g}-{hi:g}"] = ({"n": int(e.size), "median": round(float(np.median(e)), 3),
-                                   "p90": round(float(np.percentile(e, 90)), 3)} if e.size else {"n": 0})
+    def by_gap(values):
+        out = {}
+        for lo, hi in BINS:
+            e = values[(cat["since"] >= lo) & (cat["since"] < hi)]
+            out[f"{lo:g}-{hi:g}"] = ({"n": int(e.size), "median": round(float(np.median(e)), 3),
+                                      "p90": round(float(np.percentile(e, 90)), 3)} if e.size else {"n": 0})
+        return out
     in_gap = (cat["since"] >= 0.2) & (cat["since"] < lost_after_s)
     turn = cat["turn"][(cat["status"] == "tracking") & np.isfinite(cat["turn"])]
     total: dict[str, int] = {}
@@ -156,7 +162,8 @@ def score(per_run: Iterable[dict[str, np.ndarray]], lost_after_s: float, counter
             total[name] = total.get(name, 0) + value
     return {
         "runs": len(runs),
-        "position_error_m": bins,
+        "position_error_m": by_gap(cat["position"]),
+        "bearing_error_deg": by_gap(cat["bearing"]),
         "wrong_in_gap_share": round(float(cat["wrong"][in_gap].mean()), 4) if in_gap.any() else None,
         "turn_rate_error_rad_s": ({"rms": round(float(np.sqrt(np.mean(turn**2))), 3), "mean": round(float(turn.mean()), 3),
                                    "n": int(turn.size)} if turn.size else None),

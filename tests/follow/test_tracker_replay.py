@@ -61,6 +61,7 @@ def test_a_straight_walk_read_from_mcap_is_tracked_and_predicted_through_its_gap
     assert bins["0.2-0.6"]["n"] >= 7 and bins["0.2-0.6"]["p90"] < 0.15
     assert bins["0.6-1.2"]["n"] >= 7 and bins["0.6-1.2"]["p90"] < 0.25
     assert bins["2-3"]["n"] == 0  # the gap lasted 1 s
+    assert result["bearing_error_deg"]["0-0.2"]["median"] < 1.0 and result["bearing_error_deg"]["0.6-1.2"]["p90"] < 5.0
     assert result["wrong_in_gap_share"] == 0.0  # the only other person is 50 m away
     assert result["turn_rate_error_rad_s"]["n"] > 20 and result["turn_rate_error_rad_s"]["rms"] < 0.2
     assert result["counters"]["samples_fused"] > 40
@@ -84,12 +85,16 @@ def test_errors_place_a_hand_made_estimate_and_find_its_error_and_the_nearer_per
     truth = truth_rows(times, lambda t: (CAMERA[0] + 3.0 + t, CAMERA[1]), people=((CAMERA[0] + 5.0, CAMERA[1], 0.0),))
     # three estimates, straight ahead: at the person; 1 m beyond them (0.7 s into a gap, a
     # passer-by standing just there); 0.5 m short while tracking, turning at 0.5 rad/s
-    t = np.array([0.5, 1.0, 1.5])
+    # a fourth 90 deg to the left at the person's range (a quarter circle's chord off)
+    t = np.array([0.5, 1.0, 1.5, 1.6])
     true_range = 3.0 + t
-    replayed = Replayed(t, np.array(["tracking", "predicting", "tracking"]), np.array([0.1, 0.7, 0.05]),
-                        true_range + np.array([0.0, 1.0, -0.5]), np.zeros(3), np.array([0.0, 0.0, 0.5]), {})
+    replayed = Replayed(t, np.array(["tracking", "predicting", "tracking", "lost"]), np.array([0.1, 0.7, 0.05, 3.5]),
+                        true_range + np.array([0.0, 1.0, -0.5, 0.0]), np.array([0.0, 0.0, 0.0, math.pi / 2]),
+                        np.array([0.0, 0.0, 0.5, 0.0]), {})
     e = errors(replayed, truth)
-    assert e["position"] == pytest.approx([0.0, 1.0, 0.5], abs=1e-9)
+    assert e["position"] == pytest.approx([0.0, 1.0, 0.5, math.sqrt(2) * 4.6], abs=1e-9)
+    assert e["bearing"] == pytest.approx([0.0, 0.0, 0.0, 90.0], abs=1e-9)
+    e = {k: v[:3] for k, v in e.items()}
     # at 1.0 s the person is at 4 m, the estimate at 5 m: on the passer-by
     assert e["wrong"].tolist() == [False, True, False]
     result = score([e], lost_after_s=2.0, counters=[{"samples_fused": 3}, {"samples_fused": 2}])

@@ -55,9 +55,11 @@ def run(args) -> int:
         emit_json(result)
         return 0
     print(f"tracker-replay: {result['runs']} runs, model {config.model}" + (f", {' '.join(args.set)}" if args.set else ""))
-    print("  position error (m) by time since the last measurement, median / p90:")
+    print("  by time since the last measurement, median / p90: position error (m), bearing error (deg)")
     for span, e in result["position_error_m"].items():
-        print(f"    {span:>7s} s  " + (f"{e['median']:.2f} / {e['p90']:.2f}  ({e['n']} steps)" if e["n"] else "no steps"))
+        b = result["bearing_error_deg"][span]
+        print(f"    {span:>7s} s  " + (f"{e['median']:.2f} / {e['p90']:.2f} m  {b['median']:.1f} / {b['p90']:.1f} deg  ({e['n']} steps)"
+                                    if e["n"] else "no steps"))
     if result["wrong_in_gap_share"] is not None:
         print(f"  nearer another person in a gap: {100 * result['wrong_in_gap_share']:.1f} % of the steps")
     turn = result["turn_rate_error_rad_s"]
