@@ -101,7 +101,13 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_ratio: float = 4.0  # thesis extrapolation: largest dt_k / dt_k-1 used
     # ctrv
     sigma_accel_m_s2: float = 1.5
-    sigma_yaw_accel_rad_s2: float = 2.0
+    #: the turn rate's white acceleration (1 sigma; Q per frame interval at nominal_rate_hz). 2.0
+    #: before session 14: it let the torso's sway move the turn rate (0.3-0.4 rad/s rms error in
+    #: the realistic world), which a gap's prediction carried on; replayed on 38 recorded runs'
+    #: inputs and in 28 closed-loop pairs, 0.5 predicted and kept the person better
+    #: (docs/tracking-control.md, "The turn rate's random walk"). The imm's CT mode takes it too:
+    #: set 2.0 with model = "imm" (at 0.5 its two modes explain a straight walker alike)
+    sigma_yaw_accel_rad_s2: float = 0.5
     #: the torso turns about the walking direction while walking (thesis 3.4: within about
     #: 10 deg); the ctrv model's heading is the walking direction, so this sway (1 sigma) is
     #: added to the heading measurement noise, whatever the inlier weight
@@ -122,6 +128,11 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
+    #: the ctrv model's turn rate relaxes toward zero with this time constant between
+    #: measurements (models.CtrvModel): people walk straight and turn briefly, so a turn rate
+    #: is not carried on through a gap as the random walk (0) carries it; replayed over recorded
+    #: realistic runs (follow/tracker_replay.py, docs/tracking-control.md "The turn rate relaxes")
+    turn_rate_time_s: float = 0.0
     # imm (imm_model.ImmModel: a constant-velocity and the ctrv mode): the probability of leaving
     # each mode per nominal frame interval 1 / nominal_rate_hz, the Markov chain's off-diagonal
     # entries (0.005 at 12 Hz: a mean sojourn of 17 s in each; replays preferred 0.002-0.01 to
@@ -149,6 +160,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError(f"silent_after_s {self.silent_after_s}: expected 0 < silent_after_s <= lost_after_s")
         if not (math.isfinite(self.lost_turn_time_s) and self.lost_turn_time_s >= 0):
             raise ValueError("lost_turn_time_s must be finite and >= 0")
+        if not (math.isfinite(self.turn_rate_time_s) and self.turn_rate_time_s >= 0):
+            raise ValueError("turn_rate_time_s must be finite and >= 0 (0: the turn rate a random walk)")
         if self.reacquire_within_s < self.lost_after_s or self.walk_sigma_m_s < 0:
             raise ValueError("need reacquire_within_s >= lost_after_s and walk_sigma_m_s >= 0")
         if not 0 < self.reacquire_gate_probability < 1:
@@ -177,6 +190,7 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                 "torso_sway_rad": self.torso_sway_rad, "torso_offset_sigma_rad": self.torso_offset_sigma_rad,
                 "torso_offset_time_s": self.torso_offset_time_s, "initial_speed_sigma_m_s": self.initial_speed_sigma_m_s,
                 "initial_turn_sigma_rad_s": self.initial_turn_sigma_rad_s, "lost_turn_time_s": self.lost_turn_time_s,
+                "turn_rate_time_s": self.turn_rate_time_s,
                 "imm_cv_switch_probability": self.imm_cv_switch_probability,
                 "imm_ct_switch_probability": self.imm_ct_switch_probability,
                 "imm_cv_lateral_sigma_accel_m_s2": self.imm_cv_lateral_sigma_accel_m_s2}

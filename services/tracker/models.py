@@ -290,6 +290,16 @@ class CtrvModel:
     the measurement. With the walking direction pinned to the body's (delta absent, session 7
     and before), a torso that faced 10 deg off the path sent a 1.5 s prediction 0.4 m astray.
 
+    The turn rate relaxes toward zero with time constant ``turn_rate_time_s`` (tau; 0: a
+    random walk, as the plain CTRV) between measurements, a first-order Gauss-Markov process
+    driven by the same white turn acceleration (``sigma_yaw_accel_rad_s2``)::
+
+        omega <- b omega,  b = exp(-dt / tau);  the heading turns by omega tau (1 - b)
+
+    People walk straight and turn briefly: a turn rate read from a swaying torso and a noisy
+    track (0.3-0.4 rad/s rms error in the realistic world, session 13) carried on at full through
+    a 1.5 s crossing turned the prediction 30-50 deg past the person.
+
     ``F``, ``Q`` from :func:`ctrv_predict` and :func:`ctrv_process_noise` (and delta's),
     integrated in frame-sized steps (1 / ``nominal_rate_hz``) so that the linearisation holds
     over a gap; ``R`` rotated into the odometry frame with the robot pose at capture, plus the
@@ -304,10 +314,11 @@ class CtrvModel:
     H = np.array([[1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0], [0, 0, 1.0, 0, 0, 1.0]])
 
     def __init__(self, z: np.ndarray, sigma2: np.ndarray, robot: tuple[float, float, float], *,
-                 nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 2.0,
+                 nominal_rate_hz: float = 12.0, sigma_accel_m_s2: float = 1.5, sigma_yaw_accel_rad_s2: float = 0.5,
                  torso_sway_rad: float = math.radians(5.0), torso_offset_sigma_rad: float = math.radians(20.0),
                  torso_offset_time_s: float = 2.0, initial_speed_sigma_m_s: float = 1.0,
-                 initial_turn_sigma_rad_s: float = 1.0, lost_turn_time_s: float = 2.0, initial_speed_m_s: float = 0.0, **_):
+                 initial_turn_sigma_rad_s: float = 1.0, lost_turn_time_s: float = 2.0, initial_speed_m_s: float = 0.0,
+                 turn_rate_time_s: float = 0.0, **_):
         self.nominal_rate_hz = nominal_rate_hz
         self.sigma_accel = sigma_accel_m_s2
         self.sigma_yaw_accel = sigma_yaw_accel_rad_s2
@@ -315,6 +326,7 @@ class CtrvModel:
         self.torso_offset_sigma = torso_offset_sigma_rad
         self.torso_offset_time = torso_offset_time_s
         self.lost_turn_time = lost_turn_time_s
+        self.turn_rate_time = turn_rate_time_s
         self._prediction = None  # (dt, x, P) of the last _predicted call, with the posterior it came from
         zw, jac = base_to_odom(np.asarray(z, dtype=float), robot)
         self.x = np.array([zw[0], zw[1], zw[2], initial_speed_m_s, 0.0, 0.0])
@@ -334,11 +346,21 @@ class CtrvModel:
 
     def _step(self, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """The state transition over ``dt`` (CTRV on the first five, delta decaying) and F."""
-        x5, F5 = ctrv_predict(x[:5], dt)
         a = self._decay(dt)
         F = np.eye(6)
-        F[:5, :5] = F5
         F[5, 5] = a
+        if self.turn_rate_time > 0:
+            # the turn rate relaxes over the step, omega(s) = omega e^(-s / tau): the heading turns
+            # by omega tau (1 - b), b = e^(-dt / tau); the step is taken at the constant rate that
+            # turns it as far, c omega with c = tau (1 - b) / dt, and ends at b omega
+            b = math.exp(-dt / self.turn_rate_time)
+            c = self.turn_rate_time * (1.0 - b) / dt
+            x5, F5 = ctrv_predict(np.array([x[0], x[1], x[2], x[3], c * x[4]]), dt)
+            F5[:, 4] *= c
+            x5[4], F5[4, 4] = b * x[4], b
+        else:
+            x5, F5 = ctrv_predict(x[:5], dt)
+        F[:5, :5] = F5
         return np.append(x5, a * x[5]), F
 
     def F(self, x: np.ndarray, dt: float) -> np.ndarray:

@@ -190,7 +190,8 @@ def test_a_huge_gap_reinitialises_instead_of_extrapolating(model):
 def test_config_section_is_strict():
     cfg = configlib.section(TrackerConfig, {"model": "thesis", "lost_after_s": 2}, "tracker")
     assert cfg.model == "thesis" and cfg.lost_after_s == 2.0
-    for bad in ({"model": "kalman9000"}, {"lost_after_s": -1}, {"gate_probability": 1.5}, {"nonsense": 1}):
+    for bad in ({"model": "kalman9000"}, {"lost_after_s": -1}, {"gate_probability": 1.5}, {"nonsense": 1},
+                {"turn_rate_time_s": -0.5}):
         with pytest.raises(configlib.ConfigError):
             configlib.section(TrackerConfig, bad, "tracker")
 

@@ -81,6 +81,10 @@ def test_a_measurement_far_from_both_modes_does_not_underflow():
 
 
 def walk(model: str, samples, **options) -> Tracker:
+    """The tracker after ``samples``; the CT mode as agile as the IMM was designed with
+    (``sigma_yaw_accel_rad_s2`` 2.0: at the ctrv default 0.5 the two modes explain a straight
+    walker alike and its weights do not separate), for ``ctrv`` too, the comparison's."""
+    options.setdefault("sigma_yaw_accel_rad_s2", 2.0)
     tracker = Tracker(TrackerConfig(model=model, **options))
     for k in range(int((samples[-1].t + 5.0) * 20)):
         tracker.add_odometry(k / 20.0, *ROBOT)

@@ -113,16 +113,22 @@ def test_ctrv_model_predict_is_F_P_F_T_plus_Q_per_step():
     assert out.pose == pytest.approx([0.2, 2.0, 0.1])
 
 
-def test_ctrv_walking_direction_follows_the_track_when_the_torso_faces_elsewhere():
+@pytest.mark.parametrize("sigma_yaw_accel, tolerance", [(2.0, (3.0, 0.15, 0.15)), (0.5, (5.0, 0.2, 0.35))])
+def test_ctrv_walking_direction_follows_the_track_when_the_torso_faces_elsewhere(sigma_yaw_accel, tolerance):
+    # (pinned, only the agile turn rate keeps the velocity wrong too: at 0.5 it follows the track)
     """A sidestep: the person walks away at 1 m/s for 2 s, then also steps left at 1 m/s for
     1 s, still facing straight away. With the torso's offset delta the body heading (phi) stays
     the measured one and the velocity turns to the track's (-1, 1); with the walking direction
-    pinned to the body's (delta's sigma 0, the model before) both are wrong."""
+    pinned to the body's (delta's sigma 0, the model before) both are wrong. The default turn
+    acceleration (0.5 rad/s^2, ekf.TrackerConfig) turns the velocity slower than 2.0 (the default
+    before session 14): (-1.16, 0.70) a second into the sidestep against (-0.99, 1.00)."""
     robot = (0.0, 0.0, 0.0)
     sigma2 = np.array([0.02, 0.02, math.radians(4.0)]) ** 2
+    phi_deg, vx_m_s, vz_m_s = tolerance
 
     def walk(**options):
-        m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), sigma2, robot, nominal_rate_hz=10.0, **options)
+        m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), sigma2, robot, nominal_rate_hz=10.0,
+                             sigma_yaw_accel_rad_s2=sigma_yaw_accel, **options)
         for k in range(1, 31):  # base-aligned: tx to the right, tz away
             t = 0.1 * k
             z, R = m.measurement(np.array([-max(0.0, t - 2.0), 2.0 + t, 0.0]), np.diag(sigma2), robot)
@@ -131,10 +137,12 @@ def test_ctrv_walking_direction_follows_the_track_when_the_torso_faces_elsewhere
         return m.output(m.x, m.P, robot)
 
     out = walk()
-    assert out.pose[2] == pytest.approx(0.0, abs=math.radians(3))  # still facing away
-    assert (out.vx, out.vz) == (pytest.approx(-1.0, abs=0.15), pytest.approx(1.0, abs=0.15))
+    assert out.pose[2] == pytest.approx(0.0, abs=math.radians(phi_deg))  # still facing away
+    assert (out.vx, out.vz) == (pytest.approx(-1.0, abs=vx_m_s), pytest.approx(1.0, abs=vz_m_s))
     pinned = walk(torso_offset_sigma_rad=0.0)
-    assert abs(pinned.pose[2]) > math.radians(15) and abs(pinned.vx + 1.0) > 0.3
+    assert abs(pinned.pose[2]) > math.radians(15)
+    if sigma_yaw_accel >= 2.0:
+        assert abs(pinned.vx + 1.0) > 0.3
 
 
 def test_correct_wraps_the_heading_and_shrinks_the_covariance():
@@ -186,13 +194,19 @@ def held_measurement(stream):
 
 
 def test_ctrv_model_is_measurably_better_than_the_thesis_model():
+    """On tracker_streams' walker, whose turn rate jumps by up to 2 rad/s every 1-4 s, the ctrv
+    filter is given that stream's agility (``sigma_yaw_accel_rad_s2`` 2.0, the default before
+    session 14). The default, 0.5, is chosen for the realistic world's people (a swaying torso,
+    turns that last; docs/tracking-control.md, "The turn rate's random walk"): on this stream it
+    lags the jumps, its phi 8.1 deg rms against the raw measurement's 6.2."""
     table = {"held": [], "thesis": [], "ctrv": []}
     gap_table = {"thesis": [], "ctrv": []}
     for seed in SEEDS:
         stream = make_stream(seed)
         table["held"].append(errors(held_measurement(stream), stream))
         for model in ("thesis", "ctrv"):
-            est, statuses = run_tracker(Tracker(TrackerConfig(model=model)), stream, delay_s=DELAY_S)
+            est, statuses = run_tracker(Tracker(TrackerConfig(model=model, sigma_yaw_accel_rad_s2=2.0)), stream,
+                                        delay_s=DELAY_S)
             assert "predicting" in statuses  # the gaps were coasted through, not dropped
             table[model].append(errors(est, stream))
             gap_table[model].append(errors(est, stream, stream.gap))
@@ -244,3 +258,44 @@ def test_the_coasted_pose_is_the_prediction_until_the_loss_and_its_turn_fades_af
     # without turn_for_s: from the posterior, the fading turn from there
     first, _ = model.coast(1.0, 0.5)
     assert first[2] == pytest.approx(math.pi / 2 + 0.5 * 2.0 * (1 - math.exp(-0.5)))
+
+
+def test_a_relaxing_turn_rate_turns_the_heading_by_omega_tau_and_settles_to_its_stationary_spread():
+    """``turn_rate_time_s`` (tau): omega(s) = omega e^(-s / tau) between measurements, the heading
+    turning by omega tau (1 - e^(-dt / tau)) in all, exactly at any step size; with no
+    measurement the turn rate's variance settles where each step's decay b^2 balances its
+    noise: sigma^2 h^2 / (1 - b^2) (h the step, the white turn acceleration's discrete form)."""
+    for rate in (5.0, 12.0, 50.0):
+        m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.004]), (0.0, 0.0, 0.0),
+                             nominal_rate_hz=rate, turn_rate_time_s=0.5)
+        psi0 = m.x[2]
+        m.x[3:5] = (1.0, 0.6)
+        x, _ = m.predict(1.0)
+        assert x[4] == pytest.approx(0.6 * math.exp(-2.0), rel=1e-9)
+        assert models.wrap(x[2] - psi0) == pytest.approx(0.6 * 0.5 * (1.0 - math.exp(-2.0)), abs=1e-9)
+    m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.004]), (0.0, 0.0, 0.0),
+                         nominal_rate_hz=12.0, sigma_yaw_accel_rad_s2=2.0, turn_rate_time_s=0.5)
+    _, P = m.predict(10.0)
+    h, b = 1.0 / 12.0, math.exp(-1.0 / 6.0)
+    assert P[4, 4] == pytest.approx(2.0**2 * h**2 / (1.0 - b**2), rel=1e-6)
+    # without it (0, the default) the turn rate holds, its variance growing without bound
+    m = models.CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.004]), (0.0, 0.0, 0.0), nominal_rate_hz=12.0)
+    m.x[4] = 0.6
+    x, P = m.predict(10.0)
+    assert x[4] == 0.6 and P[4, 4] > 1.0
+
+
+@settings(max_examples=50)
+@given(st.floats(0, 2), st.floats(-1.6, 1.6), st.floats(0.01, 0.3), st.floats(0.1, 3.0))
+def test_the_relaxing_turn_rate_jacobian_matches_finite_differences(v, om, dt, tau):
+    m = models.CtrvModel(np.array([0.3, 2.0, 0.2]), np.array([0.01, 0.01, 0.004]), (0.0, 0.0, 0.0), turn_rate_time_s=tau)
+    x = np.array([0.3, 2.0, 0.2, v, om, 0.1])
+    F = m.F(x, dt)
+    numeric = np.zeros((6, 6))
+    for j in range(6):
+        d = np.zeros(6)
+        d[j] = 1e-6
+        diff = m._step(x + d, dt)[0] - m._step(x - d, dt)[0]
+        diff[2] = models.wrap(diff[2])
+        numeric[:, j] = diff / 2e-6
+    assert F == pytest.approx(numeric, abs=2e-4)
