@@ -51,6 +51,7 @@ import numpy as np
 
 from services.tracker import models
 from services.tracker.imm_model import ImmModel
+from services.tracker.thesis_model import ThesisModel
 from services.tracker.models import PoseSample
 from shared.odometry_history import OdometryHistory
 
@@ -70,7 +71,7 @@ UNMEASURED_PHI_VARIANCE = 1e6
 UNMEASURED_INITIAL_PHI_VARIANCE = math.pi**2 / 3.0
 
 #: the motion models by their config name ([tracker] model)
-MODEL_CLASSES = {model.name: model for model in (models.ThesisModel, models.CtrvModel, ImmModel)}
+MODEL_CLASSES = {model.name: model for model in (ThesisModel, models.CtrvModel, ImmModel)}
 MODELS = tuple(MODEL_CLASSES)
 
 
