@@ -26,6 +26,7 @@ Scores (:func:`score`), over all steps of all replayed runs:
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,9 @@ from follow.simulation.recorder import truth_sample
 from services.tracker.ekf import TrackerConfig
 from services.tracker.service import TrackerNode
 from shared.geometry import wrap_angle
-from shared.messages import Odometry, PoseMeasurement, SimTruth, decode_any
+from shared.messages import MessageError, Odometry, PoseMeasurement, SimTruth, decode_any
+
+log = logging.getLogger(__name__)
 
 #: time since the last fused measurement (s): the bins the position error is reported by
 BINS = ((0.0, 0.2), (0.2, 0.6), (0.6, 1.2), (1.2, 2.0), (2.0, 3.0), (3.0, 5.0))
@@ -62,6 +65,7 @@ class Inputs:
     arrivals: list[tuple[float, PoseMeasurement | Odometry]]
     truth: list[TruthSample]
     name: str = ""
+    refused: int = 0  # recorded payloads on the replayed topics that did not decode (skipped)
 
 
 @dataclass
@@ -179,13 +183,20 @@ def read_inputs(path: str | Path) -> Inputs:
 
     arrivals: list[tuple[float, PoseMeasurement | Odometry]] = []
     truth: list[TruthSample] = []
+    refused = 0
     for rec in read(path):
         topic = rec.key.split("/", 2)[-1]  # follow/<robot>/<topic>
         if topic not in REPLAYED_TOPICS:
             continue
-        msg = decode_any(rec.payload)
+        try:
+            msg = decode_any(rec.payload)
+        except MessageError as error:  # a malformed payload was recorded as it crossed the bus
+            refused += 1
+            if refused == 1:
+                log.warning("%s: skipping undecodable %s payloads (%s)", path, topic, error)
+            continue
         if isinstance(msg, SimTruth):
             truth.append(truth_sample(msg))
         elif isinstance(msg, (PoseMeasurement, Odometry)):
             arrivals.append((rec.log_time_ns / 1e9, msg))
-    return Inputs(arrivals, truth, str(path))
+    return Inputs(arrivals, truth, str(path), refused)

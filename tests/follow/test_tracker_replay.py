@@ -23,9 +23,10 @@ def walker(t: float) -> tuple[float, float]:
     return CAMERA[0] + 3.0 + t, CAMERA[1]
 
 
-def write_walk(path, hidden=(3.0, 4.0), end=5.0, people=((50.0, 50.0, 0.0),), truth=True) -> None:
+def write_walk(path, hidden=(3.0, 4.0), end=5.0, people=((50.0, 50.0, 0.0),), truth=True, junk=0) -> None:
     """A 12 Hz perception stream of ``walker`` (not detected during ``hidden``), odometry at 10 Hz
-    and the truth at 20 Hz, each arriving 50 ms after its stamp."""
+    and the truth at 20 Hz, each arriving 50 ms after its stamp; ``junk`` malformed payloads on
+    the pose topic among them."""
     k = keys("replaytest")
     rec = Recorder(path, "replaytest")
     events = []
@@ -44,6 +45,9 @@ def write_walk(path, hidden=(3.0, 4.0), end=5.0, people=((50.0, 50.0, 0.0),), tr
                                                 people=[list(p) for p in people], person_speed_m_s=1.0)))
     for t, key, msg in sorted(events, key=lambda e: e[0]):
         rec.write(key, msg.encode(), int(round((t + 0.05) * 1e9)))
+        if junk and key == k.pose and t > 1.0:
+            rec.write(key, b"\x93\x01\xffnot a pose", int(round((t + 0.06) * 1e9)))
+            junk -= 1
     rec.close()
 
 
@@ -65,6 +69,15 @@ def test_a_straight_walk_read_from_mcap_is_tracked_and_predicted_through_its_gap
     assert result["wrong_in_gap_share"] == 0.0  # the only other person is 50 m away
     assert result["turn_rate_error_rad_s"]["n"] > 20 and result["turn_rate_error_rad_s"]["rms"] < 0.2
     assert result["counters"]["samples_fused"] > 40
+
+
+def test_malformed_recorded_payloads_are_counted_and_skipped(tmp_path, capsys):
+    path = tmp_path / "walk.mcap"
+    write_walk(path, junk=3)
+    inputs = read_inputs(path)
+    assert inputs.refused == 3 and sum(isinstance(m, PoseMeasurement) for _, m in inputs.arrivals) == 60
+    assert main(["experiment", "tracker-replay", str(path)]) == 0
+    assert "3 recorded payloads did not decode" in capsys.readouterr().out
 
 
 def test_the_other_topics_and_robot_names_are_ignored_and_no_truth_is_refused(tmp_path):

@@ -41,16 +41,18 @@ def run(args) -> int:
     if not 0.001 <= args.step <= 1.0:
         raise CliError(f"--step {args.step}: expected 0.001..1 s")
     config = tracker_config(args.config, args.set)
-    per_run, counters = [], []
+    per_run, counters, refused = [], [], 0
     for path in progress(args.files, desc="tracker-replay", unit="run"):
         try:
             inputs = read_inputs(path)
+            refused += inputs.refused
             replayed = replay(inputs, config, args.step)
             per_run.append(errors(replayed, inputs.truth))
         except (OSError, RecordingError, ReplayError) as error:
             raise CliError(f"{path}: {error}") from None
         counters.append(replayed.counters)
-    result = {"set": args.set, "model": config.model, **score(per_run, config.lost_after_s, counters)}
+    result = {"set": args.set, "model": config.model, **score(per_run, config.lost_after_s, counters),
+              "refused_payloads": refused}
     if args.json:
         emit_json(result)
         return 0
@@ -62,6 +64,8 @@ def run(args) -> int:
                                     if e["n"] else "no steps"))
     if result["wrong_in_gap_share"] is not None:
         print(f"  nearer another person in a gap: {100 * result['wrong_in_gap_share']:.1f} % of the steps")
+    if refused:
+        print(f"  {refused} recorded payloads did not decode and were skipped")
     turn = result["turn_rate_error_rad_s"]
     if turn:
         print(f"  turn rate while tracking: rms error {turn['rms']:.2f} rad/s, mean {turn['mean']:+.2f} ({turn['n']} steps)")
