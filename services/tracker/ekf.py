@@ -130,9 +130,10 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
     #: the ctrv model's turn rate relaxes toward zero with this time constant between
-    #: measurements (models.CtrvModel): people walk straight and turn briefly, so a turn rate
-    #: is not carried on through a gap as the random walk (0) carries it; replayed over recorded
-    #: realistic runs (follow/tracker_replay.py, docs/tracking-control.md "The turn rate relaxes")
+    #: measurements (models.CtrvModel; 0, the default: a random walk, carried on through a gap):
+    #: people walk straight and turn briefly. Replayed over 38 recorded realistic runs
+    #: (follow/tracker_replay.py): 0.5 s predicts `turn`, `stop-go`, `straight` better and the
+    #: sim's sustained circles worse (docs/tracking-control.md, "The turn rate's random walk")
     turn_rate_time_s: float = 0.0
     # imm (imm_model.ImmModel: a constant-velocity and the ctrv mode): the probability of leaving
     # each mode per nominal frame interval 1 / nominal_rate_hz, the Markov chain's off-diagonal
