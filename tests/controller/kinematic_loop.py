@@ -12,6 +12,14 @@ perception matches),
 with Gaussian noise, and delivers the measurement ``DELAY_S`` after capture. It checks the controller's
 own logic (search, gate, feed-forward, safe distance) on the scenarios when the machine is
 too loaded for the real pipeline to run.
+
+Its tracker turns as fast as the default did before session 14 (``sigma_yaw_accel_rad_s2``
+2.0, :data:`TRACKER`): this detector sees the torso without its sway, the case an agile turn
+rate suits, and the controller's logic is what is tested here. The default, 0.5, is chosen on
+the realistic world's swaying people (docs/tracking-control.md, "The turn rate's random walk");
+in this loop it follows a sidestep slower: `escape` seed 0's two searches found the person
+after 3.35 and 4.25 s (the test asks every sidestep found within 5 s out of view, and one was
+not), and a zigzag at 1.5 m/s paced is lost.
 """
 from __future__ import annotations
 
@@ -52,6 +60,10 @@ class Result:
     given_up: bool = False
 
 
+#: the tracker of the loop (the module docstring says why its turn rate is the agile 2.0)
+TRACKER = TrackerConfig(sigma_yaw_accel_rad_s2=2.0)
+
+
 def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: float = 30.0,
         desired_range_m: float = 1.5, search_config: SearchConfig = SearchConfig(),
         ptu_config: PtuConfig = PtuConfig(), trail_config: TrailConfig = TrailConfig()) -> Result:
@@ -63,7 +75,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
     pacing, pan_speed = PtuPacing(config.ptu), config.ptu.speed_rad_s
     trend = BearingTrend()
     trail = Trail(trail_config)
-    tracker = Tracker(TrackerConfig())
+    tracker = Tracker(TRACKER)
     xr, yr, th, pan = -desired_range_m, 0.0, 0.0, 0.0
     pending: deque = deque()
     errors, distances, searches = [], [], []

@@ -120,7 +120,10 @@ async def test_calibrate_and_enrol_from_the_frames_on_a_live_bus(tmp_path, hub_e
     bus = Bus.open(BusConfig(robot="calbus", connect=[], listen=[hub_endpoint]))
     env = {**os.environ, "PYTHONPATH": str(REPO), "FOLLOW_PROGRESS": "0"}
     common = ["--connect", hub_endpoint, "--robot", "calbus", "--json"]
-    calib = subprocess.Popen([sys.executable, "-m", "follow", "calibrate", "--from-bus", "--views", "12", "--every", "0",
+    # every pose once whatever frame the calibration's subscription starts at (with 12 of the 16
+    # it took the 12 that followed its start, a set that changed with the machine's load: fy came
+    # out 1.04 % off once)
+    calib = subprocess.Popen([sys.executable, "-m", "follow", "calibrate", "--from-bus", "--views", str(len(POSES)), "--every", "0",
                               "--square", str(SQUARE_M), "--timeout", "60", "--out", str(tmp_path / "cam.json"), *common],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     enrol = subprocess.Popen([sys.executable, "-m", "follow", "enrol", "--from-bus", "--width-m", "0.5",
@@ -138,7 +141,7 @@ async def test_calibrate_and_enrol_from_the_frames_on_a_live_bus(tmp_path, hub_e
     out, err = calib.communicate(timeout=30)
     assert calib.returncode == 0, err.decode()[-2000:]
     result = json.loads(out.decode().strip().splitlines()[-1])
-    assert result["views_used"] == 12
+    assert result["views_used"] == len(POSES)
     for name, true in (("fx", K_TRUE[0, 0]), ("fy", K_TRUE[1, 1]), ("cx", K_TRUE[0, 2]), ("cy", K_TRUE[1, 2])):
         assert abs(result[name] - true) / true < 0.01, (name, result[name], true)
     out, err = enrol.communicate(timeout=30)
