@@ -402,13 +402,14 @@ def summarise(rec: Recording, setup: dict, desired_range_m: float, start: float,
     # ticks between frames re-issue the newest state, so this adds up to one frame interval).
     pairs = [(c.stamp, c.capture_stamp) for c in tracked]
     firsts = first_commands(pairs)
-    result["latency_ms"] = percentiles_ms([f - c for f, c in firsts])
+    frame_latencies = [f - c for f, c in firsts]
+    result["latency_ms"] = percentiles_ms(frame_latencies)
     result["command_age_ms"] = percentiles_ms([c.stamp - c.capture_stamp for c in tracked])
     result["latency_windows_ms"] = latency_windows([c.stamp for c in tracked], [c.stamp - c.capture_stamp for c in tracked],
                                                    start, end)
     # #19's soak target is the per-frame latency in every minute: latency_ms's figure per window
     # (by the first command's time; "commands" there counts the frames acted on)
-    result["frame_latency_windows_ms"] = latency_windows([f for f, _ in firsts], [f - c for f, c in firsts], start, end)
+    result["frame_latency_windows_ms"] = latency_windows([f for f, _ in firsts], frame_latencies, start, end)
     # Where the latency goes: capture -> pose published -> state published -> command.
     result["latency_breakdown_ms"] = {
         "perception": percentiles_ms([p.stamp - p.capture_stamp for p in poses if p.detected]),

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -105,9 +106,8 @@ def replay(inputs: Inputs, config: TrackerConfig, step_s: float = 0.05) -> Repla
         rows.append((est.status, est.since_measurement_s, math.hypot(est.tx, est.tz) if has_pose else math.nan,
                      math.atan2(-est.tx, est.tz) if has_pose else math.nan, est.omega))
     counters = {k: int(v) for k, v in node.counters.items() if k.startswith("samples_")}
-    return Replayed(times, np.array([r[0] for r in rows]), np.array([r[1] for r in rows], dtype=float),
-                    np.array([r[2] for r in rows], dtype=float), np.array([r[3] for r in rows], dtype=float),
-                    np.array([r[4] for r in rows], dtype=float), counters)
+    status, since, range_m, bearing, omega = (np.array(column) for column in (list(zip(*rows)) or [()] * 5))
+    return Replayed(times, status, since, range_m, bearing, omega, counters)
 
 
 def true_turn_rate(truth, times: np.ndarray, window_s: float = TURN_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
@@ -139,8 +139,7 @@ def errors(replayed: Replayed, truth_rows: Sequence[TruthSample]) -> dict[str, n
     wrong = nearer_another(est_x, est_y, at["person_x"], at["person_y"], [truth_rows[i].people for i in k])
     speed, omega = true_turn_rate(truth, t)
     turn_error = np.where(speed >= MIN_WALKING_SPEED_M_S, r.omega_rad_s[keep] - omega, np.nan)
-    true_bearing = np.arctan2(at["person_y"] - at["camera_y"], at["person_x"] - at["camera_x"]) - at["robot_theta"]
-    bearing = np.degrees(np.abs(wrap_angle(r.bearing_rad[keep] - true_bearing)))
+    bearing = np.degrees(np.abs(wrap_angle(r.bearing_rad[keep] - truth.relative(t)["bearing"])))
     return {"position": np.hypot(est_x - at["person_x"], est_y - at["person_y"]), "bearing": bearing, "wrong": wrong,
             "turn": turn_error, "status": r.status[keep], "since": r.since[keep]}
 
@@ -160,10 +159,7 @@ def score(per_run: Iterable[dict[str, np.ndarray]], lost_after_s: float, counter
         return out
     in_gap = (cat["since"] >= 0.2) & (cat["since"] < lost_after_s)
     turn = cat["turn"][(cat["status"] == "tracking") & np.isfinite(cat["turn"])]
-    total: dict[str, int] = {}
-    for c in counters:
-        for name, value in c.items():
-            total[name] = total.get(name, 0) + value
+    total = sum((Counter(c) for c in counters), Counter())
     return {
         "runs": len(runs),
         "position_error_m": by_gap(cat["position"]),
@@ -171,29 +167,28 @@ def score(per_run: Iterable[dict[str, np.ndarray]], lost_after_s: float, counter
         "wrong_in_gap_share": round(float(cat["wrong"][in_gap].mean()), 4) if in_gap.any() else None,
         "turn_rate_error_rad_s": ({"rms": round(float(np.sqrt(np.mean(turn**2))), 3), "mean": round(float(turn.mean()), 3),
                                    "n": int(turn.size)} if turn.size else None),
-        "counters": total,
+        "counters": dict(total),
     }
 
 
 def read_inputs(path: str | Path) -> Inputs:
     """The tracker's inputs and the truth from an MCAP recording (shared/recording.py: ``follow
     sim --record``, or ``follow record --keys perception/pose hardware/odom sim/truth`` beside a
-    run), with the recorder's log time as the arrival time; any robot name."""
-    from shared.recording import read
+    run), with the recorder's log time as the arrival time; any robot name. Only those keys are
+    read (a `follow sim --record` file is mostly camera frames), as capture's MCAP source does."""
+    from shared.recording import info, read
 
+    keys = [k for k in info(path).counts if k.split("/", 2)[-1] in REPLAYED_TOPICS]  # follow/<robot>/<topic>
     arrivals: list[tuple[float, PoseMeasurement | Odometry]] = []
     truth: list[TruthSample] = []
     refused = 0
-    for rec in read(path):
-        topic = rec.key.split("/", 2)[-1]  # follow/<robot>/<topic>
-        if topic not in REPLAYED_TOPICS:
-            continue
+    for rec in read(path, keys):
         try:
             msg = decode_any(rec.payload)
         except MessageError as error:  # a malformed payload was recorded as it crossed the bus
             refused += 1
             if refused == 1:
-                log.warning("%s: skipping undecodable %s payloads (%s)", path, topic, error)
+                log.warning("%s: skipping undecodable %s payloads (%s)", path, rec.key, error)
             continue
         if isinstance(msg, SimTruth):
             truth.append(truth_sample(msg))
