@@ -3,9 +3,10 @@
 Config section ``[capture]`` (:class:`CaptureConfig`); ``--source``, ``--fps``,
 ``--path``, ``--device`` override it.
 
-- ``sim``: renders, at ``fps``, the newest ``sim/truth`` from the world process (the
-  person, the robot, the PTU angles, the other people; ``[world]`` says which realism
-  parts to draw); ``header.capture_stamp`` is the stamp of that truth (the instant the
+- ``sim``: renders, at ``fps``, the first ``sim/truth`` from the world process to arrive
+  after each frame's due time (the person, the robot, the PTU angles, the other people;
+  ``[world]`` says which realism parts to draw; the newest one when none comes within a
+  frame period); ``header.capture_stamp`` is the stamp of that truth (the instant the
   depicted world state held) and ``pan_rad``/``tilt_rad`` its PTU angles (with
   ``[world] sensor_errors``: the reported ``hardware/ptu_state``'s at the capture stamp, as
   on the robot). No fresh truth (older than ``truth_timeout_s``): no frame.
@@ -190,6 +191,16 @@ def _frame(loan, image, header: Header, pan: float, tilt: float, source: str) ->
     return Frame.from_image(image, header, pan, tilt, source=source, copy=False)
 
 
+async def _wait_for_event(ctx, event: asyncio.Event, timeout_s: float) -> None:
+    """Until ``event`` is set, the service stops or ``timeout_s`` passes."""
+    waits = [asyncio.ensure_future(event.wait()), asyncio.ensure_future(ctx.stop.wait())]
+    try:
+        await asyncio.wait(waits, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for waiting in waits:
+            waiting.cancel()
+
+
 async def _sleep_until(ctx, deadline: float) -> None:
     delay = deadline - asyncio.get_running_loop().time()
     if delay > 0:
@@ -209,7 +220,16 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     # With sensor errors the frames carry the PTU angles the driver reported, as on the robot.
     ptu = ptu_history(ctx) if world.sensor_errors else None
     truths: collections.deque = collections.deque(maxlen=2)  # (monotonic arrival, SimTruth)
-    ctx.bus.subscribe(ctx.keys.truth, SimTruth, lambda msg: truths.append((time.monotonic(), msg)))
+    truth_arrived = asyncio.Event()
+
+    def on_truth(msg: SimTruth) -> None:  # on the bus's thread
+        truths.append((time.monotonic(), msg))
+        try:
+            loop.call_soon_threadsafe(truth_arrived.set)
+        except RuntimeError:  # the loop has closed: shutting down
+            pass
+
+    ctx.bus.subscribe(ctx.keys.truth, SimTruth, on_truth)
     refusals = Refusals(ctx)
     ctx.log.info("sim camera %dx%d at %.1f fps, noise %.1f, exposure %.3f s, distortion %s, world %s (%s)",
                  cfg.width, cfg.height, cfg.fps, cfg.noise_std, cfg.exposure_s, "on" if cfg.distort else "off",
@@ -222,6 +242,11 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
         if next_t < loop.time():  # rendering fell behind: skip, do not burst
             ctx.count("frames_late")
             next_t = loop.time() + period
+        # A camera exposes at its own frame clock: draw the world as it is now, the first truth to
+        # arrive from here (at most a frame period's wait), not the newest one, which is up to a
+        # world step old (0-20 ms at the world's 50 Hz: a latency no camera has)
+        truth_arrived.clear()
+        await _wait_for_event(ctx, truth_arrived, min(period, cfg.truth_timeout_s))
         if not truths or time.monotonic() - truths[-1][0] > cfg.truth_timeout_s:
             ctx.count("waiting_for_truth")
             await _sleep_until(ctx, next_t)
