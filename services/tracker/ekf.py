@@ -126,6 +126,12 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: track could not follow, and a standing re-initialised prediction falls 1 m behind a
     #: 1 m/s walker within a second (the ``escape`` scenario, session 12)
     carry_speed: bool = True
+    #: a detected back faces away from the camera: after each fused detection the body heading
+    #: is kept within this of the line of sight (models' bound_body_heading, ctrv and imm; 0, the
+    #: default for now: not bounded). 1.309 (75 deg, the detector's yaw range,
+    #: docs/perception.md) kept 5 of 8 realistic pairs against 1 without (session 15,
+    #: docs/tracking-control.md); to be turned on with the tables run again
+    back_facing_max_rad: float = 0.0
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0
@@ -162,6 +168,8 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError(f"silent_after_s {self.silent_after_s}: expected 0 < silent_after_s <= lost_after_s")
         if not (math.isfinite(self.lost_turn_time_s) and self.lost_turn_time_s >= 0):
             raise ValueError("lost_turn_time_s must be finite and >= 0")
+        if not (math.isfinite(self.back_facing_max_rad) and 0 <= self.back_facing_max_rad <= math.pi):
+            raise ValueError("back_facing_max_rad must be within 0..pi (0: not bounded)")
         if not (math.isfinite(self.turn_rate_time_s) and self.turn_rate_time_s >= 0):
             raise ValueError("turn_rate_time_s must be finite and >= 0 (0: the turn rate a random walk)")
         if self.reacquire_within_s < self.lost_after_s or self.walk_sigma_m_s < 0:
@@ -222,6 +230,7 @@ class Counters:
     gated: int = 0
     refused: int = 0
     resets: int = 0
+    bounded: int = 0  # posteriors whose body heading was brought back to the back-facing bound
 
 
 def mahalanobis_gate(y: np.ndarray, S: np.ndarray, threshold: float) -> bool:
@@ -408,5 +417,9 @@ class Tracker:
         if not mahalanobis_gate(y, S, self._gate):
             return False
         model.correct(x, P, y, R, dt)
+        if self.config.back_facing_max_rad > 0 and hasattr(model, "bound_body_heading"):
+            robot = self.odometry.pose(sample.t)
+            if model.bound_body_heading((robot[0], robot[1]), self.config.back_facing_max_rad):
+                self.counters.bounded += 1
         self._t_last = sample.t
         return True

@@ -55,6 +55,17 @@ class ImmModel(CtrvModel):
         self._version = 0  # counts the posteriors, so a cached cycle belongs to one
         self._cycle = None  # (dt, version, c, priors) of the last predict
 
+    def bound_body_heading(self, camera_xy: tuple[float, float], max_off_rad: float) -> bool:
+        """CtrvModel's, on each mode, then combined again."""
+        from services.tracker.models import _bound_heading
+
+        bounded = [_bound_heading(xj, Pj, camera_xy, max_off_rad) for xj, Pj in self.modes]
+        if any(bounded):
+            self.x, self.P = imm.moment_match(self.mu, [m[0] for m in self.modes], [m[1] for m in self.modes], self.ANGLE)
+            self._version += 1
+            self._cycle = None
+        return any(bounded)
+
     @classmethod
     def _pinned(cls, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The CV mode's state: omega and its covariance row and column 0."""

@@ -167,6 +167,20 @@ def residual(z: np.ndarray, x: np.ndarray, H: np.ndarray) -> np.ndarray:
     return y
 
 
+def _bound_heading(x: np.ndarray, P: np.ndarray, camera_xy, max_off_rad: float) -> bool:
+    """CtrvModel.bound_body_heading on (x, P), x changed in place."""
+    los = math.atan2(x[1] - camera_xy[1], x[0] - camera_xy[0])
+    off = float(wrap(x[2] + x[5] - los))
+    if abs(off) <= max_off_rad:
+        return False
+    D = np.zeros(len(x))
+    D[2] = D[5] = 1.0
+    PD = P @ D
+    x -= PD * ((off - math.copysign(max_off_rad, off)) / max(float(D @ PD), 1e-12))
+    x[2] = wrap(x[2])
+    return True
+
+
 def correct(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. 3.5.3-3.5.6 (filterpy's ``update``, Joseph form): S = H P H^T + R, K = P H^T S^-1,
     x + K y, (I - K H) P (I - K H)^T + K R K^T; the residual ``y`` given (already wrapped).
@@ -319,6 +333,14 @@ class CtrvModel:
 
     def correct(self, x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, dt: float) -> None:
         self.x, self.P = correct(x, P, y, R, self.H)
+
+    def bound_body_heading(self, camera_xy: tuple[float, float], max_off_rad: float) -> bool:
+        """A detected back faces away from the camera within the detector's range: the body
+        heading psi + delta within ``max_off_rad`` of the line of sight from the camera to the
+        person (odometry frame). A posterior outside it is projected onto the nearer bound
+        (estimate projection, Simon & Chia 2002: x <- x - P D^T (D P D^T)^-1 (D x - d), D picking
+        psi + delta; P kept); True when it was."""
+        return _bound_heading(self.x, self.P, camera_xy, max_off_rad)
 
     def coast(self, dt: float, walk_sigma_m_s: float, turn_for_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The pose a lost target is searched at ``dt`` after the posterior: the model's own

@@ -272,3 +272,21 @@ def test_the_relaxing_turn_rate_jacobian_matches_finite_differences(v, om, dt, t
         diff[2] = models.wrap(diff[2])
         numeric[:, j] = diff / 2e-6
     assert F == pytest.approx(numeric, abs=2e-4)
+
+
+def test_a_body_heading_facing_the_camera_is_projected_back_to_the_back_facing_bound():
+    """A detected back faces away from the camera: a posterior whose body heading (psi + delta)
+    lies 150 deg off the line of sight is brought to the 75 deg bound, the correlated states
+    moved with it (estimate projection); one within the bound is left alone."""
+    from services.tracker.models import CtrvModel
+
+    model = CtrvModel(np.array([0.0, 2.0, 0.0]), np.array([0.01, 0.01, 0.01]), (0.0, 0.0, 0.0))
+    model.x[2], model.x[5] = math.radians(150.0), 0.0  # the person 2 m ahead, "walking at the robot"
+    model.P[2, 3] = model.P[3, 2] = 0.05  # heading and speed correlated
+    speed = model.x[3]
+    assert model.bound_body_heading((0.0, 0.0), math.radians(75.0))
+    assert math.degrees(models.wrap(model.x[2] + model.x[5])) == pytest.approx(75.0)
+    assert model.x[3] != speed  # the correlated speed moved with it
+    before = model.x.copy()
+    assert not model.bound_body_heading((0.0, 0.0), math.radians(75.0))  # on the bound: left alone
+    assert np.array_equal(model.x, before)
