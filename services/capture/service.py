@@ -222,12 +222,9 @@ async def run_sim(ctx, cfg: CaptureConfig, publisher, executor) -> None:
     truths: collections.deque = collections.deque(maxlen=2)  # (monotonic arrival, SimTruth)
     truth_arrived = asyncio.Event()
 
-    def on_truth(msg: SimTruth) -> None:  # on the bus's thread
+    def on_truth(msg: SimTruth) -> None:  # in the loop: the bus's subscribe hands it over
         truths.append((time.monotonic(), msg))
-        try:
-            loop.call_soon_threadsafe(truth_arrived.set)
-        except RuntimeError:  # the loop has closed: shutting down
-            pass
+        truth_arrived.set()
 
     ctx.bus.subscribe(ctx.keys.truth, SimTruth, on_truth)
     refusals = Refusals(ctx)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from services.tracker import imm
-from services.tracker.models import CtrvModel, correct, residual
+from services.tracker.models import CtrvModel, bound_heading, correct, residual
 from shared.geometry import wrap_angle as wrap
 
 
@@ -56,15 +56,14 @@ class ImmModel(CtrvModel):
         self._cycle = None  # (dt, version, c, priors) of the last predict
 
     def bound_body_heading(self, camera_xy: tuple[float, float], max_off_rad: float) -> bool:
-        """CtrvModel's, on each mode, then combined again."""
-        from services.tracker.models import _bound_heading
-
-        bounded = [_bound_heading(xj, Pj, camera_xy, max_off_rad) for xj, Pj in self.modes]
-        if any(bounded):
-            self.x, self.P = imm.moment_match(self.mu, [m[0] for m in self.modes], [m[1] for m in self.modes], self.ANGLE)
-            self._version += 1
-            self._cycle = None
-        return any(bounded)
+        """CtrvModel's, on each mode (in place), then combined again."""
+        bounded = [bound_heading(xj, Pj, camera_xy, max_off_rad) for xj, Pj in self.modes]
+        if not any(bounded):
+            return False
+        self.x, self.P = imm.moment_match(self.mu, [m[0] for m in self.modes], [m[1] for m in self.modes], self.ANGLE)
+        self._version += 1
+        self._cycle = None
+        return True
 
     @classmethod
     def _pinned(cls, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -167,7 +167,7 @@ def residual(z: np.ndarray, x: np.ndarray, H: np.ndarray) -> np.ndarray:
     return y
 
 
-def _bound_heading(x: np.ndarray, P: np.ndarray, camera_xy, max_off_rad: float) -> bool:
+def bound_heading(x: np.ndarray, P: np.ndarray, camera_xy, max_off_rad: float) -> bool:
     """CtrvModel.bound_body_heading on (x, P), x changed in place."""
     los = math.atan2(x[1] - camera_xy[1], x[0] - camera_xy[0])
     off = float(wrap(x[2] + x[5] - los))
@@ -340,7 +340,7 @@ class CtrvModel:
         person (odometry frame). A posterior outside it is projected onto the nearer bound
         (estimate projection, Simon & Chia 2002: x <- x - P D^T (D P D^T)^-1 (D x - d), D picking
         psi + delta; P kept); True when it was."""
-        return _bound_heading(self.x, self.P, camera_xy, max_off_rad)
+        return bound_heading(self.x, self.P, camera_xy, max_off_rad)
 
     def coast(self, dt: float, walk_sigma_m_s: float, turn_for_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The pose a lost target is searched at ``dt`` after the posterior: the model's own

@@ -28,7 +28,8 @@ Config section ``[tracker]`` (:class:`services.tracker.ekf.TrackerConfig`).
 Counters: ``poses_in``, ``poses_undetected``, ``samples_<verdict>`` (init, fused, gated,
 reset, elsewhere, refused), ``odom_in``, ``odom_refused``, ``states_out``, ``pose_silence_stops``,
 ``pose_gap_max_ms`` (the longest gap between pose messages as this process saw them: blind
-episodes and its own stalls included).
+episodes and its own stalls included), ``heading_bounded`` (fused posteriors whose body heading
+``back_facing_max_rad`` brought back, when that is on).
 """
 from __future__ import annotations
 
@@ -97,6 +98,8 @@ class TrackerNode:
         sample = PoseSample(msg.header.capture_stamp, tx, tz, phi, msg.weight, phi_measured=msg.yaw_measured)
         verdict = self.tracker.update(sample, arrived=now)
         self._count(f"samples_{verdict}")
+        if self.tracker.counters.bounded:  # ([tracker] back_facing_max_rad: off by default)
+            self.counters["heading_bounded"] = self.tracker.counters.bounded
         if verdict not in ("init", "fused", "reset"):
             return None
         self.capture_stamp = msg.header.capture_stamp
