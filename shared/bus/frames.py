@@ -68,6 +68,12 @@ class Publisher:
     def _on_full_matching(self, status: "zenoh.MatchingStatus") -> None:  # a zenoh thread
         self._full_wanted = status.matching
 
+    @property
+    def matching(self) -> bool:
+        """Whether a subscriber matches the key now (routes take a moment to propagate after a
+        peer declares one: what is put before may reach no one)."""
+        return bool(self._pub.matching_status.matching)
+
     def put(self, msg: Message) -> None:
         self.seq += 1
         if msg.header.seq == 0:

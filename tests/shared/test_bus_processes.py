@@ -56,6 +56,13 @@ async def test_round_trip_and_garbage_between_processes(hub_endpoint):
         assert statuses, "the echo service never sent a heartbeat"
         alive = [r.ok.key_expr for r in bus.session.liveliness().get(bus.keys.alive("*")) if r.ok]
         assert [str(k) for k in alive] == [bus.keys.alive("echo")]
+        # ... and its subscription has reached us: its heartbeat can come before it subscribes,
+        # and a pose put before the route exists reaches no one (the first one was lost once)
+        for _ in range(200):
+            if pub.matching:
+                break
+            await asyncio.sleep(0.05)
+        assert pub.matching, "the echo service's subscription never reached the publisher"
 
         sent = []
         for i in range(20):
