@@ -127,11 +127,12 @@ class TrackerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: 1 m/s walker within a second (the ``escape`` scenario, session 12)
     carry_speed: bool = True
     #: a detected back faces away from the camera: after each fused detection the body heading
-    #: is kept within this of the line of sight (models' bound_body_heading, ctrv and imm; 0, the
-    #: default for now: not bounded). 1.309 (75 deg, the detector's yaw range,
-    #: docs/perception.md) kept 5 of 8 realistic pairs against 1 without (session 15,
-    #: docs/tracking-control.md); to be turned on with the tables run again
-    back_facing_max_rad: float = 0.0
+    #: is kept within this of the line of sight (models' bound_body_heading, ctrv and imm; 0: not
+    #: bounded). 1.309 (75 deg, the detector's yaw range, docs/perception.md): realistic pairs in
+    #: turn kept 16 of 22 with it against 11 without (5 pairs for, none against; sessions 15-16,
+    #: docs/tracking-control.md). Streams that measure a person facing the robot (tests' walkers
+    #: circling in front of it) set 0
+    back_facing_max_rad: float = 1.309
     #: a lost track's turn rate fades with this time constant past ``lost_after_s`` (a turn in
     #: progress ends; models.CtrvModel.coast); 0: straight on at once
     lost_turn_time_s: float = 2.0

@@ -144,8 +144,10 @@ def test_a_straight_walker_gives_the_cv_mode_most_weight():
 
 
 def test_a_steadily_turning_walker_gives_the_ct_mode_most_weight():
+    # the circle turns the person's front to the standing robot (psi to 206 deg), measured all
+    # the way: a view the detector never gives, so the back-facing bound is off here
     for seed in (0, 1, 2):
-        mu = walk("imm", circle_samples(seed)).model.mu
+        mu = walk("imm", circle_samples(seed), back_facing_max_rad=0.0).model.mu
         assert mu[ImmModel.CT] > 0.8, mu
 
 

@@ -171,15 +171,17 @@ def test_ctrv_model_is_measurably_better_than_the_thesis_model():
     filter is given that stream's agility (``sigma_yaw_accel_rad_s2`` 2.0, the default before
     session 14). The default, 0.5, is chosen for the realistic world's people (a swaying torso,
     turns that last; docs/tracking-control.md, "The turn rate's random walk"): on this stream it
-    lags the jumps, its phi 8.1 deg rms against the raw measurement's 6.2."""
+    lags the jumps, its phi 8.1 deg rms against the raw measurement's 6.2. The stream's walker
+    turns every way in front of the robot and is measured facing it too, which the detector never
+    gives: the back-facing bound (``back_facing_max_rad``) is off for the ctrv here."""
     table = {"held": [], "thesis": [], "ctrv": []}
     gap_table = {"thesis": [], "ctrv": []}
     for seed in SEEDS:
         stream = make_stream(seed)
         table["held"].append(errors(held_measurement(stream), stream))
         for model in ("thesis", "ctrv"):
-            est, statuses = run_tracker(Tracker(TrackerConfig(model=model, sigma_yaw_accel_rad_s2=2.0)), stream,
-                                        delay_s=DELAY_S)
+            est, statuses = run_tracker(Tracker(TrackerConfig(model=model, sigma_yaw_accel_rad_s2=2.0,
+                                                              back_facing_max_rad=0.0)), stream, delay_s=DELAY_S)
             assert "predicting" in statuses  # the gaps were coasted through, not dropped
             table[model].append(errors(est, stream))
             gap_table[model].append(errors(est, stream, stream.gap))
