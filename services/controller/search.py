@@ -19,7 +19,9 @@ time, and says what to do:
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
-  overlap, out to one side and back, then the other), first toward the side the person was
+  overlap, out to one side and back, then the other), first toward the side of the prediction
+  the last detection lay on (the tracker's ``bearing_residual_rad``: the person seen left of the
+  track is looked for left of it first; :meth:`Search.first_side`), else the side the person was
   leaving the view to (the bearing's rate when the search starts: a significant trend of the
   last detections, else the tracker's), holding each look for ``look_s`` once the PTU got
   there at the speed it is asked to slew at (``[controller.ptu] speed_rad_s``), also when the
@@ -240,6 +242,24 @@ class Search:
         if not self._sided and bearing_rate != 0.0 and math.isfinite(bearing_rate):
             self._side, self._sided = math.copysign(1.0, bearing_rate), True
 
+    def first_side(self, bearing_residual: float, bearing_rate: float) -> None:
+        """The sweep's first side when the search starts: the side of the prediction the last
+        detection lay on (``bearing_residual``, the tracker's: detection less estimate), else
+        (no residual) the way the bearing moved.
+
+        Why the residual before the trend: the prediction carries the last second's motion on,
+        and the person is seldom where it says but on the side the last detection already
+        departed to: behind the prediction where a turn ended or a passer-by's print slid over
+        theirs, beyond it where a sidestep outran the track. Over 131 recorded realistic search
+        starts (sessions 14-16, every scenario) with the person more than 10 deg off the
+        prediction 0.5 s in, the residual's side was the person's in 74 % (80 % where it was
+        over 3 deg; `escape` 79 %, `turn` 90 %, `zigzag` 60 %), the trend's in 28 %: the trend is
+        the motion the prediction already extrapolated (docs/tracking-control.md, session 16)."""
+        if bearing_residual != 0.0 and math.isfinite(bearing_residual):
+            self._side, self._sided = math.copysign(1.0, bearing_residual), True
+        else:
+            self._choose_side(bearing_rate)
+
     def sweep_half_width(self, sigma: Optional[float]) -> float:
         """How far either side of the predicted bearing to sweep for a bearing uncertainty of
         ``sigma`` (None: unknown, the widest sweep)."""
@@ -250,13 +270,14 @@ class Search:
 
     def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
              now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0,
-             predicted_range_m: Optional[float] = None) -> SearchStep:
+             predicted_range_m: Optional[float] = None, bearing_residual: float = 0.0) -> SearchStep:
         """One tick: the tracker's ``status`` (None when stale or missing), the bearing of its
         estimate (None when it has none), the tracker's time since it last fused a measurement
         (None or negative: it never did) at ``now``; the bearing's standard deviation
         (None: unknown) and rate (rad/s, positive left: the sweep first goes the way the person
         was moving across the view; :class:`BearingTrend` of the last detections, else the
-        tracker's)."""
+        tracker's); the tracker's bearing residual of the last detection (0: none; the first
+        side, :meth:`first_side`)."""
         c = self.config
         before = self.state
         if predicted_bearing is not None and math.isfinite(predicted_bearing):
@@ -269,8 +290,9 @@ class Search:
                 self._enter("following", now)
         elif status in ("lost", "predicting") and self._seen_target and self.state == "following":
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
-            # the first side: the way the person was moving when last seen, at the search's start
-            self._choose_side(bearing_rate)
+            # the first side: where the last detection lay off the prediction, else the way the
+            # person was moving when last seen, at the search's start
+            self.first_side(bearing_residual, bearing_rate)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):

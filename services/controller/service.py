@@ -110,7 +110,8 @@ async def main(ctx) -> None:
             measured = trend.rate(wall)
             drift = measured if measured is not None else (bearing_rate(msg.tx, msg.tz, msg.vx, msg.vz) if known else 0.0)
             looking = search.step(msg.status if fresh else None, predicted, msg.since_measurement_s if fresh else None, wall,
-                                  sigma, drift, math.hypot(msg.tx, msg.tz) if known else None)
+                                  sigma, drift, math.hypot(msg.tx, msg.tz) if known else None,
+                                  msg.bearing_residual_rad if fresh else 0.0)
             if looking.changed:
                 ctx.count({"searching": "searches", "given_up": "given_up", "following": "found_again"}[looking.state])
                 ctx.log.info("follower %s (bearing %.0f deg)", looking.state, math.degrees(looking.bearing_rad))

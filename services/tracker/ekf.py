@@ -283,6 +283,11 @@ class Tracker:
         self._sigma2 = config.sigma() ** 2
         self._R_unit = np.diag(self._sigma2)
         self._model_class = MODEL_CLASSES[config.model]
+        #: the last detection's bearing less the estimate's at its capture (rad, positive: the
+        #: detection lay left of where the track was), fused, gated or refused after a loss: the
+        #: side of the prediction the person was last seen on (the search's first side,
+        #: services/controller/search.py); 0 before any
+        self.bearing_residual = 0.0
         self._reset_state()
 
     # -- inputs -----------------------------------------------------------------------------
@@ -300,6 +305,10 @@ class Tracker:
         if arrived is not None and sample.t > arrived + self.config.max_future_s:
             self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
+        if sample.is_finite() and sample.tz > 0.0:
+            prior = self.estimate(sample.t)
+            if prior.status != "lost" or prior.coasted:
+                self.bearing_residual = models.wrap(math.atan2(-sample.tx, sample.tz) - math.atan2(-prior.tx, prior.tz))
         verdict = self._update(sample)
         if verdict in ("init", "fused", "reset"):
             self._arrived = sample.t if arrived is None else max(sample.t, arrived)
@@ -338,6 +347,7 @@ class Tracker:
 
     def reset(self) -> None:
         self.counters.resets += 1
+        self.bearing_residual = 0.0
         self._reset_state()
 
     # -- output -----------------------------------------------------------------------------

@@ -131,6 +131,7 @@ class TrackerNode:
             vx=est.vx, vz=est.vz, omega_rad_s=est.omega, since_measurement_s=since,
             pan_error_rad=self.pan_error, tilt_error_rad=self.tilt_error,
             model=self.config.model, gated=self.tracker.counters.gated,
+            bearing_residual_rad=self.tracker.bearing_residual,
         )
 
 

@@ -174,6 +174,8 @@ class TrackerState(Message):
     the ground expressed in the same frame (right, forward) and ``omega_rad_s`` its turn
     rate (counter-clockwise), when the model has them (``ctrv``), else 0.
     ``pan_error_rad``/``tilt_error_rad`` are the latest fused measurement's centroid angles.
+    ``bearing_residual_rad``: the latest detection's bearing (fused, gated or refused) less the
+    estimate's at its capture, positive when the person was seen left of the track.
     """
 
     TYPE: ClassVar[str] = "state"
@@ -192,6 +194,7 @@ class TrackerState(Message):
     tilt_error_rad: Finite = 0.0
     model: str = ""
     gated: int = 0
+    bearing_residual_rad: Finite = 0.0
 
     STATUSES: ClassVar[tuple[str, ...]] = typing.get_args(Status)
 

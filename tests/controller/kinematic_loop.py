@@ -112,7 +112,7 @@ def run(scenario: str, speed: float, seed: int, law: str = "hold", duration_s: f
         measured = trend.rate(t)
         drift = measured if measured is not None else (bearing_rate(est.tx, est.tz, est.vx, est.vz) if known else 0.0)
         looking = search.step(est.status, predicted, est.since_measurement_s, t, sigma, drift,
-                              math.hypot(est.tx, est.tz) if known else None)
+                              math.hypot(est.tx, est.tz) if known else None, tracker.bearing_residual)
         if looking.changed and looking.state == "searching":
             searches.append({"lost_at_s": t, "found_after_s": None})
         elif looking.changed and looking.state == "following" and searches:

@@ -9,9 +9,11 @@ from kinematic_loop import run
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_escape_is_found_again_after_every_sidestep(seed):
     """Every sidestep out of view is found again. Within 3 s (#14's target) when the search's
-    first side is right; a sidestep the camera blurs from its first step leaves no trend in the
-    last sharp frames, and the second side is looked at 1.5-2 s later (session 12: 5 of the 8
-    searches over seeds 0-3 within 3 s, the others 3.55-3.65 s)."""
+    first side is right: the last detection's side of the prediction (the tracker's bearing
+    residual; a sidestep outruns the track), else the bearing's trend. Session 16, with the
+    residual first: 7 of the 8 searches over seeds 0-3 within 2.15 s of leaving the view,
+    seed 1's first after 3.55 s; with the trend first (session 12) 5 of 8 within 3 s, the
+    others 3.55-3.65 s (a sidestep the camera blurs from its first step leaves no trend)."""
     result = run("escape", 1.0, seed, "hold")
     print("escape hold", result)
     assert len(result.searches) >= 2, "the sidesteps must take the person out of view (else this tests nothing)"

@@ -267,6 +267,23 @@ def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
         assert looks[1][1] == pytest.approx(math.radians(40) / PAN_SPEED + 0.3, abs=0.06)  # its move and look_s
 
 
+def test_the_first_side_is_the_last_detections_side_of_the_prediction_before_the_trend():
+    """The tracker's bearing residual (the last detection less the estimate) decides the first
+    side when there is one, against the trend; without one (0) the trend decides as before."""
+    config = SearchConfig(search_after_s=1.0, look_s=0.3, sweep_half_width_rad=math.radians(40),
+                          look_step_rad=math.radians(40), view_half_width_rad=0.0)
+    for residual, rate, side in ((-0.05, 0.8, -1.0), (0.05, -0.8, 1.0), (0.0, -0.8, -1.0), (0.0, 0.8, 1.0)):
+        search = Search(config, PAN_SPEED)
+        search.step("tracking", 0.2, 0.05, 0.0)
+        first = search.step("predicting", 0.2, 1.1, 1.1, None, rate, None, residual)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(0.2)  # the prediction first
+        pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0, None, 0.0).pan_rad
+                for k in range(1, 60)]
+        looks = holds([first.pan_rad] + pans, 0.05)
+        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
+                                                                  (0.0, math.radians(40), 0.0, -math.radians(40))]
+
+
 def test_a_look_that_widens_on_the_way_holds_look_s_after_the_ptu_got_there():
     """The looks open out as the coasted prediction's uncertainty grows: a look that widens while
     the PTU slews to it still holds look_s once the PTU (at pan_speed) reached its final angle,

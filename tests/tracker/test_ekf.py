@@ -90,6 +90,27 @@ def test_gate_rejects_a_wild_measurement_and_resets_after_several(model):
 
 
 @pytest.mark.parametrize("model", MODELS + ("imm",))
+def test_the_bearing_residual_is_the_last_detections_side_of_the_track_fused_or_not(model):
+    """bearing_residual: the detection's bearing less the estimate's at its capture, for every
+    detection the tracker looks at (fused, gated, refused after a loss), kept through a
+    re-initialisation (the search after it needs it), cleared by reset()."""
+    tracker = Tracker(TrackerConfig(model=model, max_gated=3))
+    assert tracker.bearing_residual == 0.0
+    t = feed_straight(tracker)  # straight ahead at 1.5 m
+    prior = tracker.estimate(t + 0.08)
+    assert tracker.update(PoseSample(t + 0.08, -0.15, 1.5, 0.0, 0.3)) == "fused"  # 0.15 m left: bearing +5.7 deg
+    assert tracker.bearing_residual == pytest.approx(math.atan2(0.15, 1.5) - math.atan2(-prior.tx, prior.tz), abs=1e-9)
+    assert tracker.bearing_residual > 0.0
+    assert tracker.update(PoseSample(t + 0.16, 2.0, 4.0, 1.0, 0.3)) == "gated"  # far right
+    assert tracker.bearing_residual < -0.3
+    tracker.update(PoseSample(t + 0.24, 2.0, 4.0, 1.0, 0.3))
+    assert tracker.update(PoseSample(t + 0.32, 2.0, 4.0, 1.0, 0.3)) == "reset"
+    assert tracker.bearing_residual < -0.3  # the re-initialised track does not erase it
+    tracker.reset()
+    assert tracker.bearing_residual == 0.0
+
+
+@pytest.mark.parametrize("model", MODELS + ("imm",))
 def test_a_detection_without_a_measured_phi_moves_the_position_not_the_heading(model):
     """A passer-by hides half of the print: its detections place the target but their phi is
     30 deg off (PoseSample.phi_measured False). The position is fused as with phi measured;
