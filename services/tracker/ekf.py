@@ -284,7 +284,8 @@ class Tracker:
         self._R_unit = np.diag(self._sigma2)
         self._model_class = MODEL_CLASSES[config.model]
         #: the last detection's bearing less the estimate's at its capture (rad, positive: the
-        #: detection lay left of where the track was), fused, gated or refused after a loss: the
+        #: detection lay left of where the track was), fused, gated or refused after a loss (from
+        #: the prior it is gated against, not a prediction of its own): the
         #: side of the prediction the person was last seen on (the search's first side,
         #: services/controller/search.py); 0 before any
         self.bearing_residual = 0.0
@@ -305,10 +306,6 @@ class Tracker:
         if arrived is not None and sample.t > arrived + self.config.max_future_s:
             self.counters.refused += 1  # capture stamp from the future of our clock
             return "refused"
-        if sample.is_finite() and sample.tz > 0.0:
-            prior = self.estimate(sample.t)
-            if prior.status != "lost" or prior.coasted:
-                self.bearing_residual = models.wrap(math.atan2(-sample.tx, sample.tz) - math.atan2(-prior.tx, prior.tz))
         verdict = self._update(sample)
         if verdict in ("init", "fused", "reset"):
             self._arrived = sample.t if arrived is None else max(sample.t, arrived)
@@ -413,9 +410,15 @@ class Tracker:
         model = self.model
         z, R = model.measurement(sample.vector(), R, self.odometry.pose(sample.t))
         x, P = model.coast(gap, self.config.walk_sigma_m_s, self.config.lost_after_s)
+        self._note_bearing_residual(sample, x, P)
         y = models.residual(z, x, model.H)[:2]
         S = (model.H @ P @ model.H.T + R)[:2, :2]
         return mahalanobis_gate(y, S, self._reacquire_gate)
+
+    def _note_bearing_residual(self, sample: PoseSample, x: np.ndarray, P: np.ndarray) -> None:
+        """bearing_residual from the prior (x, P) the sample is gated against, at its capture."""
+        prior = self.model.output(x, P, self.odometry.pose(sample.t)).pose
+        self.bearing_residual = models.wrap(math.atan2(-sample.tx, sample.tz) - math.atan2(-prior[0], prior[1]))
 
     def _fuse(self, sample: PoseSample, R: np.ndarray) -> bool:
         """Predict to the sample, gate, correct; False (nothing changed) when gated."""
@@ -423,6 +426,7 @@ class Tracker:
         dt = sample.t - self._t_last
         z, R = model.measurement(sample.vector(), R, self.odometry.pose(sample.t))
         x, P = model.predict(dt)
+        self._note_bearing_residual(sample, x, P)
         y = models.residual(z, x, model.H)
         S = model.H @ P @ model.H.T + R
         if not mahalanobis_gate(y, S, self._gate):

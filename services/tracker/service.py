@@ -98,7 +98,7 @@ class TrackerNode:
         sample = PoseSample(msg.header.capture_stamp, tx, tz, phi, msg.weight, phi_measured=msg.yaw_measured)
         verdict = self.tracker.update(sample, arrived=now)
         self._count(f"samples_{verdict}")
-        if self.tracker.counters.bounded:  # ([tracker] back_facing_max_rad: off by default)
+        if self.tracker.counters.bounded:  # ([tracker] back_facing_max_rad; 0 turns it off)
             self.counters["heading_bounded"] = self.tracker.counters.bounded
         if verdict not in ("init", "fused", "reset"):
             return None
