@@ -23,7 +23,9 @@ one). Per call:
    0.4 m before a sonar echo in the direction of travel, behind one that moves on at its own
    speed: safety.LeadSpeed) and
    :func:`laws.limit` -> ``track`` (fresh measurement) or ``predict`` (the tracker is
-   coasting through a gap).
+   coasting through a gap). A person behind the base (tz <= 0: seen with the PTU turned past
+   90 deg) is turned toward in place (``behind``): forward or back along the base's axis only
+   drives away from them or into them.
 
 The step interval used for integration and acceleration limiting is the measured one,
 clamped to [0, 2 / rate_hz] so a late tick cannot authorise a large jump.
@@ -139,7 +141,7 @@ class ControlLoop:
         self.lead = LeadSpeed(config.safety)  # the echo ahead's own speed (safety.py)
         self._sonar_stamp: Optional[float] = None
         self.counters = {"track": 0, "predict": 0, "pursue": 0, "stale": 0, "blind": 0, "ramp": 0, "lost": 0, "search": 0, "invalid": 0,
-                         "person_limited": 0, "obstacle_limited": 0, "sonar_stale": 0}
+                         "person_limited": 0, "behind": 0, "obstacle_limited": 0, "sonar_stale": 0}
 
     def _zero(self, reason: str, capture_stamp: float) -> Command:
         self.v = self.omega = 0.0
@@ -184,7 +186,7 @@ class ControlLoop:
                 reason = "ramp" if (self.v != 0.0 or self.omega != 0.0) else "lost"
             self.counters[reason] += 1
             return Command(self.v, self.omega, reason, c.law, capture)
-        if state.status not in ("tracking", "predicting") or state.tz <= 0.0:
+        if state.status not in ("tracking", "predicting"):
             return self._zero("invalid", capture)
         return self._follow(state, dt, now, sonar, "track" if state.status == "tracking" else "predict", aim)
 
@@ -199,6 +201,12 @@ class ControlLoop:
         away = (state.vx * state.tx + state.vz * state.tz) / max(float(geo.range_m), 1e-6)
         v_raw = self._safe(float(v_raw), float(geo.range_m), float(geo.alpha_rad), away, sonar, now,
                            measured=reason == "track")
+        if state.tz <= 0.0:
+            # the person behind the base (the PTU turned past 90 deg: a corner turned while the
+            # robot drove on, or a search): driving either way along the base's axis only takes
+            # the robot away or, backing, into them; it turns toward them in place
+            v_raw = 0.0
+            self.counters["behind"] += 1
         trail = c.trail
         if (aim is not None and reason == "track" and trail.lookahead_m > 0
                 and abs(float(geo.alpha_rad)) <= trail.max_bearing_rad):

@@ -23,7 +23,7 @@ changes and every ``FOLLOWER_KEEPALIVE_S``. The latest ``hardware/sonar`` readin
 hardware publishes one) limits the forward speed before obstacles (safety.py,
 ``[controller.safety]``). On the way out a zero command is sent.
 Counters: ``ticks``, ``cmd_<reason>``, ``person_limited``/``obstacle_limited``/``sonar_stale`` (safety.py's
-limits applied), ``ptu_out``, ``measurement_steps``, ``blind_steps``,
+limits applied), ``behind`` (a person behind the base turned toward in place: loop.py), ``ptu_out``, ``measurement_steps``, ``blind_steps``,
 ``searches``, ``given_up``, ``found_again``, ``odom_refused``.
 """
 from __future__ import annotations
@@ -133,7 +133,7 @@ async def main(ctx) -> None:
             cmd_pub.put(velocity_message(seq, cmd))
             ctx.count("ticks")
             ctx.count(f"cmd_{cmd.reason}")
-            for name in ("person_limited", "obstacle_limited", "sonar_stale"):  # the safety limits' own counts
+            for name in ("person_limited", "obstacle_limited", "sonar_stale", "behind"):  # the limits' own counts
                 ctx.counters[name] = loop.counters[name]
             # -- PTU
             setpoint = None

@@ -17,7 +17,7 @@ Robustness (hand-written, filterpy has none of it):
   filter re-initialises on the measurement (the target really moved, or the filter drifted),
   at the old track's speed (``carry_speed``: the same person walks on; standing when that
   detection did not measure its yaw, ``PoseSample.phi_measured``);
-- non-finite samples, samples behind the camera or beyond ``max_range_m``, samples older
+- non-finite samples, samples beyond ``max_range_m``, samples older
   than the last fused one (time going backwards) and samples with a capture time more than
   ``max_future_s`` ahead of their arrival (the tracker's clock) are refused and counted. Odometry
   that stops coming (the hardware service dead, the Pioneer's link unplugged) refuses
@@ -313,7 +313,10 @@ class Tracker:
 
     def _update(self, sample: PoseSample) -> str:
         c = self.config
-        if not sample.is_finite() or sample.tz <= 0.0 or math.hypot(sample.tx, sample.tz) > c.max_range_m:
+        # (no test of tz: the sample is in the base-aligned frame, where a person seen with the PTU
+        # turned past 90 deg lies behind the base, tz < 0; behind the *camera* is the camera
+        # frame's, refused by perception's message schema and the service's TrackerNode)
+        if not sample.is_finite() or math.hypot(sample.tx, sample.tz) > c.max_range_m:
             self.counters.refused += 1
             return "refused"
         if self._t_last is not None and sample.t <= self._t_last:

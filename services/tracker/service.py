@@ -94,6 +94,9 @@ class TrackerNode:
         if not msg.detected:
             self._count("poses_undetected")
             return None
+        if not msg.tz > 0.0:  # behind the camera (the schema refuses it on the bus; never fused)
+            self._count("samples_refused")
+            return None
         tx, tz, phi = camera_to_base(msg.tx, msg.ty, msg.tz, msg.yaw, msg.frame_pan_rad, msg.frame_tilt_rad)
         sample = PoseSample(msg.header.capture_stamp, tx, tz, phi, msg.weight, phi_measured=msg.yaw_measured)
         verdict = self.tracker.update(sample, arrived=now)

@@ -72,6 +72,23 @@ def test_invalid_input_and_backward_time_command_zero():
     assert cmd.reason == "track" and math.isfinite(cmd.v_m_s)
 
 
+@pytest.mark.parametrize("law", ["hold", "p2p", "fov"])
+def test_a_person_behind_the_base_is_turned_toward_in_place(law):
+    """tz < 0: the person seen with the PTU turned past 90 deg. Forward drives away from them,
+    back drives into them: the robot slows to a stand within its limits and turns toward them
+    (until session 17 such a state was invalid: zero, the robot turned away from nobody)."""
+    loop = ControlLoop(ControllerConfig(law=law))
+    t, _ = up_to_speed(loop) if law == "p2p" else (0.0, None)
+    cmds = []
+    for _ in range(60):  # 2.5 m behind, to the right
+        cmds.append(loop.step(state(t, tx=1.0, tz=-2.3), t))
+        t += 0.05
+    assert all(c.reason == "track" for c in cmds) and loop.counters["behind"] == 60
+    assert cmds[-1].v_m_s == 0.0 and cmds[-1].omega_rad_s < 0.0  # standing, turning right, toward them
+    decel = loop.config.limits.decel_m_s2 * 0.05
+    assert all(abs(a.v_m_s) - abs(b.v_m_s) <= decel + 1e-9 for a, b in zip(cmds, cmds[1:]))
+
+
 def test_config_section():
     cfg = configlib.section(ControllerConfig, {"law": "fov", "rate_hz": 30, "desired_range_m": 1.2,
                                                "gains": {"k2": 2.0}, "limits": {"accel_m_s2": 1.0}}, "controller")

@@ -173,16 +173,36 @@ def test_bad_input_is_refused_never_fused(model):
     before = tracker.estimate(t)
     assert tracker.update(PoseSample(t + 0.1, math.nan, 1.0, 0.0)) == "refused"
     assert tracker.update(PoseSample(t + 0.1, 0.0, math.inf, 0.0)) == "refused"
-    assert tracker.update(PoseSample(t + 0.1, 0.0, -1.0, 0.0)) == "refused"  # behind the camera
     assert tracker.update(PoseSample(t + 0.1, 0.0, 1e30, 0.0)) == "refused"  # absurdly far
     assert tracker.update(PoseSample(t - 1.0, 0.0, 1.5, 0.0)) == "refused"  # time going backwards
     assert tracker.update(PoseSample(t, 0.0, 1.5, 0.0)) == "refused"  # a duplicate
     assert tracker.update(PoseSample(t + 1.0, 0.0, 1.5, 0.0), arrived=t + 0.4) == "refused"  # from the future
     assert not tracker.add_odometry(math.nan, 0, 0, 0)
     assert not tracker.add_odometry(t - 5.0, 0, 0, 0)  # odometry going backwards
-    assert tracker.counters.refused == 9
+    assert tracker.counters.refused == 8
     assert tracker.estimate(t).tz == pytest.approx(before.tz)
     assert tracker.estimate(math.nan).status == "lost"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_person_behind_the_base_is_tracked(model):
+    """The samples are in the base-aligned frame: a person seen with the PTU turned past 90 deg
+    (a corner turned while the robot drove on) lies behind the base, tz < 0, in front of the
+    camera. Refusing them as "behind the camera" (before session 17) lost 7 of 253 recorded
+    realistic runs for good, the person detected 4-41 times in plain view and never fused."""
+    tracker = Tracker(TrackerConfig(model=model, back_facing_max_rad=0.0))
+    rng = np.random.default_rng(1)
+    verdicts = []
+    for k in range(36):  # 2 m behind and to the right, walking away at 0.6 m/s
+        t = 100.0 + k / 12.0
+        tracker.add_odometry(t, 0.0, 0.0, 0.0)
+        sample = PoseSample(t, 0.8 + rng.normal(0, 0.02), -2.0 - 0.6 * (t - 100.0) + rng.normal(0, 0.02), 0.0, 0.3,
+                            phi_measured=False)
+        verdicts.append(tracker.update(sample))
+    assert verdicts[0] == "init" and set(verdicts[1:]) == {"fused"} and tracker.counters.refused == 0
+    est = tracker.estimate(t)
+    assert est.status == "tracking" and est.tz == pytest.approx(-2.0 - 0.6 * (t - 100.0), abs=0.1)
+    assert est.tx == pytest.approx(0.8, abs=0.1)
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -1,5 +1,7 @@
 """The tracker node's blind decision: silence from perception (no pose message at all) is a
 broken chain, undetected poses are an occlusion."""
+import math
+
 import pytest
 
 from services.tracker.ekf import TrackerConfig
@@ -80,3 +82,27 @@ def test_a_pose_whose_yaw_was_not_measured_is_fused_without_it():
     assert node.on_pose(received, t) is not None
     after = node.tracker.estimate(t - 0.05)
     assert after.tz > before.tz + 0.02 and abs(after.phi - before.phi) < 0.01
+
+
+def test_a_pose_behind_the_camera_is_refused_one_behind_the_base_is_fused():
+    """Behind the camera is the camera frame's test (the schema refuses such a message on the
+    bus; the node again, for one handed over in-process); a person in front of a camera panned
+    past 90 deg lies behind the base and is tracked."""
+    node = TrackerNode(TrackerConfig())
+    for k in range(12):
+        feed(node, k, 100.0 + k / 12.0)
+    t = 101.0
+    behind_camera = PoseMeasurement(Header(12, t, t - 0.05), detected=False, tx=0.0, ty=0.0, tz=-1.5, yaw=0.0)
+    behind_camera.detected = True  # (built past the schema's check, as a message handed over in-process is)
+    with pytest.raises(Exception):
+        behind_camera.validate()
+    assert node.on_pose(behind_camera, t) is None and node.counters["samples_refused"] == 1
+    panned = TrackerNode(TrackerConfig())
+    for k in range(12):  # the camera turned 120 deg left: the person ahead of it is behind the base
+        t = 200.0 + k / 12.0
+        msg = PoseMeasurement(Header(k, t, t - 0.05), detected=True, tx=0.0, ty=0.0, tz=1.5, yaw=0.0, weight=0.8,
+                              frame_pan_rad=2.0944)
+        assert panned.on_pose(msg, t) is not None
+    est = panned.tracker.estimate(t - 0.05)
+    assert est.tz == pytest.approx(1.5 * math.cos(2.0944), abs=0.05) and est.tz < 0
+    assert panned.counters.get("samples_refused", 0) == 0
