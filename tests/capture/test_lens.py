@@ -72,3 +72,25 @@ def test_a_smear_longer_than_the_image_is_cut_to_its_diagonal():
     cut = render.smear(image, 3.0e7, 4.0e7)
     assert np.array_equal(cut, render.smear(image, diagonal * 0.6, diagonal * 0.8))
     assert not np.array_equal(cut, render.smear(image, 0.3 * diagonal, 0.4 * diagonal))
+
+
+def test_a_target_out_of_the_view_is_smeared_as_the_view_edge_moves():
+    """The centre's own image motion grows as sec^2 of its angle off the axis: a search's pan
+    swinging past a person 85 deg off it gave thousands of pixels, a smear of the diagonal's
+    800 warps over a layer padded to the whole canvas, and the sim camera stalled 1-3 s
+    (session 17). Out of the view the smear is the motion of the image point nearest the
+    centre under the same turn of the line of sight: continuous at the edge, bounded by the
+    edge's rotation smear, fx w T (1 + (u / fx)^2)."""
+    dt, rate = 0.02, math.radians(100)  # the PTU's search slew
+    edge = CAM.fx * rate * render.DEFAULT_EXPOSURE_S * (1.0 + (CAM.cx / CAM.fx) ** 2)
+    lengths = {}
+    for off in (0.0, 25.0, 40.0, 60.0, 75.0, 85.0, 86.5):
+        a = math.radians(off)
+        person = torso_pose(2.0 * math.cos(a), 2.0 * math.sin(a), a)
+        (R0, t0), (R1, t1) = (plane_in_camera(camera_pose(0, 0, 0, -rate * s, 0), person) for s in (0.0, dt))
+        target, _ = render.blur_vectors(CAM, R0, t0, R1, t1, -rate, 0.0, dt)
+        lengths[off] = math.hypot(*target)
+    assert lengths[0.0] == pytest.approx(CAM.fx * rate * render.DEFAULT_EXPOSURE_S, rel=0.02)  # in view: as before
+    assert lengths[25.0] > lengths[0.0]
+    assert all(lengths[off] <= 1.1 * edge for off in lengths)  # (was 4017 px at 85 deg)
+    assert lengths[40.0] == pytest.approx(lengths[85.0], rel=0.1)  # out of view: the edge's motion

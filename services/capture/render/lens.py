@@ -110,5 +110,33 @@ def blur_vectors(camera: CameraModel, R0: np.ndarray, t0: np.ndarray, R1: np.nda
     p0 = project_plane_points(camera, R0, t0, centre, distorted=False)[0]
     p1 = project_plane_points(camera, R1, t1, centre, distorted=False)[0]
     scale = exposure_s / dt
+    inside = np.clip(p1, 0.0, (camera.width - 1.0, camera.height - 1.0))
+    if np.any(inside != p1):
+        # The centre out of the image: its own image motion (f sec^2 of its angle off the axis
+        # times the rate) is not what the part in view does, and near 90 deg off the axis it runs
+        # to thousands of pixels (a search's pan swinging past a person beside the robot): the
+        # smear, one warp per pixel over a layer padded by it to the whole canvas, stalled the sim
+        # camera for 1-3 s (session 17). The target's pixels in view move as the point of the image
+        # nearest its centre does under the same turn of the line of sight (t0 -> t1).
+        p0 = inside - _turned_pixel_motion(camera.K, t0, t1, inside)
+        p1 = inside
     target = ((p1[0] - p0[0]) * scale, (p1[1] - p0[1]) * scale)
     return target, background
+
+
+def _turned_pixel_motion(K: np.ndarray, t0: np.ndarray, t1: np.ndarray, pixel: np.ndarray) -> np.ndarray:
+    """The image displacement (pixels, from then to now) of ``pixel`` under the rotation that
+    turns the direction ``t0`` into ``t1`` (camera frame): the pixel's ray turned back by it,
+    projected, subtracted from the pixel."""
+    a, b = t0 / np.linalg.norm(t0), t1 / np.linalg.norm(t1)
+    axis = np.cross(a, b)
+    angle = math.atan2(float(np.linalg.norm(axis)), float(a @ b))
+    if angle < 1e-12:
+        return np.zeros(2)
+    R, _ = cv2.Rodrigues(axis / np.linalg.norm(axis) * angle)
+    ray = np.linalg.solve(K, np.array([pixel[0], pixel[1], 1.0]))
+    before = R.T @ ray
+    if before[2] <= 1e-6:
+        return np.zeros(2)
+    projected = K @ (before / before[2])
+    return pixel - projected[:2]
