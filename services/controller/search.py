@@ -19,7 +19,8 @@ time, and says what to do:
 - ``searching`` (for at most ``give_up_after_s``): the PTU turns to the last known bearing and
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
-  overlap, out to one side and back, then the other), first toward the side of the prediction
+  overlap, out to one side and back through the searched bearing to the other: the bearing
+  itself is looked at once per cycle, the camera passes it on the way), first toward the side of the prediction
   the last detection lay on (the tracker's ``bearing_residual_rad``: the person seen left of the
   track is looked for left of it first; :meth:`Search.first_side`), else the side the person was
   leaving the view to (the bearing's rate when the search starts: a significant trend of the
@@ -30,9 +31,13 @@ time, and says what to do:
   view, 2.7-4 m away; it finds them at 6 m in a still frame). The looks reach as far as the
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
   the tracker's covariance) beyond ``view_half_width_rad`` either side of the camera's axis
-  (where perception's last-seen search window lies), at most ``sweep_half_width_rad`` (also
-  the width when the uncertainty is unknown). A fresh prediction is held, not swept away
-  from; the looks open out as the coasted covariance grows. When the bearing is beyond ``pan_reach_rad`` (the
+  (where perception's last-seen search window lies), at least ``min_sweep_half_width_rad``
+  (20 deg: the prediction stays at the view's edge while the look shows as much again of that
+  side), at most ``sweep_half_width_rad`` (also the width when the uncertainty is unknown).
+  The looks open out as the coasted covariance grows. A fresh prediction's covariance is small,
+  but where the person is lost it is no less wrong: a corner turned behind a passer-by, the end
+  of a turn, a sidestep; with no floor its looks crept out at the covariance's pace (about
+  15 deg/s) and the second side came 4-5 s after the loss (session 17). When the bearing is beyond ``pan_reach_rad`` (the
   PTU's range less a margin), the platform turns in place toward it at ``turn_rate_rad_s``
   until it is within reach. For the first ``pursue_s`` of the search (0, off, by default) the platform also drives
   on toward the tracker's coasted prediction (``pursue``: the loop runs the law on it, with
@@ -106,10 +111,14 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: ... beyond this much either side of the camera's axis, where perception's search window
     #: lies (the last-seen box, grown); the sim camera sees +-31 deg
     view_half_width_rad: float = math.radians(10.0)
+    #: ... and never less than this (20 deg: the prediction at the edge of the view): a coasted
+    #: prediction's covariance does not know about corners or sidesteps (24 realistic pairs
+    #: with the one-pass cycle of look_offsets, session 17: kept 10 against 8)
+    min_sweep_half_width_rad: float = math.radians(20.0)
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
-                  self.view_half_width_rad, self.look_step_rad)
+                  self.view_half_width_rad, self.min_sweep_half_width_rad, self.look_step_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
         if self.look_step_rad <= 0:
@@ -200,15 +209,17 @@ class BearingTrend:
 
 def look_offsets(half_width_rad: float, step_rad: float) -> list[float]:
     """The looks of one cycle of the search, as offsets from the searched bearing: out to one
-    side and back, then the other, evenly spaced at most ``step_rad`` apart, the outermost at
-    ``half_width_rad`` (n = ceil(h / step) each side, a = h / n): [0, a, .., h, .., a, 0, -a,
-    .., -h, .., -a]; [0] when there is nothing to sweep."""
+    side and back through the middle to the other, evenly spaced at most ``step_rad`` apart, the
+    outermost at ``half_width_rad`` (n = ceil(h / step) each side, a = h / n): [0, a, .., h, ..,
+    a, -a, .., -h, .., -a]; [0] when there is nothing to sweep. The searched bearing is looked at
+    once, first: a second look there on the way to the other side (before session 17) held the
+    second side back by ``look_s`` while the person, mostly off the prediction by then, walked on."""
     if half_width_rad <= 0.0:
         return [0.0]
     n = max(1, math.ceil(half_width_rad / step_rad - 1e-9))
     out_side = [half_width_rad * k / n for k in range(1, n + 1)]
-    one_way = [0.0] + out_side + out_side[-2::-1]
-    return one_way + [-a for a in one_way]
+    out_and_back = out_side + out_side[-2::-1]
+    return [0.0] + out_and_back + [-a for a in out_and_back]
 
 
 class Search:
@@ -266,7 +277,7 @@ class Search:
         c = self.config
         if sigma is None:
             return c.sweep_half_width_rad
-        return min(c.sweep_half_width_rad, max(0.0, c.sweep_sigmas * sigma - c.view_half_width_rad))
+        return min(c.sweep_half_width_rad, max(c.min_sweep_half_width_rad, c.sweep_sigmas * sigma - c.view_half_width_rad))
 
     def step(self, status: Optional[str], predicted_bearing: Optional[float], since_measurement_s: Optional[float],
              now: float, bearing_sigma: Optional[float] = None, bearing_rate: float = 0.0,

@@ -1,6 +1,7 @@
 """The search state machine: following -> searching (look, sweep, turn in place) -> given up."""
 import math
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -13,13 +14,15 @@ CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math
 PAN_SPEED = math.radians(80)  # the PTU's slew speed the looks are timed by
 
 
-def test_look_offsets_go_out_and_back_either_side_a_step_apart():
+def test_look_offsets_go_out_and_back_either_side_a_step_apart_through_the_middle_once():
     deg = math.radians
-    assert look_offsets(deg(40), deg(20)) == pytest.approx([0, deg(20), deg(40), deg(20), 0, -deg(20), -deg(40), -deg(20)])
+    # the way back from one side goes on to the other: the searched bearing is looked at once
+    # per cycle, at its start (the camera passes it on the way)
+    assert look_offsets(deg(40), deg(20)) == pytest.approx([0, deg(20), deg(40), deg(20), -deg(20), -deg(40), -deg(20)])
     # evenly spaced, at most a step apart: 30 deg in two looks of 15
-    assert look_offsets(deg(30), deg(20)) == pytest.approx([0, deg(15), deg(30), deg(15), 0, -deg(15), -deg(30), -deg(15)])
-    assert look_offsets(deg(40), deg(40)) == pytest.approx([0, deg(40), 0, -deg(40)])
-    assert look_offsets(deg(5), deg(20)) == pytest.approx([0, deg(5), 0, -deg(5)])
+    assert look_offsets(deg(30), deg(20)) == pytest.approx([0, deg(15), deg(30), deg(15), -deg(15), -deg(30), -deg(15)])
+    assert look_offsets(deg(40), deg(40)) == pytest.approx([0, deg(40), -deg(40)])
+    assert look_offsets(deg(5), deg(20)) == pytest.approx([0, deg(5), -deg(5)])
     assert look_offsets(0.0, deg(20)) == [0.0]
 
 
@@ -139,6 +142,9 @@ def test_config_validation():
         SearchConfig(give_up_after_s=0.0).validate()
     with pytest.raises(ValueError):
         SearchConfig(look_step_rad=0.0).validate()
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError):
+            SearchConfig(min_sweep_half_width_rad=bad).validate()
     with pytest.raises(ValueError):
         Search(SearchConfig(), math.nan)  # the PTU's speed times the looks
 
@@ -180,7 +186,14 @@ def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_v
                           view_half_width_rad=math.radians(20), sweep_sigmas=2.0)
     search = Search(config)
     search.step("tracking", None, 0.05, 0.0)
-    # a fresh prediction (2 sigma = 10 deg, inside the view): the PTU holds the predicted bearing
+    # a fresh prediction (2 sigma = 10 deg, inside the view): after the look at it the looks go
+    # min_sweep_half_width_rad (20 deg) either side, which keeps it in the view
+    pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
+    assert pans[:4] == pytest.approx([0.3] * 4)
+    assert max(pans) == pytest.approx(0.3 + math.radians(20)) and min(pans) == pytest.approx(0.3 - math.radians(20))
+    # with no such floor the PTU holds the predicted bearing
+    search = Search(msgspec.structs.replace(config, min_sweep_half_width_rad=0.0))
+    search.step("tracking", None, 0.05, 0.0)
     pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
     assert pans == pytest.approx([0.3] * 40)
     # the uncertainty grows to 2 sigma = 50 deg: the looks cover the 30 deg beyond the view, either side
@@ -263,7 +276,7 @@ def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
         pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0).pan_rad for k in range(1, 60)]
         looks = holds([first.pan_rad] + pans, 0.05)
         assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
-                                                                  (0.0, math.radians(40), 0.0, -math.radians(40))]
+                                                                  (0.0, math.radians(40), -math.radians(40), 0.0)]
         assert looks[1][1] == pytest.approx(math.radians(40) / PAN_SPEED + 0.3, abs=0.06)  # its move and look_s
 
 
@@ -281,7 +294,7 @@ def test_the_first_side_is_the_last_detections_side_of_the_prediction_before_the
                 for k in range(1, 60)]
         looks = holds([first.pan_rad] + pans, 0.05)
         assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
-                                                                  (0.0, math.radians(40), 0.0, -math.radians(40))]
+                                                                  (0.0, math.radians(40), -math.radians(40), 0.0)]
 
 
 def test_a_look_that_widens_on_the_way_holds_look_s_after_the_ptu_got_there():
