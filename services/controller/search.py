@@ -111,6 +111,10 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: ... beyond this much either side of the camera's axis, where perception's search window
     #: lies (the last-seen box, grown); the sim camera sees +-31 deg
     view_half_width_rad: float = math.radians(10.0)
+    #: the sweep's first side is toward the robot's forward axis when the searched bearing lies
+    #: farther than this from it (the robot turns to keep the person ahead, and a prediction that
+    #: ran off to one side has mostly run past them; Search.first_side); pi: never
+    toward_axis_beyond_rad: float = math.radians(10.0)
     #: ... and never less than this (20 deg: the prediction at the edge of the view): a coasted
     #: prediction's covariance does not know about corners or sidesteps (24 realistic pairs
     #: with the one-pass cycle of look_offsets, session 17: kept 10 against 8)
@@ -118,7 +122,7 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,
-                  self.view_half_width_rad, self.min_sweep_half_width_rad, self.look_step_rad)
+                  self.view_half_width_rad, self.min_sweep_half_width_rad, self.look_step_rad, self.toward_axis_beyond_rad)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.give_up_after_s <= 0:
             raise ValueError("search: times, angles and rates must be finite and not negative, give_up_after_s positive")
         if self.look_step_rad <= 0:
@@ -253,10 +257,22 @@ class Search:
         if not self._sided and bearing_rate != 0.0 and math.isfinite(bearing_rate):
             self._side, self._sided = math.copysign(1.0, bearing_rate), True
 
-    def first_side(self, bearing_residual: float, bearing_rate: float) -> None:
-        """The sweep's first side when the search starts: the side of the prediction the last
-        detection lay on (``bearing_residual``, the tracker's: detection less estimate), else
-        (no residual) the way the bearing moved.
+    def first_side(self, bearing_residual: float, bearing_rate: float, bearing: float = 0.0) -> None:
+        """The sweep's first side when the search starts: toward the robot's forward axis when the
+        searched ``bearing`` lies more than ``toward_axis_beyond_rad`` off it; else the side of
+        the prediction the last detection lay on (``bearing_residual``, the tracker's: detection
+        less estimate), else (no residual) the way the bearing moved.
+
+        Why the axis first (session 17): the robot turns to keep the person ahead, so a
+        prediction far to one side has mostly run past them (a turn carried on, a sidestep's
+        track overshooting, a coasted heading swung out). Over 398 recorded realistic search
+        starts (sessions 14-17, the tracker replayed on their inputs for the residual) with the
+        person more than 10 deg off the prediction 0.5 s in (206), the side toward the axis was
+        theirs in 80 % where the prediction lay 15-40 deg off the axis and 93 % beyond, 36-45 %
+        within 15 deg; the residual's in 57 % overall (75 % within 5 deg of the axis). Together
+        (the axis beyond 10 deg, else the residual) 76 % (5-15 deg thresholds: 74-76 %; at 1 s
+        in, 73 % against the residual's 50 %); by scenario `escape` 82 %, `turn` 92 %, `figure8`
+        73 %, `zigzag` 56 % (residual 72, 66, 45, 44 %).
 
         Why the residual before the trend: the prediction carries the last second's motion on,
         and the person is seldom where it says but on the side the last detection already
@@ -266,7 +282,9 @@ class Search:
         prediction 0.5 s in, the residual's side was the person's in 74 % (80 % where it was
         over 3 deg; `escape` 79 %, `turn` 90 %, `zigzag` 60 %), the trend's in 28 %: the trend is
         the motion the prediction already extrapolated (docs/tracking-control.md, session 16)."""
-        if bearing_residual != 0.0 and math.isfinite(bearing_residual):
+        if math.isfinite(bearing) and abs(bearing) > self.config.toward_axis_beyond_rad:
+            self._side, self._sided = -math.copysign(1.0, bearing), True
+        elif bearing_residual != 0.0 and math.isfinite(bearing_residual):
             self._side, self._sided = math.copysign(1.0, bearing_residual), True
         else:
             self._choose_side(bearing_rate)
@@ -303,7 +321,7 @@ class Search:
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
             # the first side: where the last detection lay off the prediction, else the way the
             # person was moving when last seen, at the search's start
-            self.first_side(bearing_residual, bearing_rate)
+            self.first_side(bearing_residual, bearing_rate, self.bearing)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):

@@ -8,9 +8,11 @@ import pytest
 from services.controller.search import (TREND_SIGNIFICANCE, BearingTrend, Search, SearchConfig, bearing_rate, bearing_sigma,
                                         look_offsets)
 
+# (the first side by the bearing's rate and the residual only: toward_axis_beyond_rad pi; the
+# first-side tests below set their own)
 CONFIG = SearchConfig(give_up_after_s=5.0, look_s=1.0, sweep_half_width_rad=math.radians(40),
                       pan_reach_rad=math.radians(150), turn_rate_rad_s=0.8,
-                      look_step_rad=math.radians(20))
+                      look_step_rad=math.radians(20), toward_axis_beyond_rad=math.pi)
 PAN_SPEED = math.radians(80)  # the PTU's slew speed the looks are timed by
 
 
@@ -132,7 +134,8 @@ def test_a_search_holds_the_bearing_while_nothing_looks_at_the_frames():
     # poses again after 4.1 s (the restarted service): the look at the bearing starts over, then the sweep
     assert search.step("lost", None, 6.0, 4.2).pan_rad == pytest.approx(0.2)
     assert search.step("lost", None, 6.0, 5.1).pan_rad == pytest.approx(0.2)  # within look_s of 4.1
-    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 + math.radians(20), abs=1e-6)  # the next look
+    # the next look: toward the robot's axis (the bearing, 11 deg, is beyond toward_axis_beyond_rad)
+    assert search.step("lost", None, 6.0, 5.35).pan_rad == pytest.approx(0.2 - math.radians(20), abs=1e-6)
     assert search.step("lost", None, 6.0, 10.0).state == "searching"
     assert search.step("lost", None, 6.0, 10.2).state == "given_up"  # give_up_after_s counts from the loss
 
@@ -270,12 +273,12 @@ def test_the_first_side_is_the_bearings_rate_when_the_search_starts():
                           look_step_rad=math.radians(40), view_half_width_rad=0.0)
     for rate, side in ((-0.8, -1.0), (0.8, 1.0)):
         search = Search(config, PAN_SPEED)
-        search.step("tracking", 0.2, 0.05, 0.0)
-        first = search.step("predicting", 0.2, 1.1, 1.1, None, rate)
-        assert first.state == "searching" and first.pan_rad == pytest.approx(0.2)  # the prediction first
-        pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0).pan_rad for k in range(1, 60)]
+        search.step("tracking", 0.1, 0.05, 0.0)
+        first = search.step("predicting", 0.1, 1.1, 1.1, None, rate)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(0.1)  # the prediction first
+        pans = [search.step("predicting", 0.1, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0).pan_rad for k in range(1, 60)]
         looks = holds([first.pan_rad] + pans, 0.05)
-        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
+        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.1 + side * a)) for a in
                                                                   (0.0, math.radians(40), -math.radians(40), 0.0)]
         assert looks[1][1] == pytest.approx(math.radians(40) / PAN_SPEED + 0.3, abs=0.06)  # its move and look_s
 
@@ -287,13 +290,13 @@ def test_the_first_side_is_the_last_detections_side_of_the_prediction_before_the
                           look_step_rad=math.radians(40), view_half_width_rad=0.0)
     for residual, rate, side in ((-0.05, 0.8, -1.0), (0.05, -0.8, 1.0), (0.0, -0.8, -1.0), (0.0, 0.8, 1.0)):
         search = Search(config, PAN_SPEED)
-        search.step("tracking", 0.2, 0.05, 0.0)
-        first = search.step("predicting", 0.2, 1.1, 1.1, None, rate, None, residual)
-        assert first.state == "searching" and first.pan_rad == pytest.approx(0.2)  # the prediction first
-        pans = [search.step("predicting", 0.2, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0, None, 0.0).pan_rad
+        search.step("tracking", 0.1, 0.05, 0.0)
+        first = search.step("predicting", 0.1, 1.1, 1.1, None, rate, None, residual)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(0.1)  # the prediction first
+        pans = [search.step("predicting", 0.1, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0, None, 0.0).pan_rad
                 for k in range(1, 60)]
         looks = holds([first.pan_rad] + pans, 0.05)
-        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.2 + side * a)) for a in
+        assert [round(math.degrees(p)) for p, _ in looks[:4]] == [round(math.degrees(0.1 + side * a)) for a in
                                                                   (0.0, math.radians(40), -math.radians(40), 0.0)]
 
 
@@ -318,3 +321,25 @@ def test_a_look_that_widens_on_the_way_holds_look_s_after_the_ptu_got_there():
     # that grew to 40 deg, got there (0.5 s), and look_s more
     side = sum(dt for p in pans if p > 0)
     assert side == pytest.approx(0.5 + 0.3, abs=0.03)
+
+
+def test_the_first_side_is_toward_the_robots_axis_when_the_prediction_lies_off_it():
+    """A prediction more than toward_axis_beyond_rad off the robot's forward axis: the first side
+    looks back toward the axis (the robot turns to keep the person ahead: a prediction run off to
+    one side has mostly run past them), whatever the residual and the trend say; within it, the
+    residual decides, as before."""
+    config = SearchConfig(search_after_s=1.0, look_s=0.3, sweep_half_width_rad=math.radians(40),
+                          look_step_rad=math.radians(40), view_half_width_rad=0.0,
+                          toward_axis_beyond_rad=math.radians(10))
+    for bearing, residual, side in ((0.6, 0.05, -1.0), (-0.6, -0.05, 1.0), (0.3, 0.0, -1.0), (0.1, 0.05, 1.0),
+                                    (-0.1, -0.05, -1.0)):
+        search = Search(config, PAN_SPEED)
+        search.step("tracking", bearing, 0.05, 0.0)
+        first = search.step("predicting", bearing, 1.1, 1.1, None, 0.8 * math.copysign(1.0, residual or bearing), None, residual)
+        assert first.state == "searching" and first.pan_rad == pytest.approx(bearing)  # the prediction first
+        pans = [search.step("predicting", bearing, 1.1 + 0.05 * k, 1.1 + 0.05 * k, None, 0.0, None, 0.0).pan_rad
+                for k in range(1, 30)]
+        looks = holds([first.pan_rad] + pans, 0.05)
+        assert looks[1][0] == pytest.approx(bearing + side * math.radians(40)), (bearing, residual)
+    with pytest.raises(ValueError):
+        SearchConfig(toward_axis_beyond_rad=-0.1).validate()
