@@ -32,8 +32,8 @@ time, and says what to do:
   prediction is uncertain: ``sweep_sigmas`` standard deviations of the predicted bearing (from
   the tracker's covariance) beyond ``view_half_width_rad`` either side of the camera's axis
   (where perception's last-seen search window lies), at least ``min_sweep_half_width_rad``
-  (20 deg: the prediction stays at the view's edge while the look shows as much again of that
-  side), at most ``sweep_half_width_rad`` (also the width when the uncertainty is unknown).
+  (11.5 deg: the prediction stays inside perception's centre window while the look shows more
+  of that side), at most ``sweep_half_width_rad`` (also the width when the uncertainty is unknown).
   The looks open out as the coasted covariance grows. A fresh prediction's covariance is small,
   but where the person is lost it is no less wrong: a corner turned behind a passer-by, the end
   of a turn, a sidestep; with no floor its looks crept out at the covariance's pace (about
@@ -115,10 +115,13 @@ class SearchConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     #: farther than this from it (the robot turns to keep the person ahead, and a prediction that
     #: ran off to one side has mostly run past them; Search.first_side); pi: never
     toward_axis_beyond_rad: float = math.radians(10.0)
-    #: ... and never less than this (20 deg: the prediction at the edge of the view): a coasted
-    #: prediction's covariance does not know about corners or sidesteps (24 realistic pairs
-    #: with the one-pass cycle of look_offsets, session 17: kept 10 against 8)
-    min_sweep_half_width_rad: float = math.radians(20.0)
+    #: ... and never less than this: a coasted prediction's covariance does not know about
+    #: corners or sidesteps (session 17). 11.5 deg keeps the prediction inside perception's centre
+    #: window (the frame's middle third, +-11.5 deg, searched every fourth frame after a loss:
+    #: services/perception/search.py), where a person hidden by a passer-by comes out; 20 deg,
+    #: the first setting (24 realistic pairs with the one-pass cycle: kept 10 against 8), put it
+    #: outside, and crossings were found later (longest gaps 2.0-2.1 s against 1.5-1.6)
+    min_sweep_half_width_rad: float = math.radians(11.5)
 
     def validate(self) -> None:
         values = (self.give_up_after_s, self.look_s, self.sweep_half_width_rad, self.pan_reach_rad, self.turn_rate_rad_s, self.pursue_s, self.search_after_s, self.sweep_sigmas,

@@ -190,10 +190,10 @@ def test_the_sweep_opens_only_as_far_as_the_prediction_is_uncertain_beyond_the_v
     search = Search(config)
     search.step("tracking", None, 0.05, 0.0)
     # a fresh prediction (2 sigma = 10 deg, inside the view): after the look at it the looks go
-    # min_sweep_half_width_rad (20 deg) either side, which keeps it in the view
+    # min_sweep_half_width_rad (11.5 deg) either side, which keeps it in perception's centre window
     pans = [search.step("lost", 0.3, 3.0, 1.0 + k * 0.05, math.radians(5)).pan_rad for k in range(40)]
     assert pans[:4] == pytest.approx([0.3] * 4)
-    assert max(pans) == pytest.approx(0.3 + math.radians(20)) and min(pans) == pytest.approx(0.3 - math.radians(20))
+    assert max(pans) == pytest.approx(0.3 + math.radians(11.5)) and min(pans) == pytest.approx(0.3 - math.radians(11.5))
     # with no such floor the PTU holds the predicted bearing
     search = Search(msgspec.structs.replace(config, min_sweep_half_width_rad=0.0))
     search.step("tracking", None, 0.05, 0.0)
