@@ -20,7 +20,10 @@ time, and says what to do:
   looks there for ``look_s``, then steps and stares either side of it (:func:`look_offsets`:
   looks evenly spaced at most ``look_step_rad`` apart, less than the view's width so that they
   overlap, out to one side and back through the searched bearing to the other: the bearing
-  itself is looked at once per cycle, the camera passes it on the way), first toward the side of the prediction
+  itself is looked at once per cycle, the camera passes it on the way), first toward the robot's
+  forward axis when the prediction lies more than ``toward_axis_beyond_rad`` off it (the robot
+  keeps the person ahead: a prediction far to one side has mostly run past them), else toward
+  the side of the prediction
   the last detection lay on (the tracker's ``bearing_residual_rad``: the person seen left of the
   track is looked for left of it first; :meth:`Search.first_side`), else the side the person was
   leaving the view to (the bearing's rate when the search starts: a significant trend of the
