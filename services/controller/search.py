@@ -263,9 +263,9 @@ class Search:
         if not self._sided and bearing_rate != 0.0 and math.isfinite(bearing_rate):
             self._side, self._sided = math.copysign(1.0, bearing_rate), True
 
-    def first_side(self, bearing_residual: float, bearing_rate: float, bearing: float = 0.0) -> None:
+    def first_side(self, bearing_residual: float, bearing_rate: float) -> None:
         """The sweep's first side when the search starts: toward the robot's forward axis when the
-        searched ``bearing`` lies more than ``toward_axis_beyond_rad`` off it; else the side of
+        searched bearing (``self.bearing``) lies more than ``toward_axis_beyond_rad`` off it; else the side of
         the prediction the last detection lay on (``bearing_residual``, the tracker's: detection
         less estimate), else (no residual) the way the bearing moved.
 
@@ -287,9 +287,12 @@ class Search:
         starts (sessions 14-16, every scenario) with the person more than 10 deg off the
         prediction 0.5 s in, the residual's side was the person's in 74 % (80 % where it was
         over 3 deg; `escape` 79 %, `turn` 90 %, `zigzag` 60 %), the trend's in 28 %: the trend is
-        the motion the prediction already extrapolated (docs/tracking-control.md, session 16)."""
-        if math.isfinite(bearing) and abs(bearing) > self.config.toward_axis_beyond_rad:
-            self._side, self._sided = -math.copysign(1.0, bearing), True
+        the motion the prediction already extrapolated (docs/tracking-control.md, session 16).
+        That count took the residual from the recorded states; with the tracker replayed for it
+        (session 17, above) the residual is right in 57 %, and below 5 deg it is noise, which is
+        why the axis comes first where the prediction is off it."""
+        if math.isfinite(self.bearing) and abs(self.bearing) > self.config.toward_axis_beyond_rad:
+            self._side, self._sided = -math.copysign(1.0, self.bearing), True
         elif bearing_residual != 0.0 and math.isfinite(bearing_residual):
             self._side, self._sided = math.copysign(1.0, bearing_residual), True
         else:
@@ -327,7 +330,7 @@ class Search:
             self._enter("searching", now)  # lost, or coasted longer than search_after_s
             # the first side: where the last detection lay off the prediction, else the way the
             # person was moving when last seen, at the search's start
-            self.first_side(bearing_residual, bearing_rate, self.bearing)
+            self.first_side(bearing_residual, bearing_rate)
         if self.state == "searching" and now - self.since > c.give_up_after_s:
             self._enter("given_up", now)
         if self.state == "searching" and status in (None, "blind"):
